@@ -30,6 +30,10 @@ class UnknownObjectError(MgdrakeError, KeyError):
         return str(self.args[0]) if self.args else ""
 
 
+class RegistryError(MgdrakeError, ValueError):
+    """The object registry file is missing or has a malformed entry."""
+
+
 class PlacementError(MgdrakeError, RuntimeError):
     """A tabletop scene could not be placed with the requested constraints."""
 

@@ -7,7 +7,6 @@ YAML round trip, so a scene can be saved, edited and replayed by any stage. The 
 """
 
 from dataclasses import dataclass, field
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +17,7 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
 from mgdrake.errors import PlacementError, ScenarioError
 from mgdrake.objects import GetObjectSpec, ObjectSpec
+from mgdrake.objects.resting import RestingPoses
 
 MAX_OBJECTS = 5
 
@@ -97,17 +97,6 @@ class TabletopScene:
         return TabletopScene.from_yaml(Path(path).read_text())
 
 
-@lru_cache(maxsize=64)
-def _StablePoses(spec: ObjectSpec, min_probability: float) -> tuple[np.ndarray, np.ndarray]:
-    """Resting poses X_TO on the plane z = 0 (object origin at its COM), and their probabilities."""
-    transforms, probs = spec.LoadMesh().compute_stable_poses(n_samples=1)
-    keep = probs >= min_probability
-    if not keep.any():
-        keep = probs == probs.max()
-    probs = probs[keep] / probs[keep].sum()
-    return transforms[keep], probs
-
-
 def _Footprint(mesh: trimesh.Trimesh, X_WO: np.ndarray) -> trimesh.Trimesh:
     return mesh.copy().apply_transform(X_WO)
 
@@ -115,19 +104,21 @@ def _Footprint(mesh: trimesh.Trimesh, X_WO: np.ndarray) -> trimesh.Trimesh:
 def _Gap(a: trimesh.Trimesh, b: trimesh.Trimesh, points_b: np.ndarray) -> float:
     """Smallest signed distance from b's surface points to a (negative: interpenetration)."""
     scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(a.as_open3d))
+    scene.add_triangles(o3d.core.Tensor(np.asarray(a.vertices, np.float32)),
+                        o3d.core.Tensor(np.asarray(a.faces, np.uint32)))
     d = scene.compute_signed_distance(o3d.core.Tensor(points_b.astype(np.float32))).numpy()
     return float(d.min())
 
 
 def SampleTabletopScene(objects: list[str], *, seed: int, min_gap: float = 0.005,
                         max_spread: float = 0.15, workspace_radius: float = 0.0375,
-                        min_pose_probability: float = 0.05,
+                        min_pose_probability: float = 0.02,
                         max_attempts: int = 200) -> TabletopScene:
     """Places objects on the table at random, reproducibly.
 
-    Each object takes one of its stable resting poses (``trimesh`` quasi-static stable poses
-    of its mesh, weighted by probability) and a uniform random yaw. The first object's centre
+    Each object takes one of its resting poses (``trimesh`` stable poses that a short Drake
+    drop confirms, weighted by probability; see ``mgdrake.objects.resting``) and a uniform
+    random yaw. The first object's centre
     lies within ``workspace_radius`` of the origin in x and y (the release's U(+-3.75 cm));
     the others anywhere that keeps every pair at least ``min_gap`` apart and the whole group
     within a circle of diameter ``max_spread``, found by rejection sampling.
@@ -160,7 +151,7 @@ def SampleTabletopScene(objects: list[str], *, seed: int, min_gap: float = 0.005
     for _ in range(max_attempts):
         placed, poses = [], []
         for i, spec in enumerate(specs):
-            transforms, probs = _StablePoses(spec, min_pose_probability)
+            transforms, probs = RestingPoses(spec, min_probability=min_pose_probability)
             X_TO = transforms[rng.choice(len(probs), p=probs)]
             yaw = rng.uniform(-np.pi, np.pi)
             X = RigidTransform(RotationMatrix.MakeZRotation(yaw)).GetAsMatrix4() @ X_TO

@@ -47,9 +47,10 @@ HAND_INSTANCE = "shadow_hand"
 BASE_INSTANCE = "floating_base"
 ARM_INSTANCE = "ur10e"
 BASE_JOINTS = ("base_x", "base_y", "base_z", "base_roll", "base_pitch", "base_yaw")
+TABLE_DIRECTIVE = "table.dmd.yaml"
 DIRECTIVES = {
-    "floating": ["table.dmd.yaml", "floating_hand.dmd.yaml"],
-    "arm": ["table.dmd.yaml", "ur10e_hand.dmd.yaml"],
+    "floating": [TABLE_DIRECTIVE, "floating_hand.dmd.yaml"],
+    "arm": [TABLE_DIRECTIVE, "ur10e_hand.dmd.yaml"],
 }
 
 
@@ -128,9 +129,18 @@ def AddRobot(plant: MultibodyPlant, *, hand: str) -> dict[str, object]:
     """
     if hand not in DIRECTIVES:
         raise ScenarioError(f"unknown hand variant '{hand}': choose one of {sorted(DIRECTIVES)}")
+    return _AddDirectives(plant, DIRECTIVES[hand])
+
+
+def AddTable(plant: MultibodyPlant):
+    """Adds the table (top at z = 0) to an unfinalized plant; returns its model instance."""
+    return _AddDirectives(plant, [TABLE_DIRECTIVE])["table"]
+
+
+def _AddDirectives(plant: MultibodyPlant, names: list[str]) -> dict[str, object]:
     parser = MakeParser(plant)
     added = {}
-    for name in DIRECTIVES[hand]:
+    for name in names:
         for info in ProcessModelDirectives(LoadModelDirectives(str(PACKAGE_DIR / name)), parser):
             added[info.model_name] = info.model_instance
     return added
@@ -141,7 +151,7 @@ def AddSceneObjects(plant: MultibodyPlant, *, scene: TabletopScene) -> list:
     bodies = []
     for obj, spec, name in zip(scene.objects, scene.Specs(), scene.InstanceNames()):
         body = AddObject(plant, spec=spec, name=name)
-        plant.SetDefaultFreeBodyPose(body, obj.X_WO)
+        plant.SetDefaultFloatingBaseBodyPose(body, obj.X_WO)
         bodies.append(body)
     return bodies
 
@@ -161,6 +171,15 @@ def PalmPoseToBasePositions(plant: MultibodyPlant, X_WH: RigidTransform) -> np.n
     X_WB = X_WH @ X_BH.inverse()
     rpy = RollPitchYaw(X_WB.rotation())
     return np.concatenate([X_WB.translation(), rpy.vector()])
+
+
+def SetPalmPose(plant: MultibodyPlant, context: Context, X_WH: RigidTransform) -> None:
+    """Sets the floating base's joints in ``context`` so that the palm is at X_WH."""
+    q = plant.GetPositions(context)
+    base = plant.GetModelInstanceByName(BASE_INSTANCE)
+    for name, value in zip(BASE_JOINTS, PalmPoseToBasePositions(plant, X_WH)):
+        q[plant.GetJointByName(name, base).position_start()] = value
+    plant.SetPositions(context, q)
 
 
 class GravityFeedforward(LeafSystem):

@@ -4,6 +4,6 @@
   <link name="table">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="20"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial>
     <visual name="table_top_visual"><origin xyz="0 0 -0.025" rpy="0 0 0"/><geometry><box size="1.2 1.2 0.05"/></geometry><material><color rgba="0.55 0.45 0.35 1"/></material></visual>
-    <collision name="table_top"><origin xyz="0 0 -0.025" rpy="0 0 0"/><geometry><box size="1.2 1.2 0.05"/></geometry><drake:proximity_properties><drake:mu_dynamic value="0.5"/><drake:mu_static value="0.5"/><drake:point_contact_stiffness value="20000"/><drake:hunt_crossley_dissipation value="5.0"/></drake:proximity_properties></collision>
+    <collision name="table_top"><origin xyz="0 0 -0.025" rpy="0 0 0"/><geometry><box size="1.2 1.2 0.05"/></geometry><drake:proximity_properties><drake:rigid_hydroelastic/><drake:mesh_resolution_hint value="0.05"/><drake:mu_dynamic value="0.5"/><drake:mu_static value="0.5"/><drake:point_contact_stiffness value="20000"/><drake:hunt_crossley_dissipation value="5.0"/></drake:proximity_properties></collision>
   </link>
 </robot>
