@@ -8,10 +8,12 @@ Langevin) and the Drake pre-grasp program both call these functions.
 
 Choices, against the released code (``shared/reference/multigrasp-release.md``):
 - Force closure: the release's frictionless proxy ``||G n||^2`` (unit normal forces must
-  balance), but with torques about each object's centre of mass and divided by a torque
-  length ``rho`` (half the object's extent), instead of about the world origin. Torque about
-  the world origin mixes the hand's distance from the origin into the energy; about the
-  COM, a unit force at distance ``rho`` weighs as much as a unit net force, on every object.
+  balance), but with torques about each object's centre of mass, divided by a torque length
+  ``rho`` (0.1 m), instead of about the world origin, which mixes the object's distance from
+  the origin into the energy. With ``rho`` of a few centimetres the frictionless torque
+  balance of three contacts is too strict to reach; 0.1 m keeps torque a secondary term,
+  about as in the release, where objects lie within 4 cm of the origin. Grasp quality with
+  friction is measured separately (``metrics.Q1``).
 - Penetration: the hand's collision spheres (capsules and boxes covered by spheres, about
   140) against each object's signed-distance grid: ``relu(r - sdf(c))``, a depth in metres,
   instead of 1974 surface points: 10x fewer queries for the same geometry (DESIGN.md).
@@ -30,13 +32,18 @@ from mgdrake.objects.sdf import CachedSdfGrid, TorchSdf
 
 @dataclass
 class EnergyWeights:
-    """Weights of the energy terms (release stage-1 defaults, see the module docstring)."""
+    """Weights of the energy terms.
+
+    The release's stage-1 weights, except penetration (10 -> 100): the release sums depths
+    over 1974 surface points, we sum over ~140 spheres, so each penetrating millimetre counts
+    about ten times less per unit weight.
+    """
 
     force_closure: float = 1.0
     contact_distance: float = 10.0
-    penetration: float = 10.0
-    self_penetration: float = 10.0
-    table: float = 10.0
+    penetration: float = 100.0
+    self_penetration: float = 100.0
+    table: float = 100.0
     joint_limits: float = 10.0
 
 
@@ -49,10 +56,12 @@ class GraspObjects:
         dtype: torch dtype.
         device: torch device.
         sdf_spacing: lattice spacing of the signed-distance grids [m].
+        torque_length: the force-closure energy's torque scale [m] (see the module docstring).
     """
 
     def __init__(self, specs, X_WO, *, dtype: torch.dtype = torch.float32,
-                 device: torch.device | str = "cpu", sdf_spacing: float = 0.002):
+                 device: torch.device | str = "cpu", sdf_spacing: float = 0.002,
+                 torque_length: float = 0.1):
         self.names = [s.name for s in specs]
         self.sdfs = [TorchSdf(CachedSdfGrid(s.LoadMesh(), spacing=sdf_spacing), dtype=dtype,
                               device=device) for s in specs]
@@ -62,8 +71,8 @@ class GraspObjects:
                                     device=device)
         # The object frame's origin is its centre of mass (mgdrake.objects convention).
         self.com_W = self.p_WO
-        self.torque_length = torch.as_tensor([s.extent / 2 for s in specs], dtype=dtype,
-                                             device=device)
+        self.extent = torch.as_tensor([s.extent for s in specs], dtype=dtype, device=device)
+        self.torque_length = torch.full((len(specs),), torque_length, dtype=dtype, device=device)
 
     def __len__(self) -> int:
         return len(self.sdfs)
@@ -109,7 +118,8 @@ def ContactPoints(hand: HandModel, R_WL: torch.Tensor, p_WL: torch.Tensor,
 
 def GraspEnergy(hand: HandModel, objects: GraspObjects, R_WH: torch.Tensor, p_WH: torch.Tensor,
                 q: torch.Tensor, contact_index: torch.Tensor,
-                weights: EnergyWeights = EnergyWeights()) -> dict[str, torch.Tensor]:
+                weights: EnergyWeights = EnergyWeights(),
+                details: bool = False) -> dict[str, torch.Tensor]:
     """Every energy term and their weighted sum, each (B,).
 
     Args:
@@ -119,32 +129,43 @@ def GraspEnergy(hand: HandModel, objects: GraspObjects, R_WH: torch.Tensor, p_WH
         q: (B, 22) finger joints (already coupled).
         contact_index: (B, O, K) contact-candidate indices per object.
         weights: the term weights.
+        details: also return the worst case of each term, for filters: "force_closure_max"
+            (worst object), "contact_distance_max" (worst object's mean |distance| [m]),
+            "penetration_max", "self_penetration_max" and "table_max" (deepest sphere [m]).
 
     Returns:
         A dict with "force_closure", "contact_distance", "penetration", "self_penetration",
-        "table", "joint_limits" and "total".
+        "table", "joint_limits" and "total" (and the details).
     """
     R_WL, p_WL = hand.LinkPoses(R_WH, p_WH, q)
     x = ContactPoints(hand, R_WL, p_WL, contact_index)
     centres = hand.TransformPoints(R_WL, p_WL, hand.collision_spheres_L)
     radii = hand._t(hand.collision_spheres_L.radius)
-    fc = torch.zeros_like(q[:, 0])
-    dist = torch.zeros_like(fc)
-    pen = torch.zeros_like(fc)
+    fc, dist, pen = [], [], []
     for o in range(len(objects)):
         d, n = objects.DistanceAndNormal(o, x[:, o])
-        fc = fc + ForceClosureError(x[:, o], n, objects.com_W[o], objects.torque_length[o])
-        dist = dist + d.abs().sum(-1)
-        pen = pen + torch.relu(radii - objects.SignedDistance(o, centres)).sum(-1)
+        fc.append(ForceClosureError(x[:, o], n, objects.com_W[o], objects.torque_length[o]))
+        dist.append(d.abs())
+        pen.append(torch.relu(radii - objects.SignedDistance(o, centres)))
+    fc, dist, pen = torch.stack(fc, 1), torch.stack(dist, 1), torch.stack(pen, 1)
     i, j = hand.self_collision_sphere_pairs.T
-    gap = (centres[:, i] - centres[:, j]).norm(dim=-1) - radii[i] - radii[j]
+    self_pen = torch.relu(radii[i] + radii[j] - (centres[:, i] - centres[:, j]).norm(dim=-1))
+    table = torch.relu(radii - centres[..., 2])
     terms = {
-        "force_closure": fc,
-        "contact_distance": dist,
-        "penetration": pen,
-        "self_penetration": torch.relu(-gap).sum(-1),
-        "table": torch.relu(radii - centres[..., 2]).sum(-1),
+        "force_closure": fc.sum(1),
+        "contact_distance": dist.sum((1, 2)),
+        "penetration": pen.sum((1, 2)),
+        "self_penetration": self_pen.sum(-1),
+        "table": table.sum(-1),
         "joint_limits": hand.JointLimitViolation(q),
     }
     terms["total"] = sum(getattr(weights, name) * value for name, value in terms.items())
+    if details:
+        terms.update({
+            "force_closure_max": fc.amax(1),
+            "contact_distance_max": dist.mean(2).amax(1),
+            "penetration_max": pen.flatten(1).amax(1),
+            "self_penetration_max": self_pen.amax(1) if self_pen.shape[1] else 0 * fc[:, 0],
+            "table_max": table.amax(1),
+        })
     return terms

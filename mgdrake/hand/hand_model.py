@@ -140,28 +140,24 @@ class HandModel:
         p_WL = p_WF[:, None] + (R_WF[:, None] @ p_FL[..., None])[..., 0]
         return R_WL, p_WL
 
-    def _Gather(self, points: LinkPoints):
-        index = torch.tensor([self.kinematics.link_index[l] for l in points.link],
-                             device=self.device)
-        return index, self._t(points.p_L)
-
     def TransformPoints(self, R_WL: torch.Tensor, p_WL: torch.Tensor,
                         points: LinkPoints, normals: bool = False):
         """Maps link-frame points (and normals) to the world: (B, N, 3)."""
-        index, p_L = self._GatherCached(points)
-        R = R_WL[:, index]
-        p_W = p_WL[:, index] + (R @ p_L[None, :, :, None])[..., 0]
+        layout = self._Layout(points)
+        # One batched product over links with points padded per link, then a gather of the
+        # real points: cheaper than gathering a (B, N, 3, 3) rotation per point.
+        p_W = (torch.einsum("blij,lmj->blmi", R_WL[:, layout.links], layout.p)
+               + p_WL[:, layout.links, None]).flatten(1, 2)[:, layout.index]
         if not normals:
             return p_W
-        n_L = self._t(points.n_L)
-        return p_W, (R @ n_L[None, :, :, None])[..., 0]
+        n_W = torch.einsum("blij,lmj->blmi", R_WL[:, layout.links], layout.n).flatten(1, 2)
+        return p_W, n_W[:, layout.index]
 
-    def _GatherCached(self, points: LinkPoints):
-        key = id(points)
-        cache = self.__dict__.setdefault("_gather_cache", {})
-        if key not in cache:
-            cache[key] = (points, *self._Gather(points))
-        return cache[key][1:]
+    def _Layout(self, points: LinkPoints) -> "_PointLayout":
+        cache = self.__dict__.setdefault("_layouts", {})
+        if id(points) not in cache:
+            cache[id(points)] = (points, _PointLayout(self, points))
+        return cache[id(points)][1]
 
     @cached_property
     def surface_points_L(self) -> LinkPoints:
@@ -198,3 +194,26 @@ class HandModel:
         """(B, K, 3) collision-sphere centres in the world and their (K,) radii."""
         centres = self.TransformPoints(*self.LinkPoses(R_WH, p_WH, q), self.collision_spheres_L)
         return centres, self._t(self.collision_spheres_L.radius)
+
+
+class _PointLayout:
+    """A point set regrouped per link and padded, for ``HandModel.TransformPoints``."""
+
+    def __init__(self, hand: HandModel, points: LinkPoints):
+        names = sorted(set(points.link), key=hand.kinematics.link_index.get)
+        rows = {name: [i for i, l in enumerate(points.link) if l == name] for name in names}
+        width = max(len(r) for r in rows.values())
+        p = np.zeros((len(names), width, 3))
+        n = np.zeros((len(names), width, 3))
+        index = np.zeros(len(points), dtype=np.int64)
+        for k, name in enumerate(names):
+            for m, i in enumerate(rows[name]):
+                p[k, m] = points.p_L[i]
+                if points.n_L is not None:
+                    n[k, m] = points.n_L[i]
+                index[i] = k * width + m
+        self.links = torch.tensor([hand.kinematics.link_index[l] for l in names],
+                                  device=hand.device)
+        self.p = hand._t(p)
+        self.n = hand._t(n)
+        self.index = torch.as_tensor(index, device=hand.device)

@@ -1,0 +1,93 @@
+"""Grasp energies: analytic force-closure cases and gradients against finite differences."""
+
+import numpy as np
+import pytest
+import torch
+from pydrake.all import RigidTransform, RollPitchYaw
+
+from mgdrake.grasp.energy import EnergyWeights, ForceClosureError, GraspEnergy, GraspObjects
+from mgdrake.hand.hand_model import HandModel
+from mgdrake.hand.rotation import MatrixFromRot6d, Rot6dFromMatrix
+from mgdrake.objects import GetObjectSpec
+
+
+def _equator(n: int, radius: float = 0.03) -> tuple[torch.Tensor, torch.Tensor]:
+    a = torch.arange(n, dtype=torch.float64) * 2 * np.pi / n
+    normals = torch.stack([torch.cos(a), torch.sin(a), torch.zeros_like(a)], -1)
+    return (radius * normals)[None], normals[None]
+
+
+@pytest.mark.parametrize("n", [3, 4, 5])
+def test_symmetric_contacts_on_a_sphere_have_zero_force_closure_error(n):
+    x, normals = _equator(n)
+    com = torch.zeros(3, dtype=torch.float64)
+    assert ForceClosureError(x, normals, com, 0.1).item() == pytest.approx(0.0, abs=1e-24)
+    # Shifting the object does not change it (torques are about the centre of mass).
+    offset = torch.tensor([0.3, -0.2, 0.1], dtype=torch.float64)
+    assert ForceClosureError(x + offset, normals, com + offset, 0.1).item() == pytest.approx(
+        0.0, abs=1e-24)
+
+
+def test_one_sided_contacts_have_a_net_force():
+    x, normals = _equator(3)
+    x, normals = x[:, :2], normals[:, :2]  # two contacts 120 degrees apart: unbalanced
+    assert ForceClosureError(x, normals, torch.zeros(3, dtype=torch.float64), 0.1).item() == \
+        pytest.approx(1.0)
+
+
+@pytest.fixture(scope="module")
+def setup():
+    hand = HandModel(dtype=torch.float64)
+    specs = [GetObjectSpec("cube"), GetObjectSpec("duck")]
+    X_WO = [RigidTransform([0.0, -0.03, 0.02]), RigidTransform(RollPitchYaw(0, 0, 0.5),
+                                                               [0.0, 0.04, 0.03])]
+    return hand, GraspObjects(specs, X_WO, dtype=torch.float64)
+
+
+def test_energy_gradient_matches_finite_differences(setup):
+    hand, objects = setup
+    generator = torch.Generator().manual_seed(0)
+    B = 4
+    # A palm-down hand over the objects, low enough to touch and penetrate them a little.
+    R = torch.tensor(RollPitchYaw(np.radians([90, 0, 90])).ToRotationMatrix().matrix())
+    r6 = Rot6dFromMatrix(R.expand(B, 3, 3)) + 0.05 * torch.randn(B, 6, generator=generator,
+                                                               dtype=torch.float64)
+    p = torch.tensor([-0.07, 0.0, 0.06], dtype=torch.float64) + 0.01 * torch.randn(
+        B, 3, generator=generator, dtype=torch.float64)
+    q18 = 0.3 * torch.rand(B, 18, generator=generator, dtype=torch.float64)
+    contacts = torch.randint(0, len(hand.contact_candidates_L), (B, 2, 3), generator=generator)
+
+    def E(p, r6, q18):
+        return GraspEnergy(hand, objects, MatrixFromRot6d(r6), p, hand.ExpandActuated(q18),
+                           contacts, EnergyWeights())["total"]
+
+    x = [p.clone().requires_grad_(True), r6.clone().requires_grad_(True),
+         q18.clone().requires_grad_(True)]
+    assert (E(*x) > 0).all()
+    grads = torch.autograd.grad(E(*x).sum(), x)
+    eps = 1e-7
+    for i in range(3):
+        direction = torch.randn(x[i].shape, generator=generator, dtype=torch.float64)
+        plus = [v.detach() + (eps * direction if k == i else 0) for k, v in enumerate(x)]
+        minus = [v.detach() - (eps * direction if k == i else 0) for k, v in enumerate(x)]
+        numeric = (E(*plus) - E(*minus)) / (2 * eps)
+        analytic = (grads[i] * direction).flatten(1).sum(1)
+        torch.testing.assert_close(analytic, numeric, rtol=1e-4, atol=1e-6)
+
+
+def test_terms_respond_to_the_geometry(setup):
+    hand, objects = setup
+    R = torch.tensor(RollPitchYaw(np.radians([90, 0, 90])).ToRotationMatrix().matrix())[None]
+    contacts = torch.zeros(1, 2, 3, dtype=torch.long)
+    q = hand.OpenHand()
+    high = GraspEnergy(hand, objects, R, torch.tensor([[-0.07, 0, 0.3]], dtype=torch.float64),
+                       q, contacts, details=True)
+    low = GraspEnergy(hand, objects, R, torch.tensor([[-0.07, 0, 0.005]], dtype=torch.float64),
+                      q, contacts, details=True)
+    assert high["penetration"].item() == 0 and high["table"].item() == 0
+    assert low["penetration"].item() > 0 and low["table"].item() > 0
+    # Deepest below the table: the wrist capsule (radius 15 mm, half-length 10 mm), which
+    # stands along the palm normal, 25 mm below the palm origin in a palm-down pose.
+    assert low["table_max"].item() == pytest.approx(0.025 - 0.005, abs=1e-9)
+    bent = hand.ClampToLimits(torch.full((1, 22), 3.0, dtype=torch.float64) + hand.upper)
+    assert hand.JointLimitViolation(bent + 0.1).item() > 0
