@@ -91,3 +91,19 @@ def test_terms_respond_to_the_geometry(setup):
     assert low["table_max"].item() == pytest.approx(0.025 - 0.005, abs=1e-9)
     bent = hand.ClampToLimits(torch.full((1, 22), 3.0, dtype=torch.float64) + hand.upper)
     assert hand.JointLimitViolation(bent + 0.1).item() > 0
+
+
+def test_friction_relaxes_force_closure_monotonically():
+    generator = torch.Generator().manual_seed(3)
+    x = 0.03 * torch.nn.functional.normalize(torch.randn(16, 3, 3, generator=generator,
+                                                         dtype=torch.float64), dim=-1)
+    n = x / 0.03
+    com = torch.zeros(3, dtype=torch.float64)
+    errors = [ForceClosureError(x, n, com, 0.1, friction=mu) for mu in (0.0, 0.3, 0.6, 1.0)]
+    # The tangential forces come from a few unrolled descent steps, not an exact QP.
+    for less, more in zip(errors[1:], errors[:-1]):
+        assert (less <= more + 1e-3).all()
+    assert (errors[-1] < errors[0]).any()
+    # Frictionless balance stays balanced with friction.
+    x, n = _equator(3)
+    assert ForceClosureError(x, n, com, 0.1, friction=0.5).item() == pytest.approx(0, abs=1e-20)

@@ -40,6 +40,7 @@ class EnergyWeights:
     """
 
     force_closure: float = 1.0
+    friction: float = 0.5  # friction coefficient of the force-closure energy's cones
     contact_distance: float = 10.0
     penetration: float = 100.0
     self_penetration: float = 100.0
@@ -89,21 +90,47 @@ class GraspObjects:
 
 
 def ForceClosureError(x_W: torch.Tensor, n_W: torch.Tensor, com_W: torch.Tensor,
-                      torque_length: torch.Tensor | float) -> torch.Tensor:
-    """Net wrench of unit inward normal forces at the contacts, squared.
+                      torque_length: torch.Tensor | float, friction: float = 0.0,
+                      iterations: int = 20) -> torch.Tensor:
+    """Squared net wrench of unit inward contact forces, with friction if asked.
+
+    Each contact pushes with ``f_j = -n_j + t_j``: a unit normal force plus a tangential
+    friction force ``|t_j| <= friction``. With ``friction = 0`` this is the release's
+    frictionless proxy ``||G n||^2``; with friction the tangential forces are chosen to
+    cancel the net wrench by a few steps of projected gradient descent, unrolled so the
+    result stays differentiable. Grasps that only friction can balance then count as
+    balanced, as they are physically.
 
     Args:
         x_W: (B, K, 3) contact points.
         n_W: (B, K, 3) outward unit surface normals at those points.
         com_W: (3,) the object's centre of mass.
-        torque_length: the length that turns torques into forces (e.g. half the extent).
+        torque_length: the length that turns torques into forces.
+        friction: the friction coefficient of the cones.
+        iterations: projected-gradient steps for the tangential forces.
 
     Returns:
-        (B,) ``||sum_j f_j||^2 + ||sum_j (x_j - c) x f_j||^2 / rho^2`` with ``f_j = -n_j``.
+        (B,) ``||sum_j f_j||^2 + ||sum_j (x_j - c) x f_j||^2 / rho^2``.
     """
+    r = (x_W - com_W) / torque_length
+
+    def Wrench(f):
+        return f.sum(dim=1), torch.cross(r, f, dim=-1).sum(dim=1)
+
     f = -n_W
-    force = f.sum(dim=1)
-    torque = torch.cross(x_W - com_W, f, dim=-1).sum(dim=1) / torque_length
+    if friction > 0:
+        K = x_W.shape[1]
+        # Step below 1/L for the quadratic in t (L <= 2K(1 + max|r|^2)).
+        alpha = 1.0 / (2 * K * (1 + (r * r).sum(-1).amax(1)))[:, None, None]
+        t = torch.zeros_like(f)
+        for _ in range(iterations):
+            force, torque = Wrench(f + t)
+            g = 2 * (force[:, None] + torch.cross(torque[:, None].expand_as(r), r, dim=-1))
+            g = g - (g * n_W).sum(-1, keepdim=True) * n_W  # stay tangential
+            t = t - alpha * g
+            t = t * (friction / t.norm(dim=-1, keepdim=True).clamp_min(friction))
+        f = f + t
+    force, torque = Wrench(f)
     return (force * force).sum(-1) + (torque * torque).sum(-1)
 
 
@@ -144,7 +171,8 @@ def GraspEnergy(hand: HandModel, objects: GraspObjects, R_WH: torch.Tensor, p_WH
     fc, dist, pen = [], [], []
     for o in range(len(objects)):
         d, n = objects.DistanceAndNormal(o, x[:, o])
-        fc.append(ForceClosureError(x[:, o], n, objects.com_W[o], objects.torque_length[o]))
+        fc.append(ForceClosureError(x[:, o], n, objects.com_W[o], objects.torque_length[o],
+                                    weights.friction))
         dist.append(d.abs())
         pen.append(torch.relu(radii - objects.SignedDistance(o, centres)))
     fc, dist, pen = torch.stack(fc, 1), torch.stack(dist, 1), torch.stack(pen, 1)

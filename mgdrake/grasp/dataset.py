@@ -1,0 +1,1134 @@
+"""The Grasp'Em dataset store: pre-grasp records written as resumable, checksummed shards.
+
+Synthesis runs as independent ``(object combination, seed, batch)`` tasks (DESIGN.md,
+"Scale-out"). Each task writes its accepted grasps, a ``GraspBatch`` of PreGrasp records, to
+its own shard and appends one entry to the dataset manifest. A dataset directory is::
+
+    DIR/
+      manifest.json          {"version": 1, "shards": {task_key: entry}}, rewritten atomically
+      manifest.lock          fcntl.flock lock: serialises writers across processes
+      shards/<task_key>.npz  one task's GraspBatch (np.savez_compressed, no pickles)
+
+Each manifest entry holds ``file`` (relative to DIR), ``records``, ``bytes``, ``sha256``
+(of the shard file), ``object_names``, ``object_scales``, ``num_contacts``, ``seed`` and
+``method`` (from the provenance, None when absent), ``energy_keys`` and ``metric_keys``.
+
+A shard holds one array per numeric field (``object_scales``, ``X_WO``, ``X_WH``, ``q``,
+``contact_link``, ``contact_p_L``, ``contact_candidate``), the energies and metrics as
+``energy_000``, ``metric_000``, ... in the order of their names, and ``meta``: a 1-element
+unicode array holding a JSON object (format, version, object names, energy and metric names,
+provenance). Everything loads with ``allow_pickle=False``.
+
+Crash safety: the shard is written to a temporary file in ``shards/`` (hidden name, ``.tmp``
+suffix), fsynced, renamed into place, and only then is the manifest rewritten the same way.
+A crash leaves at worst a stale temporary file or a complete shard without a manifest entry;
+``CompletedTasks`` (run by a resuming driver) deletes the former and verifies and adopts the
+latter, so a resumed run neither loses nor repeats a task. Writers hold the lock for the
+whole write so several worker processes (a process pool or Ray workers on a shared disk with
+working flock) can append to one dataset.
+
+Poses are ``[x, y, z, qw, qx, qy, qz]`` (metres, unit quaternion), joints in radians.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import fcntl
+import hashlib
+import io
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+import zipfile
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import mgdrake
+from mgdrake.errors import MgdrakeError, ModelError
+
+MANIFEST_VERSION = 1
+SHARD_FORMAT = "mgdrake.GraspBatch"
+SHARD_VERSION = 1
+NUM_FINGER_JOINTS = 22
+POSE_SIZE = 7
+MANIFEST_NAME = "manifest.json"
+LOCK_NAME = "manifest.lock"
+SHARDS_DIR = "shards"
+SHARD_SUFFIX = ".npz"
+TEMP_SUFFIX = ".tmp"
+# Hidden names (leading '.') can never be task keys, so temporaries never collide with shards.
+TEMP_PREFIX = "."
+IDENTITY_POSE = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+
+# A task key becomes a file name: start with an alphanumeric (no hidden or relative names),
+# then only characters that are safe in file names and shells on every platform.
+_TASK_KEY_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+=-]{0,199}$")
+_SLUG_RE = re.compile(r"[^A-Za-z0-9_.=-]+")
+# The tolerance on |q| - 1 catches a wrong layout (e.g. a rotation matrix row) while accepting
+# quaternions normalised in float32 by the synthesiser.
+_QUATERNION_TOLERANCE = 1e-3
+
+_FLOAT_FIELDS = ("X_WO", "X_WH", "q", "contact_p_L")
+_INT_FIELDS = ("contact_link", "contact_candidate")
+
+ProvenanceValue = str | int | float | bool
+
+
+class DatasetError(MgdrakeError, ValueError):
+    """A grasp batch, shard, manifest or dataset directory is malformed, corrupt or in conflict."""
+
+
+# --------------------------------------------------------------------------------------------
+# Provenance
+# --------------------------------------------------------------------------------------------
+
+
+def ModelFileHash() -> str:
+    """The sha256 of the hand model files a grasp depends on.
+
+    Hashes ``models/shadow_hand_ur10e/urdf/shadow_hand_right.urdf`` and ``hand_points.yaml``
+    (their names and contents, in that order), so a dataset records which hand it was made for.
+
+    Returns:
+        The hex digest.
+
+    Raises:
+        ModelError: a model file is missing.
+    """
+    package = mgdrake.MODELS_DIR / "shadow_hand_ur10e"
+    digest = hashlib.sha256()
+    for path in (package / "urdf" / "shadow_hand_right.urdf", package / "hand_points.yaml"):
+        try:
+            data = path.read_bytes()
+        except OSError as e:
+            raise ModelError(f"cannot hash the hand model file {path}: {e}") from e
+        # The name and length delimit the files, so moving bytes between them changes the hash.
+        digest.update(f"{path.name}\0{len(data)}\0".encode())
+        digest.update(data)
+    return digest.hexdigest()
+
+
+def CodeVersion() -> str:
+    """The code version for provenance; never fails.
+
+    Returns:
+        ``git describe --always --dirty --tags`` of ``mgdrake.REPO_ROOT`` when it is a git
+        checkout with git installed, else ``mgdrake.__version__``.
+    """
+    for args in (["describe", "--always", "--dirty", "--tags"], ["rev-parse", "HEAD"]):
+        try:
+            out = subprocess.run(["git", "-C", str(mgdrake.REPO_ROOT), *args],
+                                 capture_output=True, text=True, timeout=10, check=False)
+        except (OSError, subprocess.SubprocessError):
+            break
+        if out.returncode == 0 and out.stdout.strip():
+            return out.stdout.strip()
+    return str(mgdrake.__version__)
+
+
+def MakeProvenance(method: str, seed: int, task_key: str,
+                   **extra: ProvenanceValue) -> dict[str, ProvenanceValue]:
+    """The standard provenance of a synthesis task.
+
+    Args:
+        method: the synthesis method ("dfc", ...).
+        seed: the task's random seed.
+        task_key: the task key its shard is written under.
+        **extra: further str/int/float/bool entries (e.g. ``batch=3``).
+
+    Returns:
+        ``method``, ``seed``, ``task_key``, ``model_hash`` (``ModelFileHash``),
+        ``code_version`` (``CodeVersion``), ``created`` (UTC, ISO 8601) and ``extra``.
+    """
+    provenance: dict[str, ProvenanceValue] = {
+        "method": method, "seed": int(seed), "task_key": task_key,
+        "model_hash": ModelFileHash(), "code_version": CodeVersion(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    provenance.update(extra)
+    return _CheckProvenance(provenance)
+
+
+def _CheckProvenance(provenance: dict) -> dict[str, ProvenanceValue]:
+    if not isinstance(provenance, dict):
+        raise DatasetError(f"provenance must be a dict, got {type(provenance).__name__}")
+    clean: dict[str, ProvenanceValue] = {}
+    for key, value in provenance.items():
+        if not isinstance(key, str):
+            raise DatasetError(f"provenance keys must be strings, got {key!r}")
+        # numpy scalars are common (a seed from an array); JSON needs the Python type.
+        if isinstance(value, np.generic):
+            value = value.item()
+        if not isinstance(value, (str, int, float, bool)):
+            raise DatasetError(f"provenance[{key!r}] = {value!r} is a {type(value).__name__}; "
+                               "only str, int, float and bool round-trip through JSON")
+        clean[key] = value
+    return clean
+
+
+# --------------------------------------------------------------------------------------------
+# GraspBatch
+# --------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(eq=False)
+class GraspBatch:
+    """One task's accepted grasps: N PreGrasp records on the same O objects, K contacts each.
+
+    Arrays are converted on construction: float fields to float64, index fields to int64,
+    so batches from different writers concatenate and compare exactly.
+
+    Attributes:
+        object_names: (O) registry names or mesh paths, in scene order.
+        object_scales: (O,) mesh scale of each object.
+        X_WO: (N, O, 7) object poses [x, y, z, qw, qx, qy, qz] in the world [m].
+        X_WH: (N, 7) palm pose, same layout.
+        q: (N, 22) finger joints [rad], ``HandModel.finger_joints`` order.
+        contact_link: (N, O, K) index into ``HandModel.link_names`` of each contact's link.
+        contact_p_L: (N, O, K, 3) contact points in their link frame [m].
+        contact_candidate: (N, O, K) index of the hand contact candidate of each contact.
+        energies: name -> (N,) energy terms (force_closure, ..., total).
+        metrics: name -> (N,) metrics (Q1, PN_mm, contact_ratio, ...); NaN means not computed.
+        provenance: method, seed, task key, model hash, code version, created time, ...
+    """
+
+    object_names: list[str]
+    object_scales: np.ndarray
+    X_WO: np.ndarray
+    X_WH: np.ndarray
+    q: np.ndarray
+    contact_link: np.ndarray
+    contact_p_L: np.ndarray
+    contact_candidate: np.ndarray
+    energies: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    metrics: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    provenance: dict[str, ProvenanceValue] = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.object_names, str) or not all(
+                isinstance(n, str) and n for n in self.object_names):
+            raise DatasetError(f"object_names must be a list of non-empty strings, got "
+                               f"{self.object_names!r}")
+        self.object_names = list(self.object_names)
+        self.object_scales = _AsArray(self.object_scales, np.float64, "object_scales")
+        for name in _FLOAT_FIELDS:
+            setattr(self, name, _AsArray(getattr(self, name), np.float64, name))
+        for name in _INT_FIELDS:
+            setattr(self, name, _AsArray(getattr(self, name), np.int64, name))
+        self.energies = _AsArrayDict(self.energies, "energies")
+        self.metrics = _AsArrayDict(self.metrics, "metrics")
+        self.provenance = _CheckProvenance(self.provenance)
+        self._Validate()
+
+    @property
+    def num_objects(self) -> int:
+        """O, the number of objects."""
+        return len(self.object_names)
+
+    @property
+    def num_contacts(self) -> int:
+        """K, the number of contacts per object."""
+        return int(self.contact_link.shape[2])
+
+    @property
+    def combination(self) -> tuple[tuple[str, ...], tuple[float, ...]]:
+        """The object combination (names, scales): the key batches are grouped by."""
+        return tuple(self.object_names), tuple(float(s) for s in self.object_scales)
+
+    def __len__(self) -> int:
+        return int(self.X_WH.shape[0])
+
+    def _Validate(self) -> None:
+        O = self.num_objects
+        if O == 0:
+            raise DatasetError("a GraspBatch needs at least one object")
+        if self.contact_link.ndim != 3:
+            raise DatasetError(
+                f"contact_link must be (N, O, K), got shape {self.contact_link.shape}")
+        N, K = self.contact_link.shape[0], self.contact_link.shape[2]
+        expected = {
+            "object_scales": (O,), "X_WO": (N, O, POSE_SIZE), "X_WH": (N, POSE_SIZE),
+            "q": (N, NUM_FINGER_JOINTS), "contact_link": (N, O, K),
+            "contact_p_L": (N, O, K, 3), "contact_candidate": (N, O, K),
+        }
+        for name, shape in expected.items():
+            actual = getattr(self, name).shape
+            if actual != shape:
+                raise DatasetError(
+                    f"GraspBatch.{name} has shape {actual}, expected {shape} "
+                    f"(N={N} records, O={O} objects from object_names, K={K} contacts)")
+        for group in ("energies", "metrics"):
+            for key, value in getattr(self, group).items():
+                if value.shape != (N,):
+                    raise DatasetError(f"GraspBatch.{group}[{key!r}] has shape {value.shape}, "
+                                       f"expected ({N},)")
+        if not np.all(self.object_scales > 0):
+            raise DatasetError(f"object_scales must be positive, got {self.object_scales}")
+        for name in _FLOAT_FIELDS:
+            if not np.all(np.isfinite(getattr(self, name))):
+                raise DatasetError(f"GraspBatch.{name} has non-finite values")
+        for name in _INT_FIELDS:
+            if np.any(getattr(self, name) < 0):
+                raise DatasetError(f"GraspBatch.{name} has negative indices")
+        for name in ("X_WO", "X_WH"):
+            norms = np.linalg.norm(getattr(self, name)[..., 3:], axis=-1)
+            if np.any(np.abs(norms - 1.0) > _QUATERNION_TOLERANCE):
+                raise DatasetError(f"GraspBatch.{name} quaternions (columns 3:7, w x y z) are "
+                                   f"not unit: norms in [{norms.min():.4g}, {norms.max():.4g}]")
+
+    @staticmethod
+    def Empty(object_names: Sequence[str], object_scales: Sequence[float] | np.ndarray,
+              num_contacts: int, *, energy_keys: Sequence[str] = (),
+              metric_keys: Sequence[str] = (),
+              provenance: dict[str, ProvenanceValue] | None = None) -> GraspBatch:
+        """A batch with no records, for a task that accepted nothing.
+
+        Args:
+            object_names: (O) object names.
+            object_scales: (O,) their scales.
+            num_contacts: K.
+            energy_keys: names of the (empty) energy arrays.
+            metric_keys: names of the (empty) metric arrays.
+            provenance: the task's provenance.
+
+        Returns:
+            The empty GraspBatch.
+        """
+        O, K = len(object_names), int(num_contacts)
+        return GraspBatch(
+            object_names=list(object_names), object_scales=np.asarray(object_scales),
+            X_WO=np.zeros((0, O, POSE_SIZE)), X_WH=np.zeros((0, POSE_SIZE)),
+            q=np.zeros((0, NUM_FINGER_JOINTS)), contact_link=np.zeros((0, O, K), np.int64),
+            contact_p_L=np.zeros((0, O, K, 3)), contact_candidate=np.zeros((0, O, K), np.int64),
+            energies={k: np.zeros(0) for k in energy_keys},
+            metrics={k: np.zeros(0) for k in metric_keys}, provenance=dict(provenance or {}))
+
+    def Select(self, indices: Sequence[int] | np.ndarray) -> GraspBatch:
+        """The records at ``indices`` (integer indices or a boolean mask of length N), copied.
+
+        Args:
+            indices: which records, in the order to return them.
+
+        Returns:
+            A new GraspBatch with the same objects and provenance.
+        """
+        idx = np.asarray(indices)
+        if idx.dtype == bool:
+            if idx.shape != (len(self),):
+                raise DatasetError(
+                    f"a boolean mask must have shape ({len(self)},), got {idx.shape}")
+            idx = np.flatnonzero(idx)
+        elif idx.size == 0:
+            idx = idx.astype(np.int64)
+        elif not np.issubdtype(idx.dtype, np.integer):
+            raise DatasetError(f"Select takes integer indices or a boolean mask, got {idx.dtype}")
+        idx = idx.reshape(-1)
+        if idx.size and (idx.min() < -len(self) or idx.max() >= len(self)):
+            raise DatasetError(f"Select index out of range for a batch of {len(self)} records")
+        return dataclasses.replace(
+            self, object_names=list(self.object_names), object_scales=self.object_scales.copy(),
+            **{f: getattr(self, f)[idx] for f in _FLOAT_FIELDS + _INT_FIELDS},
+            energies={k: v[idx] for k, v in self.energies.items()},
+            metrics={k: v[idx] for k, v in self.metrics.items()},
+            provenance=dict(self.provenance))
+
+    @staticmethod
+    def Concatenate(batches: Sequence[GraspBatch]) -> GraspBatch:
+        """The records of several batches of the same objects (names, scales) and K.
+
+        Empty batches add no records and are exempt from the energy/metric key check (a task
+        that accepted nothing may not know them). The provenance keeps the entries on which
+        all batches agree; per-task provenance stays in each shard.
+
+        Args:
+            batches: one or more batches.
+
+        Returns:
+            One GraspBatch, records in the order given.
+        """
+        batches = list(batches)
+        if not batches:
+            raise DatasetError("Concatenate needs at least one GraspBatch")
+        first = batches[0]
+        for b in batches[1:]:
+            if b.combination != first.combination:
+                raise DatasetError(f"cannot concatenate batches of different objects: "
+                                   f"{first.combination} vs {b.combination}")
+            if b.num_contacts != first.num_contacts:
+                raise DatasetError(f"cannot concatenate batches with {first.num_contacts} and "
+                                   f"{b.num_contacts} contacts per object")
+        full = [b for b in batches if len(b)] or [first]
+        keys = (set(full[0].energies), set(full[0].metrics))
+        for b in full[1:]:
+            if (set(b.energies), set(b.metrics)) != keys:
+                raise DatasetError(f"cannot concatenate batches with different energy/metric "
+                                   f"names: {sorted(keys[0])}/{sorted(keys[1])} vs "
+                                   f"{sorted(b.energies)}/{sorted(b.metrics)}")
+        provenance = {k: v for k, v in first.provenance.items()
+                      if all(k in b.provenance and b.provenance[k] == v for b in batches)}
+        return GraspBatch(
+            object_names=list(first.object_names), object_scales=first.object_scales.copy(),
+            **{f: np.concatenate([getattr(b, f) for b in full]) for f in
+               _FLOAT_FIELDS + _INT_FIELDS},
+            energies={k: np.concatenate([b.energies[k] for b in full]) for k in full[0].energies},
+            metrics={k: np.concatenate([b.metrics[k] for b in full]) for k in full[0].metrics},
+            provenance=provenance)
+
+    def Equals(self, other: GraspBatch) -> bool:
+        """Exact equality of every field (values, shapes, dtypes, names, provenance)."""
+        if not isinstance(other, GraspBatch):
+            return False
+        same = (self.object_names == other.object_names
+                and self.provenance == other.provenance
+                and list(self.energies) == list(other.energies)
+                and list(self.metrics) == list(other.metrics))
+        pairs = [(getattr(self, f), getattr(other, f))
+                 for f in ("object_scales",) + _FLOAT_FIELDS + _INT_FIELDS]
+        pairs += [(v, other.energies[k]) for k, v in self.energies.items() if k in other.energies]
+        pairs += [(v, other.metrics[k]) for k, v in self.metrics.items() if k in other.metrics]
+        return same and all(a.dtype == b.dtype and np.array_equal(a, b, equal_nan=True)
+                            for a, b in pairs)
+
+
+def _AsArray(value: Any, dtype: type, name: str) -> np.ndarray:
+    try:
+        array = np.asarray(value)
+    except (TypeError, ValueError) as e:
+        raise DatasetError(f"GraspBatch.{name} is not an array: {e}") from e
+    if array.dtype == object:
+        raise DatasetError(f"GraspBatch.{name} must be numeric, got an object array")
+    if np.issubdtype(dtype, np.integer) and array.size and not np.issubdtype(array.dtype,
+                                                                              np.integer):
+        raise DatasetError(f"GraspBatch.{name} must hold integers, got {array.dtype}")
+    return np.ascontiguousarray(array, dtype=dtype)
+
+
+def _AsArrayDict(value: Any, name: str) -> dict[str, np.ndarray]:
+    if not isinstance(value, dict):
+        raise DatasetError(f"GraspBatch.{name} must be a dict of arrays")
+    for key in value:
+        if not isinstance(key, str) or not key:
+            raise DatasetError(f"GraspBatch.{name} keys must be non-empty strings, got {key!r}")
+    return {k: _AsArray(v, np.float64, f"{name}[{k!r}]") for k, v in value.items()}
+
+
+# --------------------------------------------------------------------------------------------
+# Shard files
+# --------------------------------------------------------------------------------------------
+
+
+def TaskKey(object_names: Sequence[str], seed: int, batch: int,
+            object_scales: Sequence[float] | None = None) -> str:
+    """A filename-safe, deterministic key for an ``(object combination, seed, batch)`` task.
+
+    Args:
+        object_names: the combination's object names or mesh paths.
+        seed: the task seed.
+        batch: the batch number within the seed.
+        object_scales: the objects' scales, when they distinguish combinations.
+
+    Returns:
+        ``<names>-<hash8>_s<seed>_b<batch>``: readable names (mesh paths reduced to their
+        stem) plus 8 hex digits of the full combination, so two mesh paths with the same stem
+        get different keys.
+    """
+    slug = "+".join(_SLUG_RE.sub("-", Path(n).stem) or "obj" for n in object_names)[:120]
+    scales = None if object_scales is None else [float(s) for s in object_scales]
+    digest = hashlib.sha256(json.dumps([list(object_names), scales]).encode()).hexdigest()[:8]
+    return ValidateTaskKey(f"{slug}-{digest}_s{int(seed)}_b{int(batch)}")
+
+
+def ValidateTaskKey(task_key: str) -> str:
+    """Checks that a task key can be a shard file name.
+
+    Args:
+        task_key: the key.
+
+    Returns:
+        The key, unchanged.
+
+    Raises:
+        DatasetError: it is not 1-200 characters of ``A-Z a-z 0-9 _ . + = -`` starting with a
+            letter or digit.
+    """
+    if not isinstance(task_key, str) or not _TASK_KEY_RE.fullmatch(task_key):
+        raise DatasetError(f"invalid task key {task_key!r}: use 1-200 characters from "
+                           "A-Z a-z 0-9 _ . + = -, starting with a letter or digit")
+    return task_key
+
+
+def _ShardBytes(batch: GraspBatch) -> bytes:
+    meta = {"format": SHARD_FORMAT, "version": SHARD_VERSION,
+            "object_names": batch.object_names, "energy_keys": list(batch.energies),
+            "metric_keys": list(batch.metrics), "provenance": batch.provenance}
+    arrays = {f: getattr(batch, f) for f in ("object_scales",) + _FLOAT_FIELDS + _INT_FIELDS}
+    # Energy and metric names may hold any character, so they live in meta and the arrays get
+    # positional names that are always valid zip member names.
+    arrays.update({f"energy_{i:03d}": v for i, v in enumerate(batch.energies.values())})
+    arrays.update({f"metric_{i:03d}": v for i, v in enumerate(batch.metrics.values())})
+    # A unicode array, not an object array, so loading needs no pickle.
+    arrays["meta"] = np.array([json.dumps(meta, sort_keys=True)])
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **arrays)
+    return buffer.getvalue()
+
+
+def _ParseShard(data: bytes, source: Path | str) -> GraspBatch:
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in npz.files}
+        meta = json.loads(str(arrays.pop("meta")[0]))
+    except (OSError, ValueError, KeyError, IndexError, EOFError, zipfile.BadZipFile,
+            json.JSONDecodeError) as e:
+        raise DatasetError(f"shard {source} is unreadable or corrupt: {e}") from e
+    if not isinstance(meta, dict) or meta.get("format") != SHARD_FORMAT:
+        raise DatasetError(f"{source} is not a {SHARD_FORMAT} shard")
+    if meta.get("version") != SHARD_VERSION:
+        raise DatasetError(f"shard {source} has format version {meta.get('version')}; this "
+                           f"code reads version {SHARD_VERSION}")
+    try:
+        return GraspBatch(
+            object_names=meta["object_names"], object_scales=arrays["object_scales"],
+            **{f: arrays[f] for f in _FLOAT_FIELDS + _INT_FIELDS},
+            energies={k: arrays[f"energy_{i:03d}"] for i, k in enumerate(meta["energy_keys"])},
+            metrics={k: arrays[f"metric_{i:03d}"] for i, k in enumerate(meta["metric_keys"])},
+            provenance=meta["provenance"])
+    except KeyError as e:
+        raise DatasetError(f"shard {source} lacks the entry {e}") from e
+    except DatasetError as e:
+        raise DatasetError(f"shard {source} holds an invalid batch: {e}") from e
+
+
+def ReadShard(path: Path) -> GraspBatch:
+    """Reads one shard file (no pickles).
+
+    Args:
+        path: a ``.npz`` shard.
+
+    Returns:
+        Its GraspBatch.
+
+    Raises:
+        DatasetError: the file is missing, corrupt or not a shard.
+    """
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise DatasetError(f"cannot read shard {path}: {e}") from e
+    return _ParseShard(data, path)
+
+
+def _FsyncDir(directory: Path) -> None:
+    # The rename is durable only once the directory entry is on disk.
+    fd = os.open(directory, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _AtomicWrite(path: Path, data: bytes) -> None:
+    """Writes ``data`` to ``path`` so readers see the old file or the new one, never a part."""
+    fd, temp = tempfile.mkstemp(dir=path.parent, prefix=TEMP_PREFIX + path.name + ".",
+                                suffix=TEMP_SUFFIX)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            # mkstemp makes owner-only files; datasets are shared with other users and nodes.
+            os.fchmod(f.fileno(), 0o644)
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(temp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(temp)
+        raise
+    _FsyncDir(path.parent)
+
+
+# --------------------------------------------------------------------------------------------
+# Manifest
+# --------------------------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def _Locked(out_dir: Path) -> Iterator[None]:
+    """Holds the dataset's exclusive lock; the kernel releases it if the process dies."""
+    with open(out_dir / LOCK_NAME, "a+b") as f:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+
+
+def ReadManifest(out_dir: Path) -> dict:
+    """The dataset manifest, ``{"version": 1, "shards": {}}`` if there is none yet.
+
+    Args:
+        out_dir: the dataset directory.
+
+    Returns:
+        The parsed manifest.
+
+    Raises:
+        DatasetError: the manifest is unreadable or of another version.
+    """
+    path = Path(out_dir) / MANIFEST_NAME
+    if not path.exists():
+        return {"version": MANIFEST_VERSION, "shards": {}}
+    try:
+        manifest = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise DatasetError(f"cannot read the manifest {path}: {e}") from e
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("shards"), dict):
+        raise DatasetError(f"{path} is not a dataset manifest (no 'shards' object)")
+    if manifest.get("version") != MANIFEST_VERSION:
+        raise DatasetError(f"{path} has version {manifest.get('version')}; this code reads "
+                           f"version {MANIFEST_VERSION}")
+    return manifest
+
+
+def _WriteManifest(out_dir: Path, manifest: dict) -> None:
+    text = json.dumps(manifest, indent=1, sort_keys=True) + "\n"
+    _AtomicWrite(out_dir / MANIFEST_NAME, text.encode())
+
+
+def _Entry(task_key: str, batch: GraspBatch, data: bytes) -> dict:
+    return {
+        "file": f"{SHARDS_DIR}/{task_key}{SHARD_SUFFIX}", "records": len(batch),
+        "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest(),
+        "object_names": list(batch.object_names),
+        "object_scales": [float(s) for s in batch.object_scales],
+        "num_contacts": batch.num_contacts,
+        "seed": batch.provenance.get("seed"), "method": batch.provenance.get("method"),
+        "energy_keys": list(batch.energies), "metric_keys": list(batch.metrics),
+    }
+
+
+def _ShardPath(out_dir: Path, task_key: str) -> Path:
+    return out_dir / SHARDS_DIR / f"{task_key}{SHARD_SUFFIX}"
+
+
+def _ReadVerified(out_dir: Path, entry: dict) -> tuple[bytes | None, str]:
+    """(bytes, "") when the entry's file exists and matches its checksum, else (None, why)."""
+    path = out_dir / entry["file"]
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return None, f"{path} is missing"
+    except OSError as e:
+        return None, f"{path} is unreadable: {e}"
+    if hashlib.sha256(data).hexdigest() != entry.get("sha256"):
+        return None, f"{path} does not match its sha256 in the manifest (corrupt or replaced)"
+    return data, ""
+
+
+def WriteShard(out_dir: Path, task_key: str, batch: GraspBatch) -> Path:
+    """Writes one task's batch as a shard and records it in the manifest, crash-safely.
+
+    The shard goes to a temporary file, is fsynced and renamed to
+    ``out_dir/shards/<task_key>.npz``; then the manifest is rewritten the same way. Both
+    happen under the dataset lock, so parallel worker processes may call this. An empty batch
+    is recorded too (``records: 0``), so a resumed run does not redo the task.
+
+    Args:
+        out_dir: the dataset directory (created if needed).
+        task_key: the task's filename-safe key (``TaskKey``).
+        batch: the accepted grasps.
+
+    Returns:
+        The shard path.
+
+    Raises:
+        DatasetError: the key is invalid, or the task is already stored with other content
+            (the store is append-only; writing identical content again is a no-op).
+    """
+    ValidateTaskKey(task_key)
+    if not isinstance(batch, GraspBatch):
+        raise DatasetError(f"WriteShard takes a GraspBatch, got {type(batch).__name__}")
+    out_dir = Path(out_dir)
+    (out_dir / SHARDS_DIR).mkdir(parents=True, exist_ok=True)
+    path = _ShardPath(out_dir, task_key)
+    # Serialise before taking the lock: compression is the slow part and needs no lock.
+    data = _ShardBytes(batch)
+    with _Locked(out_dir):
+        manifest = ReadManifest(out_dir)
+        entry = manifest["shards"].get(task_key)
+        if entry is not None:
+            existing, _ = _ReadVerified(out_dir, entry)
+            # A listed shard that is missing or corrupt is replaced: that is the task's redo.
+            if existing is not None:
+                if _ParseShard(existing, path).Equals(batch):
+                    return path
+                raise DatasetError(f"task {task_key!r} is already in {out_dir} with other "
+                                   "content; the dataset is append-only (use a new task key "
+                                   "or a new directory)")
+        elif path.exists():
+            # A shard without an entry: a writer died between its rename and the manifest.
+            try:
+                orphan = ReadShard(path)
+            except DatasetError:
+                orphan = None
+            if orphan is not None and not orphan.Equals(batch):
+                raise DatasetError(f"{path} already holds other content for task {task_key!r} "
+                                   "(from an interrupted run); call CompletedTasks to adopt "
+                                   "it, or use a new task key")
+        # An identical orphan is rewritten rather than adopted: its bytes differ from `data`
+        # (savez stamps zip members with the time) and the checksum must match the disk.
+        _AtomicWrite(path, data)
+        manifest["shards"][task_key] = _Entry(task_key, batch, data)
+        _WriteManifest(out_dir, manifest)
+    return path
+
+
+def CompletedTasks(out_dir: Path, *, verify: bool = True) -> set[str]:
+    """The tasks that are safely stored, repairing what an interrupted run left behind.
+
+    Under the dataset lock: stale temporary files (of shards and the manifest) are deleted; a
+    shard that has no manifest entry (a writer died after renaming it) is verified and adopted
+    into the manifest, or deleted if it is unreadable. Listed shards count only if their file
+    exists and (with ``verify``) matches its checksum; a bad one is left in place for
+    ``VerifyDataset`` to report and is replaced when its task is written again.
+
+    Args:
+        out_dir: the dataset directory; a missing one has no completed tasks.
+        verify: check every listed shard's sha256 (reads all shards); False only checks that
+            the file exists with the recorded size.
+
+    Returns:
+        The completed task keys.
+    """
+    out_dir = Path(out_dir)
+    shards_dir = out_dir / SHARDS_DIR
+    if not out_dir.is_dir():
+        return set()
+    with _Locked(out_dir):
+        manifest = ReadManifest(out_dir)
+        changed = False
+        # Every writer holds the lock while its temporaries exist, so these are stale. The
+        # patterns are those of _AtomicWrite, so no other hidden file is touched.
+        temps = list(out_dir.glob(f"{TEMP_PREFIX}{MANIFEST_NAME}.*{TEMP_SUFFIX}"))
+        if shards_dir.is_dir():
+            temps += shards_dir.glob(f"{TEMP_PREFIX}*{SHARD_SUFFIX}.*{TEMP_SUFFIX}")
+        for temp in temps:
+            temp.unlink(missing_ok=True)
+        for path in sorted(shards_dir.glob("*" + SHARD_SUFFIX)) if shards_dir.is_dir() else []:
+            task_key = path.name[:-len(SHARD_SUFFIX)]
+            if task_key in manifest["shards"] or not _TASK_KEY_RE.fullmatch(task_key):
+                continue
+            try:
+                data = path.read_bytes()
+                batch = _ParseShard(data, path)
+            except (OSError, DatasetError):
+                path.unlink(missing_ok=True)
+                continue
+            manifest["shards"][task_key] = _Entry(task_key, batch, data)
+            changed = True
+        if changed:
+            _WriteManifest(out_dir, manifest)
+    done = set()
+    for task_key, entry in manifest["shards"].items():
+        if verify:
+            ok = _ReadVerified(out_dir, entry)[0] is not None
+        else:
+            path = out_dir / entry["file"]
+            ok = path.is_file() and path.stat().st_size == entry.get("bytes")
+        if ok:
+            done.add(task_key)
+    return done
+
+
+def VerifyDataset(out_dir: Path) -> dict:
+    """Checks every shard of a dataset against the manifest.
+
+    Args:
+        out_dir: the dataset directory.
+
+    Returns:
+        ``{"tasks", "records", "combinations"}`` counts.
+
+    Raises:
+        DatasetError: naming every bad file: missing, checksum mismatch, unreadable, a record
+            count or object list that disagrees with the manifest, or a shard without a
+            manifest entry.
+    """
+    out_dir = Path(out_dir)
+    if not (out_dir / MANIFEST_NAME).exists():
+        raise DatasetError(f"{out_dir} is not a dataset: no {MANIFEST_NAME}")
+    manifest = ReadManifest(out_dir)
+    problems, records, combinations = [], 0, set()
+    for task_key, entry in sorted(manifest["shards"].items()):
+        data, why = _ReadVerified(out_dir, entry)
+        if data is None:
+            problems.append(why)
+            continue
+        try:
+            batch = _ParseShard(data, out_dir / entry["file"])
+        except DatasetError as e:
+            problems.append(str(e))
+            continue
+        if len(batch) != entry["records"] or batch.object_names != entry["object_names"]:
+            problems.append(f"{out_dir / entry['file']} has {len(batch)} records of "
+                            f"{batch.object_names}; the manifest says {entry['records']} of "
+                            f"{entry['object_names']}")
+            continue
+        records += len(batch)
+        combinations.add(batch.combination)
+    listed = {out_dir / e["file"] for e in manifest["shards"].values()}
+    for path in sorted((out_dir / SHARDS_DIR).glob("*" + SHARD_SUFFIX)):
+        if path not in listed:
+            problems.append(f"{path} has no manifest entry (an interrupted write); run "
+                            "CompletedTasks to adopt or remove it")
+    if problems:
+        raise DatasetError(f"dataset {out_dir} failed verification:\n  " + "\n  ".join(problems))
+    return {"tasks": len(manifest["shards"]), "records": records,
+            "combinations": len(combinations)}
+
+
+def ReadDataset(out_dir: Path, *, object_names: Sequence[str] | None = None,
+                verify: bool = True) -> GraspBatch | list[GraspBatch]:
+    """Reads the shards listed in the manifest, grouped by object combination.
+
+    Shards without a manifest entry are not read (``CompletedTasks`` adopts them).
+
+    Args:
+        out_dir: the dataset directory.
+        object_names: one combination (names in scene order) to read; None reads all.
+        verify: check each shard's sha256 while reading it.
+
+    Returns:
+        With ``object_names``: one GraspBatch of that combination. Without: a list with one
+        GraspBatch per combination (names, scales), sorted by combination. Records follow
+        the task keys in sorted order.
+
+    Raises:
+        DatasetError: a shard is bad, or ``object_names`` matches no or several combinations.
+    """
+    out_dir = Path(out_dir)
+    manifest = ReadManifest(out_dir)
+    groups: dict[tuple, list[GraspBatch]] = {}
+    for task_key, entry in sorted(manifest["shards"].items()):
+        if object_names is not None and entry["object_names"] != list(object_names):
+            continue
+        if verify:
+            data, why = _ReadVerified(out_dir, entry)
+            if data is None:
+                raise DatasetError(f"cannot read task {task_key!r}: {why}")
+            batch = _ParseShard(data, out_dir / entry["file"])
+        else:
+            batch = ReadShard(out_dir / entry["file"])
+        groups.setdefault(batch.combination, []).append(batch)
+    merged = [GraspBatch.Concatenate(groups[c]) for c in sorted(groups)]
+    if object_names is None:
+        return merged
+    if len(merged) != 1:
+        available = sorted({tuple(e["object_names"]) for e in manifest["shards"].values()})
+        raise DatasetError(
+            f"{out_dir} has {'no' if not merged else 'several (different scales)'} "
+            f"combinations of {list(object_names)}; available: {available}")
+    return merged[0]
+
+
+# --------------------------------------------------------------------------------------------
+# Torch dataset
+# --------------------------------------------------------------------------------------------
+
+
+def __getattr__(name: str) -> Any:
+    # torch takes seconds to import; shard writers, the resume check and the verify CLI need
+    # only numpy, so the torch class is defined on first use.
+    if name == "GraspDataset":
+        cls = _DefineGraspDataset()
+        globals()["GraspDataset"] = cls
+        return cls
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _DefineGraspDataset() -> type:
+    """Defines ``GraspDataset``, a ``torch.utils.data.Dataset`` (see its docstring)."""
+    import torch
+    import torch.utils.data
+
+    class GraspDataset(torch.utils.data.Dataset):
+        """Every record of a dataset directory as padded torch tensors, for learning.
+
+        All shards are read into memory once. Scenes have different object counts O and contact
+        counts K, so each item is padded to ``O_max`` objects and ``K_max`` contacts:
+
+        - ``X_WH`` (7,), ``q`` (22,): the hand.
+        - ``X_WO`` (O_max, 7): object poses; padded slots hold the identity pose
+          [0, 0, 0, 1, 0, 0, 0] (a valid quaternion, so normalising it is safe).
+        - ``object_mask`` (O_max,) bool: True for a real object.
+        - ``object_index`` (O_max,) int64: index into ``vocabulary``; -1 in padded slots (mask
+          it, or clamp before an embedding lookup).
+        - ``object_scale`` (O_max,): 0 in padded slots. ``num_objects`` () int64: O.
+        - ``contact_link``, ``contact_candidate`` (O_max, K_max) int64: -1 where padded.
+        - ``contact_p_L`` (O_max, K_max, 3): 0 where padded. ``contact_mask`` (O_max, K_max) bool.
+        - ``combination`` () int64: index into ``combinations``.
+        - ``metrics`` and ``energies``: dicts name -> () tensor over the union of names in the
+          selected shards; NaN for a record whose shard lacks that name.
+
+        The default vocabulary is the sorted object names of the whole directory, not only of the
+        selected combinations, so train and validation splits of one directory share indices.
+
+        Args:
+            out_dir: the dataset directory.
+            combinations: keep only shards whose object names (in scene order) equal one of
+                these lists, e.g. a split's combinations; None keeps all.
+            max_objects: O_max; None uses the largest O among the selected shards. Pass the
+                same value to every split so their shapes agree.
+            max_contacts: K_max; None uses the largest K among the selected shards.
+            vocabulary: object names for ``object_index``; None as described above.
+            dtype: the float dtype of the tensors.
+            verify: check each shard's sha256 while reading.
+        """
+
+        def __init__(self, out_dir: Path, *, combinations: Sequence[Sequence[str]] | None = None,
+                     max_objects: int | None = None, max_contacts: int | None = None,
+                     vocabulary: Sequence[str] | None = None, dtype: torch.dtype = torch.float32,
+                     verify: bool = True):
+            out_dir = Path(out_dir)
+            manifest = ReadManifest(out_dir)
+            if not manifest["shards"] and not (out_dir / MANIFEST_NAME).exists():
+                raise DatasetError(f"{out_dir} is not a dataset: no {MANIFEST_NAME}")
+            wanted = None if combinations is None else {tuple(c) for c in combinations}
+            batches = [b for b in ReadDataset(out_dir, verify=verify)
+                       if wanted is None or tuple(b.object_names) in wanted]
+            self.batches = [b for b in batches if len(b)]
+            self.combinations = [b.object_names for b in self.batches]
+            names = vocabulary if vocabulary is not None else sorted(
+                {n for e in manifest["shards"].values() for n in e["object_names"]})
+            self.vocabulary = list(names)
+            index = {n: i for i, n in enumerate(self.vocabulary)}
+            missing = sorted({n for b in self.batches for n in b.object_names} - set(index))
+            if missing:
+                raise DatasetError(f"object names {missing} are not in the vocabulary")
+            O = max([b.num_objects for b in self.batches], default=1)
+            K = max([b.num_contacts for b in self.batches], default=0)
+            self.max_objects = O if max_objects is None else int(max_objects)
+            self.max_contacts = K if max_contacts is None else int(max_contacts)
+            if self.max_objects < O or self.max_contacts < K:
+                raise DatasetError(f"the data has up to {O} objects and {K} contacts, more than "
+                                   f"max_objects={max_objects}, max_contacts={max_contacts}")
+            O, K = self.max_objects, self.max_contacts
+            N = sum(len(b) for b in self.batches)
+            self.metric_names = sorted({k for b in self.batches for k in b.metrics})
+            self.energy_names = sorted({k for b in self.batches for k in b.energies})
+            a = {
+                "X_WH": np.zeros((N, POSE_SIZE)), "q": np.zeros((N, NUM_FINGER_JOINTS)),
+                "X_WO": np.tile(IDENTITY_POSE, (N, O, 1)), "object_mask": np.zeros((N, O), bool),
+                "object_index": np.full((N, O), -1, np.int64), "object_scale": np.zeros((N, O)),
+                "num_objects": np.zeros(N, np.int64),
+                "contact_link": np.full((N, O, K), -1, np.int64),
+                "contact_candidate": np.full((N, O, K), -1, np.int64),
+                "contact_p_L": np.zeros((N, O, K, 3)), "contact_mask": np.zeros((N, O, K), bool),
+                "combination": np.zeros(N, np.int64),
+            }
+            metrics = {k: np.full(N, np.nan) for k in self.metric_names}
+            energies = {k: np.full(N, np.nan) for k in self.energy_names}
+            start = 0
+            for c, b in enumerate(self.batches):
+                r, o, k = slice(start, start + len(b)), b.num_objects, b.num_contacts
+                a["X_WH"][r], a["q"][r], a["X_WO"][r, :o] = b.X_WH, b.q, b.X_WO
+                a["object_mask"][r, :o] = True
+                a["object_index"][r, :o] = [index[n] for n in b.object_names]
+                a["object_scale"][r, :o] = b.object_scales
+                a["num_objects"][r] = o
+                a["contact_link"][r, :o, :k] = b.contact_link
+                a["contact_candidate"][r, :o, :k] = b.contact_candidate
+                a["contact_p_L"][r, :o, :k] = b.contact_p_L
+                a["contact_mask"][r, :o, :k] = True
+                a["combination"][r] = c
+                for name, v in b.metrics.items():
+                    metrics[name][r] = v
+                for name, v in b.energies.items():
+                    energies[name][r] = v
+                start += len(b)
+
+            def Tensor(x: np.ndarray) -> torch.Tensor:
+                t = torch.from_numpy(x)
+                return t.to(dtype) if t.is_floating_point() else t
+
+            self._tensors = {k: Tensor(v) for k, v in a.items()}
+            self._metrics = {k: Tensor(v) for k, v in metrics.items()}
+            self._energies = {k: Tensor(v) for k, v in energies.items()}
+            self._length = N
+
+        def __len__(self) -> int:
+            return self._length
+
+        def __getitem__(self, i: int) -> dict[str, Any]:
+            if not -self._length <= i < self._length:
+                raise IndexError(f"index {i} out of range for a GraspDataset of {self._length}")
+            item: dict[str, Any] = {k: v[i] for k, v in self._tensors.items()}
+            item["metrics"] = {k: v[i] for k, v in self._metrics.items()}
+            item["energies"] = {k: v[i] for k, v in self._energies.items()}
+            return item
+
+    # The module-level name, so pickling (DataLoader workers with spawn) finds the class.
+    GraspDataset.__qualname__ = "GraspDataset"
+    return GraspDataset
+
+
+# --------------------------------------------------------------------------------------------
+# Statistics
+# --------------------------------------------------------------------------------------------
+
+
+def _Summary(x: np.ndarray) -> dict[str, float | int | None]:
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return {"count": 0, "mean": None, "std": None, "min": None, "median": None, "max": None}
+    return {"count": int(x.size), "mean": float(x.mean()), "std": float(x.std()),
+            "min": float(x.min()), "median": float(np.median(x)), "max": float(x.max())}
+
+
+def _CombinationLabel(names: Sequence[str]) -> str:
+    return "+".join(Path(n).stem if ("/" in n or "." in n) else n for n in names)
+
+
+def _FingerJointNames() -> list[str]:
+    try:
+        from mgdrake.hand.hand_model import HandModel
+        names = list(HandModel().finger_joints)
+    except (MgdrakeError, OSError):
+        names = []
+    # Labels only: fall back to positions rather than fail a statistics run.
+    return names if len(names) == NUM_FINGER_JOINTS else [f"q{i}" for i in
+                                                           range(NUM_FINGER_JOINTS)]
+
+
+def PlotDatasetStatistics(out_dir: Path, png_path: Path, *,
+                          joint_names: Sequence[str] | None = None, bins: int = 30) -> dict:
+    """Histograms of a dataset: joints, metrics, total energy, records per combination.
+
+    Args:
+        out_dir: the dataset directory.
+        png_path: the PNG to write (parent directories are created).
+        joint_names: 22 labels for the joint histograms; None reads them from the HandModel.
+        bins: histogram bins.
+
+    Returns:
+        ``{"tasks", "records", "combinations": {label: records}, "joints": {name: summary},
+        "metrics": {name: summary}, "energies": {"total": summary}}``, a summary being
+        count/mean/std/min/median/max of the finite values (None when there are none).
+    """
+    import matplotlib
+    matplotlib.use("Agg")  # headless: workers and CI have no display
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    manifest = ReadManifest(out_dir)
+    batches = ReadDataset(out_dir)
+    joint_names = list(joint_names) if joint_names is not None else _FingerJointNames()
+    if len(joint_names) != NUM_FINGER_JOINTS:
+        raise DatasetError(f"joint_names needs {NUM_FINGER_JOINTS} names, got {len(joint_names)}")
+    q = np.concatenate([b.q for b in batches]) if batches else np.zeros((0, NUM_FINGER_JOINTS))
+    metric_names = sorted({k for b in batches for k in b.metrics})
+
+    def Column(group: str, name: str) -> np.ndarray:
+        parts = [getattr(b, group).get(name, np.full(len(b), np.nan)) for b in batches]
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    metrics = {k: Column("metrics", k) for k in metric_names}
+    total = Column("energies", "total")
+    per_combination: dict[str, int] = {}
+    for b in batches:
+        label = _CombinationLabel(b.object_names)
+        per_combination[label] = per_combination.get(label, 0) + len(b)
+
+    cols = 6
+    joint_rows = math.ceil(NUM_FINGER_JOINTS / cols)
+    extra = len(metric_names) + 1  # metrics and the total energy; the bar chart gets a row
+    extra_rows = math.ceil(extra / cols)
+    rows = joint_rows + extra_rows + 1
+    fig = plt.figure(figsize=(3.0 * cols, 2.4 * rows))
+    grid = fig.add_gridspec(rows, cols)
+    for j, name in enumerate(joint_names):
+        ax = fig.add_subplot(grid[j // cols, j % cols])
+        ax.hist(q[:, j], bins=bins, histtype="stepfilled", color="tab:blue")
+        ax.set_title(f"{name} [rad]", fontsize=8)
+        ax.tick_params(labelsize=6)
+        ax.locator_params(nbins=4)
+    panels = [(f"metric {k}", metrics[k]) for k in metric_names] + [("energy total", total)]
+    for p, (title, values) in enumerate(panels):
+        ax = fig.add_subplot(grid[joint_rows + p // cols, p % cols])
+        ax.hist(values[np.isfinite(values)], bins=bins, histtype="stepfilled",
+                color="tab:orange")
+        ax.set_title(title, fontsize=8)
+        ax.tick_params(labelsize=6)
+        ax.locator_params(nbins=4)
+    ax = fig.add_subplot(grid[rows - 1, :])
+    labels = list(per_combination)
+    ax.bar(range(len(labels)), [per_combination[k] for k in labels], color="tab:green")
+    ax.set_xticks(range(len(labels)), labels, rotation=30, ha="right", fontsize=7)
+    ax.set_title("records per combination", fontsize=8)
+    records = int(sum(per_combination.values()))
+    fig.suptitle(f"{out_dir.name}: {records} records, {len(manifest['shards'])} tasks")
+    # Fixed spacing instead of tight_layout, which draws the whole figure an extra time.
+    fig.subplots_adjust(left=0.04, right=0.99, bottom=0.08, top=0.94, hspace=0.7, wspace=0.3)
+    png_path = Path(png_path)
+    png_path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png_path, dpi=80)
+    plt.close(fig)
+    return {
+        "tasks": len(manifest["shards"]), "records": records, "combinations": per_combination,
+        "joints": {n: _Summary(q[:, j]) for j, n in enumerate(joint_names)},
+        "metrics": {k: _Summary(v) for k, v in metrics.items()},
+        "energies": {"total": _Summary(total)},
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# Command line
+# --------------------------------------------------------------------------------------------
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m mgdrake.grasp.dataset {stats DIR [--png OUT.png] | verify DIR}``.
+
+    Args:
+        argv: the arguments (default: ``sys.argv[1:]``).
+
+    Returns:
+        The exit status: 0, or 1 on a DatasetError (printed without a traceback).
+    """
+    parser = argparse.ArgumentParser(prog="python -m mgdrake.grasp.dataset",
+                                     description="Inspect a Grasp'Em dataset directory.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    stats = sub.add_parser("stats", help="plot histograms and print summary numbers as JSON")
+    stats.add_argument("dir", type=Path)
+    stats.add_argument("--png", type=Path, default=None,
+                       help="output PNG (default: DIR/statistics.png)")
+    verify = sub.add_parser("verify", help="check every shard against the manifest")
+    verify.add_argument("dir", type=Path)
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "stats":
+            png = args.png or args.dir / "statistics.png"
+            summary = PlotDatasetStatistics(args.dir, png)
+            print(json.dumps(summary, indent=1))
+            print(f"wrote {png}", file=sys.stderr)
+        else:
+            print(json.dumps(VerifyDataset(args.dir)))
+    except MgdrakeError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
