@@ -6,7 +6,8 @@ import sys
 import pytest
 
 MODULES = ["mgdrake.objects", "mgdrake.scene", "mgdrake.station", "mgdrake.hand.hand_model",
-           "mgdrake.grasp.energy", "mgdrake.objects.resting"]
+           "mgdrake.grasp.energy", "mgdrake.grasp.metrics", "mgdrake.grasp.tasks",
+           "mgdrake.objects.resting"]
 
 
 @pytest.mark.parametrize("module", MODULES)

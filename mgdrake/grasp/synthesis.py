@@ -51,6 +51,7 @@ class SynthesisConfig:
         refine_lr: Adam learning rate of the refinement.
         weights: energy weights of the Langevin stage.
         refine_weights: energy weights of the refinement (contact distance weighted up).
+        max_spread: objects spanning more than this [m] cannot share one hand.
         accept_force_closure: filter threshold on the force-closure error.
         accept_contact_distance: max over objects of the mean |distance| of its contacts [m].
         accept_penetration: max sphere penetration into any object [m].
@@ -60,8 +61,8 @@ class SynthesisConfig:
 
     batch_size: int = 256
     contacts_per_object: int = 3
-    langevin_steps: int = 600
-    refine_steps: int = 150
+    langevin_steps: int = 1000
+    refine_steps: int = 200
     step_translation: float = 0.004
     step_rotation: float = 0.03
     step_joints: float = 0.04
@@ -76,9 +77,10 @@ class SynthesisConfig:
     max_tilt_deg: float = 60.0
     standoff: float = 0.01
     refine_lr: float = 0.002
-    weights: EnergyWeights = field(default_factory=EnergyWeights)
+    weights: EnergyWeights = field(default_factory=lambda: EnergyWeights(contact_distance=30.0))
     refine_weights: EnergyWeights = field(
-        default_factory=lambda: EnergyWeights(contact_distance=20.0))
+        default_factory=lambda: EnergyWeights(contact_distance=100.0))
+    max_spread: float = 0.18
     accept_force_closure: float = 0.5
     accept_contact_distance: float = 0.005
     accept_penetration: float = 0.002
@@ -194,6 +196,13 @@ def Synthesize(hand: HandModel, objects: GraspObjects, *, seed: int,
     if len(objects) * config.contacts_per_object > len(hand.contact_candidates_L):
         raise SynthesisError(f"{len(objects)} objects x {config.contacts_per_object} contacts "
                              f"exceed the hand's {len(hand.contact_candidates_L)} candidates")
+    spread = max(((objects.com_W[i] - objects.com_W[j]).norm()
+                  + (objects.extent[i] + objects.extent[j]) / 2).item()
+                 for i in range(len(objects)) for j in range(len(objects)))
+    if spread > config.max_spread:
+        raise SynthesisError(f"objects {objects.names} are too far apart to share one hand: "
+                             f"they span {spread * 100:.1f} cm, the hand at most "
+                             f"{config.max_spread * 100:.1f} cm")
     start = time.perf_counter()
     generator = torch.Generator().manual_seed(seed)
     p, r6, q18, contacts = _InitialStates(hand, objects, config, generator)
@@ -228,8 +237,12 @@ def Synthesize(hand: HandModel, objects: GraspObjects, *, seed: int,
             slot = torch.randint(0, K, (B, O), generator=generator)
             choice = torch.randint(0, config.near_candidates, (B, O, 1), generator=generator)
             fresh = near.gather(2, choice)[..., 0]
-            b, o = switch.nonzero(as_tuple=True)
-            new_contacts[b, o, slot[b, o]] = fresh[b, o]
+            rows = torch.arange(B)
+            for o in range(O):
+                # A candidate touches one object at one slot: skip switches onto used ones.
+                used = (new_contacts.flatten(1) == fresh[:, o:o + 1]).any(1)
+                go = switch[:, o] & ~used
+                new_contacts[rows[go], o, slot[go, o]] = fresh[go, o]
         new_energy, new_grads = EnergyAndGrad(proposal, new_contacts)
         accept = torch.rand(B, generator=generator, dtype=energy.dtype) < torch.exp(
             ((energy - new_energy) / temperature).clamp(max=0.0))
@@ -257,7 +270,7 @@ def Synthesize(hand: HandModel, objects: GraspObjects, *, seed: int,
             lo, hi = hand.Actuated(hand.lower[None]), hand.Actuated(hand.upper[None])
             params[2].copy_(torch.maximum(torch.minimum(params[2], hi), lo))
     with torch.no_grad():
-        p, r6, q18 = params
+        p, r6, q18 = (x.detach() for x in params)
         R, q = MatrixFromRot6d(r6), hand.ExpandActuated(q18)
         energies = GraspEnergy(hand, objects, R, p, q, contacts, config.refine_weights,
                                details=True)

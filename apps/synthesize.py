@@ -1,0 +1,113 @@
+#!/usr/bin/env python3
+"""Synthesises multi-object pre-grasps with DFC annealed Langevin into a Grasp'Em dataset.
+
+    .venv/bin/python apps/synthesize.py --objects duck,cube --num 200 --seed 0 --out data/graspem
+    .venv/bin/python apps/synthesize.py --all-combinations --split train --num 200 --out data/graspem
+
+Work is split into independent (combination, seed, batch) tasks, each writing one shard;
+re-running the same command after an interruption resumes without repeating or losing a
+task. ``DIR/summary.json`` describes everything the directory holds.
+"""
+
+import argparse
+import functools
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from mgdrake.errors import MgdrakeError
+from mgdrake.grasp.dataset import ReadDataset
+from mgdrake.grasp.metrics import DiversityDeg
+from mgdrake.grasp.synthesis import SynthesisConfig, SynthesisError
+from mgdrake.grasp.tasks import NextTasks, RunSynthesisTask, TrainingCombinations
+
+
+def Summary(out_dir: Path, seconds: float) -> dict:
+    """The directory's totals and quality figures (what summary.json holds)."""
+    batches = ReadDataset(out_dir) if (out_dir / "manifest.json").exists() else []
+    accepted = sum(len(b) for b in batches)
+    raw = sum(int(b.provenance.get("raw", 0)) for b in batches)
+    q1 = np.concatenate([b.metrics["Q1"] for b in batches]) if batches else np.zeros(0)
+    pn = np.concatenate([b.metrics["PN_mm"] for b in batches]) if batches else np.zeros(0)
+    joints = np.concatenate([b.q for b in batches]) if batches else np.zeros((0, 22))
+
+    def Mean(x):
+        return float(np.mean(x)) if len(x) else None
+
+    return {"accepted": accepted, "raw": raw, "seconds": round(seconds, 2),
+            "accept_rate": accepted / raw if raw else 0.0, "Q1_mean": Mean(q1),
+            "PN_mm_mean": Mean(pn), "PN_mm_max": float(pn.max()) if len(pn) else None,
+            "div_deg": DiversityDeg(joints) if len(joints) > 1 else None,
+            "combinations": {"+".join(b.object_names): len(b) for b in batches}}
+
+
+def run(*, combinations, num: int, seed: int, out: Path, config: SynthesisConfig,
+        workers: int, max_batches: int) -> dict:
+    """Runs tasks until every combination has ``num`` accepted grasps (or hits max_batches)."""
+    if num < 1:
+        raise SynthesisError(f"--num must be at least 1, got {num}")
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    progress = tqdm(total=num * len(combinations), unit="grasp", desc="accepted")
+    work = functools.partial(RunSynthesisTask, out_dir=out, config=config)
+    # Spawned (not forked) workers: torch's thread pools do not survive a fork.
+    pool = (ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
+            if workers > 1 else None)
+    try:
+        while True:
+            tasks = NextTasks(combinations, seed=seed, target=num, out_dir=out,
+                              max_batches=max_batches, per_combination=workers)
+            if not tasks:
+                break
+            for result in (pool.map(work, tasks) if pool else map(work, tasks)):
+                progress.update(result["accepted"])
+                progress.set_postfix(last=f"{result['accepted']}/{result['raw']}")
+    finally:
+        if pool:
+            pool.shutdown(cancel_futures=True)
+        progress.close()
+    summary = Summary(out, time.perf_counter() - start)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    group = parser.add_mutually_exclusive_group(required=True)
+    group.add_argument("--objects", help="comma-separated registry names or mesh paths")
+    group.add_argument("--all-combinations", action="store_true",
+                       help="every single object and pair of the --split objects")
+    parser.add_argument("--split", default="train", help="object split for --all-combinations")
+    parser.add_argument("--num", type=int, default=200, help="accepted grasps per combination")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, required=True, help="dataset directory")
+    parser.add_argument("--batch-size", type=int, default=SynthesisConfig.batch_size)
+    parser.add_argument("--steps", type=int, default=SynthesisConfig.langevin_steps,
+                        help="annealed Langevin steps per batch")
+    parser.add_argument("--refine-steps", type=int, default=SynthesisConfig.refine_steps)
+    parser.add_argument("--workers", type=int, default=1, help="parallel worker processes")
+    parser.add_argument("--max-batches", type=int, default=1000,
+                        help="give up on a combination after this many batches")
+    args = parser.parse_args(argv)
+    try:
+        combinations = (TrainingCombinations(args.split) if args.all_combinations
+                        else [tuple(o for o in args.objects.split(",") if o)])
+        config = SynthesisConfig(batch_size=args.batch_size, langevin_steps=args.steps,
+                                 refine_steps=args.refine_steps)
+        summary = run(combinations=combinations, num=args.num, seed=args.seed, out=args.out,
+                      config=config, workers=args.workers, max_batches=args.max_batches)
+    except MgdrakeError as e:
+        print(f"synthesize: error: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps({k: v for k, v in summary.items() if k != "combinations"}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,159 @@
+"""Synthesis as independent tasks: one ``(object combination, seed, batch)`` per shard.
+
+Each task samples its own tabletop placement, runs ``Synthesize`` on it, measures the
+accepted grasps exactly (``metrics.GraspMetrics``) and writes them as one Grasp'Em shard.
+Tasks share nothing, so a process pool runs them locally (and the same function can be
+shipped to Ray workers); a run killed at any point resumes by skipping the tasks already in
+the manifest.
+"""
+
+import itertools
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from pydrake.all import RotationMatrix
+
+from mgdrake.grasp.dataset import CompletedTasks, GraspBatch, MakeProvenance, TaskKey, WriteShard
+from mgdrake.grasp.energy import GraspObjects
+from mgdrake.grasp.metrics import GraspMetrics
+from mgdrake.grasp.synthesis import SynthesisConfig, SynthesisError, Synthesize
+from mgdrake.hand.hand_model import HandModel
+from mgdrake.objects import GetObjectSpec, ObjectNames
+from mgdrake.scene import SampleTabletopScene
+
+
+@dataclass(frozen=True)
+class SynthesisTask:
+    """One unit of work: a batch of chains on one sampled placement of ``objects``."""
+
+    objects: tuple[str, ...]
+    seed: int
+    batch: int
+
+    @property
+    def key(self) -> str:
+        return TaskKey(list(self.objects), self.seed, self.batch)
+
+    @property
+    def task_seed(self) -> int:
+        # Distinct, reproducible seeds per (seed, batch); the combination enters via the key.
+        return (self.seed * 1_000_003 + self.batch) % (2**31 - 1)
+
+
+def TrainingCombinations(split: str = "train", *, max_objects: int = 2) -> list[tuple[str, ...]]:
+    """Single objects and pairs (same-object pairs included) of a split's objects."""
+    names = ObjectNames(split=split)
+    combos: list[tuple[str, ...]] = []
+    for n in range(1, max_objects + 1):
+        combos += list(itertools.combinations_with_replacement(names, n))
+    return combos
+
+
+_HAND: HandModel | None = None
+
+
+def _Hand() -> HandModel:
+    global _HAND
+    if _HAND is None:
+        _HAND = HandModel()
+    return _HAND
+
+
+def _Pose7(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """(N, 3, 3), (N, 3) -> (N, 7) poses [x, y, z, qw, qx, qy, qz]."""
+    quaternions = [RotationMatrix(r).ToQuaternion() for r in R]
+    wxyz = np.array([[x.w(), x.x(), x.y(), x.z()] for x in quaternions]).reshape(-1, 4)
+    return np.concatenate([np.asarray(p).reshape(-1, 3), wxyz], axis=1)
+
+
+def RunSynthesisTask(task: SynthesisTask, *, out_dir, config: SynthesisConfig) -> dict:
+    """Runs one task and writes its shard (accepted grasps only; possibly empty).
+
+    Returns:
+        {"key", "raw", "accepted", "seconds"}.
+    """
+    torch.set_num_threads(int(os.environ.get("MGDRAKE_TORCH_THREADS", "1")))
+    start = time.perf_counter()
+    hand = _Hand()
+    scene = SampleTabletopScene(list(task.objects), seed=task.task_seed)
+    specs = scene.Specs()
+    X_WO = [o.X_WO for o in scene.objects]
+    objects = GraspObjects(specs, X_WO)
+    result = Synthesize(hand, objects, seed=task.task_seed, config=config)
+    keep = result.accepted.nonzero().flatten()
+    R, p, q = (result.R_WH[keep].double().numpy(), result.p_WH[keep].double().numpy(),
+               result.q[keep].double().numpy())
+    contacts = result.contact_index[keep].numpy()
+    N, O, K = contacts.shape
+    candidates = hand.contact_candidates_L
+    link_index = np.array([hand.kinematics.link_index[l] for l in candidates.link])
+    if N:
+        points = hand.TransformPoints(*hand.LinkPoses(result.R_WH[keep], result.p_WH[keep],
+                                                      result.q[keep]), candidates)
+        x = points.gather(1, torch.as_tensor(contacts).reshape(N, O * K, 1).expand(-1, -1, 3))
+        metrics = GraspMetrics(hand, R, p, q, x.reshape(N, O, K, 3).double().numpy(), specs, X_WO)
+    else:
+        metrics = {"Q1": np.zeros(0), "PN_mm": np.zeros(0), "contact_ratio": np.zeros(0)}
+    object_pose = _Pose7(np.stack([X.rotation().matrix() for X in X_WO]),
+                         np.stack([X.translation() for X in X_WO]))
+    batch = GraspBatch(
+        object_names=list(task.objects),
+        object_scales=np.array([s.scale for s in specs]),
+        X_WO=np.broadcast_to(object_pose, (N, O, 7)).copy(),
+        X_WH=_Pose7(R, p),
+        q=q,
+        contact_link=link_index[contacts],
+        contact_p_L=candidates.p_L[contacts],
+        contact_candidate=contacts,
+        energies={k: v[keep].double().numpy() for k, v in result.energies.items()},
+        metrics={k: np.asarray(metrics[k], float) for k in ("Q1", "PN_mm", "contact_ratio")},
+        provenance=MakeProvenance("dfc", task.seed, task.key, batch=task.batch,
+                                  task_seed=task.task_seed,
+                                  raw=int(len(result.accepted))),
+    )
+    WriteShard(out_dir, task.key, batch)
+    return {"key": task.key, "raw": int(len(result.accepted)), "accepted": int(N),
+            "seconds": time.perf_counter() - start}
+
+
+def AcceptedPerCombination(out_dir) -> dict[tuple[str, ...], tuple[int, int]]:
+    """(accepted records, tasks) per object combination in a dataset directory."""
+    from mgdrake.grasp.dataset import ReadManifest
+
+    counts: dict[tuple[str, ...], tuple[int, int]] = {}
+    if not os.path.isdir(out_dir):
+        return counts
+    done = CompletedTasks(out_dir)
+    for key, entry in ReadManifest(out_dir)["shards"].items():
+        if key in done:
+            combo = tuple(entry["object_names"])
+            records, tasks = counts.get(combo, (0, 0))
+            counts[combo] = (records + entry["records"], tasks + 1)
+    return counts
+
+
+def NextTasks(combinations: list[tuple[str, ...]], *, seed: int, target: int, out_dir,
+              max_batches: int, per_combination: int = 1) -> list[SynthesisTask]:
+    """Up to ``per_combination`` more tasks for each combination short of ``target`` grasps.
+
+    Batch numbers continue after the tasks already done, so re-running the same command
+    resumes where it stopped and never repeats a task.
+    """
+    for combo in combinations:
+        for name in combo:
+            GetObjectSpec(name)  # unknown names fail here, before any work starts
+    counts = AcceptedPerCombination(out_dir)
+    tasks = []
+    for combo in combinations:
+        accepted, done = counts.get(tuple(combo), (0, 0))
+        if accepted < target:
+            tasks += [SynthesisTask(tuple(combo), seed, b)
+                      for b in range(done, min(done + per_combination, max_batches))]
+    return tasks
+
+
+__all__ = ["AcceptedPerCombination", "NextTasks", "RunSynthesisTask", "SynthesisError",
+           "SynthesisTask", "TrainingCombinations"]

@@ -1,0 +1,92 @@
+"""Grasp synthesis: a tiny-budget 2-object run end to end, determinism, and bad input."""
+
+import importlib.util
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import mgdrake
+from mgdrake.errors import MgdrakeError
+from mgdrake.grasp.dataset import ReadDataset, VerifyDataset
+from mgdrake.grasp.energy import GraspObjects
+from mgdrake.grasp.synthesis import SynthesisConfig, SynthesisError, Synthesize
+from mgdrake.hand.hand_model import HandModel
+from mgdrake.scene import SampleTabletopScene
+
+TINY = SynthesisConfig(batch_size=8, langevin_steps=20, refine_steps=5)
+
+_spec = importlib.util.spec_from_file_location("synthesize",
+                                               mgdrake.REPO_ROOT / "apps" / "synthesize.py")
+synthesize_app = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(synthesize_app)
+
+
+@pytest.fixture(scope="module")
+def hand() -> HandModel:
+    return HandModel()
+
+
+@pytest.fixture(scope="module")
+def objects() -> GraspObjects:
+    scene = SampleTabletopScene(["duck", "cube"], seed=0)
+    return GraspObjects(scene.Specs(), [o.X_WO for o in scene.objects])
+
+
+def test_synthesis_lowers_the_energy_and_is_deterministic(hand, objects):
+    energies = []
+    a = Synthesize(hand, objects, seed=3, config=TINY,
+                   progress=lambda t, e: energies.append(float(e.mean())))
+    b = Synthesize(hand, objects, seed=3, config=TINY)
+    # The Langevin stage lowers the mean energy (the refinement reports other weights).
+    langevin = energies[:TINY.langevin_steps]
+    assert langevin[-1] < 0.8 * langevin[0]
+    torch.testing.assert_close(a.p_WH, b.p_WH, rtol=0, atol=0)
+    assert torch.equal(a.contact_index, b.contact_index)
+    c = Synthesize(hand, objects, seed=4, config=TINY)
+    assert not torch.equal(a.p_WH, c.p_WH)
+    # Contacts stay distinct within each grasp and the coupling holds.
+    flat = a.contact_index.flatten(1)
+    assert all(len(set(row.tolist())) == flat.shape[1] for row in flat)
+    for follower, leader, ratio, offset in hand.couplings:
+        torch.testing.assert_close(a.q[:, follower], ratio * a.q[:, leader] + offset)
+
+
+def test_objects_too_far_apart_for_one_hand_are_rejected(hand):
+    from pydrake.all import RigidTransform
+
+    from mgdrake.objects import GetObjectSpec
+    specs = [GetObjectSpec("cube"), GetObjectSpec("duck")]
+    far = GraspObjects(specs, [RigidTransform([0, 0, 0.02]), RigidTransform([0.4, 0, 0.03])])
+    with pytest.raises(SynthesisError, match="too far apart"):
+        Synthesize(hand, far, seed=0, config=TINY)
+
+
+def test_app_writes_a_resumable_dataset_and_summary(tmp_path, capsys):
+    out = tmp_path / "graspem"
+    args = ["--objects", "duck,cube", "--num", "1", "--seed", "0", "--out", str(out),
+            "--batch-size", "8", "--steps", "20", "--refine-steps", "5", "--max-batches", "2"]
+    assert synthesize_app.main(args) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("accepted", "raw", "seconds", "accept_rate", "Q1_mean", "PN_mm_mean",
+                "PN_mm_max", "div_deg"):
+        assert key in summary
+    assert summary["raw"] > 0 and VerifyDataset(out)["tasks"] >= 1
+    tasks_before = VerifyDataset(out)["tasks"]
+    # Running the same command again repeats no task.
+    assert synthesize_app.main(args) == 0
+    assert VerifyDataset(out)["tasks"] == tasks_before
+    for batch in ReadDataset(out):
+        assert batch.object_names == ["duck", "cube"]
+        assert np.isfinite(batch.q).all()
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--objects", "teapot,cube", "--num", "5"], "teapot"),
+    (["--objects", "duck,cube", "--num", "0"], "--num"),
+])
+def test_app_bad_input_exits_cleanly(tmp_path, capsys, args, message):
+    assert synthesize_app.main(args + ["--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
