@@ -14,11 +14,14 @@ Choices, against the released code (``shared/reference/multigrasp-release.md``):
   balance of three contacts is too strict to reach; 0.1 m keeps torque a secondary term,
   about as in the release, where objects lie within 4 cm of the origin. Grasp quality with
   friction is measured separately (``metrics.Q1``).
-- Penetration: the hand's collision spheres (capsules and boxes covered by spheres, about
-  140) against each object's signed-distance grid: ``relu(r - sdf(c))``, a depth in metres,
-  instead of 1974 surface points: 10x fewer queries for the same geometry (DESIGN.md).
-- Self-penetration: the same spheres, only on the link pairs the model lets collide.
-- Table: ``relu(r - c_z)`` for every sphere.
+- Penetration, exact for the hand's primitives instead of 1974 surface points (DESIGN.md):
+  each capsule is the union of spheres along its axis, so ``relu(r - sdf(c))`` over those
+  ~100 spheres against each object's distance grid is its penetration depth; the three
+  boxes (palm, little-finger metacarpal) are tested the other way round, the object's
+  surface points against the box's analytic signed distance.
+- Self-penetration: a sphere cover of all primitives, on the link pairs the model lets
+  collide.
+- Table: ``relu(r - c_z)`` for the capsule spheres and the lowest corner of each box.
 """
 
 from dataclasses import dataclass
@@ -27,6 +30,7 @@ import numpy as np
 import torch
 
 from mgdrake.hand.hand_model import HandModel
+from mgdrake.objects.mesh import SampleSurfacePoints
 from mgdrake.objects.sdf import CachedSdfGrid, TorchSdf
 
 
@@ -58,11 +62,12 @@ class GraspObjects:
         device: torch device.
         sdf_spacing: lattice spacing of the signed-distance grids [m].
         torque_length: the force-closure energy's torque scale [m] (see the module docstring).
+        surface_points: points sampled on each object's surface for the box penetration.
     """
 
     def __init__(self, specs, X_WO, *, dtype: torch.dtype = torch.float32,
                  device: torch.device | str = "cpu", sdf_spacing: float = 0.002,
-                 torque_length: float = 0.1):
+                 torque_length: float = 0.1, surface_points: int = 1024):
         self.names = [s.name for s in specs]
         self.sdfs = [TorchSdf(CachedSdfGrid(s.LoadMesh(), spacing=sdf_spacing), dtype=dtype,
                               device=device) for s in specs]
@@ -74,6 +79,11 @@ class GraspObjects:
         self.com_W = self.p_WO
         self.extent = torch.as_tensor([s.extent for s in specs], dtype=dtype, device=device)
         self.torque_length = torch.full((len(specs),), torque_length, dtype=dtype, device=device)
+        # Surface points, for the hand's boxes: their exact (analytic) signed distance.
+        self.surface_W = [
+            torch.as_tensor(SampleSurfacePoints(s, surface_points, seed=0) @ X.rotation().matrix().T
+                            + X.translation(), dtype=dtype, device=device)
+            for s, X in zip(specs, X_WO)]
 
     def __len__(self) -> int:
         return len(self.sdfs)
@@ -168,17 +178,24 @@ def GraspEnergy(hand: HandModel, objects: GraspObjects, R_WH: torch.Tensor, p_WH
     x = ContactPoints(hand, R_WL, p_WL, contact_index)
     centres = hand.TransformPoints(R_WL, p_WL, hand.collision_spheres_L)
     radii = hand._t(hand.collision_spheres_L.radius)
+    capsule = torch.as_tensor(hand.collision_spheres_L.on_capsule, device=hand.device)
+    R_WG, p_WG = hand.boxes.Poses(R_WL, p_WL)
     fc, dist, pen = [], [], []
     for o in range(len(objects)):
         d, n = objects.DistanceAndNormal(o, x[:, o])
         fc.append(ForceClosureError(x[:, o], n, objects.com_W[o], objects.torque_length[o],
                                     weights.friction))
         dist.append(d.abs())
-        pen.append(torch.relu(radii - objects.SignedDistance(o, centres)))
+        # Capsules (exactly their sphere cover) against the object's distance grid, and the
+        # object's surface points against the boxes' analytic distance.
+        sphere_depth = torch.relu(radii[capsule] - objects.SignedDistance(o, centres[:, capsule]))
+        box_depth = hand.boxes.Penetration(R_WG, p_WG, objects.surface_W[o]).flatten(1)
+        pen.append(torch.cat([sphere_depth, box_depth], dim=1))
     fc, dist, pen = torch.stack(fc, 1), torch.stack(dist, 1), torch.stack(pen, 1)
     i, j = hand.self_collision_sphere_pairs.T
     self_pen = torch.relu(radii[i] + radii[j] - (centres[:, i] - centres[:, j]).norm(dim=-1))
-    table = torch.relu(radii - centres[..., 2])
+    table = torch.cat([torch.relu(radii[capsule] - centres[:, capsule, 2]),
+                       torch.relu(-hand.boxes.LowestPoints(R_WG, p_WG))], dim=1)
     terms = {
         "force_closure": fc.sum(1),
         "contact_distance": dist.sum((1, 2)),

@@ -54,7 +54,7 @@ class SynthesisConfig:
         max_spread: objects spanning more than this [m] cannot share one hand.
         accept_force_closure: filter threshold on the force-closure error.
         accept_contact_distance: max over objects of the mean |distance| of its contacts [m].
-        accept_penetration: max sphere penetration into any object [m].
+        accept_penetration: deepest penetration of a capsule or box into any object [m].
         accept_self_penetration: max self-penetration [m].
         accept_table: max penetration into the table [m].
     """
@@ -82,8 +82,8 @@ class SynthesisConfig:
         default_factory=lambda: EnergyWeights(contact_distance=100.0))
     max_spread: float = 0.18
     accept_force_closure: float = 0.5
-    accept_contact_distance: float = 0.005
-    accept_penetration: float = 0.002
+    accept_contact_distance: float = 0.002
+    accept_penetration: float = 0.001
     accept_self_penetration: float = 0.001
     accept_table: float = 0.001
 
@@ -259,11 +259,16 @@ def Synthesize(hand: HandModel, objects: GraspObjects, *, seed: int,
     optimizer = torch.optim.Adam([{"params": [params[0]], "lr": config.refine_lr},
                                   {"params": [params[1]], "lr": 5 * config.refine_lr},
                                   {"params": [params[2]], "lr": 5 * config.refine_lr}])
+    # Cosine-annealed steps: Adam's steps stay near the learning rate, so without the decay
+    # contacts would hover a learning rate away from the surface.
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(
+        optimizer, T_max=max(config.refine_steps, 1), eta_min=0.0)
     for k in range(config.refine_steps):
         optimizer.zero_grad()
         e = _Energy(hand, objects, params, contacts, config.refine_weights)
         e["total"].sum().backward()
         optimizer.step()
+        schedule.step()
         if progress is not None:
             progress(config.langevin_steps + k, e["total"].detach())
         with torch.no_grad():

@@ -177,6 +177,11 @@ class HandModel:
                  if frozenset((links[i], links[j])) in self.urdf.collision_pairs]
         return torch.tensor(pairs, dtype=torch.long, device=self.device).reshape(-1, 2)
 
+    @cached_property
+    def boxes(self) -> "HandBoxes":
+        """The box collision primitives (palm, little-finger metacarpal) as tensors."""
+        return HandBoxes(self)
+
     def Keypoints(self, R_WH, p_WH, q) -> torch.Tensor:
         """(B, 31, 3) keypoints in the world (the diffusion target)."""
         return self.TransformPoints(*self.LinkPoses(R_WH, p_WH, q), self.keypoints_L)
@@ -217,3 +222,35 @@ class _PointLayout:
         self.p = hand._t(p)
         self.n = hand._t(n)
         self.index = torch.as_tensor(index, device=hand.device)
+
+
+class HandBoxes:
+    """The hand's box primitives: their links, poses in the link frames and half extents."""
+
+    def __init__(self, hand: HandModel):
+        boxes = [c for c in hand.urdf.collisions if c.kind == "box"]
+        self.names = [c.name for c in boxes]
+        self.links = torch.tensor([hand.kinematics.link_index[c.link] for c in boxes],
+                                  device=hand.device)
+        self.R_LG = hand._t(np.stack([c.X_LG[:3, :3] for c in boxes]))
+        self.p_LG = hand._t(np.stack([c.X_LG[:3, 3] for c in boxes]))
+        self.half = hand._t(np.stack([c.size / 2 for c in boxes]))
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        self.corners_G = hand._t(corners)[None] * self.half[:, None]  # (G, 8, 3)
+
+    def Poses(self, R_WL: torch.Tensor, p_WL: torch.Tensor):
+        """(B, G, 3, 3), (B, G, 3): the boxes' poses in the world."""
+        R = R_WL[:, self.links]
+        return R @ self.R_LG, p_WL[:, self.links] + (R @ self.p_LG[..., None])[..., 0]
+
+    def Penetration(self, R_WG: torch.Tensor, p_WG: torch.Tensor,
+                    points_W: torch.Tensor) -> torch.Tensor:
+        """(B, G, P) depth of world points (P, 3) inside each box (0 outside) [m]."""
+        p_G = torch.einsum("bgji,bgpj->bgpi", R_WG, points_W[None, None] - p_WG[:, :, None])
+        outside = p_G.abs() - self.half[None, :, None]
+        return torch.relu(-outside.amax(-1))
+
+    def LowestPoints(self, R_WG: torch.Tensor, p_WG: torch.Tensor) -> torch.Tensor:
+        """(B, G) the lowest corner height of each box [m]."""
+        corners = p_WG[:, :, None] + torch.einsum("bgij,gkj->bgki", R_WG, self.corners_G)
+        return corners[..., 2].amin(-1)

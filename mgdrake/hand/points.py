@@ -23,6 +23,7 @@ class LinkPoints:
     p_L: np.ndarray  # (N, 3)
     n_L: np.ndarray | None = None  # (N, 3) unit outward normals
     radius: np.ndarray | None = None  # (N,) sphere radii
+    on_capsule: np.ndarray | None = None  # (N,) bool: a sphere of a capsule's exact cover
 
     def __len__(self) -> int:
         return len(self.link)
@@ -92,7 +93,7 @@ def CollisionSpheres(collisions: list[UrdfCollision]) -> LinkPoints:
     radius is its smallest half extent, on its mid-plane: exact on the two large faces,
     rounded at the edges.
     """
-    links, centres, radii = [], [], []
+    links, centres, radii, on_capsule = [], [], [], []
     for c in collisions:
         if c.kind == "capsule":
             r, length = c.size
@@ -114,8 +115,10 @@ def CollisionSpheres(collisions: list[UrdfCollision]) -> LinkPoints:
             rad = np.full(len(p), r)
         centres.append(_Apply(c.X_LG, p))
         radii.append(rad)
+        on_capsule.append(np.full(len(p), c.kind == "capsule"))
         links += [c.link] * len(p)
-    return LinkPoints(links, np.vstack(centres), radius=np.concatenate(radii))
+    return LinkPoints(links, np.vstack(centres), radius=np.concatenate(radii),
+                      on_capsule=np.concatenate(on_capsule))
 
 
 def LoadPointsFile(path: Path, collisions: list[UrdfCollision]) -> tuple[LinkPoints, LinkPoints]:

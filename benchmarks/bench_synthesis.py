@@ -1,0 +1,93 @@
+#!/usr/bin/env python3
+"""Benchmark: DFC synthesis throughput and quality on this machine.
+
+    .venv/bin/python benchmarks/bench_synthesis.py --pairs duck+cube,mouse+pear --seed 0
+
+For each object pair it samples a placement, runs one synthesis batch with the default
+configuration, and measures the accepted grasps exactly (Q1, PN, Div). It prints one JSON
+object (accepted grasps per wall second and per CPU second, and the quality figures) and
+writes a histogram plot next to ``--plot``.
+"""
+
+import argparse
+import json
+import platform
+import time
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from mgdrake.grasp.energy import GraspObjects  # noqa: E402
+from mgdrake.grasp.metrics import DiversityDeg, GraspMetrics  # noqa: E402
+from mgdrake.grasp.synthesis import SynthesisConfig, Synthesize  # noqa: E402
+from mgdrake.grasp.energy import ContactPoints  # noqa: E402
+from mgdrake.hand.hand_model import HandModel  # noqa: E402
+from mgdrake.scene import SampleTabletopScene  # noqa: E402
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--pairs", default="duck+cube,mouse+pear,bulb+knob")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--batch-size", type=int, default=SynthesisConfig.batch_size)
+    parser.add_argument("--threads", type=int, default=torch.get_num_threads())
+    parser.add_argument("--plot", default="benchmarks/bench_synthesis.png")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    hand = HandModel()
+    config = SynthesisConfig(batch_size=args.batch_size)
+    rows, q1, pn, joints = [], [], [], []
+    wall = cpu = accepted = raw = 0.0
+    for pair in args.pairs.split(","):
+        names = pair.split("+")
+        scene = SampleTabletopScene(names, seed=args.seed)
+        specs, X_WO = scene.Specs(), [o.X_WO for o in scene.objects]
+        objects = GraspObjects(specs, X_WO)
+        t0, c0 = time.perf_counter(), time.process_time()
+        result = Synthesize(hand, objects, seed=args.seed, config=config)
+        dt, dc = time.perf_counter() - t0, time.process_time() - c0
+        keep = result.accepted
+        n = int(keep.sum())
+        if n:
+            R_WL, p_WL = hand.LinkPoses(result.R_WH[keep], result.p_WH[keep], result.q[keep])
+            x = ContactPoints(hand, R_WL, p_WL, result.contact_index[keep])
+            m = GraspMetrics(hand, result.R_WH[keep], result.p_WH[keep], result.q[keep],
+                             x.detach().double().numpy(), specs, X_WO)
+            q1.append(m["Q1"])
+            pn.append(m["PN_mm"])
+            joints.append(result.q[keep].numpy())
+        rows.append({"pair": pair, "accepted": n, "raw": len(keep), "seconds": round(dt, 1),
+                     "cpu_seconds": round(dc, 1)})
+        wall, cpu, accepted, raw = wall + dt, cpu + dc, accepted + n, raw + len(keep)
+    q1 = np.concatenate(q1) if q1 else np.zeros(0)
+    pn = np.concatenate(pn) if pn else np.zeros(0)
+    out = {
+        "machine": f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} torch threads",
+        "config": {"batch_size": config.batch_size, "langevin_steps": config.langevin_steps,
+                   "refine_steps": config.refine_steps},
+        "per_pair": rows,
+        "accepted": int(accepted), "raw": int(raw), "accept_rate": accepted / raw,
+        "accepted_per_wall_second": accepted / wall, "accepted_per_cpu_second": accepted / cpu,
+        "Q1_mean": float(q1.mean()) if len(q1) else None,
+        "PN_mm_mean": float(pn.mean()) if len(pn) else None,
+        "PN_mm_max": float(pn.max()) if len(pn) else None,
+        "PN_mm_fraction_below_1": float((pn <= 1.0).mean()) if len(pn) else None,
+        "div_deg": DiversityDeg(np.concatenate(joints)) if joints else None,
+    }
+    print(json.dumps(out, indent=1))
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3))
+    axes[0].hist(q1, bins=30)
+    axes[0].set_xlabel("Q1 (friction 0.5)")
+    axes[1].hist(pn, bins=30)
+    axes[1].set_xlabel("PN [mm]")
+    fig.suptitle(f"{accepted:.0f} accepted grasps, {args.pairs}")
+    fig.tight_layout()
+    fig.savefig(args.plot, dpi=100)
+
+
+if __name__ == "__main__":
+    main()
