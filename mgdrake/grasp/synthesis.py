@@ -12,6 +12,7 @@ whose force closure, contact distance and penetrations pass the thresholds.
 The energies are ``mgdrake.grasp.energy.GraspEnergy``; everything is seeded.
 """
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -187,8 +188,6 @@ def Synthesize(hand: HandModel, objects: GraspObjects, *, seed: int,
     Returns:
         Every chain's final grasp, its energies and whether it passed the filters.
     """
-    import time
-
     if len(objects) < 1:
         raise SynthesisError("synthesis needs at least one object")
     if config.contacts_per_object < 3:
