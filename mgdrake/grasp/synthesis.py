@@ -166,6 +166,30 @@ def _NearestCandidates(hand: HandModel, objects: GraspObjects, state, n: int) ->
     return d.topk(n, dim=2, largest=False).indices
 
 
+def _SnapContacts(hand, objects, state, contacts, config):
+    """Per grasp, the nearest distinct candidates per object, where that lowers the energy.
+
+    The chain ends with the contacts it happened to hold at its last accepted switch; the
+    candidates already nearest the surfaces often balance as well and touch sooner.
+    """
+    B, O, K = contacts.shape
+    with torch.no_grad():
+        near = _NearestCandidates(hand, objects, state, O * K + K)
+        snapped = torch.empty_like(contacts)
+        taken = torch.zeros(B, len(hand.contact_candidates_L), dtype=torch.bool)
+        rows = torch.arange(B)
+        for o in range(O):
+            for k in range(K):
+                free = ~taken.gather(1, near[:, o])
+                first = free.float().argmax(1, keepdim=True)  # nearest free candidate
+                pick = near[:, o].gather(1, first)[:, 0]
+                snapped[:, o, k] = pick
+                taken[rows, pick] = True
+        before = _Energy(hand, objects, state, contacts, config.refine_weights)["total"]
+        after = _Energy(hand, objects, state, snapped, config.refine_weights)["total"]
+    return torch.where((after < before)[:, None, None], snapped, contacts)
+
+
 def _Energy(hand, objects, state, contacts, weights):
     p, r6, q18 = state
     q = hand.ExpandActuated(q18)
@@ -253,6 +277,7 @@ def Synthesize(hand: HandModel, objects: GraspObjects, *, seed: int,
         if progress is not None:
             progress(t, energy)
 
+    contacts = _SnapContacts(hand, objects, state, contacts, config)
     # Refinement: Adam on the continuous state with the contact assignment fixed.
     params = [x.detach().clone().requires_grad_(True) for x in state]
     optimizer = torch.optim.Adam([{"params": [params[0]], "lr": config.refine_lr},
