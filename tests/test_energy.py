@@ -107,3 +107,22 @@ def test_friction_relaxes_force_closure_monotonically():
     # Frictionless balance stays balanced with friction.
     x, n = _equator(3)
     assert ForceClosureError(x, n, com, 0.1, friction=0.5).item() == pytest.approx(0, abs=1e-20)
+
+
+def test_box_penetration_and_lowest_corners_are_exact(setup):
+    hand, _ = setup
+    R = torch.tensor(RollPitchYaw(np.radians([90, 0, 90])).ToRotationMatrix().matrix())[None]
+    p = torch.tensor([[0.0, 0.0, 0.1]], dtype=torch.float64)
+    R_WL, p_WL = hand.LinkPoses(R, p, hand.OpenHand())
+    R_WG, p_WG = hand.boxes.Poses(R_WL, p_WL)
+    palm0 = hand.boxes.names.index("palm0")
+    # palm0's centre sits at (0.011, 0, 0.038) in the palm frame; its thin axis (half 11.1 mm)
+    # is the palm normal, vertical here. A point 4 mm inside its top face is 4 mm deep.
+    centre = p_WG[0, palm0]
+    inside = (centre + torch.tensor([0, 0, 0.0111 - 0.004], dtype=torch.float64))[None]
+    outside = (centre + torch.tensor([0, 0, 0.02], dtype=torch.float64))[None]
+    depth = hand.boxes.Penetration(R_WG, p_WG, torch.cat([inside, outside]))
+    assert depth[0, palm0, 0].item() == pytest.approx(0.004, abs=1e-12)
+    assert depth[0, palm0, 1].item() == 0.0
+    lowest = hand.boxes.LowestPoints(R_WG, p_WG)
+    assert lowest[0, palm0].item() == pytest.approx(0.1 - 0.0111, abs=1e-12)
