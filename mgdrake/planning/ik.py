@@ -47,7 +47,7 @@ class IkConfig:
 
     seeds: int = 6
     seed_noise: float = 0.4
-    position_tolerance: float = 1e-3
+    position_tolerance: float = 5e-4
     orientation_tolerance: float = 0.01
     min_distance: float = -0.001
     influence_distance: float = 0.02

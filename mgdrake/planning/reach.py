@@ -1,0 +1,149 @@
+"""Reaching: collision-free kinematic trajectory optimisation for the UR10e and hand.
+
+From the home configuration (the open hand flat above the table) the hand moves to an
+approach pose, backed off from the pre-grasp along the back of the hand, with its fingers
+open, then on to the pre-grasp while the fingers close to the pre-grasp joints. Each leg is
+a Drake ``KinematicTrajectoryOptimization`` (a B-spline over the 30 arm and hand joints)
+with position and velocity limits, the J0 = J1 couplings as linear constraints on the
+control points, and ``MinimumDistanceLowerBoundConstraint`` at sample points along the path.
+"""
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.all import (
+    BsplineBasis,
+    BsplineTrajectory,
+    CompositeTrajectory,
+    KinematicTrajectoryOptimization,
+    MinimumDistanceLowerBoundConstraint,
+    MultibodyPlant,
+    RigidTransform,
+    SnoptSolver,
+    Solve,
+    SolverOptions,
+)
+
+from mgdrake.hand.hand_model import HandModel
+from mgdrake.planning.ik import IkConfig, SolveArmIk, UnreachableError
+from mgdrake.station import HAND_INSTANCE
+
+
+@dataclass
+class ReachConfig:
+    """Reach planning settings.
+
+    Attributes:
+        approach_offset: how far the approach pose backs off along the back of the hand [m].
+        num_control_points: B-spline control points per leg.
+        collision_samples: path samples with a collision constraint, per leg.
+        clearance: minimum signed distance on the way to the approach pose [m]; the open
+            hand's own fingers are 2 mm apart, which bounds it.
+        final_clearance: minimum signed distance on the closing leg; negative so the fingers
+            may touch their objects within 1 mm at the pre-grasp [m].
+        min_duration, max_duration: bounds on each leg's duration [s].
+        ik: the IK settings of the approach and pre-grasp configurations.
+    """
+
+    approach_offset: float = 0.06
+    num_control_points: int = 10
+    collision_samples: int = 20
+    clearance: float = 0.001
+    final_clearance: float = -0.001
+    min_duration: float = 0.5
+    max_duration: float = 8.0
+    ik: IkConfig = field(default_factory=IkConfig)
+
+
+@dataclass
+class ReachPlan:
+    """A planned reach: the joint path (timed by the optimiser) and its key configurations."""
+
+    trajectory: CompositeTrajectory  # q(t) over the plant's positions
+    q_home: np.ndarray
+    q_approach: np.ndarray
+    q_goal: np.ndarray
+    plan_time_s: float
+
+
+def _Leg(plant: MultibodyPlant, context, q_start: np.ndarray, q_end: np.ndarray,
+         clearance: float, config: ReachConfig, couplings: list[tuple[int, int, float]]):
+    nq = plant.num_positions()
+    trajopt = KinematicTrajectoryOptimization(nq, config.num_control_points)
+    prog = trajopt.get_mutable_prog()
+    trajopt.AddDurationCost(1.0)
+    trajopt.AddPathLengthCost(1.0)
+    trajopt.AddPositionBounds(plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits())
+    trajopt.AddVelocityBounds(plant.GetVelocityLowerLimits(), plant.GetVelocityUpperLimits())
+    trajopt.AddDurationConstraint(config.min_duration, config.max_duration)
+    trajopt.AddPathPositionConstraint(q_start, q_start, 0)
+    trajopt.AddPathPositionConstraint(q_end, q_end, 1)
+    # Rest at both ends.
+    trajopt.AddPathVelocityConstraint(np.zeros(nq), np.zeros(nq), 0)
+    trajopt.AddPathVelocityConstraint(np.zeros(nq), np.zeros(nq), 1)
+    control = trajopt.control_points()
+    for follower, leader, ratio in couplings:
+        # Linear in the control points, so it holds along the whole spline.
+        for k in range(control.shape[1]):
+            prog.AddLinearEqualityConstraint(control[follower, k] - ratio * control[leader, k], 0)
+    collision = MinimumDistanceLowerBoundConstraint(plant, clearance, context, None, 0.02)
+    for s in np.linspace(0, 1, config.collision_samples)[1:-1]:
+        trajopt.AddPathPositionConstraint(collision, s)
+    guess = BsplineTrajectory(trajopt.basis(),
+                              np.linspace(q_start, q_end, config.num_control_points).T)
+    trajopt.SetInitialGuess(guess)
+    options = SolverOptions()
+    options.SetOption(SnoptSolver().solver_id(), "Major optimality tolerance", 1e-3)
+    options.SetOption(SnoptSolver().solver_id(), "Major feasibility tolerance", 1e-5)
+    result = Solve(prog, None, options)
+    if not result.is_success():
+        names = result.GetInfeasibleConstraintNames(prog, 1e-4)
+        if names:
+            raise UnreachableError(f"no collision-free path within the joint limits "
+                                   f"({result.get_solution_result()}: {', '.join(names[:3])})")
+        # SNOPT often reports failure on a feasible point (DESIGN.md); it was checked above.
+    return trajopt.ReconstructTrajectory(result)
+
+
+def PlanReach(plant: MultibodyPlant, context, X_WH: RigidTransform,
+              finger_positions: np.ndarray, *, config: ReachConfig = ReachConfig(),
+              seed: int = 0) -> ReachPlan:
+    """Plans home -> approach -> pre-grasp for a planning plant (objects welded).
+
+    Args:
+        plant: ``MakePlanningPlant``'s plant (positions: arm and hand joints only).
+        context: its context at the home configuration.
+        X_WH: the pre-grasp palm pose.
+        finger_positions: the pre-grasp's 22 finger joints (HandModel order).
+        config: planner settings.
+        seed: IK seed.
+
+    Returns:
+        The plan.
+
+    Raises:
+        UnreachableError: the pre-grasp or its approach is out of reach or in collision, or
+            no collision-free path was found.
+    """
+    start = time.perf_counter()
+    q_home = plant.GetPositions(context)
+    hand_model = HandModel()
+    hand = plant.GetModelInstanceByName(HAND_INSTANCE)
+    index = {n: plant.GetJointByName(n, hand).position_start() for n in hand_model.finger_joints}
+    couplings = [(index[hand_model.finger_joints[f]], index[hand_model.finger_joints[l]], r)
+                 for f, l, r, _ in hand_model.couplings]
+    q_goal = SolveArmIk(plant, context, X_WH, finger_positions, config=config.ik, seed=seed)
+    # Back off along the back of the hand (+y of the palm frame; the palm faces -y).
+    X_WA = X_WH @ RigidTransform([0.0, config.approach_offset, 0.0])
+    approach_ik = IkConfig(**{**config.ik.__dict__, "min_distance": config.clearance})
+    q_approach = SolveArmIk(plant, context, X_WA, np.zeros(len(index)), config=approach_ik,
+                            seed=seed)
+    first = _Leg(plant, context, q_home, q_approach, config.clearance, config, couplings)
+    second = _Leg(plant, context, q_approach, q_goal, config.final_clearance, config, couplings)
+    basis = second.basis()
+    shifted = BsplineTrajectory(
+        BsplineBasis(basis.order(), np.asarray(basis.knots()) + first.end_time()),
+        second.control_points())
+    trajectory = CompositeTrajectory([first, shifted])
+    return ReachPlan(trajectory, q_home, q_approach, q_goal, time.perf_counter() - start)

@@ -1,0 +1,71 @@
+"""Reach planning: a fixture pre-grasp plan respects every limit on the sampled trajectory."""
+
+import numpy as np
+import pytest
+from pydrake.all import RigidTransform, RollPitchYaw
+
+from mgdrake.hand.hand_model import HandModel
+from mgdrake.planning.ik import UnreachableError
+from mgdrake.planning.planning_plant import MakePlanningPlant
+from mgdrake.planning.reach import PlanReach, ReachConfig
+from mgdrake.scene import SampleTabletopScene
+from mgdrake.station import ARM_INSTANCE, HAND_INSTANCE, Scenario
+
+PALM_DOWN = RollPitchYaw(np.radians([90, 0, 90]))
+
+
+@pytest.fixture(scope="module")
+def planning():
+    scene = SampleTabletopScene(["cube"], seed=0)
+    diagram, plant = MakePlanningPlant(scene)
+    context = plant.GetMyContextFromRoot(diagram.CreateDefaultContext())
+    plant.SetPositions(context, plant.GetModelInstanceByName(ARM_INSTANCE),
+                       Scenario().arm_positions)
+    return plant, context, scene
+
+
+def test_fixture_reach_respects_limits_coupling_and_clearance(planning):
+    plant, context, scene = planning
+    hand_model = HandModel()
+    cube = scene.objects[0].translation
+    X_WH = RigidTransform(PALM_DOWN, [cube[0] - 0.04, cube[1], cube[2] + 0.07])
+    fingers = hand_model.ApplyCoupling(
+        hand_model.ClampToLimits(0.2 * hand_model.upper[None]))[0].double().numpy()
+    config = ReachConfig()
+    plan = PlanReach(plant, context, X_WH, fingers, config=config)
+    trajectory = plan.trajectory
+    times = np.linspace(trajectory.start_time(), trajectory.end_time(), 200)
+    q = np.stack([trajectory.value(t)[:, 0] for t in times])
+    v = np.stack([trajectory.EvalDerivative(t, 1)[:, 0] for t in times])
+    np.testing.assert_allclose(q[0], plan.q_home, atol=1e-6)
+    np.testing.assert_allclose(q[-1], plan.q_goal, atol=1e-6)
+    assert (q >= plant.GetPositionLowerLimits() - 1e-6).all()
+    assert (q <= plant.GetPositionUpperLimits() + 1e-6).all()
+    assert (np.abs(v) <= plant.GetVelocityUpperLimits() + 1e-6).all()
+    hand = plant.GetModelInstanceByName(HAND_INSTANCE)
+    index = [plant.GetJointByName(n, hand).position_start() for n in hand_model.finger_joints]
+    for follower, leader, ratio, offset in hand_model.couplings:
+        np.testing.assert_allclose(q[:, index[follower]], ratio * q[:, index[leader]] + offset,
+                                   atol=1e-6)
+    # The palm arrives at the pre-grasp, fingers closed to their targets.
+    check = plant.CreateDefaultContext()
+    plant.SetPositions(check, q[-1])
+    X = plant.EvalBodyPoseInWorld(check, plant.GetBodyByName("palm"))
+    assert np.linalg.norm(X.translation() - X_WH.translation()) < 1e-3
+    np.testing.assert_allclose(q[-1, index], fingers, atol=1e-6)
+    # Collision clearance at samples between the optimiser's (a small allowance for the
+    # spline between constrained samples).
+    worst = np.inf
+    for qi in q[::5]:
+        plant.SetPositions(context, qi)
+        query = plant.get_geometry_query_input_port().Eval(context)
+        pairs = query.ComputeSignedDistancePairwiseClosestPoints(0.05)
+        worst = min([worst] + [p.distance for p in pairs])
+    plant.SetPositions(context, plan.q_home)
+    assert worst > config.final_clearance - 2e-3
+
+
+def test_unreachable_pregrasp_raises(planning):
+    plant, context, _ = planning
+    with pytest.raises(UnreachableError):
+        PlanReach(plant, context, RigidTransform(PALM_DOWN, [0.0, 0.0, -0.05]), np.zeros(22))
