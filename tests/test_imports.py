@@ -6,7 +6,7 @@ import sys
 import pytest
 
 MODULES = ["mgdrake.objects", "mgdrake.scene", "mgdrake.station", "mgdrake.hand.hand_model",
-           "mgdrake.planning.ik", "mgdrake.planning.reach",
+           "mgdrake.planning.ik", "mgdrake.planning.reach", "mgdrake.planning.execute",
            "mgdrake.grasp.energy", "mgdrake.grasp.metrics", "mgdrake.grasp.tasks",
            "mgdrake.objects.resting"]
 

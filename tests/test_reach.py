@@ -5,9 +5,11 @@ import pytest
 from pydrake.all import RigidTransform, RollPitchYaw
 
 from mgdrake.hand.hand_model import HandModel
+from mgdrake.planning.execute import ExecuteReach
 from mgdrake.planning.ik import UnreachableError
 from mgdrake.planning.planning_plant import MakePlanningPlant
 from mgdrake.planning.reach import PlanReach, ReachConfig
+from mgdrake.planning.timing import TimePath
 from mgdrake.scene import SampleTabletopScene
 from mgdrake.station import ARM_INSTANCE, HAND_INSTANCE, Scenario
 
@@ -63,6 +65,32 @@ def test_fixture_reach_respects_limits_coupling_and_clearance(planning):
         worst = min([worst] + [p.distance for p in pairs])
     plant.SetPositions(context, plan.q_home)
     assert worst > config.final_clearance - 2e-3
+
+
+def test_timed_reach_is_jerk_limited_and_arrives_in_simulation(planning):
+    plant, context, scene = planning
+    cube = scene.objects[0].translation
+    X_WH = RigidTransform(PALM_DOWN, [cube[0] - 0.04, cube[1], cube[2] + 0.07])
+    plan = PlanReach(plant, context, X_WH, np.zeros(22))
+    nq = plant.num_positions()
+    limits = dict(max_velocity=plant.GetVelocityUpperLimits(),
+                  max_acceleration=np.full(nq, 3.0), max_jerk=np.full(nq, 30.0))
+    timed = TimePath(plan.trajectory, **limits)
+    times = np.linspace(0.0, timed.duration, 3000)
+    dt = times[1] - times[0]
+    q = np.stack([timed.Position(t) for t in times])
+    v = np.stack([timed.Velocity(t) for t in times])
+    a = np.gradient(v, dt, axis=0)
+    np.testing.assert_allclose(q[0], plan.q_home, atol=1e-9)
+    np.testing.assert_allclose(q[-1], plan.q_goal, atol=1e-9)
+    assert np.abs(v[[0, -1]]).max() < 1e-6  # rest to rest
+    assert (np.abs(v) <= limits["max_velocity"] * (1 + 1e-6)).all()
+    assert (np.abs(a) <= limits["max_acceleration"] * 1.02).all()  # finite differences
+    result = ExecuteReach(Scenario(hand="arm", scene=scene), plant, timed, X_WH)
+    assert result.palm_position_error_m < 0.002
+    assert result.palm_rotation_error_deg < 1.0
+    # The approach from above does not push the cube (SAP settles it by about 0.6 mm).
+    assert max(result.object_displacement_m) < 0.002
 
 
 def test_unreachable_pregrasp_raises(planning):

@@ -1,0 +1,95 @@
+"""Executing a timed reach in the arm-variant station and measuring what it disturbed.
+
+The timed path becomes a cubic-Hermite ``PiecewisePolynomial`` played by a
+``TrajectorySource``; selector gains route its positions and velocities to the station's
+``arm.desired_state`` and ``hand.desired_state`` ports (the PD actuators track them, with
+gravity feed-forward). After the motion and a short settle, it reports the palm's arrival
+error and how far each object moved.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.all import (
+    DiagramBuilder,
+    MatrixGain,
+    MultibodyPlant,
+    PiecewisePolynomial,
+    Simulator,
+    TrajectorySource,
+)
+
+from mgdrake.planning.timing import TimedPath
+from mgdrake.station import ARM_INSTANCE, HAND_INSTANCE, MakeStation, Scenario
+
+
+@dataclass
+class ExecutionResult:
+    palm_position_error_m: float
+    palm_rotation_error_deg: float
+    object_displacement_m: list[float]
+    X_WH_reached: object
+
+
+def _Selector(planning: MultibodyPlant, station_plant: MultibodyPlant, instance) -> np.ndarray:
+    """Maps planning [q; v] to the desired state [q_d; v_d] of ``instance``'s actuators."""
+    n = planning.num_positions()
+    rows = []
+    for index in station_plant.GetJointActuatorIndices(instance):
+        joint = station_plant.get_joint_actuator(index).joint()
+        rows.append(planning.GetJointByName(joint.name()).position_start())
+    S = np.zeros((2 * len(rows), 2 * n))
+    for k, i in enumerate(rows):
+        S[k, i] = 1.0
+        S[len(rows) + k, n + i] = 1.0
+    return S
+
+
+def ExecuteReach(scenario: Scenario, planning: MultibodyPlant, timed: TimedPath,
+                 X_WH_target, *, settle: float = 0.5, rate: float = 100.0) -> ExecutionResult:
+    """Simulates the timed reach from the path's first configuration.
+
+    Args:
+        scenario: the arm-variant scenario (its scene holds the objects).
+        planning: the planning plant the path was planned with (joint names are matched).
+        timed: the timed joint path.
+        X_WH_target: the pre-grasp palm pose, for the arrival error.
+        settle: simulated time after the motion [s].
+        rate: sampling rate of the played trajectory [Hz].
+    """
+    builder = DiagramBuilder()
+    station = builder.AddNamedSystem("station", MakeStation(scenario))
+    plant = station.GetSubsystemByName("plant")
+    times = np.arange(0.0, timed.duration + 1.0 / rate, 1.0 / rate)
+    times[-1] = min(times[-1], timed.duration)
+    q = np.stack([timed.Position(t) for t in times], axis=1)
+    v = np.stack([timed.Velocity(t) for t in times], axis=1)
+    source = builder.AddNamedSystem("reach", TrajectorySource(
+        PiecewisePolynomial.CubicHermite(times, q, v), output_derivative_order=1))
+    for port, instance in (("arm.desired_state", ARM_INSTANCE),
+                           ("hand.desired_state", HAND_INSTANCE)):
+        gain = builder.AddSystem(MatrixGain(_Selector(
+            planning, plant, plant.GetModelInstanceByName(instance))))
+        builder.Connect(source.get_output_port(), gain.get_input_port())
+        builder.Connect(gain.get_output_port(), station.GetInputPort(port))
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    plant_context = plant.GetMyContextFromRoot(context)
+    # Start exactly at the path's first configuration.
+    q_station = plant.GetPositions(plant_context)
+    for j in planning.GetJointIndices():
+        joint = planning.get_joint(j)
+        if joint.num_positions() == 1 and plant.HasJointNamed(joint.name()):
+            start = plant.GetJointByName(joint.name()).position_start()
+            q_station[start] = q[joint.position_start(), 0]
+    plant.SetPositions(plant_context, q_station)
+    objects = [plant.GetBodyByName(name) for name in scenario.scene.InstanceNames()]
+    before = [plant.EvalBodyPoseInWorld(plant_context, b).translation() for b in objects]
+    Simulator(diagram, context).AdvanceTo(timed.duration + settle)
+    X = plant.EvalBodyPoseInWorld(plant_context, plant.GetBodyByName("palm"))
+    after = [plant.EvalBodyPoseInWorld(plant_context, b).translation() for b in objects]
+    return ExecutionResult(
+        float(np.linalg.norm(X.translation() - X_WH_target.translation())),
+        float(np.degrees(X.rotation().InvertAndCompose(X_WH_target.rotation())
+                         .ToAngleAxis().angle())),
+        [float(np.linalg.norm(a - b)) for a, b in zip(after, before)], X)
