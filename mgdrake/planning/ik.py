@@ -68,7 +68,7 @@ def _CheckWorkspace(plant: MultibodyPlant, context, X_WH: RigidTransform) -> Non
 
 def SolveArmIk(plant: MultibodyPlant, context, X_WH: RigidTransform,
                finger_positions: np.ndarray, *, config: IkConfig = IkConfig(),
-               seed: int = 0) -> np.ndarray:
+               seed: int = 0, q_nominal: np.ndarray | None = None) -> np.ndarray:
     """Joint positions of the whole plant that put the palm at ``X_WH``.
 
     Args:
@@ -79,6 +79,8 @@ def SolveArmIk(plant: MultibodyPlant, context, X_WH: RigidTransform,
         finger_positions: the 22 finger joints (HandModel order), held fixed.
         config: IK settings.
         seed: seed of the perturbed IK starts.
+        q_nominal: the configuration the solution should stay close to (the cost's target and
+            the first start); default: ``context``'s positions.
 
     Returns:
         The plant's full position vector (arm, hand, objects as in ``context``).
@@ -91,7 +93,8 @@ def SolveArmIk(plant: MultibodyPlant, context, X_WH: RigidTransform,
 
     hand = plant.GetModelInstanceByName(HAND_INSTANCE)
     arm = plant.GetModelInstanceByName(ARM_INSTANCE)
-    q_home = plant.GetPositions(context)
+    q_home = plant.GetPositions(context) if q_nominal is None else np.asarray(q_nominal)
+    q_context = plant.GetPositions(context)
     fixed = {plant.GetJointByName(name, hand).position_start(): value
              for name, value in zip(HandModel().finger_joints, finger_positions)}
     arm_indices = [plant.get_joint(j).position_start() for j in plant.GetJointIndices(arm)
@@ -119,7 +122,7 @@ def SolveArmIk(plant: MultibodyPlant, context, X_WH: RigidTransform,
             if i in fixed:
                 prog.AddBoundingBoxConstraint(fixed[i], fixed[i], q[i])
             elif i not in movable:
-                prog.AddBoundingBoxConstraint(q_home[i], q_home[i], q[i])  # objects stay put
+                prog.AddBoundingBoxConstraint(q_context[i], q_context[i], q[i])  # objects stay
         prog.AddQuadraticErrorCost(np.eye(len(movable)), q_home[movable], q[movable])
         start = q_home.copy()
         for i in fixed:

@@ -43,6 +43,8 @@ class ReachConfig:
         final_clearance: minimum signed distance on the closing leg; negative so the fingers
             may touch their objects within 1 mm at the pre-grasp [m].
         min_duration, max_duration: bounds on each leg's duration [s].
+        path_check_tolerance: how far below the clearance the densely checked path may dip
+            between the optimiser's collision samples [m].
         ik: the IK settings of the approach and pre-grasp configurations.
     """
 
@@ -53,6 +55,7 @@ class ReachConfig:
     final_clearance: float = -0.001
     min_duration: float = 0.5
     max_duration: float = 8.0
+    path_check_tolerance: float = 0.002
     ik: IkConfig = field(default_factory=IkConfig)
 
 
@@ -103,7 +106,23 @@ def _Leg(plant: MultibodyPlant, context, q_start: np.ndarray, q_end: np.ndarray,
             raise UnreachableError(f"no collision-free path within the joint limits "
                                    f"({result.get_solution_result()}: {', '.join(names[:3])})")
         # SNOPT often reports failure on a feasible point (DESIGN.md); it was checked above.
-    return trajopt.ReconstructTrajectory(result)
+    trajectory = trajopt.ReconstructTrajectory(result)
+    # Collisions are constrained at samples only: check the whole path densely.
+    worst = _MinimumDistanceAlong(plant, context, trajectory, 5 * config.collision_samples)
+    if worst < clearance - config.path_check_tolerance:
+        raise UnreachableError(f"the optimised path passes {-worst * 1000:.1f} mm into an "
+                               f"obstacle between its collision samples")
+    return trajectory
+
+
+def _MinimumDistanceAlong(plant: MultibodyPlant, context, trajectory, samples: int) -> float:
+    worst = np.inf
+    for t in np.linspace(trajectory.start_time(), trajectory.end_time(), samples):
+        plant.SetPositions(context, trajectory.value(t)[:, 0])
+        query = plant.get_geometry_query_input_port().Eval(context)
+        for pair in query.ComputeSignedDistancePairwiseClosestPoints(0.02):
+            worst = min(worst, pair.distance)
+    return worst
 
 
 def PlanReach(plant: MultibodyPlant, context, X_WH: RigidTransform,
@@ -137,10 +156,12 @@ def PlanReach(plant: MultibodyPlant, context, X_WH: RigidTransform,
     # Back off along the back of the hand (+y of the palm frame; the palm faces -y).
     X_WA = X_WH @ RigidTransform([0.0, config.approach_offset, 0.0])
     approach_ik = IkConfig(**{**config.ik.__dict__, "min_distance": config.clearance})
+    # Seeded from the pre-grasp solution, so both lie on the same arm configuration branch.
     q_approach = SolveArmIk(plant, context, X_WA, np.zeros(len(index)), config=approach_ik,
-                            seed=seed)
+                            seed=seed, q_nominal=q_goal)
     first = _Leg(plant, context, q_home, q_approach, config.clearance, config, couplings)
     second = _Leg(plant, context, q_approach, q_goal, config.final_clearance, config, couplings)
+    plant.SetPositions(context, q_home)
     basis = second.basis()
     shifted = BsplineTrajectory(
         BsplineBasis(basis.order(), np.asarray(basis.knots()) + first.end_time()),
