@@ -5,6 +5,7 @@ avoid the objects. Welding each object at its current pose turns it into fixed c
 geometry, so the plant's positions are exactly the 6 arm joints and the 24 hand joints.
 """
 
+import numpy as np
 from pydrake.all import (
     AddMultibodyPlant,
     Diagram,
@@ -15,15 +16,28 @@ from pydrake.all import (
 
 from mgdrake.objects import AddObject
 from mgdrake.scene import TabletopScene
-from mgdrake.station import AddRobot
+from mgdrake.station import ARM_INSTANCE, AddRobot
 
 
-def MakePlanningPlant(scene: TabletopScene) -> tuple[Diagram, MultibodyPlant]:
-    """(diagram, plant) with the arm, hand, table and the scene's objects welded at X_WO."""
+def MakePlanningPlant(scene: TabletopScene, *,
+                      arm_range: float = np.pi) -> tuple[Diagram, MultibodyPlant]:
+    """(diagram, plant) with the arm, hand, table and the scene's objects welded at X_WO.
+
+    Args:
+        scene: the objects and their poses.
+        arm_range: planning limits of every arm joint, +-arm_range [rad]. The UR10e allows
+            +-2 pi, but solutions that far out wind the arm around a whole turn; planning
+            within +-pi keeps the home, approach and pre-grasp on one branch.
+    """
     builder = DiagramBuilder()
     # Continuous and contact-free: only kinematics and signed distances are used.
     plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.0), builder)
-    AddRobot(plant, hand="arm")
+    added = AddRobot(plant, hand="arm")
+    for index in plant.GetJointIndices(added[ARM_INSTANCE]):
+        joint = plant.get_joint(index)
+        if joint.num_positions() == 1:
+            joint.set_position_limits(np.maximum(joint.position_lower_limits(), -arm_range),
+                                      np.minimum(joint.position_upper_limits(), arm_range))
     for obj, spec, name in zip(scene.objects, scene.Specs(), scene.InstanceNames()):
         body = AddObject(plant, spec=spec, name=name)
         plant.WeldFrames(plant.world_frame(), body.body_frame(), obj.X_WO)
