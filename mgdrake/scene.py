@@ -10,7 +10,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import open3d as o3d
 import trimesh
 from pydrake.all import Quaternion, RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
@@ -18,6 +17,7 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from mgdrake.errors import PlacementError, ScenarioError
 from mgdrake.objects import GetObjectSpec, ObjectSpec
 from mgdrake.objects.resting import RestingPoses
+from mgdrake.objects.sdf import MeshSignedDistance
 
 MAX_OBJECTS = 5
 
@@ -101,15 +101,6 @@ def _Footprint(mesh: trimesh.Trimesh, X_WO: np.ndarray) -> trimesh.Trimesh:
     return mesh.copy().apply_transform(X_WO)
 
 
-def _Gap(a: trimesh.Trimesh, b: trimesh.Trimesh, points_b: np.ndarray) -> float:
-    """Smallest signed distance from b's surface points to a (negative: interpenetration)."""
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(np.asarray(a.vertices, np.float32)),
-                        o3d.core.Tensor(np.asarray(a.faces, np.uint32)))
-    d = scene.compute_signed_distance(o3d.core.Tensor(points_b.astype(np.float32))).numpy()
-    return float(d.min())
-
-
 def SampleTabletopScene(objects: list[str], *, seed: int, min_gap: float = 0.005,
                         max_spread: float = 0.15, workspace_radius: float = 0.0375,
                         min_pose_probability: float = 0.02,
@@ -183,6 +174,7 @@ def _Acceptable(placed, poses, samples, min_gap: float, max_spread: float) -> bo
                 return False
             p_j = samples[j] @ poses[j][:3, :3].T + poses[j][:3, 3]
             p_i = samples[i] @ poses[i][:3, :3].T + poses[i][:3, 3]
-            if min(_Gap(placed[i], placed[j], p_j), _Gap(placed[j], placed[i], p_i)) < min_gap:
+            if min(MeshSignedDistance(placed[i], p_j).min(),
+                   MeshSignedDistance(placed[j], p_i).min()) < min_gap:
                 return False
     return True

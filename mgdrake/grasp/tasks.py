@@ -16,7 +16,14 @@ import numpy as np
 import torch
 from pydrake.all import RotationMatrix
 
-from mgdrake.grasp.dataset import CompletedTasks, GraspBatch, MakeProvenance, TaskKey, WriteShard
+from mgdrake.grasp.dataset import (
+    CompletedTasks,
+    GraspBatch,
+    MakeProvenance,
+    ReadManifest,
+    TaskKey,
+    WriteShard,
+)
 from mgdrake.grasp.energy import GraspObjects
 from mgdrake.grasp.metrics import GraspMetrics
 from mgdrake.grasp.synthesis import SynthesisConfig, SynthesisError, Synthesize
@@ -121,8 +128,6 @@ def RunSynthesisTask(task: SynthesisTask, *, out_dir, config: SynthesisConfig) -
 
 def AcceptedPerCombination(out_dir) -> dict[tuple[str, ...], tuple[int, int]]:
     """(accepted records, tasks) per object combination in a dataset directory."""
-    from mgdrake.grasp.dataset import ReadManifest
-
     counts: dict[tuple[str, ...], tuple[int, int]] = {}
     if not os.path.isdir(out_dir):
         return counts

@@ -105,25 +105,25 @@ def SolveArmIk(plant: MultibodyPlant, context, X_WH: RigidTransform,
     options = SolverOptions()
     options.SetOption(SnoptSolver().solver_id(), "Major optimality tolerance", 1e-5)
     options.SetOption(SnoptSolver().solver_id(), "Major feasibility tolerance", 1e-6)
+    # One program; only the starting point changes between seeds.
+    ik = InverseKinematics(plant, context, with_joint_limits=True)
+    q = ik.q()
+    prog = ik.prog()
+    palm = plant.GetFrameByName("palm", hand)
+    box = config.position_tolerance / np.sqrt(3)  # the box's corners stay within tolerance
+    ik.AddPositionConstraint(palm, np.zeros(3), plant.world_frame(),
+                             X_WH.translation() - box, X_WH.translation() + box)
+    ik.AddOrientationConstraint(palm, RotationMatrix(), plant.world_frame(),
+                                X_WH.rotation(), config.orientation_tolerance)
+    ik.AddMinimumDistanceLowerBoundConstraint(config.min_distance, config.influence_distance)
+    for i in range(plant.num_positions()):
+        if i in fixed:
+            prog.AddBoundingBoxConstraint(fixed[i], fixed[i], q[i])
+        elif i not in movable:
+            prog.AddBoundingBoxConstraint(q_context[i], q_context[i], q[i])  # objects stay
+    prog.AddQuadraticErrorCost(np.eye(len(movable)), q_home[movable], q[movable])
     best, best_cost, failures = None, np.inf, []
     for attempt in range(config.seeds):
-        ik = InverseKinematics(plant, context, with_joint_limits=True)
-        q = ik.q()
-        prog = ik.prog()
-        palm = plant.GetFrameByName("palm", hand)
-        box = config.position_tolerance / np.sqrt(3)  # the box's corners stay within tolerance
-        ik.AddPositionConstraint(palm, np.zeros(3), plant.world_frame(),
-                                 X_WH.translation() - box, X_WH.translation() + box)
-        ik.AddOrientationConstraint(palm, RotationMatrix(), plant.world_frame(),
-                                    X_WH.rotation(), config.orientation_tolerance)
-        ik.AddMinimumDistanceLowerBoundConstraint(config.min_distance,
-                                                  config.influence_distance)
-        for i in range(plant.num_positions()):
-            if i in fixed:
-                prog.AddBoundingBoxConstraint(fixed[i], fixed[i], q[i])
-            elif i not in movable:
-                prog.AddBoundingBoxConstraint(q_context[i], q_context[i], q[i])  # objects stay
-        prog.AddQuadraticErrorCost(np.eye(len(movable)), q_home[movable], q[movable])
         start = q_home.copy()
         for i in fixed:
             start[i] = fixed[i]
