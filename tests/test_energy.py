@@ -44,18 +44,22 @@ def setup():
     return hand, GraspObjects(specs, X_WO, dtype=torch.float64)
 
 
+def _HandsOverObjects(hand, B: int, generator, *, spread: float, joints: float):
+    """Palm-down hands over the objects, low enough to touch and penetrate them a little."""
+    R = torch.tensor(RollPitchYaw(np.radians([90, 0, 90])).ToRotationMatrix().matrix())
+    r6 = Rot6dFromMatrix(R.expand(B, 3, 3)) + 5 * spread * torch.randn(
+        B, 6, generator=generator, dtype=torch.float64)
+    p = torch.tensor([-0.07, 0.0, 0.06], dtype=torch.float64) + spread * torch.randn(
+        B, 3, generator=generator, dtype=torch.float64)
+    q18 = joints * torch.rand(B, 18, generator=generator, dtype=torch.float64)
+    contacts = torch.randint(0, len(hand.contact_candidates_L), (B, 2, 3), generator=generator)
+    return p, r6, q18, contacts
+
+
 def test_energy_gradient_matches_finite_differences(setup):
     hand, objects = setup
     generator = torch.Generator().manual_seed(0)
-    B = 4
-    # A palm-down hand over the objects, low enough to touch and penetrate them a little.
-    R = torch.tensor(RollPitchYaw(np.radians([90, 0, 90])).ToRotationMatrix().matrix())
-    r6 = Rot6dFromMatrix(R.expand(B, 3, 3)) + 0.05 * torch.randn(B, 6, generator=generator,
-                                                               dtype=torch.float64)
-    p = torch.tensor([-0.07, 0.0, 0.06], dtype=torch.float64) + 0.01 * torch.randn(
-        B, 3, generator=generator, dtype=torch.float64)
-    q18 = 0.3 * torch.rand(B, 18, generator=generator, dtype=torch.float64)
-    contacts = torch.randint(0, len(hand.contact_candidates_L), (B, 2, 3), generator=generator)
+    p, r6, q18, contacts = _HandsOverObjects(hand, 4, generator, spread=0.01, joints=0.3)
 
     def E(p, r6, q18):
         return GraspEnergy(hand, objects, MatrixFromRot6d(r6), p, hand.ExpandActuated(q18),
@@ -126,3 +130,44 @@ def test_box_penetration_and_lowest_corners_are_exact(setup):
     assert depth[0, palm0, 1].item() == 0.0
     lowest = hand.boxes.LowestPoints(R_WG, p_WG)
     assert lowest[0, palm0].item() == pytest.approx(0.1 - 0.0111, abs=1e-12)
+
+
+def test_rolled_contacts_touch_where_their_capsules_do(setup):
+    """A capsule contact is its axis point moved one radius along minus the object normal:
+    its distance is the capsule's gap, and the rolled point lies on the object's surface when
+    that gap is zero (here checked against the exact mesh for points within 1 mm)."""
+    from mgdrake.grasp.energy import RolledContacts
+    from mgdrake.grasp.metrics import MeshDistanceField
+    hand, objects = setup
+    generator = torch.Generator().manual_seed(1)
+    B = 64
+    p, r6, q18, contacts = _HandsOverObjects(hand, B, generator, spread=0.02, joints=0.5)
+    q = hand.ExpandActuated(q18)
+    R_WL, p_WL = hand.LinkPoses(MatrixFromRot6d(r6), p, q)
+    x, n, d = RolledContacts(hand, objects, R_WL, p_WL, contacts)
+    centres = hand.TransformPoints(R_WL, p_WL, hand.contact_centres_L)
+    c = centres.gather(1, contacts.reshape(B, 6, 1).expand(B, 6, 3)).reshape(B, 2, 3, 3)
+    r = torch.as_tensor(hand.contact_centres_L.radius)[contacts]
+    torch.testing.assert_close((x - c).norm(dim=-1), r)
+    torch.testing.assert_close(n.norm(dim=-1), torch.ones_like(r))
+    for o, spec in enumerate(objects.names):
+        d_c = objects.SignedDistance(o, c[:, o])
+        torch.testing.assert_close(d[:, o], d_c - r[:, o])
+        # Take each hand's candidate nearest the object and move the hand to close its gap:
+        # the rolled point then lies on the exact mesh surface.
+        gaps = (objects.SignedDistance(o, centres) - torch.as_tensor(
+            hand.contact_centres_L.radius)).abs()
+        nearest = contacts.clone()
+        nearest[:, o, 0] = gaps.argmin(1)
+        x, n, d = RolledContacts(hand, objects, R_WL, p_WL, nearest)
+        shift = -d[:, o, 0, None] * n[:, o, 0]
+        R_WL2, p_WL2 = hand.LinkPoses(MatrixFromRot6d(r6), p + shift, q)
+        x2, _, d2 = RolledContacts(hand, objects, R_WL2, p_WL2, nearest)
+        mesh = GetObjectSpec(spec).LoadMesh().apply_transform(
+            np.vstack([np.hstack([objects.R_WO[o].numpy(), objects.p_WO[o].numpy()[:, None]]),
+                       [0, 0, 0, 1]]))
+        near = (d[:, o, 0].abs() < 0.01).numpy()  # gaps the distance grid resolves
+        exact = MeshDistanceField(mesh).ClosestPoints(x2[:, o, 0].numpy()[near])[0]
+        assert near.sum() >= 5
+        assert np.median(np.abs(exact)) < 0.5e-3
+        assert np.median(d2[:, o, 0].abs().numpy()[near]) < 0.5e-3

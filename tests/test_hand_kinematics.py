@@ -71,7 +71,7 @@ def test_point_sets_are_attached_and_differentiable(hand):
     spheres, radii = hand.CollisionSpheres(R, p, q)
     surface = hand.SurfacePoints(R, p, q)
     assert keypoints.shape == (4, 31, 3)
-    assert contacts.shape == normals.shape and contacts.shape[1] > 100
+    assert contacts.shape == normals.shape and contacts.shape[1] == len(hand.contact_candidates_L) > 40
     torch.testing.assert_close(normals.norm(dim=-1), torch.ones(normals.shape[:2], dtype=torch.float64))
     assert spheres.shape[1] == radii.shape[0] and surface.shape[1] > 500
     (keypoints.sum() + contacts.sum() + spheres.sum()).backward()
@@ -79,16 +79,22 @@ def test_point_sets_are_attached_and_differentiable(hand):
 
 
 def test_contact_candidates_lie_on_their_capsules(hand):
-    """Each capsule candidate is one radius from its capsule's axis segment."""
+    """Each capsule candidate is one radius from its capsule's axis segment, and its rolling
+    centre (point minus radius times normal) lies on that segment; palm points do not roll."""
     capsules = {c.link: c for c in hand.urdf.collisions if c.kind == "capsule"}
     points = hand.contact_candidates_L
-    for link, p_L in zip(points.link, points.p_L):
+    for link, p_L, n_L, r in zip(points.link, points.p_L, points.n_L, points.radius):
         if link not in capsules:
+            assert r == 0.0
             continue
         c = capsules[link]
+        assert r == pytest.approx(c.size[0])
         p_G = c.X_LG[:3, :3].T @ (p_L - c.X_LG[:3, 3])
         z = np.clip(p_G[2], -c.size[1] / 2, c.size[1] / 2)
         assert np.linalg.norm(p_G - [0, 0, z]) == pytest.approx(c.size[0], abs=1e-9)
+        centre_G = c.X_LG[:3, :3].T @ (p_L - r * n_L - c.X_LG[:3, 3])
+        assert np.linalg.norm(centre_G[:2]) == pytest.approx(0.0, abs=1e-9)
+        assert abs(centre_G[2]) <= c.size[1] / 2 + 1e-9
 
 
 def test_self_collision_spheres_are_apart_in_the_open_hand(hand):

@@ -14,6 +14,8 @@ Choices, against the released code (``shared/reference/multigrasp-release.md``):
   balance of three contacts is too strict to reach; 0.1 m keeps torque a secondary term,
   about as in the release, where objects lie within 4 cm of the origin. Grasp quality with
   friction is measured separately (``metrics.Q1``).
+- Contacts roll on their capsules (``RolledContacts``): a candidate names a point on a
+  capsule's axis, and its contact point is the capsule surface point nearest the object.
 - Penetration, exact for the hand's primitives instead of 1974 surface points (DESIGN.md):
   each capsule is the union of spheres along its axis, so ``relu(r - sdf(c))`` over those
   ~100 spheres against each object's distance grid is its penetration depth; the three
@@ -146,11 +148,41 @@ def ForceClosureError(x_W: torch.Tensor, n_W: torch.Tensor, com_W: torch.Tensor,
 
 def ContactPoints(hand: HandModel, R_WL: torch.Tensor, p_WL: torch.Tensor,
                   contact_index: torch.Tensor) -> torch.Tensor:
-    """(B, O, K, 3) world positions of the assigned contact candidates."""
-    candidates = hand.TransformPoints(R_WL, p_WL, hand.contact_candidates_L)
+    """(B, O, K, 3) world positions of the assigned contact candidates (as listed, unrolled)."""
+    return _Gather(hand.TransformPoints(R_WL, p_WL, hand.contact_candidates_L), contact_index)
+
+
+def _Gather(points: torch.Tensor, contact_index: torch.Tensor) -> torch.Tensor:
     B, O, K = contact_index.shape
-    flat = contact_index.reshape(B, O * K, 1).expand(B, O * K, 3)
-    return candidates.gather(1, flat).reshape(B, O, K, 3)
+    flat = contact_index.reshape(B, O * K, 1).expand(B, O * K, points.shape[-1])
+    return points.gather(1, flat).reshape(B, O, K, points.shape[-1])
+
+
+def RolledContacts(hand: HandModel, objects: GraspObjects, R_WL: torch.Tensor,
+                   p_WL: torch.Tensor, contact_index: torch.Tensor):
+    """Where each assigned contact touches its object, with the contact rolling on its capsule.
+
+    A capsule candidate stands for its axis point ``c`` (the listed point minus one radius
+    along its normal); its contact point is the capsule's surface point nearest the object,
+    ``x = c - r n(c)``, and its distance is ``sdf(c) - r``. A contact then touches exactly
+    when its capsule does, so contact and non-penetration do not fight (they do for fixed
+    surface points, which touch only if the finger also turns the right way). Palm points
+    (radius 0) stay where they are.
+
+    Returns:
+        x_W (B, O, K, 3) contact points, n_W (B, O, K, 3) the object's outward normals there,
+        d (B, O, K) signed distances to the object [m].
+    """
+    centres = hand.TransformPoints(R_WL, p_WL, hand.contact_centres_L)
+    c = _Gather(centres, contact_index)
+    r = hand._t(hand.contact_centres_L.radius)[contact_index]
+    x, n, d = [], [], []
+    for o in range(len(objects)):
+        d_c, n_c = objects.DistanceAndNormal(o, c[:, o])
+        x.append(c[:, o] - r[:, o, :, None] * n_c)
+        n.append(n_c)
+        d.append(d_c - r[:, o])
+    return torch.stack(x, 1), torch.stack(n, 1), torch.stack(d, 1)
 
 
 def GraspEnergy(hand: HandModel, objects: GraspObjects, R_WH: torch.Tensor, p_WH: torch.Tensor,
@@ -175,17 +207,16 @@ def GraspEnergy(hand: HandModel, objects: GraspObjects, R_WH: torch.Tensor, p_WH
         "table", "joint_limits" and "total" (and the details).
     """
     R_WL, p_WL = hand.LinkPoses(R_WH, p_WH, q)
-    x = ContactPoints(hand, R_WL, p_WL, contact_index)
+    x, n, d = RolledContacts(hand, objects, R_WL, p_WL, contact_index)
     centres = hand.TransformPoints(R_WL, p_WL, hand.collision_spheres_L)
     radii = hand._t(hand.collision_spheres_L.radius)
     capsule = torch.as_tensor(hand.collision_spheres_L.on_capsule, device=hand.device)
     R_WG, p_WG = hand.boxes.Poses(R_WL, p_WL)
     fc, dist, pen = [], [], []
     for o in range(len(objects)):
-        d, n = objects.DistanceAndNormal(o, x[:, o])
-        fc.append(ForceClosureError(x[:, o], n, objects.com_W[o], objects.torque_length[o],
-                                    weights.friction))
-        dist.append(d.abs())
+        fc.append(ForceClosureError(x[:, o], n[:, o], objects.com_W[o],
+                                    objects.torque_length[o], weights.friction))
+        dist.append(d[:, o].abs())
         # Capsules (exactly their sphere cover) against the object's distance grid, and the
         # object's surface points against the boxes' analytic distance.
         sphere_depth = torch.relu(radii[capsule] - objects.SignedDistance(o, centres[:, capsule]))

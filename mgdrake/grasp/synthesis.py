@@ -161,8 +161,11 @@ def _NearestCandidates(hand: HandModel, objects: GraspObjects, state, n: int) ->
     """(B, O, n) indices of the n contact candidates closest to each object's surface."""
     p, r6, q18 = state
     with torch.no_grad():
-        x = hand.ContactCandidates(MatrixFromRot6d(r6), p, hand.ExpandActuated(q18))[0]
-        d = torch.stack([objects.SignedDistance(o, x).abs() for o in range(len(objects))], 1)
+        R_WL, p_WL = hand.LinkPoses(MatrixFromRot6d(r6), p, hand.ExpandActuated(q18))
+        c = hand.TransformPoints(R_WL, p_WL, hand.contact_centres_L)
+        r = hand._t(hand.contact_centres_L.radius)
+        d = torch.stack([(objects.SignedDistance(o, c) - r).abs() for o in range(len(objects))],
+                        1)
     return d.topk(n, dim=2, largest=False).indices
 
 

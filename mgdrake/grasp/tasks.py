@@ -24,7 +24,7 @@ from mgdrake.grasp.dataset import (
     TaskKey,
     WriteShard,
 )
-from mgdrake.grasp.energy import GraspObjects
+from mgdrake.grasp.energy import GraspObjects, RolledContacts
 from mgdrake.grasp.metrics import GraspMetrics
 from mgdrake.grasp.synthesis import SynthesisConfig, SynthesisError, Synthesize
 from mgdrake.hand.hand_model import HandModel
@@ -97,11 +97,17 @@ def RunSynthesisTask(task: SynthesisTask, *, out_dir, config: SynthesisConfig) -
     N, O, K = contacts.shape
     candidates = hand.contact_candidates_L
     link_index = np.array([hand.kinematics.link_index[l] for l in candidates.link])
+    contact_p_L = np.zeros((N, O, K, 3))
     if N:
-        points = hand.TransformPoints(*hand.LinkPoses(result.R_WH[keep], result.p_WH[keep],
-                                                      result.q[keep]), candidates)
-        x = points.gather(1, torch.as_tensor(contacts).reshape(N, O * K, 1).expand(-1, -1, 3))
-        metrics = GraspMetrics(hand, R, p, q, x.reshape(N, O, K, 3).double().numpy(), specs, X_WO)
+        with torch.no_grad():
+            R_WL, p_WL = hand.LinkPoses(result.R_WH[keep], result.p_WH[keep], result.q[keep])
+            x = RolledContacts(hand, objects, R_WL, p_WL, result.contact_index[keep])[0]
+            # The rolled contact points, in the frames of their links.
+            links = torch.as_tensor(link_index[contacts])
+            rows = torch.arange(N)[:, None, None]
+            contact_p_L = torch.einsum("nokji,nokj->noki", R_WL[rows, links],
+                                       x - p_WL[rows, links]).double().numpy()
+        metrics = GraspMetrics(hand, R, p, q, x.double().numpy(), specs, X_WO)
     else:
         metrics = {"Q1": np.zeros(0), "PN_mm": np.zeros(0), "contact_ratio": np.zeros(0)}
     object_pose = _Pose7(np.stack([X.rotation().matrix() for X in X_WO]),
@@ -113,7 +119,7 @@ def RunSynthesisTask(task: SynthesisTask, *, out_dir, config: SynthesisConfig) -
         X_WH=_Pose7(R, p),
         q=q,
         contact_link=link_index[contacts],
-        contact_p_L=candidates.p_L[contacts],
+        contact_p_L=contact_p_L,
         contact_candidate=contacts,
         energies={k: v[keep].double().numpy() for k, v in result.energies.items()},
         metrics={k: np.asarray(metrics[k], float) for k in ("Q1", "PN_mm", "contact_ratio")},

@@ -65,6 +65,10 @@ class HandModel:
         self.link_names = self.kinematics.link_names
         self.keypoints_L, self.contact_candidates_L = LoadPointsFile(points_file,
                                                                      self.urdf.collisions)
+        c = self.contact_candidates_L
+        # The rolling centres of the candidates: axis points of their capsules (palm: as is).
+        self.contact_centres_L = LinkPoints(c.link, c.p_L - c.radius[:, None] * c.n_L,
+                                            c.n_L, radius=c.radius)
 
     def _t(self, x) -> torch.Tensor:
         return AsTensor(x, self.dtype, self.device)
@@ -245,10 +249,32 @@ class HandBoxes:
 
     def Penetration(self, R_WG: torch.Tensor, p_WG: torch.Tensor,
                     points_W: torch.Tensor) -> torch.Tensor:
-        """(B, G, P) depth of world points (P, 3) inside each box (0 outside) [m]."""
-        p_G = torch.einsum("bgji,bgpj->bgpi", R_WG, points_W[None, None] - p_WG[:, :, None])
-        outside = p_G.abs() - self.half[None, :, None]
-        return torch.relu(-outside.amax(-1))
+        """(B, G, P) depth of world points (P, 3) inside each box (0 outside) [m].
+
+        Few points are ever inside a box, so the depth is found without autograd first and
+        recomputed, differentiably, only at the points inside: the dense version spent
+        most of the energy's time on the backward pass of zeros.
+        """
+        B, G = R_WG.shape[:2]
+        with torch.no_grad():
+            # One GEMM for every (box, point) pair: p_G = R_WG^T (p_W - p_WG).
+            rotated = (points_W @ R_WG.permute(2, 0, 1, 3).reshape(3, -1)).reshape(-1, B, G, 3)
+            offset = torch.einsum("bgj,bgji->bgi", p_WG, R_WG)
+            outside = ((rotated - offset).abs() - self.half).amax(-1)  # (P, B, G)
+            inside = (outside < 0).permute(1, 2, 0)
+        b, g, p = inside.nonzero(as_tuple=True)
+        depth = torch.zeros(inside.shape, dtype=R_WG.dtype, device=R_WG.device)
+        if len(b):
+            d = self._Depth(R_WG[b, g][:, None], p_WG[b, g][:, None],
+                            points_W[p][:, None, None], self.half[g][:, None, None])
+            depth = depth.index_put((b, g, p), d[:, 0, 0])
+        return depth
+
+    @staticmethod
+    def _Depth(R_WG, p_WG, points_W, half):
+        """(B, G, P) depth of points (B, G, P, 3) in boxes (B, G) of half extents (B, G, 1, 3)."""
+        p_G = torch.einsum("bgji,bgpj->bgpi", R_WG, points_W - p_WG[:, :, None])
+        return torch.relu(-(p_G.abs() - half).amax(-1))
 
     def LowestPoints(self, R_WG: torch.Tensor, p_WG: torch.Tensor) -> torch.Tensor:
         """(B, G) the lowest corner height of each box [m]."""

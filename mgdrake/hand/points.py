@@ -129,7 +129,8 @@ def LoadPointsFile(path: Path, collisions: list[UrdfCollision]) -> tuple[LinkPoi
         collisions: the hand's collision primitives; capsule contact regions lie on them.
 
     Returns:
-        (keypoints, contact candidates with outward normals).
+        (keypoints, contact candidates with outward normals and radii: a capsule site's
+        contact rolls on its capsule of that radius, a palm point's radius is 0).
     """
     try:
         data = yaml.safe_load(Path(path).read_text())
@@ -138,7 +139,7 @@ def LoadPointsFile(path: Path, collisions: list[UrdfCollision]) -> tuple[LinkPoi
     kp_links = [k[0] for k in data["keypoints"]]
     keypoints = LinkPoints(kp_links, np.array([k[1] for k in data["keypoints"]], float))
     capsules = {c.link: c for c in collisions if c.kind == "capsule"}
-    links, pts, normals = [], [], []
+    links, pts, normals, radii = [], [], [], []
     for region in data["contact_regions"]:
         link = region["link"]
         if "points" in region:
@@ -170,4 +171,6 @@ def LoadPointsFile(path: Path, collisions: list[UrdfCollision]) -> tuple[LinkPoi
         links += [link] * len(p)
         pts.append(p)
         normals.append(n / np.linalg.norm(n, axis=1, keepdims=True))
-    return keypoints, LinkPoints(links, np.vstack(pts), np.vstack(normals))
+        radii.append(np.full(len(p), 0.0 if "points" in region else r))
+    return keypoints, LinkPoints(links, np.vstack(pts), np.vstack(normals),
+                                 radius=np.concatenate(radii))

@@ -41,27 +41,29 @@ keypoints:
   - [thdistal, [0, 0, 0.03518]]
   - [thdistal, [-0.00918, 0, 0.013]]
 
-# Contact-candidate regions. On a capsule link, points lie on the capsule's cylinder at the
-# given fractions of its length, at angles (degrees) about its axis measured from `palmar`
-# toward `axis x palmar`; `tip: true` adds the point where the palmar 45-degree line meets
-# the far cap. Multi-object grasps use the sides of the fingers as well as the pads, so the
-# angles span +-90 degrees. On the palm, points are listed with their outward normal.
+# Contact-candidate regions (contact sites). On a capsule link, a site is a point on the
+# capsule's axis at the given fraction of its length (`tip: true` adds the far cap's centre),
+# written here as the point one radius away on the `palmar` side, rotated by `angles`
+# (degrees) about the axis from `palmar` toward `axis x palmar`. A capsule contact rolls: its
+# contact point is the capsule's surface point nearest the object (the axis point minus one
+# radius along the object's normal), so pads and sides are the same site and one angle (0)
+# suffices. On the palm, points are listed with their outward normal and do not roll.
 contact_regions:
-  - {link: ffproximal, palmar: [0, -1, 0], axial: [0.2, 0.5, 0.8], angles: [-90, -45, 0, 45, 90]}
-  - {link: ffmiddle, palmar: [0, -1, 0], axial: [0.3, 0.75], angles: [-90, -45, 0, 45, 90]}
-  - {link: ffdistal, palmar: [0, -1, 0], axial: [0.25, 0.75], angles: [-90, -45, 0, 45, 90], tip: true}
-  - {link: mfproximal, palmar: [0, -1, 0], axial: [0.2, 0.5, 0.8], angles: [-90, -45, 0, 45, 90]}
-  - {link: mfmiddle, palmar: [0, -1, 0], axial: [0.3, 0.75], angles: [-90, -45, 0, 45, 90]}
-  - {link: mfdistal, palmar: [0, -1, 0], axial: [0.25, 0.75], angles: [-90, -45, 0, 45, 90], tip: true}
-  - {link: rfproximal, palmar: [0, -1, 0], axial: [0.2, 0.5, 0.8], angles: [-90, -45, 0, 45, 90]}
-  - {link: rfmiddle, palmar: [0, -1, 0], axial: [0.3, 0.75], angles: [-90, -45, 0, 45, 90]}
-  - {link: rfdistal, palmar: [0, -1, 0], axial: [0.25, 0.75], angles: [-90, -45, 0, 45, 90], tip: true}
-  - {link: lfproximal, palmar: [0, -1, 0], axial: [0.2, 0.5, 0.8], angles: [-90, -45, 0, 45, 90]}
-  - {link: lfmiddle, palmar: [0, -1, 0], axial: [0.3, 0.75], angles: [-90, -45, 0, 45, 90]}
-  - {link: lfdistal, palmar: [0, -1, 0], axial: [0.25, 0.75], angles: [-90, -45, 0, 45, 90], tip: true}
-  - {link: thproximal, palmar: [0, -1, 0], axial: [0.3, 0.7], angles: [-90, -45, 0, 45, 90]}
-  - {link: thmiddle, palmar: [-1, 0, 0], axial: [0.3, 0.75], angles: [-90, -45, 0, 45, 90]}
-  - {link: thdistal, palmar: [-1, 0, 0], axial: [0.25, 0.75], angles: [-90, -45, 0, 45, 90], tip: true}
+  - {link: ffproximal, palmar: [0, -1, 0], axial: [0.2, 0.5, 0.8], angles: [0]}
+  - {link: ffmiddle, palmar: [0, -1, 0], axial: [0.3, 0.75], angles: [0]}
+  - {link: ffdistal, palmar: [0, -1, 0], axial: [0.25, 0.75], angles: [0], tip: true}
+  - {link: mfproximal, palmar: [0, -1, 0], axial: [0.2, 0.5, 0.8], angles: [0]}
+  - {link: mfmiddle, palmar: [0, -1, 0], axial: [0.3, 0.75], angles: [0]}
+  - {link: mfdistal, palmar: [0, -1, 0], axial: [0.25, 0.75], angles: [0], tip: true}
+  - {link: rfproximal, palmar: [0, -1, 0], axial: [0.2, 0.5, 0.8], angles: [0]}
+  - {link: rfmiddle, palmar: [0, -1, 0], axial: [0.3, 0.75], angles: [0]}
+  - {link: rfdistal, palmar: [0, -1, 0], axial: [0.25, 0.75], angles: [0], tip: true}
+  - {link: lfproximal, palmar: [0, -1, 0], axial: [0.2, 0.5, 0.8], angles: [0]}
+  - {link: lfmiddle, palmar: [0, -1, 0], axial: [0.3, 0.75], angles: [0]}
+  - {link: lfdistal, palmar: [0, -1, 0], axial: [0.25, 0.75], angles: [0], tip: true}
+  - {link: thproximal, palmar: [0, -1, 0], axial: [0.3, 0.7], angles: [0]}
+  - {link: thmiddle, palmar: [-1, 0, 0], axial: [0.3, 0.75], angles: [0]}
+  - {link: thdistal, palmar: [-1, 0, 0], axial: [0.25, 0.75], angles: [0], tip: true}
   - link: palm
     normal: [0, -1, 0]
     points:
