@@ -1,0 +1,103 @@
+#!/usr/bin/env python3
+"""Evaluates the pipeline's stages; ``--lift`` runs the lift evaluation of pre-grasps.
+
+    .venv/bin/python apps/evaluate.py --lift --controller model_based \\
+        --pregrasps tests/data/pregrasps_small.yaml --trials 5 --out out/lift
+    .venv/bin/python apps/evaluate.py --lift --controller direct,squeeze,model_based \\
+        --pregrasps data/graspem --trials 5 --out out/lift --workers 2
+
+``--pregrasps`` takes a PreGrasp YAML file or a Grasp'Em dataset directory. Each pre-grasp
+is lifted ``--trials`` times under the perturbation protocol (object pose noise, friction and
+mass randomised; see ``mgdrake.lifting.perturbation``) by each controller named, on the
+same perturbations. ``DIR/lift.json`` holds the first controller's summary at its top level
+(``controller``, ``episodes``, ``success_rate``, ``mean_min_height_m``, ``seconds``) and every
+controller under ``side_by_side``; ``DIR/lift.png`` is the bar chart.
+"""
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from mgdrake.errors import MgdrakeError
+
+
+def _Range(text: str) -> list[float]:
+    values = [float(v) for v in text.split(",")]
+    if len(values) != 2 or values[0] > values[1]:
+        raise argparse.ArgumentTypeError(f"expected LOW,HIGH with LOW <= HIGH, got '{text}'")
+    return values
+
+
+def _AddLiftArguments(parser: argparse.ArgumentParser) -> None:
+    from mgdrake.lifting.controller_config import CONTROLLERS
+    lift = parser.add_argument_group("lift evaluation (--lift)")
+    lift.add_argument("--controller", default="model_based",
+                      help=f"one or more of {', '.join(CONTROLLERS)} (comma-separated), or all")
+    lift.add_argument("--pregrasps", type=Path, help="PreGrasp YAML file or Grasp'Em dataset dir")
+    lift.add_argument("--trials", type=int, default=5, help="perturbed trials per pre-grasp")
+    lift.add_argument("--limit", type=int, default=None, help="use only the first N pre-grasps")
+    lift.add_argument("--hand", choices=("floating", "arm"), default="floating")
+    lift.add_argument("--controller-config", type=Path,
+                      help="LiftControllerConfig YAML (the controller field is overridden)")
+    lift.add_argument("--pose-noise-mm", type=float, default=5.0,
+                      help="largest horizontal object displacement [mm]")
+    lift.add_argument("--friction", type=_Range, default=[0.7, 1.2],
+                      help="object friction range LOW,HIGH")
+    lift.add_argument("--mass-scale", type=_Range, default=[0.7, 1.3],
+                      help="object mass factor range LOW,HIGH")
+
+
+def RunLift(args: argparse.Namespace) -> dict:
+    """The --lift mode: evaluates the pre-grasps and writes DIR/lift.json and DIR/lift.png."""
+    from mgdrake.lifting.controller_config import CONTROLLERS, LiftControllerConfig
+    from mgdrake.lifting.evaluate import (
+        EvaluationConfig,
+        Evaluate,
+        EvaluationError,
+        LoadPreGraspsFrom,
+        WriteReport,
+    )
+    from mgdrake.lifting.perturbation import PerturbationConfig
+
+    if args.pregrasps is None:
+        raise EvaluationError("--lift needs --pregrasps FILE_OR_DIR")
+    controllers = (list(CONTROLLERS) if args.controller == "all"
+                   else [c for c in args.controller.split(",") if c])
+    controller = (LiftControllerConfig.from_yaml(args.controller_config.read_text())
+                  if args.controller_config else LiftControllerConfig())
+    config = EvaluationConfig(
+        controllers=controllers, trials=args.trials, seed=args.seed, hand=args.hand,
+        workers=args.workers, controller=controller,
+        perturbation=PerturbationConfig(position_noise_m=args.pose_noise_mm / 1000,
+                                        friction_range=args.friction,
+                                        mass_scale_range=args.mass_scale))
+    pregrasps = LoadPreGraspsFrom(args.pregrasps, limit=args.limit)
+    report = Evaluate(pregrasps, config)
+    path = WriteReport(args.out, report)
+    print(f"wrote {path}", file=sys.stderr)
+    return {s["controller"]: {k: v for k, v in s.items() if k != "controller"}
+            for s in report["side_by_side"]}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    mode = parser.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--lift", action="store_true", help="lift pre-grasps with controllers")
+    parser.add_argument("--out", type=Path, required=True, help="output directory")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--workers", type=int, default=2, help="parallel worker processes")
+    _AddLiftArguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        if args.lift:
+            summary = RunLift(args)
+    except MgdrakeError as e:
+        print(f"evaluate: error: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

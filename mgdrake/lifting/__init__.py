@@ -1,0 +1,1 @@
+"""Lifting: grasp-force QP, lifting controllers' maths, perturbations, episodes and the lift evaluation."""

@@ -1,0 +1,91 @@
+"""``LiftControllerConfig``: every parameter of the lifting controllers, as typed YAML.
+
+One dataclass serves the three controllers run side by side (``direct``, ``squeeze``,
+``model_based``); each uses the fields its docstring names. Timeline of an episode:
+
+    0 ──squeeze_s──► lift_s (base rises lift_height_m, minimum-jerk) ──► hold_s ──► end
+
+Load with ``LiftControllerConfig.from_yaml(text)`` (``pydrake.common.yaml.yaml_load_typed``).
+"""
+
+from dataclasses import dataclass
+
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+
+from mgdrake.errors import MgdrakeError
+
+CONTROLLERS = ("direct", "squeeze", "model_based")
+
+
+class ControllerConfigError(MgdrakeError, ValueError):
+    """A lifting-controller configuration is invalid."""
+
+
+@dataclass
+class LiftControllerConfig:
+    """Parameters of the lifting controllers.
+
+    Attributes:
+        controller: "direct" (hold the pre-grasp joints and lift: the paper's "w/o RL"),
+            "squeeze" (constant closing offsets along the contact normals, then lift) or
+            "model_based" (grasp-force QP per object mapped to joint torques, then lift).
+        rate_hz: control rate; the controller is a periodic discrete update.
+        squeeze_s: time over which the squeeze ramps up before the lift starts [s].
+        lift_height_m: how far the palm rises [m] (the paper trains towards 15 cm).
+        lift_s: duration of the lift (minimum-jerk profile) [s].
+        hold_s: time held at the top before the episode ends [s].
+        squeeze_offset_rad: squeeze: the largest joint-target offset of each finger, along
+            the joint-space direction that closes its contacts onto their object [rad].
+        min_normal_force_n: model_based: the QP's minimum normal force per contact [N].
+        design_friction: model_based: the friction coefficient the QP assumes (keep it below
+            the lowest expected hand-object friction) [-].
+        pyramid_sides: model_based: facets of the linearised friction cones.
+        torque_margin: model_based: fraction of each finger's effort limit it may command.
+        max_offset_rad: model_based: joint targets stay within this of the pre-grasp [rad].
+        approach_gain: model_based: extra closing torque per metre of remaining gap between
+            a contact and its surface, pulling fingers that start short of the surface onto
+            it [N/m, applied through the contact Jacobian].
+    """
+
+    controller: str = "model_based"
+    rate_hz: float = 50.0
+    squeeze_s: float = 0.3
+    lift_height_m: float = 0.15
+    lift_s: float = 1.0
+    hold_s: float = 0.5
+    squeeze_offset_rad: float = 0.4
+    min_normal_force_n: float = 2.0
+    design_friction: float = 0.6
+    pyramid_sides: int = 8
+    torque_margin: float = 0.95
+    max_offset_rad: float = 0.8
+    approach_gain: float = 0.0
+
+    @property
+    def duration_s(self) -> float:
+        """The episode's length: squeeze, lift, hold."""
+        return self.squeeze_s + self.lift_s + self.hold_s
+
+    def Validate(self) -> "LiftControllerConfig":
+        """Checks the values; returns self.
+
+        Raises:
+            ControllerConfigError: an unknown controller or a non-positive duration or rate.
+        """
+        if self.controller not in CONTROLLERS:
+            raise ControllerConfigError(f"unknown controller '{self.controller}': choose one "
+                                        f"of {', '.join(CONTROLLERS)}")
+        if self.rate_hz <= 0 or self.squeeze_s <= 0 or self.lift_s <= 0 or self.hold_s < 0:
+            raise ControllerConfigError("rate_hz, squeeze_s and lift_s must be positive and "
+                                        "hold_s non-negative")
+        return self
+
+    def to_yaml(self) -> str:
+        return yaml_dump_typed(self)
+
+    @staticmethod
+    def from_yaml(text: str) -> "LiftControllerConfig":
+        try:
+            return yaml_load_typed(schema=LiftControllerConfig, data=text).Validate()
+        except RuntimeError as e:
+            raise ControllerConfigError(f"invalid lifting-controller YAML: {e}") from e

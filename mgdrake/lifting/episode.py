@@ -1,0 +1,156 @@
+"""One lift episode: a pre-grasp, a controller and a perturbation in, heights and success out.
+
+``RunLiftEpisode(task) -> EpisodeResult`` is a pure function of picklable dataclasses, so a
+process pool (or Ray, later) can run episodes anywhere. It builds the lifting station for
+the pre-grasp's (perturbed) scene with the hand at its palm pose and joints, connects a
+``LiftController``, writes the perturbed friction and mass into the context, simulates the
+controller's squeeze-lift-hold timeline and reads the success monitor.
+
+The floating hand is the paper's protocol (the hand is placed at the pre-grasp; no reach).
+The arm variant first solves the UR10e's IK for the palm pose (``mgdrake.planning.ik``) and
+starts the arm there.
+"""
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.all import DiagramBuilder, Meshcat, RollPitchYaw, Simulator
+
+from mgdrake.grasp.pregrasp import PreGrasp
+from mgdrake.lifting.controller_config import LiftControllerConfig
+from mgdrake.lifting.perturbation import ApplyPerturbation, Perturbation, PerturbScene
+from mgdrake.station import Scenario
+from systems.lift_controller import LiftController
+from systems.lifting_station import LiftingStationConfig, LiftingStationPlant, MakeLiftingStation
+
+
+@dataclass
+class EpisodeTask:
+    """Everything one episode needs.
+
+    Attributes:
+        pregrasp: the pre-grasp (its scene, palm pose, joints and contacts).
+        controller: the controller and its parameters.
+        perturbation: this trial's object pose noise, friction and mass.
+        hand: "floating" (the paper's protocol) or "arm".
+        pregrasp_index: the pre-grasp's index in its set (bookkeeping).
+        trial: the trial number (bookkeeping).
+    """
+
+    pregrasp: PreGrasp
+    controller: LiftControllerConfig
+    perturbation: Perturbation
+    hand: str = "floating"
+    pregrasp_index: int = 0
+    trial: int = 0
+
+
+@dataclass
+class EpisodeResult:
+    """What happened.
+
+    Attributes:
+        controller: the controller's name.
+        pregrasp_index: as in the task.
+        trial: as in the task.
+        success: every object rose at least the success height.
+        lift_heights_m: each object's final height above its start [m].
+        min_height_m: the lowest of them [m].
+        objects_lifted: how many objects reached the success height.
+        seconds: wall time of the simulation [s].
+        build_seconds: wall time to build the diagram [s].
+        friction: the objects' friction coefficients used (None: registry values).
+        mass_scale: the objects' mass factors used.
+    """
+
+    controller: str
+    pregrasp_index: int
+    trial: int
+    success: bool
+    lift_heights_m: list[float]
+    min_height_m: float
+    objects_lifted: int
+    seconds: float
+    build_seconds: float
+    friction: list[float] | None = None
+    mass_scale: list[float] = field(default_factory=list)
+
+
+def EpisodeScenario(pregrasp: PreGrasp, perturbation: Perturbation, *, hand: str) -> Scenario:
+    """The station scenario of an episode: the moved scene, the hand at the pre-grasp."""
+    X_WH = pregrasp.X_WH
+    return Scenario(hand=hand, scene=PerturbScene(pregrasp.scene, perturbation),
+                    palm_translation=X_WH.translation().tolist(),
+                    palm_rpy_deg=np.degrees(RollPitchYaw(X_WH.rotation()).vector()).tolist(),
+                    finger_positions=pregrasp.finger_positions.tolist())
+
+
+def BuildEpisode(task: EpisodeTask, *, meshcat: Meshcat | None = None,
+                 station_config: LiftingStationConfig | None = None):
+    """(diagram, context, duration) of an episode, ready to simulate.
+
+    Args:
+        task: the episode.
+        meshcat: optional visualisation.
+        station_config: cameras and point cloud settings (its ``station`` is replaced by the
+            episode's scenario); default: no cameras.
+    """
+    config = station_config or LiftingStationConfig()
+    config.station = EpisodeScenario(task.pregrasp, task.perturbation, hand=task.hand)
+    builder = DiagramBuilder()
+    lifting = builder.AddNamedSystem("lifting_station",
+                                     MakeLiftingStation(config, meshcat=meshcat))
+    plant = LiftingStationPlant(lifting)
+    q_start = plant.GetPositions(plant.CreateDefaultContext())
+    if task.hand == "arm":
+        q_start = _ArmStart(lifting, task.pregrasp)
+    controller = builder.AddNamedSystem("controller", LiftController(
+        plant, pregrasp=task.pregrasp, config=task.controller, q_start=q_start,
+        hand_variant=task.hand))
+    builder.Connect(lifting.GetOutputPort("state"), controller.GetInputPort("state"))
+    for name in ("hand.desired_state", "base.desired_state", "arm.desired_state"):
+        if lifting.HasInputPort(name):
+            builder.Connect(controller.GetOutputPort(name), lifting.GetInputPort(name))
+    builder.ExportOutput(lifting.GetOutputPort("lift_heights"), "lift_heights")
+    builder.ExportOutput(lifting.GetOutputPort("success"), "success")
+    builder.ExportOutput(controller.GetOutputPort("action"), "action")
+    for name in ("point_cloud", "contact_results", "state"):
+        if lifting.HasOutputPort(name):
+            builder.ExportOutput(lifting.GetOutputPort(name), name)
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    plant.SetPositions(plant.GetMyMutableContextFromRoot(context), q_start)
+    station = lifting.GetSubsystemByName("station")
+    bodies = [plant.GetBodyByName(n) for n in config.station.scene.InstanceNames()]
+    ApplyPerturbation(plant, station.GetSubsystemByName("scene_graph"), context, bodies,
+                      task.perturbation)
+    return diagram, context, task.controller.duration_s
+
+
+def _ArmStart(lifting, pregrasp: PreGrasp) -> np.ndarray:
+    from mgdrake.planning.ik import SolveArmIk  # SNOPT only where the arm is used
+    plant = LiftingStationPlant(lifting)
+    diagram_context = lifting.CreateDefaultContext()
+    plant_context = plant.GetMyContextFromRoot(diagram_context)
+    return SolveArmIk(plant, plant_context, pregrasp.X_WH, pregrasp.finger_positions)
+
+
+def RunLiftEpisode(task: EpisodeTask) -> EpisodeResult:
+    """Builds and simulates one episode; see the module docstring."""
+    start = time.perf_counter()
+    diagram, context, duration = BuildEpisode(task)
+    built = time.perf_counter()
+    simulator = Simulator(diagram, context)
+    simulator.AdvanceTo(duration)
+    seconds = time.perf_counter() - built
+    heights = diagram.GetOutputPort("lift_heights").Eval(context)
+    threshold = diagram.GetSubsystemByName("lifting_station").GetSubsystemByName(
+        "success_monitor").threshold()
+    return EpisodeResult(
+        controller=task.controller.controller, pregrasp_index=task.pregrasp_index,
+        trial=task.trial, success=bool(diagram.GetOutputPort("success").Eval(context)[0]),
+        lift_heights_m=heights.tolist(), min_height_m=float(heights.min()),
+        objects_lifted=int(np.sum(heights >= threshold)), seconds=seconds,
+        build_seconds=built - start, friction=task.perturbation.friction,
+        mass_scale=task.perturbation.mass_scale)

@@ -1,0 +1,206 @@
+"""The lift evaluation: N pre-grasps x K perturbed trials per controller, in parallel processes.
+
+``Evaluate(pregrasps, config)`` makes one ``EpisodeTask`` per (controller, pre-grasp, trial),
+runs them with ``RunLiftEpisode`` in a process pool (spawned workers; one function call per
+episode, so the same tasks can go to Ray unchanged), and summarises each controller.
+Every controller sees the same perturbations: trial k of pre-grasp i draws its perturbation
+from the seed (config.seed, i, k), so the comparison is paired.
+
+``WriteReport(out_dir, report)`` writes ``lift.json`` and the bar chart ``lift.png``. The
+JSON's top level is the first controller's summary (``controller``, ``episodes``,
+``success_rate``, ``mean_min_height_m``, ``seconds``, ...), ``side_by_side`` holds every
+controller's summary, ``protocol`` the settings, and ``episodes_detail`` each episode.
+"""
+
+import json
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field, replace
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from mgdrake.errors import MgdrakeError
+from mgdrake.grasp.pregrasp import PreGrasp
+from mgdrake.lifting.controller_config import CONTROLLERS, LiftControllerConfig
+from mgdrake.lifting.episode import EpisodeResult, EpisodeTask, RunLiftEpisode
+from mgdrake.lifting.perturbation import PerturbationConfig, SamplePerturbation
+
+HAND_FRICTION = 1.0  # the hand model's collision geometry (shadow_hand_right.urdf)
+TABLE_FRICTION = 0.5
+
+
+class EvaluationError(MgdrakeError, ValueError):
+    """An evaluation request is invalid (no pre-grasps, unknown controller, ...)."""
+
+
+@dataclass
+class EvaluationConfig:
+    """What to evaluate and how.
+
+    Attributes:
+        controllers: controller names, run side by side on the same perturbations.
+        trials: K, perturbed trials per pre-grasp.
+        seed: seed of the perturbations.
+        perturbation: the perturbation ranges.
+        controller: parameters shared by the controllers (``controller`` is overridden).
+        hand: "floating" (the paper's protocol) or "arm".
+        workers: parallel processes (1: run in this process).
+    """
+
+    controllers: list[str] = field(default_factory=lambda: list(CONTROLLERS))
+    trials: int = 5
+    seed: int = 0
+    perturbation: PerturbationConfig = field(default_factory=PerturbationConfig)
+    controller: LiftControllerConfig = field(default_factory=LiftControllerConfig)
+    hand: str = "floating"
+    workers: int = 2
+
+
+def LoadPreGraspsFrom(path: Path, *, limit: int | None = None) -> list[PreGrasp]:
+    """Pre-grasps from a PreGrasp YAML file or a Grasp'Em dataset directory.
+
+    Args:
+        path: a file written by ``SavePreGrasps`` (or one PreGrasp YAML), or a dataset
+            directory (``manifest.json`` + shards, from ``apps/synthesize.py``).
+        limit: keep at most this many (the first ones); None keeps all.
+
+    Raises:
+        EvaluationError: the path does not exist or holds no pre-grasps.
+    """
+    path = Path(path)
+    if path.is_dir():
+        from mgdrake.grasp.dataset import ReadDataset
+        from mgdrake.grasp.pregrasp import PreGraspsFromBatch
+        from mgdrake.lifting.contacts import CachedHandModel
+        if not (path / "manifest.json").exists():
+            raise EvaluationError(f"{path} is a directory without manifest.json; pass a "
+                                  f"Grasp'Em dataset directory or a PreGrasp YAML file")
+        link_names = CachedHandModel().link_names
+        pregrasps = [p for batch in ReadDataset(path)
+                     for p in PreGraspsFromBatch(batch, link_names)]
+    elif path.is_file():
+        from mgdrake.grasp.pregrasp import LoadPreGrasps
+        pregrasps = LoadPreGrasps(path)
+    else:
+        raise EvaluationError(f"{path} does not exist")
+    if not pregrasps:
+        raise EvaluationError(f"{path} holds no pre-grasps")
+    return pregrasps[:limit] if limit else pregrasps
+
+
+def MakeEpisodeTasks(pregrasps: list[PreGrasp], config: EvaluationConfig) -> list[EpisodeTask]:
+    """One task per (controller, pre-grasp, trial); perturbations shared across controllers."""
+    if not pregrasps:
+        raise EvaluationError("no pre-grasps to evaluate")
+    if config.trials < 1:
+        raise EvaluationError(f"trials must be at least 1, got {config.trials}")
+    unknown = [c for c in config.controllers if c not in CONTROLLERS]
+    if unknown or not config.controllers:
+        raise EvaluationError(f"unknown controller(s) {unknown}: choose from "
+                              f"{', '.join(CONTROLLERS)}")
+    tasks = []
+    for name in config.controllers:
+        controller = replace(config.controller, controller=name).Validate()
+        for i, pregrasp in enumerate(pregrasps):
+            for k in range(config.trials):
+                seed = int(np.random.SeedSequence([config.seed, i, k]).generate_state(1)[0])
+                perturbation = SamplePerturbation(config.perturbation,
+                                                  len(pregrasp.scene.objects), seed=seed)
+                tasks.append(EpisodeTask(pregrasp=pregrasp, controller=controller,
+                                         perturbation=perturbation, hand=config.hand,
+                                         pregrasp_index=i, trial=k))
+    return tasks
+
+
+def RunEpisodes(tasks: list[EpisodeTask], *, workers: int) -> list[EpisodeResult]:
+    """Runs the episodes, in ``workers`` spawned processes when workers > 1 (order kept)."""
+    if workers <= 1:
+        return [RunLiftEpisode(task) for task in tasks]
+    # Spawned, not forked: torch's and Drake's thread pools do not survive a fork.
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        return list(pool.map(RunLiftEpisode, tasks, chunksize=max(1, len(tasks) // (8 * workers))))
+
+
+def Summarize(results: list[EpisodeResult], controller: str) -> dict:
+    """The summary of one controller's episodes."""
+    mine = [r for r in results if r.controller == controller]
+    if not mine:
+        return {"controller": controller, "episodes": 0}
+    n = len(mine)
+    return {
+        "controller": controller,
+        "episodes": n,
+        "success_rate": sum(r.success for r in mine) / n,
+        "mean_min_height_m": float(np.mean([r.min_height_m for r in mine])),
+        "any_object_lifted_rate": sum(r.objects_lifted > 0 for r in mine) / n,
+        "seconds": float(sum(r.seconds + r.build_seconds for r in mine)),
+        "sim_seconds_per_episode": float(np.mean([r.seconds for r in mine])),
+        "build_seconds_per_episode": float(np.mean([r.build_seconds for r in mine])),
+    }
+
+
+def Evaluate(pregrasps: list[PreGrasp], config: EvaluationConfig) -> dict:
+    """Runs the evaluation; returns the report (see the module docstring for its layout)."""
+    tasks = MakeEpisodeTasks(pregrasps, config)
+    start = time.perf_counter()
+    results = RunEpisodes(tasks, workers=config.workers)
+    wall = time.perf_counter() - start
+    summaries = [Summarize(results, name) for name in config.controllers]
+    report = dict(summaries[0])
+    report["wall_seconds"] = wall
+    report["side_by_side"] = summaries
+    report["protocol"] = {
+        "pregrasps": len(pregrasps), "trials": config.trials, "seed": config.seed,
+        "hand": config.hand, "perturbation": asdict(config.perturbation),
+        "controller": asdict(config.controller), "workers": config.workers,
+        "hand_friction": HAND_FRICTION, "table_friction": TABLE_FRICTION,
+        "success": "every object >= 10 cm above its start at the end of the hold",
+        "approach": "hand placed at the pre-grasp (no reach)",
+    }
+    report["episodes_detail"] = [asdict(r) for r in results]
+    return report
+
+
+def WriteReport(out_dir: Path, report: dict) -> Path:
+    """Writes ``lift.json`` and ``lift.png`` into out_dir; returns the JSON's path."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "lift.json"
+    path.write_text(json.dumps(report, indent=1))
+    PlotSuccessRates(report["side_by_side"], out_dir / "lift.png",
+                     title=_Title(report["protocol"]))
+    return path
+
+
+def _Title(protocol: dict) -> str:
+    p = protocol["perturbation"]
+    return (f"{protocol['pregrasps']} pre-grasps x {protocol['trials']} trials; pose noise "
+            f"{p['position_noise_m'] * 1000:.0f} mm, friction {p['friction_range']}, "
+            f"mass x{p['mass_scale_range']}")
+
+
+def PlotSuccessRates(summaries: list[dict], path: Path, *, title: str = "") -> None:
+    """Bar chart of each controller's success rate and any-object-lifted rate."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [s["controller"] for s in summaries]
+    x = np.arange(len(names))
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    all_rates = [100 * s.get("success_rate", 0.0) for s in summaries]
+    any_rates = [100 * s.get("any_object_lifted_rate", 0.0) for s in summaries]
+    ax.bar(x - 0.2, all_rates, 0.4, label="all objects >= 10 cm")
+    ax.bar(x + 0.2, any_rates, 0.4, label="at least one object")
+    for xi, rate in zip(x, all_rates):
+        ax.text(xi - 0.2, rate + 1, f"{rate:.0f}%", ha="center", fontsize=8)
+    ax.set_xticks(x, names)
+    ax.set_ylim(0, 105)
+    ax.set_ylabel("success [%]")
+    ax.set_title(title, fontsize=8)
+    ax.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

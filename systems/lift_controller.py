@@ -1,0 +1,202 @@
+"""``LiftController``: the grasp-and-lift controllers (direct, squeeze, model-based) as one LeafSystem.
+
+The controller starts from a ``PreGrasp`` (hand at its palm pose and joints, objects at
+their poses) and writes the station's desired-state ports from a periodic discrete update at
+``rate_hz`` (never a feedthrough output, so the simulator calls it 50 times per second,
+not once per step). Three behaviours, chosen by ``LiftControllerConfig.controller``:
+
+- ``direct``: the finger targets stay at the pre-grasp joints; the palm rises (the paper's
+  "w/o RL" lift).
+- ``squeeze``: the finger targets move, over ``squeeze_s``, by a constant offset along the
+  joint-space direction that closes each finger's assigned contacts onto their object
+  (sum of J_c^T n_c per finger, scaled so its largest joint offset is
+  ``squeeze_offset_rad``); then the palm rises (the prototype of ``DESIGN.md``).
+- ``model_based``: every period, a grasp-force QP per object (OSQP; friction pyramids with
+  ``design_friction``, gravity and the lift's acceleration, minimum normal force) gives the
+  contact forces f_c; the finger torques tau = sum J_c^T f_c (contact Jacobians at the
+  current configuration, coupled joints folded into their leaders, clamped to the effort
+  limits) become targets through the PD law, q_d = q + tau / kp, ramped in over
+  ``squeeze_s``; then the palm rises while the QP keeps holding.
+
+Ports: input ``state`` (the plant state); outputs ``hand.desired_state`` (20 hand actuators,
+[q_d, v_d]), ``base.desired_state`` (floating) or ``arm.desired_state`` (arm) (6 joints,
+[q_d, v_d]), and ``action`` (the last command: the 18 actuated finger targets then the 6
+driven-joint targets), all read from the discrete state.
+"""
+
+import numpy as np
+from pydrake.all import (
+    BasicVector,
+    Context,
+    DiscreteValues,
+    EventStatus,
+    LeafSystem,
+    MultibodyPlant,
+)
+
+from mgdrake.grasp.pregrasp import PreGrasp
+from mgdrake.lifting.base_lift import ArmPalmLift, FloatingBaseLift, MinimumJerk
+from mgdrake.lifting.contacts import HandActuation, LinkFinger, PreGraspContactGeometry
+from mgdrake.lifting.controller_config import LiftControllerConfig
+from mgdrake.lifting.grasp_forces import GraspForceQp
+from mgdrake.station import HAND_INSTANCE
+
+NUM_HAND = 20
+NUM_DRIVEN = 6
+WRIST = ("WRJ1", "WRJ0")
+
+
+class LiftController(LeafSystem):
+    """Grasp-and-lift controller for a station (either variant).
+
+    Args:
+        plant: the station's finalized plant.
+        pregrasp: the pre-grasp the episode starts from.
+        config: the controller's parameters.
+        q_start: the plant's full position vector at the start of the episode (the hand
+            at the pre-grasp, the arm or base holding the palm there, the objects at rest).
+        hand_variant: "floating" or "arm".
+    """
+
+    def __init__(self, plant: MultibodyPlant, *, pregrasp: PreGrasp,
+                 config: LiftControllerConfig, q_start: np.ndarray, hand_variant: str):
+        super().__init__()
+        self._config = config.Validate()
+        self._plant = plant
+        self._context = plant.CreateDefaultContext()
+        plant.SetPositions(self._context, q_start)
+        self._act = HandActuation(plant)
+        self._q_index = np.array([a.joint().position_start() for a in self._act.actuators])
+        self._q_pre = np.asarray(q_start)[self._q_index]
+        for k, name in enumerate(self._act.joint_names):
+            if name in WRIST:
+                self._q_pre[k] = 0.0
+        self._actuated_fingers = [k for k, name in enumerate(self._act.joint_names)
+                                  if name not in WRIST]
+        if hand_variant == "floating":
+            self._lift = FloatingBaseLift(
+                plant, self._DrivenStart(plant, q_start, "floating_base"),
+                height=config.lift_height_m, duration=config.lift_s)
+        else:
+            self._lift = ArmPalmLift(plant, q_start, height=config.lift_height_m,
+                                     duration=config.lift_s)
+        hand = plant.GetModelInstanceByName(HAND_INSTANCE)
+        self._objects = []  # (contact geometry, object body, its QP, contact link bodies)
+        for geometry in PreGraspContactGeometry(plant, pregrasp):
+            if not geometry.links:
+                continue
+            body = plant.GetBodyByName(geometry.body_name)
+            self._objects.append((geometry, body, GraspForceQp(
+                len(geometry.links), friction=config.design_friction,
+                min_normal_force=config.min_normal_force_n,
+                pyramid_sides=config.pyramid_sides),
+                [plant.GetBodyByName(link, hand) for link in geometry.links]))
+        self._contact_fingers = {LinkFinger(link) for g, _, _, _ in self._objects
+                                 for link in g.links} - {None}
+        self._squeeze_offset = self._SqueezeOffsets()
+
+        self._state_port = self.DeclareVectorInputPort("state", plant.num_multibody_states())
+        initial = np.concatenate([self._q_pre, np.zeros(NUM_HAND),
+                                  *self._lift.Targets(0.0)])
+        self._command = self.DeclareDiscreteState(initial)
+        self.DeclarePeriodicDiscreteUpdateEvent(1.0 / config.rate_hz, 0.0, self._Update)
+        self.DeclareVectorOutputPort("hand.desired_state", 2 * NUM_HAND, self._CalcHand,
+                                     prerequisites_of_calc={self.xd_ticket()})
+        driven = "base.desired_state" if hand_variant == "floating" else "arm.desired_state"
+        self.DeclareVectorOutputPort(driven, 2 * NUM_DRIVEN, self._CalcDriven,
+                                     prerequisites_of_calc={self.xd_ticket()})
+        self.DeclareVectorOutputPort("action", len(self._actuated_fingers) + NUM_DRIVEN,
+                                     self._CalcAction, prerequisites_of_calc={self.xd_ticket()})
+
+    @staticmethod
+    def _DrivenStart(plant: MultibodyPlant, q_start: np.ndarray, instance_name: str):
+        instance = plant.GetModelInstanceByName(instance_name)
+        return np.array([q_start[plant.get_joint_actuator(i).joint().position_start()]
+                         for i in plant.GetJointActuatorIndices(instance)])
+
+    # ------------------------------------------------------------------ squeeze directions
+    def _ClosingTorques(self, context: Context, forces: list[np.ndarray]) -> np.ndarray:
+        """sum_c J_c^T f_c over every object's contacts, in actuator order."""
+        tau = np.zeros(NUM_HAND)
+        for (geometry, _, _, _), f in zip(self._objects, forces):
+            for link, p_L, f_c in zip(geometry.links, geometry.p_L, f):
+                tau += self._act.ContactJacobian(context, link, p_L).T @ f_c
+        return tau
+
+    def _NormalsInWorld(self, context: Context) -> list[np.ndarray]:
+        return [self._plant.EvalBodyPoseInWorld(context, body).rotation().multiply(g.n_O.T).T
+                for g, body, _, _ in self._objects]
+
+    def _SqueezeOffsets(self) -> np.ndarray:
+        # Joint-space closing direction per finger, scaled to squeeze_offset_rad at most.
+        direction = self._ClosingTorques(self._context, self._NormalsInWorld(self._context))
+        offset = np.zeros(NUM_HAND)
+        for finger in self._contact_fingers:
+            k = [i for i, f in enumerate(self._act.finger_of_actuator) if f == finger]
+            largest = np.abs(direction[k]).max()
+            if largest > 1e-12:
+                offset[k] = self._config.squeeze_offset_rad * direction[k] / largest
+        return offset
+
+    # ----------------------------------------------------------------------------- update
+    def _Update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
+        config = self._config
+        t = context.get_time()
+        x = self._state_port.Eval(context)
+        ramp = min(1.0, t / config.squeeze_s)
+        q_drv, v_drv = self._lift.Targets(t - config.squeeze_s)
+        q_hand = self._q_pre.copy()
+        if config.controller == "squeeze":
+            q_hand = self._q_pre + ramp * self._squeeze_offset
+        elif config.controller == "model_based":
+            q_hand = self._ModelBasedTargets(x, t, ramp)
+        q_hand = np.clip(q_hand, self._act.lower, self._act.upper)
+        discrete_state.set_value(np.concatenate([q_hand, np.zeros(NUM_HAND), q_drv, v_drv]))
+        return EventStatus.Succeeded()
+
+    def _ModelBasedTargets(self, x: np.ndarray, t: float, ramp: float) -> np.ndarray:
+        config = self._config
+        self._plant.SetPositionsAndVelocities(self._context, x)
+        _, _, a_z = MinimumJerk(t - config.squeeze_s, config.lift_s)
+        a_z *= config.lift_height_m
+        forces = []
+        for (geometry, body, qp, links), n_W in zip(self._objects, self._NormalsInWorld(self._context)):
+            X_WO = self._plant.EvalBodyPoseInWorld(self._context, body)
+            p_W = np.array([self._plant.EvalBodyPoseInWorld(self._context, link).multiply(p)
+                            for link, p in zip(links, geometry.p_L)])
+            solution = qp.Solve(p_WC=p_W, n_WC=n_W, p_WCm=X_WO.translation(),
+                                mass=body.default_mass(), a_WCm=np.array([0.0, 0.0, a_z]))
+            f = solution.f_W
+            if config.approach_gain > 0:
+                # Contacts still short of their surface point get pulled onto it.
+                p_surface = X_WO.multiply(geometry.p_O.T).T
+                gap = np.maximum(0.0, np.einsum("ij,ij->i", p_surface - p_W, n_W))
+                f = f + config.approach_gain * gap[:, None] * n_W
+            forces.append(f)
+        tau = self._ClosingTorques(self._context, forces)
+        limit = config.torque_margin * self._act.effort_limits
+        for finger in self._contact_fingers:
+            # Scale a finger's torques together, so the clamp keeps their direction.
+            k = [i for i, f in enumerate(self._act.finger_of_actuator) if f == finger]
+            worst = np.max(np.abs(tau[k]) / np.maximum(limit[k], 1e-9))
+            if worst > 1.0:
+                tau[k] /= worst
+        q = x[self._q_index]
+        q_hand = self._q_pre.copy()
+        active = [i for i, f in enumerate(self._act.finger_of_actuator)
+                  if f in self._contact_fingers]
+        q_hand[active] = q[active] + ramp * tau[active] / self._act.kp[active]
+        return np.clip(q_hand, self._q_pre - config.max_offset_rad,
+                       self._q_pre + config.max_offset_rad)
+
+    # ---------------------------------------------------------------------------- outputs
+    def _CalcHand(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(context.get_discrete_state(self._command).value()[:2 * NUM_HAND])
+
+    def _CalcDriven(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(context.get_discrete_state(self._command).value()[2 * NUM_HAND:])
+
+    def _CalcAction(self, context: Context, output: BasicVector) -> None:
+        command = context.get_discrete_state(self._command).value()
+        output.SetFromVector(np.concatenate([command[self._actuated_fingers],
+                                             command[2 * NUM_HAND:2 * NUM_HAND + NUM_DRIVEN]]))
