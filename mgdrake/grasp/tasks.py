@@ -26,10 +26,10 @@ from mgdrake.grasp.dataset import (
 )
 from mgdrake.grasp.energy import GraspObjects, RolledContacts
 from mgdrake.grasp.metrics import GraspMetrics
-from mgdrake.grasp.synthesis import SynthesisConfig, SynthesisError, Synthesize
+from mgdrake.grasp.synthesis import SynthesisConfig, SynthesisError, SynthesisResult, Synthesize
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.objects import GetObjectSpec, ObjectNames
-from mgdrake.scene import SampleTabletopScene
+from mgdrake.scene import SampleTabletopScene, TabletopScene
 
 
 @dataclass(frozen=True)
@@ -76,20 +76,22 @@ def _Pose7(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     return np.concatenate([np.asarray(p).reshape(-1, 3), wxyz], axis=1)
 
 
-def RunSynthesisTask(task: SynthesisTask, *, out_dir, config: SynthesisConfig) -> dict:
-    """Runs one task and writes its shard (accepted grasps only; possibly empty).
+def AcceptedBatch(hand: HandModel, objects: GraspObjects, scene: TabletopScene,
+                  result: SynthesisResult, provenance: dict) -> GraspBatch:
+    """The accepted grasps of a synthesis result, measured exactly, as a ``GraspBatch``.
 
-    Returns:
-        {"key", "raw", "accepted", "seconds"}.
+    Contacts are stored where they touch (rolled on their capsules, ``RolledContacts``), in
+    the frames of their links.
+
+    Args:
+        hand: the hand model synthesis used.
+        objects: the scene's objects as synthesis saw them.
+        scene: the scene (names, scales, poses).
+        result: what ``Synthesize`` returned.
+        provenance: the batch's provenance (``MakeProvenance``).
     """
-    torch.set_num_threads(int(os.environ.get("MGDRAKE_TORCH_THREADS", "1")))
-    start = time.perf_counter()
-    hand = _Hand()
-    scene = SampleTabletopScene(list(task.objects), seed=task.task_seed)
     specs = scene.Specs()
     X_WO = [o.X_WO for o in scene.objects]
-    objects = GraspObjects(specs, X_WO)
-    result = Synthesize(hand, objects, seed=task.task_seed, config=config)
     keep = result.accepted.nonzero().flatten()
     R, p, q = (result.R_WH[keep].double().numpy(), result.p_WH[keep].double().numpy(),
                result.q[keep].double().numpy())
@@ -102,7 +104,6 @@ def RunSynthesisTask(task: SynthesisTask, *, out_dir, config: SynthesisConfig) -
         with torch.no_grad():
             R_WL, p_WL = hand.LinkPoses(result.R_WH[keep], result.p_WH[keep], result.q[keep])
             x = RolledContacts(hand, objects, R_WL, p_WL, result.contact_index[keep])[0]
-            # The rolled contact points, in the frames of their links.
             links = torch.as_tensor(link_index[contacts])
             rows = torch.arange(N)[:, None, None]
             contact_p_L = torch.einsum("nokji,nokj->noki", R_WL[rows, links],
@@ -112,8 +113,8 @@ def RunSynthesisTask(task: SynthesisTask, *, out_dir, config: SynthesisConfig) -
         metrics = {"Q1": np.zeros(0), "PN_mm": np.zeros(0), "contact_ratio": np.zeros(0)}
     object_pose = _Pose7(np.stack([X.rotation().matrix() for X in X_WO]),
                          np.stack([X.translation() for X in X_WO]))
-    batch = GraspBatch(
-        object_names=list(task.objects),
+    return GraspBatch(
+        object_names=[o.name for o in scene.objects],
         object_scales=np.array([s.scale for s in specs]),
         X_WO=np.broadcast_to(object_pose, (N, O, 7)).copy(),
         X_WH=_Pose7(R, p),
@@ -123,12 +124,27 @@ def RunSynthesisTask(task: SynthesisTask, *, out_dir, config: SynthesisConfig) -
         contact_candidate=contacts,
         energies={k: v[keep].double().numpy() for k, v in result.energies.items()},
         metrics={k: np.asarray(metrics[k], float) for k in ("Q1", "PN_mm", "contact_ratio")},
-        provenance=MakeProvenance("dfc", task.seed, task.key, batch=task.batch,
-                                  task_seed=task.task_seed,
-                                  raw=int(len(result.accepted))),
+        provenance=provenance,
     )
+
+
+def RunSynthesisTask(task: SynthesisTask, *, out_dir, config: SynthesisConfig) -> dict:
+    """Runs one task and writes its shard (accepted grasps only; possibly empty).
+
+    Returns:
+        {"key", "raw", "accepted", "seconds"}.
+    """
+    torch.set_num_threads(int(os.environ.get("MGDRAKE_TORCH_THREADS", "1")))
+    start = time.perf_counter()
+    hand = _Hand()
+    scene = SampleTabletopScene(list(task.objects), seed=task.task_seed)
+    objects = GraspObjects(scene.Specs(), [o.X_WO for o in scene.objects])
+    result = Synthesize(hand, objects, seed=task.task_seed, config=config)
+    batch = AcceptedBatch(hand, objects, scene, result, MakeProvenance(
+        "dfc", task.seed, task.key, batch=task.batch, task_seed=task.task_seed,
+        raw=int(len(result.accepted))))
     WriteShard(out_dir, task.key, batch)
-    return {"key": task.key, "raw": int(len(result.accepted)), "accepted": int(N),
+    return {"key": task.key, "raw": int(len(result.accepted)), "accepted": len(batch),
             "seconds": time.perf_counter() - start}
 
 
@@ -166,5 +182,5 @@ def NextTasks(combinations: list[tuple[str, ...]], *, seed: int, target: int, ou
     return tasks
 
 
-__all__ = ["AcceptedPerCombination", "NextTasks", "RunSynthesisTask", "SynthesisError",
+__all__ = ["AcceptedBatch", "AcceptedPerCombination", "NextTasks", "RunSynthesisTask", "SynthesisError",
            "SynthesisTask", "TrainingCombinations"]
