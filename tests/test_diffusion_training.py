@@ -1,0 +1,180 @@
+"""Diffusion training, checkpoints, resume, and the sampler API on a tiny model."""
+
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from mgdrake.diffusion import checkpoint
+from mgdrake.diffusion.config import (
+    CheckpointError,
+    DenoiserConfig,
+    DiffusionConfig,
+    DiffusionError,
+    EncoderConfig,
+    ScheduleConfig,
+    TrainConfig,
+)
+from mgdrake.diffusion.data import BuildExamples
+from mgdrake.diffusion.pointcloud import ObjectPointBank
+from mgdrake.diffusion.representation import HandRepresentation
+from mgdrake.diffusion.sampler import DiffusionSampler
+from mgdrake.diffusion.splits import HELD_OUT_PAIRS, IsHeldOut, IsTrainingCombination
+from mgdrake.diffusion.toy_data import ToyGraspBatch
+from mgdrake.diffusion.train import Trainer
+from mgdrake.grasp.pregrasp import PreGrasp
+from mgdrake.hand.hand_model import HandModel
+from mgdrake.objects import ObjectNames
+
+
+def TinyConfig(**train) -> DiffusionConfig:
+    return DiffusionConfig(
+        point_bank_size=128,
+        encoder=EncoderConfig(num_points=48, num_centres=[12, 4], radii=[0.02, 0.04],
+                              num_neighbours=[8, 8], widths=[16, 32], views_per_object=4),
+        denoiser=DenoiserConfig(width=32, depth=1, heads=2, object_embedding_width=8,
+                                max_objects=2),
+        schedule=ScheduleConfig(num_steps=20, sampling_steps=10),
+        train=TrainConfig(**{"steps": 200, "batch_size": 8, "learning_rate": 3e-3,
+                             "warmup_steps": 5, "log_every": 1000, "checkpoint_every": 1000,
+                             "validation_fraction": 0.0, **train})).Validate()
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """One torch thread: on a shared 2-core machine more threads only contend."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def hand():
+    return HandModel(dtype=torch.float64)
+
+
+@pytest.fixture(scope="module")
+def batches(hand):
+    return [ToyGraspBatch(["duck", "cube"], 6, seed=1, hand=hand),
+            ToyGraspBatch(["pear"], 4, seed=2, hand=hand)]
+
+
+def Examples(config, batches, hand):
+    representation = HandRepresentation(config.representation, hand)
+    return BuildExamples(batches, config=config, representation=representation,
+                         bank=ObjectPointBank(bank_size=config.point_bank_size, seed=0)
+                         ), representation
+
+
+def test_examples_are_canonical_and_padded(batches, hand):
+    config = TinyConfig()
+    examples, representation = Examples(config, batches, hand)
+    assert examples.x0.shape == (10, 93) and examples.X_CO.shape == (10, 2, 4, 4)
+    assert examples.mask.sum(1).tolist() == [2] * 6 + [1] * 4
+    # The objects of each example are centred in the canonical frame.
+    p = examples.X_CO[..., :2, 3]
+    assert torch.allclose(p[:6].mean(1), torch.zeros(2), atol=1e-6)
+    assert torch.allclose(p[6:, 0], torch.zeros(2), atol=1e-6)
+
+
+def test_tiny_model_overfits_a_tiny_dataset(batches, hand, tmp_path):
+    torch.manual_seed(0)
+    for representation in ("keypoints", "joints"):
+        config = TinyConfig(steps=300)
+        config.representation = representation
+        examples, rep = Examples(config, batches, hand)
+        trainer = Trainer(config=config, examples=examples, token_shape=rep.token_shape,
+                          out_dir=tmp_path / representation)
+        losses = [trainer.TrainStep() for _ in range(300)]
+        first, last = np.mean(losses[:20]), np.mean(losses[-20:])
+        assert last < 0.5 * first, (representation, first, last)
+
+
+def test_resume_gives_identical_next_step_loss(batches, hand, tmp_path):
+    config = TinyConfig(steps=4, checkpoint_every=3)
+    examples, rep = Examples(config, batches, hand)
+    out = tmp_path / "ckpt"
+    first = Trainer(config=config, examples=examples, token_shape=rep.token_shape, out_dir=out)
+    for _ in range(3):
+        first.TrainStep()
+    first.Save()
+    expected = first.TrainStep()
+    resumed = Trainer(config=config, examples=examples, token_shape=rep.token_shape,
+                      out_dir=out)
+    assert resumed.step == 3
+    assert resumed.TrainStep() == expected
+    for a, b in zip(first.ema.state_dict().values(), resumed.ema.state_dict().values()):
+        assert torch.equal(a, b)
+    # Changing the model under an existing checkpoint is refused.
+    changed = TinyConfig(steps=4)
+    changed.denoiser.width = 64
+    with pytest.raises(DiffusionError, match="different config"):
+        Trainer(config=changed, examples=examples, token_shape=rep.token_shape, out_dir=out)
+
+
+@pytest.fixture(scope="module")
+def trained_checkpoint(batches, hand, tmp_path_factory):
+    out = tmp_path_factory.mktemp("diffusion") / "ckpt"
+    config = TinyConfig(steps=30)
+    examples, rep = Examples(config, batches, hand)
+    Trainer(config=config, examples=examples, token_shape=rep.token_shape,
+            out_dir=out).Run()
+    return out
+
+
+def test_checkpoint_files_are_safetensors_and_yaml(trained_checkpoint):
+    names = {p.name for p in trained_checkpoint.iterdir()}
+    assert {"config.yaml", "weights.safetensors", "state.json", "log.csv"} <= names
+    assert not list(trained_checkpoint.rglob("*.pt")) and not list(trained_checkpoint.rglob(
+        "*.pkl"))
+    config = DiffusionConfig.Load(trained_checkpoint / "config.yaml")
+    assert config.train.steps == 30 and config.denoiser.width == 32
+
+
+def test_sampler_is_deterministic_by_seed(batches, hand, trained_checkpoint):
+    sampler = DiffusionSampler(trained_checkpoint)
+    scene = ToyScene(batches[0], hand)
+    a = sampler.sample(scene, 3, seed=5)
+    b = sampler.sample(scene, 3, seed=5)
+    c = sampler.sample(scene, 3, seed=6)
+    assert [p.q for p in a] == [p.q for p in b]
+    assert [p.palm_translation for p in a] == [p.palm_translation for p in b]
+    assert [p.q for p in a] != [p.q for p in c]
+    for p in a:
+        assert isinstance(p, PreGrasp) and len(p.contacts) == 2
+        assert all(len(c.links) == 3 for c in p.contacts)
+        q = torch.tensor([p.q], dtype=torch.float64)
+        assert float(hand.JointLimitViolation(q)) == 0.0
+        assert torch.allclose(hand.ApplyCoupling(q), q)
+        assert p.provenance["method"] == "diffusion"
+        PreGrasp.from_yaml(p.to_yaml())  # a valid, serialisable record
+    directed = sampler.sample(scene, 2, palm_direction=[0.0, 1.0, 0.0], seed=5)
+    assert len(directed) == 2
+    with pytest.raises(DiffusionError, match="vertical"):
+        sampler.sample(scene, 1, palm_direction=[0.0, 0.0, -1.0])
+
+
+def ToyScene(batch, hand):
+    from mgdrake.grasp.pregrasp import PreGraspsFromBatch
+    return PreGraspsFromBatch(batch.Select([0]), hand.link_names)[0].scene
+
+
+def test_missing_or_corrupt_checkpoint_says_how_to_train(trained_checkpoint, tmp_path):
+    with pytest.raises(CheckpointError, match="apps/train_diffusion.py"):
+        DiffusionSampler(tmp_path / "nothing")
+    broken = tmp_path / "broken"
+    shutil.copytree(trained_checkpoint, broken)
+    (broken / checkpoint.WEIGHTS_NAME).write_bytes(b"not a safetensors file")
+    with pytest.raises(CheckpointError, match="corrupt.*apps/train_diffusion.py"):
+        DiffusionSampler(broken)
+
+
+def test_held_out_pairs_cover_every_training_object():
+    train = set(ObjectNames(split="train"))
+    assert len(HELD_OUT_PAIRS) == 8
+    assert {n for p in HELD_OUT_PAIRS for n in p} == train
+    assert IsHeldOut(("mouse", "bulb")) and not IsTrainingCombination(("mouse", "bulb"))
+    assert IsTrainingCombination(("bulb", "bulb")) and IsTrainingCombination(("duck",))
+    assert not IsTrainingCombination(("bottle", "duck"))
