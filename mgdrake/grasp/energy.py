@@ -46,7 +46,10 @@ class EnergyWeights:
     """
 
     force_closure: float = 1.0
-    friction: float = 0.5  # friction coefficient of the force-closure energy's cones
+    # Friction coefficient of the force-closure energy's cones: half the 0.5 that Q1
+    # measures with, so a balanced grasp keeps a margin inside Q1's cones (with 0.5 the
+    # energy settled on the cone boundary, where Q1 is 0; measured on duck + cube).
+    friction: float = 0.25
     contact_distance: float = 10.0
     penetration: float = 100.0
     self_penetration: float = 100.0
