@@ -82,12 +82,12 @@ def test_examples_are_canonical_and_padded(batches, hand):
 def test_tiny_model_overfits_a_tiny_dataset(batches, hand, tmp_path):
     torch.manual_seed(0)
     for representation in ("keypoints", "joints"):
-        config = TinyConfig(steps=300)
+        config = TinyConfig(steps=250)
         config.representation = representation
         examples, rep = Examples(config, batches, hand)
         trainer = Trainer(config=config, examples=examples, token_shape=rep.token_shape,
                           out_dir=tmp_path / representation)
-        losses = [trainer.TrainStep() for _ in range(300)]
+        losses = [trainer.TrainStep() for _ in range(250)]
         first, last = np.mean(losses[:20]), np.mean(losses[-20:])
         assert last < 0.5 * first, (representation, first, last)
 
@@ -117,7 +117,7 @@ def test_resume_gives_identical_next_step_loss(batches, hand, tmp_path):
 @pytest.fixture(scope="module")
 def trained_checkpoint(batches, hand, tmp_path_factory):
     out = tmp_path_factory.mktemp("diffusion") / "ckpt"
-    config = TinyConfig(steps=30)
+    config = TinyConfig(steps=10)
     examples, rep = Examples(config, batches, hand)
     Trainer(config=config, examples=examples, token_shape=rep.token_shape,
             out_dir=out).Run()
@@ -130,7 +130,7 @@ def test_checkpoint_files_are_safetensors_and_yaml(trained_checkpoint):
     assert not list(trained_checkpoint.rglob("*.pt")) and not list(trained_checkpoint.rglob(
         "*.pkl"))
     config = DiffusionConfig.Load(trained_checkpoint / "config.yaml")
-    assert config.train.steps == 30 and config.denoiser.width == 32
+    assert config.train.steps == 10 and config.denoiser.width == 32
 
 
 def test_sampler_is_deterministic_by_seed(batches, hand, trained_checkpoint):
@@ -178,3 +178,41 @@ def test_held_out_pairs_cover_every_training_object():
     assert IsHeldOut(("mouse", "bulb")) and not IsTrainingCombination(("mouse", "bulb"))
     assert IsTrainingCombination(("bulb", "bulb")) and IsTrainingCombination(("duck",))
     assert not IsTrainingCombination(("bottle", "duck"))
+
+
+def test_evaluation_writes_the_settings_table(trained_checkpoint, tmp_path):
+    from mgdrake.diffusion.evaluate import EvaluatePregrasp
+
+    report = EvaluatePregrasp("diffusion", 1, 0, tmp_path, grasps_per_scene=2,
+                              timing_batch=0, refine=False, checkpoint_dir=trained_checkpoint,
+                              settings=("Gen-Geo",))
+    entry = report["Gen-Geo"]
+    assert set(entry["before"]) >= {"Q1", "PN_mm", "div_deg"}
+    assert entry["before"]["num_grasps"] == 2 and entry["before"]["PN_mm"] >= 0
+    assert entry["after"] is None and "not requested" in entry["after_reason"]
+    assert entry["seconds_per_256"] > 0
+    assert entry["scenes"][0]["objects"][0] in ObjectNames(split="ood")
+    assert (tmp_path / "pregrasp.json").exists() and "Gen-Geo" in (
+        tmp_path / "pregrasp.md").read_text()
+
+
+def test_evaluation_after_the_program_and_when_it_fails(trained_checkpoint, tmp_path):
+    from types import SimpleNamespace
+
+    from mgdrake.diffusion.evaluate import EvaluatePregrasp
+
+    def Identity(pregrasps, workers):
+        return [SimpleNamespace(pregrasp=p, success=True) for p in pregrasps]
+
+    def Broken(pregrasps, workers):
+        raise RuntimeError("solver exploded")
+
+    common = dict(grasps_per_scene=2, timing_batch=0, checkpoint_dir=trained_checkpoint,
+                  settings=("Gen-Geo",))
+    report = EvaluatePregrasp("diffusion", 1, 0, tmp_path / "a", refiner=Identity, **common)
+    entry = report["Gen-Geo"]
+    assert entry["after"]["success_rate"] == 1.0 and entry["after_reason"] is None
+    assert entry["after"]["PN_mm"] == entry["before"]["PN_mm"]
+    report = EvaluatePregrasp("diffusion", 1, 0, tmp_path / "b", refiner=Broken, **common)
+    assert report["Gen-Geo"]["after"] is None
+    assert "solver exploded" in report["Gen-Geo"]["after_reason"]

@@ -1,0 +1,372 @@
+"""Pre-grasp evaluation in the style of the paper's Table II: Gen-Pl, Gen-Com, Gen-Geo.
+
+``EvaluatePregrasp(sampler_kind, num_scenes, seed, out_dir)`` samples ``num_scenes`` unseen
+placements per setting (``splits.SettingCombinations``, combinations taken in turn, scenes
+from ``SampleTabletopScene`` with seeds far from the synthesis tasks'), proposes
+``grasps_per_scene`` pre-grasps on each with the diffusion sampler (or DFC), measures them
+exactly, and, when the pre-grasp program is available, refines them and measures again. It
+writes ``out_dir/pregrasp.json``::
+
+    {"Gen-Pl": {"before": {"Q1", "PN_mm", "div_deg", "contact_ratio", "num_grasps"},
+                "after": {... , "success_rate"} or null, "after_reason": str or null,
+                "seconds_per_256": float, "seconds_per_256_method": str, "scenes": [...]},
+     "Gen-Com": ..., "Gen-Geo": ..., "config": {...}}
+
+and ``out_dir/pregrasp.md`` with the same numbers as a table. Definitions (``metrics``):
+Q1 is the mean over grasps of the minimum over objects; PN_mm the mean over grasps of the
+deepest penetration; div_deg the paper's Div over all grasps of the setting (std of each of
+the 22 joints, averaged, degrees). Q1 uses each record's assigned contacts.
+
+``seconds_per_256``: the wall time of one call sampling 256 pre-grasps on the setting's first
+scene (``timing_batch``); with ``timing_batch=0`` it is extrapolated from the evaluation
+calls (total seconds / total grasps x 256), which is said in ``seconds_per_256_method``.
+
+"After" uses ``mgdrake.grasp.program.OptimizePreGrasps`` (issue 4) when that module imports
+and provides it; otherwise it is null with the reason. Every program result counts, solved
+or not (its returned pre-grasp is the refined one or the last iterate); ``success_rate`` is
+the fraction the program reports solved.
+
+The ``apps/evaluate.py --pregrasp`` front end belongs to the evaluation app and should call
+this function.
+"""
+
+import importlib
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from mgdrake.diffusion.sampler import DEFAULT_CHECKPOINT_DIR, DiffusionSampler
+from mgdrake.diffusion.splits import SETTINGS, SettingCombinations
+from mgdrake.errors import MgdrakeError
+from mgdrake.grasp.metrics import DiversityDeg, GraspMetrics
+from mgdrake.grasp.pregrasp import PreGrasp, PreGraspsFromBatch
+from mgdrake.hand.hand_model import HandModel
+from mgdrake.scene import SampleTabletopScene, TabletopScene
+
+SAMPLER_KINDS = ("diffusion", "dfc")
+# Evaluation scene seeds start here; synthesis task seeds are below 2**31 - 1 but are
+# (seed * 1_000_003 + batch) for small seeds, far from this range.
+_SCENE_SEED_BASE = 1_900_000_000
+
+
+class EvaluationError(MgdrakeError, ValueError):
+    """An evaluation request is invalid."""
+
+
+@dataclass
+class EvaluationSettings:
+    """What ``EvaluatePregrasp`` ran with (recorded in the JSON).
+
+    Attributes:
+        sampler_kind: ``diffusion`` or ``dfc``.
+        num_scenes: placements per setting.
+        seed: base seed.
+        grasps_per_scene: pre-grasps proposed per placement.
+        timing_batch: batch size of the timing call (0: extrapolate).
+        refine: run the pre-grasp program for "after".
+        program_workers: parallel processes for the program.
+        checkpoint_dir: the diffusion checkpoint.
+    """
+
+    sampler_kind: str
+    num_scenes: int
+    seed: int
+    grasps_per_scene: int
+    timing_batch: int
+    refine: bool
+    program_workers: int
+    checkpoint_dir: str
+
+
+class DfcSampler:
+    """DFC synthesis behind the sampler API: up to ``n`` accepted grasps (``palm_direction``
+    is ignored; DFC has no palm-direction control).
+
+    Args:
+        config: a ``SynthesisConfig``; its batch size is set to ``n`` per call.
+    """
+
+    def __init__(self, config=None):
+        from mgdrake.grasp.synthesis import SynthesisConfig
+
+        self.config = config or SynthesisConfig()
+        self.hand = HandModel()
+
+    def sample(self, scene: TabletopScene, n: int, palm_direction=None,
+               seed: int = 0) -> list[PreGrasp]:
+        """The accepted grasps of one DFC batch of ``n`` chains."""
+        from dataclasses import replace
+
+        from mgdrake.grasp.dataset import MakeProvenance
+        from mgdrake.grasp.energy import GraspObjects
+        from mgdrake.grasp.synthesis import Synthesize
+        from mgdrake.grasp.tasks import AcceptedBatch
+
+        objects = GraspObjects(scene.Specs(), [o.X_WO for o in scene.objects])
+        result = Synthesize(self.hand, objects, seed=seed,
+                            config=replace(self.config, batch_size=n))
+        batch = AcceptedBatch(self.hand, objects, scene, result,
+                              MakeProvenance("dfc", seed, f"evaluate_s{seed}"))
+        return PreGraspsFromBatch(batch, self.hand.link_names)
+
+
+def MakeSampler(sampler_kind: str, *, checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR):
+    """A sampler with ``sample(scene, n, palm_direction=None, seed=0)``.
+
+    Raises:
+        EvaluationError: an unknown kind.
+        CheckpointError: no diffusion checkpoint.
+    """
+    if sampler_kind == "diffusion":
+        return DiffusionSampler(checkpoint_dir)
+    if sampler_kind == "dfc":
+        return DfcSampler()
+    raise EvaluationError(f"unknown sampler {sampler_kind!r}; use one of {SAMPLER_KINDS}")
+
+
+def ContactPointsW(hand: HandModel, pregrasps: list[PreGrasp]) -> np.ndarray:
+    """(B, O, K, 3) world positions of each record's assigned contacts (same K throughout)."""
+    link_index = hand.kinematics.link_index
+    R, p, q = _HandArrays(pregrasps)
+    with torch.no_grad():
+        R_WL, p_WL = hand.LinkPoses(torch.as_tensor(R, dtype=hand.dtype),
+                                    torch.as_tensor(p, dtype=hand.dtype),
+                                    torch.as_tensor(q, dtype=hand.dtype))
+    R_WL, p_WL = R_WL.double().numpy(), p_WL.double().numpy()
+    O = len(pregrasps[0].scene.objects)
+    K = len(pregrasps[0].contacts[0].links) if pregrasps[0].contacts else 0
+    out = np.zeros((len(pregrasps), O, K, 3))
+    for b, g in enumerate(pregrasps):
+        if len(g.contacts) != O or any(len(c.links) != K for c in g.contacts):
+            raise EvaluationError(f"pre-grasp {b} has a different contact layout than the "
+                                  f"first ({O} objects x {K} contacts)")
+        for o, c in enumerate(g.contacts):
+            for k, (link, x) in enumerate(zip(c.links, c.p_L)):
+                i = link_index[link]
+                out[b, o, k] = R_WL[b, i] @ np.asarray(x) + p_WL[b, i]
+    return out
+
+
+def _HandArrays(pregrasps: list[PreGrasp]):
+    R = np.stack([g.X_WH.rotation().matrix() for g in pregrasps])
+    p = np.stack([g.X_WH.translation() for g in pregrasps])
+    q = np.stack([g.finger_positions for g in pregrasps])
+    return R, p, q
+
+
+def MeasurePreGrasps(hand: HandModel, pregrasps: list[PreGrasp]) -> dict[str, np.ndarray]:
+    """Exact Q1, PN_mm and contact ratio of pre-grasps of one scene (``GraspMetrics``)."""
+    if not pregrasps:
+        return {"Q1": np.zeros(0), "PN_mm": np.zeros(0), "contact_ratio": np.zeros(0)}
+    scene = pregrasps[0].scene
+    R, p, q = _HandArrays(pregrasps)
+    m = GraspMetrics(hand, R, p, q, ContactPointsW(hand, pregrasps), scene.Specs(),
+                     [o.X_WO for o in scene.objects])
+    return {k: np.asarray(m[k], float) for k in ("Q1", "PN_mm", "contact_ratio")}
+
+
+def _Summary(measured: list[dict[str, np.ndarray]], q: list[np.ndarray]) -> dict:
+    def Mean(key):
+        values = np.concatenate([m[key] for m in measured]) if measured else np.zeros(0)
+        return float(values.mean()) if values.size else None
+
+    joints = np.concatenate(q) if q else np.zeros((0, 22))
+    return {"Q1": Mean("Q1"), "PN_mm": Mean("PN_mm"), "div_deg": DiversityDeg(joints)
+            if len(joints) else None, "contact_ratio": Mean("contact_ratio"),
+            "num_grasps": int(len(joints))}
+
+
+def _ProgramRefiner():
+    """``OptimizePreGrasps`` of the pre-grasp program, or (None, the reason)."""
+    try:
+        program = importlib.import_module("mgdrake.grasp.program")
+    except Exception as e:  # noqa: BLE001  (any import failure means "not available")
+        return None, f"mgdrake.grasp.program does not import: {type(e).__name__}: {e}"
+    refine = getattr(program, "OptimizePreGrasps", None)
+    if refine is None:
+        return None, "mgdrake.grasp.program has no OptimizePreGrasps"
+    return refine, None
+
+
+def _EvaluateSetting(setting: str, s_index: int, *, sampler, hand: HandModel, refiner,
+                     reason: str | None, num_scenes: int, seed: int, grasps_per_scene: int,
+                     timing_batch: int, program_workers: int, say):
+    """One setting's entry; returns (entry, refiner, reason), the refiner dropped (with the
+    reason) when it raised, so the remaining settings report "before" only."""
+    combinations = SettingCombinations(setting)
+    before, after, q_before, q_after, scenes = [], [], [], [], []
+    successes = attempts = 0
+    seconds = 0.0
+    timing = None
+    for i in range(num_scenes):
+        combination = combinations[i % len(combinations)]
+        scene_seed = _SCENE_SEED_BASE + 1_000_003 * seed + 10_007 * s_index + i
+        scene = SampleTabletopScene(list(combination), seed=scene_seed)
+        if i == 0 and timing_batch > 0:
+            start = time.perf_counter()
+            sampler.sample(scene, timing_batch, seed=seed)
+            timing = time.perf_counter() - start
+        start = time.perf_counter()
+        proposed = sampler.sample(scene, grasps_per_scene,
+                                  seed=seed * 7_919 + 1_009 * s_index + i)
+        seconds += time.perf_counter() - start
+        before.append(MeasurePreGrasps(hand, proposed))
+        q_before += [np.stack([g.finger_positions for g in proposed])] if proposed else []
+        scenes.append({"objects": list(combination), "seed": scene_seed,
+                       "proposed": len(proposed)})
+        if refiner is not None and proposed:
+            try:
+                results = refiner(proposed, workers=program_workers)
+            except Exception as e:  # noqa: BLE001  (a program failure must not lose "before")
+                refiner, reason = None, (f"the pre-grasp program raised "
+                                         f"{type(e).__name__}: {e}")
+            else:
+                refined = [r.pregrasp for r in results]
+                successes += sum(bool(r.success) for r in results)
+                attempts += len(results)
+                after.append(MeasurePreGrasps(hand, refined))
+                q_after.append(np.stack([g.finger_positions for g in refined]))
+        say(f"{setting} scene {i + 1}/{num_scenes} {'+'.join(combination)}: "
+            f"{len(proposed)} proposed")
+    grasps = num_scenes * grasps_per_scene
+    entry = {"before": _Summary(before, q_before), "after": None, "after_reason": reason,
+             "seconds_per_256": timing if timing is not None else 256 * seconds / grasps,
+             "seconds_per_256_method": f"one call of {timing_batch}" if timing is not None
+             else f"extrapolated from calls of {grasps_per_scene}", "scenes": scenes}
+    if refiner is not None:
+        entry["after"] = dict(_Summary(after, q_after),
+                              success_rate=successes / attempts if attempts else None)
+        entry["after_reason"] = None
+    return entry, refiner, reason
+
+
+def EvaluatePregrasp(sampler_kind: str, num_scenes: int, seed: int, out_dir: Path, *,
+                     grasps_per_scene: int = 16, timing_batch: int = 256,
+                     refine: bool = True, program_workers: int = 1,
+                     checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR,
+                     settings: tuple[str, ...] = SETTINGS, sampler=None, refiner=None,
+                     progress=None) -> dict:
+    """Evaluates a pre-grasp sampler on Gen-Pl, Gen-Com and Gen-Geo (module docstring).
+
+    Args:
+        sampler_kind: ``diffusion`` or ``dfc``.
+        num_scenes: placements per setting.
+        seed: base seed (scenes and sampling).
+        out_dir: where ``pregrasp.json`` and ``pregrasp.md`` go.
+        grasps_per_scene: pre-grasps per placement.
+        timing_batch: batch of the timing call (0: extrapolate from the evaluation calls).
+        refine: run the pre-grasp program for "after" when it is available.
+        program_workers: its parallel processes.
+        checkpoint_dir: the diffusion checkpoint.
+        settings: which settings.
+        sampler: a ready sampler object (overrides ``sampler_kind``'s default one).
+        refiner: ``f(pregrasps, workers=) -> results with .pregrasp and .success`` to use
+            instead of the program's ``OptimizePreGrasps``.
+        progress: optional callable taking a line of text.
+
+    Returns:
+        The JSON dictionary that was written.
+
+    Raises:
+        EvaluationError: unknown setting or kind, or num_scenes < 1.
+        CheckpointError: no diffusion checkpoint.
+    """
+    if num_scenes < 1:
+        raise EvaluationError(f"num_scenes must be at least 1, got {num_scenes}")
+    unknown = [s for s in settings if s not in SETTINGS]
+    if unknown:
+        raise EvaluationError(f"unknown settings {unknown}; use {SETTINGS}")
+    sampler = sampler or MakeSampler(sampler_kind, checkpoint_dir=checkpoint_dir)
+    hand = HandModel(dtype=torch.float64)
+    if not refine:
+        refiner, reason = None, "refinement not requested"
+    elif refiner is None:
+        refiner, reason = _ProgramRefiner()
+    else:
+        reason = None
+    say = progress or (lambda line: None)
+    report: dict = {"config": asdict(EvaluationSettings(
+        sampler_kind=sampler_kind, num_scenes=num_scenes, seed=seed,
+        grasps_per_scene=grasps_per_scene, timing_batch=timing_batch, refine=refine,
+        program_workers=program_workers, checkpoint_dir=str(checkpoint_dir)))}
+    for s_index, setting in enumerate(settings):
+        report[setting], refiner, reason = _EvaluateSetting(
+            setting, s_index, sampler=sampler, hand=hand, refiner=refiner, reason=reason,
+            num_scenes=num_scenes, seed=seed, grasps_per_scene=grasps_per_scene,
+            timing_batch=timing_batch, program_workers=program_workers, say=say)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "pregrasp.json").write_text(json.dumps(report, indent=1))
+    (out_dir / "pregrasp.md").write_text(MarkdownTable(report))
+    return report
+
+
+def MarkdownTable(report: dict) -> str:
+    """The report as a Markdown table (before -> after per metric)."""
+
+    def Cell(entry, key, digits):
+        b = entry["before"].get(key)
+        a = entry["after"].get(key) if entry["after"] else None
+        text = "n/a" if b is None else f"{b:.{digits}f}"
+        return text + (f" -> {a:.{digits}f}" if a is not None else "")
+
+    config = report["config"]
+    lines = [f"Pre-grasp evaluation: sampler `{config['sampler_kind']}`, "
+             f"{config['num_scenes']} scenes x {config['grasps_per_scene']} grasps per "
+             f"setting, seed {config['seed']}. Cells: before -> after the program.", "",
+             "| setting | Q1 | PN (mm) | Div (deg) | contact ratio | s / 256 | after |",
+             "|---|---|---|---|---|---|---|"]
+    for setting in SETTINGS:
+        if setting not in report:
+            continue
+        e = report[setting]
+        after = (f"solved {e['after']['success_rate']:.0%}" if e["after"] and
+                 e["after"].get("success_rate") is not None else e.get("after_reason") or "")
+        t = e["seconds_per_256"]
+        lines.append(f"| {setting} | {Cell(e, 'Q1', 3)} | {Cell(e, 'PN_mm', 2)} | "
+                     f"{Cell(e, 'div_deg', 2)} | {Cell(e, 'contact_ratio', 2)} | "
+                     f"{'n/a' if t is None else f'{t:.1f}'} | {after} |")
+    return "\n".join(lines) + "\n"
+
+
+def EvaluateAblation(checkpoints: dict[str, Path], num_scenes: int, seed: int, out_dir: Path,
+                     **kwargs) -> dict:
+    """The paper's Table III a side by side: each checkpoint evaluated on Gen-Pl.
+
+    Train the rows with ``apps/train_diffusion.py`` (same data and steps): the default
+    (keypoints, object embedding), ``--representation joints`` ("Joint Angles") and
+    ``--no-object-embedding`` ("w/o Obj Embd"); "w/o Refinement" is the "before" column.
+
+    Args:
+        checkpoints: row name -> checkpoint directory.
+        num_scenes, seed, **kwargs: as for ``EvaluatePregrasp`` (same scenes for every row).
+        out_dir: gets ``ablation.json``, ``ablation.md`` and one sub-directory per row.
+
+    Returns:
+        {row: the row's Gen-Pl entry}.
+    """
+    rows = {}
+    for name, directory in checkpoints.items():
+        report = EvaluatePregrasp("diffusion", num_scenes, seed, Path(out_dir) / name,
+                                  checkpoint_dir=Path(directory), settings=("Gen-Pl",),
+                                  **kwargs)
+        rows[name] = report["Gen-Pl"]
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    (Path(out_dir) / "ablation.json").write_text(json.dumps(rows, indent=1))
+    lines = ["| setting | Q1 before | Q1 after | PN before (mm) | PN after (mm) | Div (deg) |",
+             "|---|---|---|---|---|---|"]
+
+    def Number(entry, key, digits):
+        value = entry.get(key) if entry else None
+        return "n/a" if value is None else f"{value:.{digits}f}"
+
+    for name, e in rows.items():
+        lines.append(f"| {name} | {Number(e['before'], 'Q1', 3)} | {Number(e['after'], 'Q1', 3)}"
+                     f" | {Number(e['before'], 'PN_mm', 2)} | {Number(e['after'], 'PN_mm', 2)}"
+                     f" | {Number(e['before'], 'div_deg', 2)} |")
+    (Path(out_dir) / "ablation.md").write_text("\n".join(lines) + "\n")
+    return rows
