@@ -14,9 +14,11 @@ not once per step). Three behaviours, chosen by ``LiftControllerConfig.controlle
 - ``model_based``: every period, a grasp-force QP per object (OSQP; friction pyramids with
   ``design_friction``, gravity and the lift's acceleration, minimum normal force) gives the
   contact forces f_c; the finger torques tau = sum J_c^T f_c (contact Jacobians at the
-  current configuration, coupled joints folded into their leaders, clamped to the effort
-  limits) become targets through the PD law, q_d = q + tau / kp, ramped in over
-  ``squeeze_s``; then the palm rises while the QP keeps holding.
+  current configuration, coupled joints folded into their leaders, each finger's torques
+  scaled together to stay within its effort limits) become joint-target offsets through the
+  PD law, tau / kp, on top of the offsets that move every contact along its normal by its
+  pre-grasp gap to the surface (so the PD spring's rest point lies on the surface). Both
+  ramp in over ``squeeze_s``; then the palm rises while the QP keeps holding.
 
 Ports: input ``state`` (the plant state); outputs ``hand.desired_state`` (20 hand actuators,
 [q_d, v_d]), ``base.desired_state`` (floating) or ``arm.desired_state`` (arm) (6 joints,
@@ -39,7 +41,7 @@ from mgdrake.lifting.base_lift import ArmPalmLift, FloatingBaseLift, MinimumJerk
 from mgdrake.lifting.contacts import HandActuation, LinkFinger, PreGraspContactGeometry
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.grasp_forces import GraspForceQp
-from mgdrake.station import HAND_INSTANCE
+from mgdrake.station import BASE_INSTANCE, HAND_INSTANCE
 
 NUM_HAND = 20
 NUM_DRIVEN = 6
@@ -75,7 +77,7 @@ class LiftController(LeafSystem):
                                   if name not in WRIST]
         if hand_variant == "floating":
             self._lift = FloatingBaseLift(
-                plant, self._DrivenStart(plant, q_start, "floating_base"),
+                plant, self._DrivenStart(plant, q_start, BASE_INSTANCE),
                 height=config.lift_height_m, duration=config.lift_s)
         else:
             self._lift = ArmPalmLift(plant, q_start, height=config.lift_height_m,
@@ -94,6 +96,7 @@ class LiftController(LeafSystem):
         self._contact_fingers = {LinkFinger(link) for g, _, _, _ in self._objects
                                  for link in g.links} - {None}
         self._squeeze_offset = self._SqueezeOffsets()
+        self._gap_offset = self._GapOffsets()
 
         self._state_port = self.DeclareVectorInputPort("state", plant.num_multibody_states())
         initial = np.concatenate([self._q_pre, np.zeros(NUM_HAND),
@@ -141,9 +144,9 @@ class LiftController(LeafSystem):
     # ----------------------------------------------------------------------------- update
     def _Update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
         config = self._config
-        t = context.get_time()
+        t = context.get_time() - config.start_time_s
         x = self._state_port.Eval(context)
-        ramp = min(1.0, t / config.squeeze_s)
+        ramp = float(np.clip(t / config.squeeze_s, 0.0, 1.0))
         q_drv, v_drv = self._lift.Targets(t - config.squeeze_s)
         q_hand = self._q_pre.copy()
         if config.controller == "squeeze":
@@ -166,13 +169,7 @@ class LiftController(LeafSystem):
                             for link, p in zip(links, geometry.p_L)])
             solution = qp.Solve(p_WC=p_W, n_WC=n_W, p_WCm=X_WO.translation(),
                                 mass=body.default_mass(), a_WCm=np.array([0.0, 0.0, a_z]))
-            f = solution.f_W
-            if config.approach_gain > 0:
-                # Contacts still short of their surface point get pulled onto it.
-                p_surface = X_WO.multiply(geometry.p_O.T).T
-                gap = np.maximum(0.0, np.einsum("ij,ij->i", p_surface - p_W, n_W))
-                f = f + config.approach_gain * gap[:, None] * n_W
-            forces.append(f)
+            forces.append(solution.f_W)
         tau = self._ClosingTorques(self._context, forces)
         limit = config.torque_margin * self._act.effort_limits
         for finger in self._contact_fingers:
@@ -181,13 +178,28 @@ class LiftController(LeafSystem):
             worst = np.max(np.abs(tau[k]) / np.maximum(limit[k], 1e-9))
             if worst > 1.0:
                 tau[k] /= worst
-        q = x[self._q_index]
-        q_hand = self._q_pre.copy()
+        offset = self._gap_offset.copy()
         active = [i for i, f in enumerate(self._act.finger_of_actuator)
                   if f in self._contact_fingers]
-        q_hand[active] = q[active] + ramp * tau[active] / self._act.kp[active]
+        offset[active] += tau[active] / self._act.kp[active]
+        q_hand = self._q_pre + ramp * offset
         return np.clip(q_hand, self._q_pre - config.max_offset_rad,
                        self._q_pre + config.max_offset_rad)
+
+    def _GapOffsets(self, damping: float = 1e-4) -> np.ndarray:
+        # Joint offsets that move each contact along its normal by its gap to the surface
+        # (damped least squares on the rows n_c^T J_c), so the PD spring's rest point lies
+        # on the surface and tau / kp is the force the fingers really apply.
+        rows, gaps = [], []
+        for (geometry, _, _, _), n_W in zip(self._objects, self._NormalsInWorld(self._context)):
+            for link, p_L, n, gap in zip(geometry.links, geometry.p_L, n_W, geometry.gap):
+                rows.append(n @ self._act.ContactJacobian(self._context, link, p_L))
+                gaps.append(gap)
+        if not rows:
+            return np.zeros(NUM_HAND)
+        A, b = np.array(rows), np.array(gaps)
+        A[:, [k for k, name in enumerate(self._act.joint_names) if name in WRIST]] = 0.0
+        return A.T @ np.linalg.solve(A @ A.T + damping * np.eye(len(b)), b)
 
     # ---------------------------------------------------------------------------- outputs
     def _CalcHand(self, context: Context, output: BasicVector) -> None:

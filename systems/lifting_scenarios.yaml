@@ -12,7 +12,7 @@ Defaults:
 # 0.55 m from the table centre and 0.4 m above the top, all looking at (0, 0, 0.05)
 # (poses from systems.cameras.DefaultCameras: image +y points down). 160x120 px, 45 deg
 # vertical field of view, VTK (headless EGL). The point cloud keeps 1024 points inside a
-# 40 x 40 x 41 cm box above the table centre and drops everything within 4 mm of the top.
+# 40 x 40 x 41 cm box above the table centre and drops everything within 5 mm of the top.
 WithCameras:
   station:
     hand: floating
@@ -54,5 +54,5 @@ WithCameras:
     num_points: 1024
     workspace_lower: [-0.2, -0.2, -0.01]
     workspace_upper: [0.2, 0.2, 0.4]
-    table_margin: 0.004
+    table_margin: 0.005
     voxel_size: 0.004

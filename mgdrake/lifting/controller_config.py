@@ -42,9 +42,8 @@ class LiftControllerConfig:
         pyramid_sides: model_based: facets of the linearised friction cones.
         torque_margin: model_based: fraction of each finger's effort limit it may command.
         max_offset_rad: model_based: joint targets stay within this of the pre-grasp [rad].
-        approach_gain: model_based: extra closing torque per metre of remaining gap between
-            a contact and its surface, pulling fingers that start short of the surface onto
-            it [N/m, applied through the contact Jacobian].
+        start_time_s: simulation time at which the squeeze starts; before it the controller
+            holds the pre-grasp (``apps/plan_and_lift.py`` starts it after the reach) [s].
     """
 
     controller: str = "model_based"
@@ -54,12 +53,12 @@ class LiftControllerConfig:
     lift_s: float = 1.0
     hold_s: float = 0.5
     squeeze_offset_rad: float = 0.4
-    min_normal_force_n: float = 2.0
+    min_normal_force_n: float = 6.0
     design_friction: float = 0.6
     pyramid_sides: int = 8
     torque_margin: float = 0.95
     max_offset_rad: float = 0.8
-    approach_gain: float = 0.0
+    start_time_s: float = 0.0
 
     @property
     def duration_s(self) -> float:

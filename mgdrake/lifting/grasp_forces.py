@@ -3,13 +3,13 @@
 For an object with contacts i = 1..n at points p_Wi with inward unit normals n_Wi (pointing
 from the hand into the object), find the forces f_i that the hand applies (world frame) by
 
-    minimise   w_wrench ||G f - w_required||^2 + w_force ||f||^2
+    minimise   w_wrench ||S (G f - w_required)||^2 + w_force ||f||^2
     subject to n_i . f_i >= f_min                      (minimum normal force: squeeze)
                (t_ik - mu n_i) . f_i <= 0,  k = 1..K   (friction cone as a K-sided pyramid)
 
 where G f = [sum f_i; sum (p_i - p_WCm) x f_i] is the net wrench on the object about its
 centre of mass and w_required = [m (a - g); 0] the wrench that accelerates it by ``a`` against
-gravity ``g``. The wrench balance is a heavily weighted cost rather than an equality, so the
+gravity ``g``; S divides the torque rows by a lever arm (1 cm). The wrench balance is a heavily weighted cost rather than an equality, so the
 problem is always feasible (f_i = f_min n_i satisfies every constraint): when the contacts
 cannot balance the object, the solution is the best compromise and ``wrench_residual`` says
 by how much it misses. The pyramid's facets lie inside the true cone (inscribed), so the
@@ -86,11 +86,13 @@ class GraspForceQp:
         pyramid_sides: K, the number of facets of the linearised friction cone (>= 3).
         wrench_weight: w_wrench, the weight of the wrench balance.
         force_weight: w_force, the weight of the force magnitude (regularisation).
+        torque_length: the torque residual is divided by this lever arm [m] before it is
+            weighed, so that a torque imbalance costs like a force imbalance.
     """
 
     def __init__(self, num_contacts: int, *, friction: float, min_normal_force: float,
                  pyramid_sides: int = 8, wrench_weight: float = 1e5,
-                 force_weight: float = 1.0):
+                 force_weight: float = 1.0, torque_length: float = 0.01):
         if num_contacts < 1:
             raise GraspForceError("an object needs at least one contact to hold it")
         if friction <= 0 or min_normal_force < 0 or pyramid_sides < 3:
@@ -111,6 +113,7 @@ class GraspForceQp:
                               num_contacts)
         self._upper = np.tile(np.concatenate([[np.inf], np.zeros(pyramid_sides)]), num_contacts)
         self._eye = np.eye(3 * num_contacts)
+        self._row_scale = np.array([1.0, 1.0, 1.0] + [1.0 / torque_length] * 3)
         self._block_rows = np.arange(num_contacts)
         self._solver = None
 
@@ -118,8 +121,9 @@ class GraspForceQp:
         n = self.num_contacts
         G = GraspMap(p_WC, p_WCm)
         w_required = np.concatenate([mass * (a_WCm - GRAVITY_W), np.zeros(3)])
-        P = 2 * (self._w_wrench * G.T @ G + self._w_force * self._eye)
-        q = -2 * self._w_wrench * G.T @ w_required
+        Gs = G * self._row_scale[:, None]  # torques in force units: divided by a lever arm
+        P = 2 * (self._w_wrench * Gs.T @ Gs + self._w_force * self._eye)
+        q = -2 * self._w_wrench * Gs.T @ (self._row_scale * w_required)
         t1, t2 = _TangentBases(n_WC)
         # Per contact: the normal row, then one row per pyramid facet.
         facets = (self._directions[None, :, 0, None] * t1[:, None]
@@ -182,7 +186,7 @@ class GraspForceQp:
                                   A_pattern.indptr), shape=A.shape)
         self._solver = osqp.OSQP()
         self._solver.setup(P_matrix, q, A_matrix, lower, upper, verbose=False, eps_abs=1e-5,
-                           eps_rel=1e-5, polishing=True, max_iter=4000)
+                           eps_rel=1e-5, polishing=False, max_iter=4000)
 
     @staticmethod
     def _Entries(pattern: sp.csc_matrix) -> tuple[np.ndarray, np.ndarray]:

@@ -65,6 +65,12 @@ class Perturbation:
     friction: list[float] | None = None
     mass_scale: list[float] = field(default_factory=list)
 
+    @staticmethod
+    def Identity(num_objects: int) -> "Perturbation":
+        """No perturbation: objects where the pre-grasp has them, registry friction and mass."""
+        return Perturbation(offsets_m=[[0.0, 0.0]] * num_objects, yaws_deg=[0.0] * num_objects,
+                            friction=None, mass_scale=[1.0] * num_objects)
+
 
 def SamplePerturbation(config: PerturbationConfig, num_objects: int, *,
                        seed: int) -> Perturbation:

@@ -29,14 +29,17 @@ class PointCloudConfig:
         workspace_lower: lower corner of the crop box in the world [m].
         workspace_upper: upper corner of the crop box in the world [m].
         table_margin: points below this height above the table top (z = 0) are the table
-            and are removed [m].
+            and are removed [m]. Drake's VTK depth images (and its DepthImageToPointCloud,
+            which this unprojection matches) put the table up to about half a pixel's ray
+            angle too high: 1.5-2.5 mm at 160x120 from the default cameras, 4-6 mm at 64x48.
+            Keep the margin above that.
         voxel_size: edge of the voxel grid that evens out the density [m].
     """
 
     num_points: int = 1024
     workspace_lower: list[float] = field(default_factory=lambda: [-0.2, -0.2, -0.01])
     workspace_upper: list[float] = field(default_factory=lambda: [0.2, 0.2, 0.4])
-    table_margin: float = 0.004
+    table_margin: float = 0.005
     voxel_size: float = 0.004
 
     def Validate(self) -> "PointCloudConfig":

@@ -1,0 +1,82 @@
+"""Short lift episodes on fixture pre-grasps with the three controllers, and observations."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydrake.all import Simulator
+
+from mgdrake.grasp.pregrasp import LoadPreGrasps
+from mgdrake.lifting.controller_config import ControllerConfigError, LiftControllerConfig
+from mgdrake.lifting.episode import BuildEpisode, EpisodeTask, RunLiftEpisode
+from mgdrake.lifting.observations import ObservationBuilder, ObservationGoals, ObservationLayout
+from mgdrake.lifting.perturbation import Perturbation
+from systems.lifting_station import LiftingStationPlant
+
+FIXTURE = Path(__file__).parent / "data" / "pregrasps_small.yaml"
+SINGLE_CUBE, CUBE_AND_CYLINDER = 0, 4  # fixture records
+
+
+@pytest.fixture(scope="module")
+def pregrasps():
+    return LoadPreGrasps(FIXTURE)
+
+
+def _Task(pregrasp, controller: str) -> EpisodeTask:
+    return EpisodeTask(pregrasp=pregrasp, controller=LiftControllerConfig(controller=controller),
+                       perturbation=Perturbation.Identity(len(pregrasp.scene.objects)))
+
+
+def test_model_based_controller_lifts_a_single_object(pregrasps):
+    result = RunLiftEpisode(_Task(pregrasps[SINGLE_CUBE], "model_based"))
+    assert result.success
+    assert result.lift_heights_m[0] > 0.12  # the palm rose 15 cm
+
+
+def test_squeeze_lifts_two_objects_and_the_direct_lift_drops_them(pregrasps):
+    squeeze = RunLiftEpisode(_Task(pregrasps[CUBE_AND_CYLINDER], "squeeze"))
+    assert squeeze.success and squeeze.objects_lifted == 2
+    direct = RunLiftEpisode(_Task(pregrasps[CUBE_AND_CYLINDER], "direct"))
+    assert not direct.success and direct.min_height_m < 0.01  # DFC contacts sit off the surface
+
+
+def test_controller_is_a_50_hz_discrete_update_and_observations_follow_table_one(pregrasps):
+    pregrasp = pregrasps[CUBE_AND_CYLINDER]
+    diagram, context, duration = BuildEpisode(_Task(pregrasp, "model_based"))
+    assert duration == pytest.approx(1.8)
+    controller = diagram.GetSubsystemByName("controller")
+    for i in range(controller.num_output_ports()):
+        assert not controller.HasDirectFeedthrough(i)  # outputs read the discrete state
+    assert {controller.get_output_port(i).get_name()
+            for i in range(controller.num_output_ports())} == {
+        "hand.desired_state", "base.desired_state", "action"}
+    Simulator(diagram, context).AdvanceTo(0.3)  # squeezed, not yet lifted
+
+    plant = LiftingStationPlant(diagram.GetSubsystemByName("lifting_station"))
+    builder = ObservationBuilder(plant, object_names=pregrasp.scene.InstanceNames(),
+                                 goals=ObservationGoals.FromPreGrasp(pregrasp),
+                                 variant="teacher")
+    obs = builder.Compute(
+        plant.GetMyContextFromRoot(context),
+        contact_results=diagram.GetOutputPort("contact_results").Eval(context),
+        hand_command=controller.GetOutputPort("hand.desired_state").Eval(
+            controller.GetMyContextFromRoot(context)),
+        last_action=diagram.GetOutputPort("action").Eval(context))
+    assert builder.size == 22 * 3 + 30 + 12 + 24 + 44 + 6 + 2 * (12 + 6 + 6) == len(obs["vector"])
+    assert np.abs(obs["joint_residues"]).max() < 0.5  # the squeeze moved the fingers a little
+    assert np.abs(obs["orientation_residue"]).max() < 0.01  # the palm holds its orientation
+    assert np.linalg.norm(obs["fingertip_wrenches"]) > 0.1  # fingertips are pressing
+    for i in range(2):  # objects still where the pre-grasp put them, relative to the palm
+        assert np.abs(obs[f"object_{i}_residue"][:3]).max() < 0.01
+    student = ObservationLayout("student", 2)
+    assert sum(size for _, size in student) == builder.size - 2 * 24
+    assert not any(name.startswith("object") for name, _ in student)
+
+
+def test_bad_controller_configs_are_rejected():
+    with pytest.raises(ControllerConfigError, match="unknown controller"):
+        LiftControllerConfig(controller="grab").Validate()
+    with pytest.raises(ControllerConfigError, match="invalid"):
+        LiftControllerConfig.from_yaml("controller: squeeze\nno_such_field: 1\n")
+    config = LiftControllerConfig.from_yaml("controller: squeeze\nsqueeze_offset_rad: 0.5\n")
+    assert config.squeeze_offset_rad == 0.5 and config.lift_height_m == 0.15
