@@ -14,6 +14,7 @@ from pydrake.all import (
     DiagramBuilder,
     MatrixGain,
     MultibodyPlant,
+    OutputPort,
     PiecewisePolynomial,
     Simulator,
     TrajectorySource,
@@ -45,6 +46,49 @@ def _Selector(planning: MultibodyPlant, station_plant: MultibodyPlant, instance)
     return S
 
 
+def AddReachCommands(builder: DiagramBuilder, *, station_plant: MultibodyPlant,
+                     planning: MultibodyPlant, timed: TimedPath, rate: float = 100.0
+                     ) -> dict[str, OutputPort]:
+    """Adds the played reach (a TrajectorySource and selector gains) to a diagram.
+
+    Args:
+        builder: the diagram being built.
+        station_plant: the station's plant (its arm and hand actuators are commanded).
+        planning: the planning plant the path was planned with (joint names are matched).
+        timed: the timed joint path.
+        rate: sampling rate of the played trajectory [Hz].
+
+    Returns:
+        {"arm.desired_state": port, "hand.desired_state": port}: the reach's commands.
+    """
+    times = np.arange(0.0, timed.duration + 1.0 / rate, 1.0 / rate)
+    times[-1] = min(times[-1], timed.duration)
+    q = np.stack([timed.Position(t) for t in times], axis=1)
+    v = np.stack([timed.Velocity(t) for t in times], axis=1)
+    source = builder.AddNamedSystem("reach", TrajectorySource(
+        PiecewisePolynomial.CubicHermite(times, q, v), output_derivative_order=1))
+    ports = {}
+    for port, instance in (("arm.desired_state", ARM_INSTANCE),
+                           ("hand.desired_state", HAND_INSTANCE)):
+        gain = builder.AddSystem(MatrixGain(_Selector(
+            planning, station_plant, station_plant.GetModelInstanceByName(instance))))
+        builder.Connect(source.get_output_port(), gain.get_input_port())
+        ports[port] = gain.get_output_port()
+    return ports
+
+
+def StationPositions(planning: MultibodyPlant, station_plant: MultibodyPlant,
+                     q_planning: np.ndarray, q_station: np.ndarray) -> np.ndarray:
+    """``q_station`` with the robot joints set from a planning-plant configuration."""
+    q_station = np.array(q_station, dtype=float)
+    for j in planning.GetJointIndices():
+        joint = planning.get_joint(j)
+        if joint.num_positions() == 1 and station_plant.HasJointNamed(joint.name()):
+            start = station_plant.GetJointByName(joint.name()).position_start()
+            q_station[start] = q_planning[joint.position_start()]
+    return q_station
+
+
 def ExecuteReach(scenario: Scenario, planning: MultibodyPlant, timed: TimedPath,
                  X_WH_target, *, settle: float = 0.5, rate: float = 100.0) -> ExecutionResult:
     """Simulates the timed reach from the path's first configuration.
@@ -60,29 +104,15 @@ def ExecuteReach(scenario: Scenario, planning: MultibodyPlant, timed: TimedPath,
     builder = DiagramBuilder()
     station = builder.AddNamedSystem("station", MakeStation(scenario))
     plant = station.GetSubsystemByName("plant")
-    times = np.arange(0.0, timed.duration + 1.0 / rate, 1.0 / rate)
-    times[-1] = min(times[-1], timed.duration)
-    q = np.stack([timed.Position(t) for t in times], axis=1)
-    v = np.stack([timed.Velocity(t) for t in times], axis=1)
-    source = builder.AddNamedSystem("reach", TrajectorySource(
-        PiecewisePolynomial.CubicHermite(times, q, v), output_derivative_order=1))
-    for port, instance in (("arm.desired_state", ARM_INSTANCE),
-                           ("hand.desired_state", HAND_INSTANCE)):
-        gain = builder.AddSystem(MatrixGain(_Selector(
-            planning, plant, plant.GetModelInstanceByName(instance))))
-        builder.Connect(source.get_output_port(), gain.get_input_port())
-        builder.Connect(gain.get_output_port(), station.GetInputPort(port))
+    for port, output in AddReachCommands(builder, station_plant=plant, planning=planning,
+                                         timed=timed, rate=rate).items():
+        builder.Connect(output, station.GetInputPort(port))
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     plant_context = plant.GetMyContextFromRoot(context)
     # Start exactly at the path's first configuration.
-    q_station = plant.GetPositions(plant_context)
-    for j in planning.GetJointIndices():
-        joint = planning.get_joint(j)
-        if joint.num_positions() == 1 and plant.HasJointNamed(joint.name()):
-            start = plant.GetJointByName(joint.name()).position_start()
-            q_station[start] = q[joint.position_start(), 0]
-    plant.SetPositions(plant_context, q_station)
+    plant.SetPositions(plant_context, StationPositions(
+        planning, plant, timed.Position(0.0), plant.GetPositions(plant_context)))
     objects = [plant.GetBodyByName(name) for name in scenario.scene.InstanceNames()]
     before = [plant.EvalBodyPoseInWorld(plant_context, b).translation() for b in objects]
     Simulator(diagram, context).AdvanceTo(timed.duration + settle)

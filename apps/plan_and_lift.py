@@ -1,0 +1,180 @@
+#!/usr/bin/env python3
+"""Plans a multi-object grasp and lifts the objects with the UR10e-mounted Shadow Hand.
+
+    .venv/bin/python apps/plan_and_lift.py                       # built-in two-object scene
+    .venv/bin/python apps/plan_and_lift.py --objects duck,cube --seed 3 --html run.html \
+        --report run.json --png run.png
+
+Pipeline: a tabletop scene -> candidate pre-grasps (DFC synthesis, or the diffusion sampler)
+-> the Drake pre-grasp program -> ranking by quality -> the first reachable one is planned
+for the UR10e (trajectory optimisation, jerk-limited timing) -> one simulation of the reach
+and the lift (three RGB-D cameras, lifting controller). Exit status 0 when the pipeline ran
+(whether or not the lift held every object), 2 when it could not (bad input, no feasible
+pre-grasp, no reachable one).
+"""
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+DEFAULT_OBJECTS = "cube,cylinder"
+DEFAULT_SEED = 0
+
+
+def _Scene(args):
+    from mgdrake.objects import ObjectNames
+    from mgdrake.scene import SampleTabletopScene
+    if args.num_objects is not None:
+        if not 1 <= args.num_objects <= 5:
+            raise ValueError(f"--num-objects must be 1 to 5, got {args.num_objects}")
+        rng = np.random.default_rng(args.seed)
+        names = [str(n) for n in rng.choice(ObjectNames(split="train"), size=args.num_objects,
+                                            replace=False)]
+    else:
+        names = [o for o in args.objects.split(",") if o]
+    return SampleTabletopScene(names, seed=args.seed)
+
+
+def _SavePng(path: Path, outcome, names: list[str]) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    panels = 2 if outcome.camera_image is not None else 1
+    fig, axes = plt.subplots(1, panels, figsize=(5 * panels, 4), squeeze=False)
+    if outcome.camera_image is not None:
+        axes[0, 0].imshow(outcome.camera_image)
+        axes[0, 0].set_title("camera0 at the end of the lift")
+        axes[0, 0].axis("off")
+    ax = axes[0, -1]
+    for o, name in enumerate(names):
+        ax.plot(outcome.times_s, 100 * outcome.heights_m[:, o], label=name)
+    ax.axvline(outcome.reach_end_s, color="grey", ls="--", label="reach done")
+    ax.axhline(10, color="k", ls=":", label="success (10 cm)")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("rise above start [cm]")
+    ax.set_title("success" if outcome.success else "not every object lifted")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def run(args) -> dict:
+    """Runs the pipeline; returns the report (see the module docstring)."""
+    from pydrake.all import Meshcat, MeshcatParams
+
+    from mgdrake.grasp.pregrasp import LoadPreGrasps
+    from mgdrake.grasp.synthesis import SynthesisConfig
+    from mgdrake.lifting.controller_config import LiftControllerConfig
+    from mgdrake.pipeline.propose import ProposalConfig, ProposePreGrasps, RankKey
+    from mgdrake.pipeline.reach import PlanFirstReachable
+    from mgdrake.pipeline.simulate import SimulateReachAndLift
+
+    timings = {"sample": 0.0, "optimize": 0.0, "plan": 0.0, "simulate": 0.0}
+    if args.pregrasps is not None:
+        candidates = sorted(LoadPreGrasps(args.pregrasps), key=RankKey)
+        scene = candidates[0].scene
+        candidates = [c for c in candidates if c.scene.to_yaml() == scene.to_yaml()]
+        print(f"loaded {len(candidates)} pre-grasps of one scene from {args.pregrasps}")
+    else:
+        scene = _Scene(args)
+        print("scene: " + ", ".join(f"{n} at ({o.translation[0]:.3f}, {o.translation[1]:.3f})"
+                                    for n, o in zip(scene.InstanceNames(), scene.objects)))
+        config = ProposalConfig(
+            sampler=args.sampler, optimize=not args.no_optimize,
+            synthesis=SynthesisConfig(batch_size=args.batch_size, langevin_steps=args.steps,
+                                      refine_steps=args.refine_steps))
+        candidates, info = ProposePreGrasps(scene, config=config, seed=args.seed)
+        timings.update(sample=info["sample"], optimize=info["optimize"])
+    start = time.perf_counter()
+    reach = PlanFirstReachable(candidates, seed=args.seed)
+    timings["plan"] = time.perf_counter() - start
+    meshcat = Meshcat(MeshcatParams(host="localhost")) if args.html else None
+    if meshcat is not None:
+        meshcat.SetCameraPose(camera_in_world=[0.45, -0.6, 0.5], target_in_world=[0, 0, 0.1])
+    controller = LiftControllerConfig(controller=args.controller)
+    print(f"simulating the reach ({reach.timed.duration:.2f} s) and the {args.controller} lift")
+    outcome = SimulateReachAndLift(reach, controller=controller, cameras=not args.no_cameras,
+                                   meshcat=meshcat)
+    timings["simulate"] = outcome.seconds
+    names = scene.InstanceNames()
+    report = {
+        "success": outcome.success,
+        "object_heights_m": dict(zip(names, outcome.object_heights_m)),
+        "pregrasp": {k: reach.pregrasp.metrics.get(k) for k in ("Q1", "PN_mm", "contact_ratio")},
+        "reach": {"planned": True, "plan_time_s": reach.plan_time_s,
+                  "attempts": reach.attempts, "duration_s": reach.timed.duration,
+                  "max_object_displacement_mm": outcome.max_object_displacement_mm},
+        "timings_s": timings,
+        "seed": args.seed,
+        "sampler": args.sampler if args.pregrasps is None else f"file:{args.pregrasps}",
+        "controller": args.controller,
+        "objects": [o.name for o in scene.objects],
+    }
+    if args.html:
+        args.html.parent.mkdir(parents=True, exist_ok=True)
+        args.html.write_text(meshcat.StaticHtml())
+        print(f"wrote {args.html}")
+    if args.png:
+        _SavePng(args.png, outcome, names)
+        print(f"wrote {args.png}")
+    if args.save_pregrasp:
+        from mgdrake.grasp.pregrasp import SavePreGrasps
+        SavePreGrasps(args.save_pregrasp, [reach.pregrasp])
+    heights = ", ".join(f"{n} {100 * h:.1f} cm" for n, h in zip(names, outcome.object_heights_m))
+    print(f"{'SUCCESS' if outcome.success else 'FAILED'}: rise {heights}")
+    return report
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--objects", default=DEFAULT_OBJECTS,
+                        help=f"comma-separated registry names or mesh paths "
+                             f"(default: {DEFAULT_OBJECTS})")
+    parser.add_argument("--num-objects", type=int, default=None,
+                        help="instead of --objects: this many random training objects (1-5)")
+    parser.add_argument("--seed", type=int, default=DEFAULT_SEED,
+                        help="seed of the placement, the sampler and the planner")
+    parser.add_argument("--sampler", choices=["dfc", "diffusion"], default="dfc",
+                        help="pre-grasp proposals: DFC synthesis (no model needed) or the "
+                             "diffusion sampler (needs checkpoints/diffusion)")
+    parser.add_argument("--controller", choices=["model_based", "squeeze", "direct"],
+                        default="model_based", help="lifting controller")
+    parser.add_argument("--pregrasps", type=Path, default=None,
+                        help="skip sampling: use the pre-grasps of this YAML file")
+    parser.add_argument("--batch-size", type=int, default=64, help="DFC chains")
+    parser.add_argument("--steps", type=int, default=1000, help="DFC Langevin steps")
+    parser.add_argument("--refine-steps", type=int, default=200, help="DFC refinement steps")
+    parser.add_argument("--no-optimize", action="store_true",
+                        help="skip the Drake pre-grasp program")
+    parser.add_argument("--no-cameras", action="store_true",
+                        help="simulate without the RGB-D cameras (faster)")
+    parser.add_argument("--html", type=Path, default=None, help="Meshcat recording (HTML)")
+    parser.add_argument("--report", type=Path, default=None, help="JSON report")
+    parser.add_argument("--png", type=Path, default=None, help="summary picture")
+    parser.add_argument("--save-pregrasp", type=Path, default=None,
+                        help="write the executed pre-grasp as YAML")
+    args = parser.parse_args(argv)
+
+    from mgdrake.errors import MgdrakeError
+    try:
+        report = run(args)
+    except (MgdrakeError, ValueError) as e:
+        print(f"plan_and_lift: error: {e}", file=sys.stderr)
+        if args.report:
+            args.report.write_text(json.dumps({"success": False, "error": str(e),
+                                               "seed": args.seed}, indent=1))
+        return 2
+    if args.report:
+        args.report.parent.mkdir(parents=True, exist_ok=True)
+        args.report.write_text(json.dumps(report, indent=1))
+        print(f"wrote {args.report}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,117 @@
+"""Pre-grasp proposal for one scene: sample (DFC or diffusion), refine (the Drake program), rank.
+
+This is the first stage of ``apps/plan_and_lift.py``. Candidates come from the annealed
+Langevin synthesis (``sampler="dfc"``, slow, needs no model) or from the diffusion sampler
+(``sampler="diffusion"``, needs ``checkpoints/diffusion``); the pre-grasp program then
+refines each one, and failed solves are dropped. The survivors are ranked by exact quality:
+highest Q1 first, then the smallest penetration, then the most contacts touching.
+"""
+
+import time
+from dataclasses import dataclass, field
+
+import torch
+
+from mgdrake.errors import MgdrakeError
+from mgdrake.grasp.dataset import MakeProvenance
+from mgdrake.grasp.energy import GraspObjects
+from mgdrake.grasp.pregrasp import PreGrasp, PreGraspsFromBatch
+from mgdrake.grasp.program import OptimizePreGrasps, ProgramConfig
+from mgdrake.grasp.synthesis import SynthesisConfig, Synthesize
+from mgdrake.grasp.tasks import AcceptedBatch
+from mgdrake.hand.hand_model import HandModel
+from mgdrake.scene import TabletopScene
+
+SAMPLERS = ("dfc", "diffusion")
+
+
+class NoPreGraspError(MgdrakeError, RuntimeError):
+    """No candidate pre-grasp survived sampling, the filters and the program."""
+
+
+@dataclass
+class ProposalConfig:
+    """How many candidates to make and how.
+
+    Attributes:
+        sampler: "dfc" (annealed Langevin synthesis) or "diffusion" (the trained sampler).
+        num_samples: diffusion samples drawn.
+        synthesis: DFC settings (its batch is the number of chains).
+        optimize: refine every candidate with the pre-grasp program.
+        max_optimized: refine at most this many candidates (the best-ranked first).
+        program: the pre-grasp program's settings.
+        workers: processes for the program.
+    """
+
+    sampler: str = "dfc"
+    num_samples: int = 64
+    synthesis: SynthesisConfig = field(default_factory=lambda: SynthesisConfig(batch_size=64))
+    optimize: bool = True
+    max_optimized: int = 8
+    program: ProgramConfig = field(default_factory=ProgramConfig)
+    workers: int = 1
+
+
+def RankKey(pregrasp: PreGrasp) -> tuple[float, float, float]:
+    """Sort key: best first (high Q1, low PN, high contact ratio)."""
+    m = pregrasp.metrics
+    return (-m.get("Q1", 0.0), m.get("PN_mm", float("inf")), -m.get("contact_ratio", 0.0))
+
+
+def SampleCandidates(scene: TabletopScene, *, config: ProposalConfig, seed: int
+                     ) -> list[PreGrasp]:
+    """Candidates from the chosen sampler, measured exactly and ranked (no program yet)."""
+    if config.sampler not in SAMPLERS:
+        raise NoPreGraspError(f"unknown sampler '{config.sampler}': choose one of "
+                              f"{', '.join(SAMPLERS)}")
+    if config.sampler == "diffusion":
+        from mgdrake.diffusion.sampler import sample  # torch model only where used
+        return sorted(sample(scene, config.num_samples, seed=seed), key=RankKey)
+    hand = HandModel()
+    objects = GraspObjects(scene.Specs(), [o.X_WO for o in scene.objects])
+    result = Synthesize(hand, objects, seed=seed, config=config.synthesis)
+    names = [o.name for o in scene.objects]
+    batch = AcceptedBatch(hand, objects, scene, result, MakeProvenance(
+        "dfc", seed, "plan_and_lift:" + "+".join(names), raw=int(len(result.accepted))))
+    return sorted(PreGraspsFromBatch(batch, hand.link_names), key=RankKey)
+
+
+def ProposePreGrasps(scene: TabletopScene, *, config: ProposalConfig = ProposalConfig(),
+                     seed: int = 0, progress=print) -> tuple[list[PreGrasp], dict]:
+    """Samples, refines and ranks pre-grasps for a scene.
+
+    Args:
+        scene: the objects on the table.
+        config: sampler, program and budgets.
+        seed: the random seed (the same seed gives the same candidates on this machine).
+        progress: called with one line of text per stage.
+
+    Returns:
+        (ranked pre-grasps, {"sample": s, "optimize": s, "candidates": n, "optimized": n,
+        "solved": n}).
+
+    Raises:
+        NoPreGraspError: nothing survived.
+    """
+    torch.manual_seed(seed)
+    start = time.perf_counter()
+    candidates = SampleCandidates(scene, config=config, seed=seed)
+    sampled = time.perf_counter()
+    progress(f"{config.sampler}: {len(candidates)} candidate pre-grasps in "
+             f"{sampled - start:.1f} s")
+    info = {"sample": sampled - start, "optimize": 0.0, "candidates": len(candidates),
+            "optimized": 0, "solved": 0}
+    if config.optimize and candidates:
+        chosen = candidates[:config.max_optimized]
+        results = OptimizePreGrasps(chosen, config=config.program, workers=config.workers)
+        candidates = sorted([r.pregrasp for r in results if r.success], key=RankKey)
+        info.update(optimize=time.perf_counter() - sampled, optimized=len(chosen),
+                    solved=len(candidates))
+        progress(f"program: {len(candidates)} of {len(chosen)} solved in "
+                 f"{info['optimize']:.1f} s")
+    if not candidates:
+        raise NoPreGraspError(
+            f"no feasible pre-grasp for {[o.name for o in scene.objects]} (sampler "
+            f"{config.sampler}, seed {seed}): try another --seed, more synthesis steps or "
+            f"a closer placement")
+    return candidates, info

@@ -1,0 +1,86 @@
+"""Reach stage of the pipeline: the first ranked pre-grasp the UR10e can reach, planned and timed.
+
+Candidates are tried best first; a candidate is skipped when the arm cannot reach it
+(``UnreachableError``: out of reach, in collision, or no collision-free path).
+"""
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.all import MultibodyPlant
+
+from mgdrake.errors import MgdrakeError
+from mgdrake.grasp.pregrasp import PreGrasp
+from mgdrake.planning.ik import UnreachableError
+from mgdrake.planning.planning_plant import MakePlanningPlant
+from mgdrake.planning.reach import PlanReach, ReachConfig, ReachPlan
+from mgdrake.planning.timing import TimedPath, TimePath
+from mgdrake.station import ARM_INSTANCE, Scenario
+
+# Our choice; the UR10e's data sheet gives speeds only (see benchmarks/RESULTS.md, reach).
+MAX_ACCELERATION = 3.0  # rad/s^2, every joint
+MAX_JERK = 30.0  # rad/s^3
+
+
+class NoReachError(MgdrakeError, RuntimeError):
+    """None of the candidate pre-grasps can be reached."""
+
+
+@dataclass
+class Reach:
+    """A planned, timed reach to one pre-grasp."""
+
+    pregrasp: PreGrasp
+    planning: MultibodyPlant  # the planning plant (objects welded)
+    plan: ReachPlan
+    timed: TimedPath
+    attempts: int
+    plan_time_s: float
+
+
+def TimeReach(planning: MultibodyPlant, plan: ReachPlan) -> TimedPath:
+    """Jerk-limited timing of a planned path within the plant's velocity limits."""
+    nq = planning.num_positions()
+    return TimePath(plan.trajectory, max_velocity=planning.GetVelocityUpperLimits(),
+                    max_acceleration=np.full(nq, MAX_ACCELERATION),
+                    max_jerk=np.full(nq, MAX_JERK))
+
+
+def PlanFirstReachable(pregrasps: list[PreGrasp], *, arm_positions: list[float] | None = None,
+                       max_attempts: int = 5, config: ReachConfig = ReachConfig(),
+                       seed: int = 0, progress=print) -> Reach:
+    """Plans the reach to the best-ranked pre-grasp that the arm can reach.
+
+    Args:
+        pregrasps: candidates, best first (all of one scene).
+        arm_positions: the UR10e's home joints (default: ``Scenario().arm_positions``).
+        max_attempts: candidates tried before giving up.
+        config: reach planner settings.
+        seed: IK seed.
+        progress: called with one line of text per attempt.
+
+    Raises:
+        NoReachError: no candidate could be reached.
+    """
+    if not pregrasps:
+        raise NoReachError("no pre-grasp to reach")
+    start = time.perf_counter()
+    diagram, planning = MakePlanningPlant(pregrasps[0].scene)
+    context = planning.GetMyContextFromRoot(diagram.CreateDefaultContext())
+    home = Scenario().arm_positions if arm_positions is None else arm_positions
+    reasons = []
+    for attempt, pregrasp in enumerate(pregrasps[:max_attempts], start=1):
+        planning.SetPositions(context, planning.GetModelInstanceByName(ARM_INSTANCE), home)
+        try:
+            plan = PlanReach(planning, context, pregrasp.X_WH, pregrasp.finger_positions,
+                             config=config, seed=seed)
+        except UnreachableError as e:
+            reasons.append(str(e))
+            progress(f"reach: candidate {attempt} unreachable ({e})")
+            continue
+        progress(f"reach: candidate {attempt} planned in {plan.plan_time_s:.2f} s")
+        return Reach(pregrasp, planning, plan, TimeReach(planning, plan), attempt,
+                     time.perf_counter() - start)
+    raise NoReachError(f"none of the {min(len(pregrasps), max_attempts)} best pre-grasps is "
+                       f"reachable by the UR10e: " + "; ".join(reasons))
