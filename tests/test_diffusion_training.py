@@ -169,6 +169,10 @@ def test_missing_or_corrupt_checkpoint_says_how_to_train(trained_checkpoint, tmp
     (broken / checkpoint.WEIGHTS_NAME).write_bytes(b"not a safetensors file")
     with pytest.raises(CheckpointError, match="corrupt.*apps/train_diffusion.py"):
         DiffusionSampler(broken)
+    shutil.copy(trained_checkpoint / checkpoint.WEIGHTS_NAME, broken / checkpoint.WEIGHTS_NAME)
+    (broken / checkpoint.CONFIG_NAME).write_text("representation: [not, a, string]\n")
+    with pytest.raises(CheckpointError, match="apps/train_diffusion.py"):
+        DiffusionSampler(broken)
 
 
 def test_held_out_pairs_cover_every_training_object():

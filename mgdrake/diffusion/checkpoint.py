@@ -25,7 +25,7 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
-from mgdrake.diffusion.config import CheckpointError, DiffusionConfig
+from mgdrake.diffusion.config import CheckpointError, DiffusionConfig, DiffusionError
 
 CONFIG_NAME = "config.yaml"
 WEIGHTS_NAME = "weights.safetensors"
@@ -173,9 +173,9 @@ def LoadSamplerWeights(checkpoint_dir: Path) -> tuple[DiffusionConfig, dict[str,
             checkpoint_dir / WEIGHTS_NAME).is_file():
         raise CheckpointError(f"no diffusion checkpoint in {checkpoint_dir} (needs "
                               f"{CONFIG_NAME} and {WEIGHTS_NAME}); {TrainHint(checkpoint_dir)}")
-    config = DiffusionConfig.Load(checkpoint_dir / CONFIG_NAME)
     try:
+        config = DiffusionConfig.Load(checkpoint_dir / CONFIG_NAME)
         weights = _LoadTensors(checkpoint_dir / WEIGHTS_NAME, None)
-    except CheckpointError as e:
+    except (CheckpointError, DiffusionError) as e:
         raise CheckpointError(f"{e}; {TrainHint(checkpoint_dir)}") from e
     return config, weights

@@ -370,3 +370,46 @@ def EvaluateAblation(checkpoints: dict[str, Path], num_scenes: int, seed: int, o
                      f" | {Number(e['before'], 'div_deg', 2)} |")
     (Path(out_dir) / "ablation.md").write_text("\n".join(lines) + "\n")
     return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m mgdrake.diffusion.evaluate``: the same as ``apps/evaluate.py --pregrasp``.
+
+    Args:
+        argv: the arguments (default ``sys.argv[1:]``).
+
+    Returns:
+        0, or 2 on an MgdrakeError (printed without a traceback).
+    """
+    import argparse
+    import sys
+
+    parser = argparse.ArgumentParser(prog="python -m mgdrake.diffusion.evaluate",
+                                     description="Pre-grasp evaluation (paper Table II).")
+    parser.add_argument("--sampler", choices=SAMPLER_KINDS, default="diffusion")
+    parser.add_argument("--num-scenes", type=int, default=8)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--grasps-per-scene", type=int, default=16)
+    parser.add_argument("--timing-batch", type=int, default=256)
+    parser.add_argument("--no-refine", action="store_true")
+    parser.add_argument("--program-workers", type=int, default=1)
+    parser.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT_DIR)
+    parser.add_argument("--settings", default=",".join(SETTINGS))
+    args = parser.parse_args(argv)
+    try:
+        EvaluatePregrasp(args.sampler, args.num_scenes, args.seed, args.out,
+                         grasps_per_scene=args.grasps_per_scene, timing_batch=args.timing_batch,
+                         refine=not args.no_refine, program_workers=args.program_workers,
+                         checkpoint_dir=args.checkpoint,
+                         settings=tuple(s for s in args.settings.split(",") if s),
+                         progress=lambda line: print(line, file=sys.stderr, flush=True))
+    except MgdrakeError as e:
+        print(f"evaluate: error: {e}", file=sys.stderr)
+        return 2
+    print((args.out / "pregrasp.md").read_text())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -204,10 +204,22 @@ class Trainer:
             signal.signal(signal.SIGTERM, previous)
             if first is not None:
                 self.Save()
+        last_row = last_row or self._LastLogRow()
         return {"step": self.step, "first_loss": first,
                 "loss": None if last_row is None else last_row["loss"],
                 "validation_loss": None if last_row is None else last_row["validation_loss"],
                 "seconds": self.seconds, "interrupted": self._stop}
+
+    def _LastLogRow(self) -> dict | None:
+        """The last row of ``log.csv`` (numbers as floats), or None."""
+        path = self.out_dir / LOG_NAME
+        if not path.exists():
+            return None
+        with path.open(newline="") as f:
+            rows = list(csv.DictReader(f))
+        if not rows:
+            return None
+        return {k: (float(v) if v not in ("", None) else None) for k, v in rows[-1].items()}
 
     def _OnSignal(self, signum, frame) -> None:
         self._stop = True
