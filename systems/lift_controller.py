@@ -17,8 +17,10 @@ not once per step). Three behaviours, chosen by ``LiftControllerConfig.controlle
   current configuration, coupled joints folded into their leaders, each finger's torques
   scaled together to stay within its effort limits) become joint-target offsets through the
   PD law, tau / kp, on top of the offsets that move every contact along its normal by its
-  pre-grasp gap to the surface (so the PD spring's rest point lies on the surface). Both
-  ramp in over ``squeeze_s``; then the palm rises while the QP keeps holding.
+  pre-grasp gap to the surface (so the PD spring's rest point lies on the surface) and of a
+  smaller squeeze-like closing offset (``closing_offset_rad``, 0.2 rad by default: measured,
+  the QP forces alone lifted fewer pre-grasps than the plain squeeze). All ramp in over
+  ``squeeze_s``; then the palm rises while the QP keeps holding.
 
 Ports: input ``state`` (the plant state); outputs ``hand.desired_state`` (20 hand actuators,
 [q_d, v_d]), ``base.desired_state`` (floating) or ``arm.desired_state`` (arm) (6 joints,
@@ -95,7 +97,7 @@ class LiftController(LeafSystem):
                 [plant.GetBodyByName(link, hand) for link in geometry.links]))
         self._contact_fingers = {LinkFinger(link) for g, _, _, _ in self._objects
                                  for link in g.links} - {None}
-        self._squeeze_offset = self._SqueezeOffsets()
+        self._closing = self._ClosingDirections()
         self._gap_offset = self._GapOffsets()
 
         self._state_port = self.DeclareVectorInputPort("state", plant.num_multibody_states())
@@ -130,15 +132,15 @@ class LiftController(LeafSystem):
         return [self._plant.EvalBodyPoseInWorld(context, body).rotation().multiply(g.n_O.T).T
                 for g, body, _, _ in self._objects]
 
-    def _SqueezeOffsets(self) -> np.ndarray:
-        # Joint-space closing direction per finger, scaled to squeeze_offset_rad at most.
+    def _ClosingDirections(self) -> np.ndarray:
+        # Joint-space closing direction per finger, scaled so its largest entry is 1.
         direction = self._ClosingTorques(self._context, self._NormalsInWorld(self._context))
         offset = np.zeros(NUM_HAND)
         for finger in self._contact_fingers:
             k = [i for i, f in enumerate(self._act.finger_of_actuator) if f == finger]
             largest = np.abs(direction[k]).max()
             if largest > 1e-12:
-                offset[k] = self._config.squeeze_offset_rad * direction[k] / largest
+                offset[k] = direction[k] / largest
         return offset
 
     # ----------------------------------------------------------------------------- update
@@ -150,7 +152,7 @@ class LiftController(LeafSystem):
         q_drv, v_drv = self._lift.Targets(t - config.squeeze_s)
         q_hand = self._q_pre.copy()
         if config.controller == "squeeze":
-            q_hand = self._q_pre + ramp * self._squeeze_offset
+            q_hand = self._q_pre + ramp * config.squeeze_offset_rad * self._closing
         elif config.controller == "model_based":
             q_hand = self._ModelBasedTargets(x, t, ramp)
         q_hand = np.clip(q_hand, self._act.lower, self._act.upper)
@@ -178,7 +180,7 @@ class LiftController(LeafSystem):
             worst = np.max(np.abs(tau[k]) / np.maximum(limit[k], 1e-9))
             if worst > 1.0:
                 tau[k] /= worst
-        offset = self._gap_offset.copy()
+        offset = self._gap_offset + config.closing_offset_rad * self._closing
         active = [i for i, f in enumerate(self._act.finger_of_actuator)
                   if f in self._contact_fingers]
         offset[active] += tau[active] / self._act.kp[active]

@@ -40,6 +40,17 @@ def test_squeeze_lifts_two_objects_and_the_direct_lift_drops_them(pregrasps):
     assert not direct.success and direct.min_height_m < 0.01  # DFC contacts sit off the surface
 
 
+def test_arm_mounted_hand_lifts_by_differential_ik_and_reports_unreachable_grasps(pregrasps):
+    task = _Task(pregrasps[SINGLE_CUBE], "squeeze")
+    task.hand = "arm"
+    result = RunLiftEpisode(task)
+    assert result.success and result.error is None
+    task = _Task(pregrasps[CUBE_AND_CYLINDER], "squeeze")  # its palm pose is out of the arm's IK
+    task.hand = "arm"
+    result = RunLiftEpisode(task)
+    assert not result.success and result.error.startswith("UnreachableError")
+
+
 def test_controller_is_a_50_hz_discrete_update_and_observations_follow_table_one(pregrasps):
     pregrasp = pregrasps[CUBE_AND_CYLINDER]
     diagram, context, duration = BuildEpisode(_Task(pregrasp, "model_based"))

@@ -36,6 +36,8 @@ class LiftControllerConfig:
         hold_s: time held at the top before the episode ends [s].
         squeeze_offset_rad: squeeze: the largest joint-target offset of each finger, along
             the joint-space direction that closes its contacts onto their object [rad].
+        closing_offset_rad: model_based: a squeeze-like closing offset added to the QP's
+            targets (0: the QP's forces alone) [rad].
         min_normal_force_n: model_based: the QP's minimum normal force per contact [N].
         design_friction: model_based: the friction coefficient the QP assumes (keep it below
             the lowest expected hand-object friction) [-].
@@ -53,6 +55,7 @@ class LiftControllerConfig:
     lift_s: float = 1.0
     hold_s: float = 0.5
     squeeze_offset_rad: float = 0.4
+    closing_offset_rad: float = 0.2
     min_normal_force_n: float = 6.0
     design_friction: float = 0.6
     pyramid_sides: int = 8

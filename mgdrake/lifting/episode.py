@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.all import DiagramBuilder, Meshcat, RollPitchYaw, Simulator
 
+from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.perturbation import ApplyPerturbation, Perturbation, PerturbScene
@@ -62,6 +63,8 @@ class EpisodeResult:
         build_seconds: wall time to build the diagram [s].
         friction: the objects' friction coefficients used (None: registry values).
         mass_scale: the objects' mass factors used.
+        error: why the episode could not run (e.g. the arm cannot reach the pre-grasp), or
+            None; such an episode counts as a failure.
     """
 
     controller: str
@@ -75,6 +78,7 @@ class EpisodeResult:
     build_seconds: float
     friction: list[float] | None = None
     mass_scale: list[float] = field(default_factory=list)
+    error: str | None = None
 
 
 def EpisodeScenario(pregrasp: PreGrasp, perturbation: Perturbation, *, hand: str) -> Scenario:
@@ -139,7 +143,16 @@ def _ArmStart(lifting, pregrasp: PreGrasp) -> np.ndarray:
 def RunLiftEpisode(task: EpisodeTask) -> EpisodeResult:
     """Builds and simulates one episode; see the module docstring."""
     start = time.perf_counter()
-    diagram, context, duration = BuildEpisode(task)
+    try:
+        diagram, context, duration = BuildEpisode(task)
+    except MgdrakeError as e:  # e.g. UnreachableError: the arm cannot reach the pre-grasp
+        n = len(task.pregrasp.scene.objects)
+        return EpisodeResult(
+            controller=task.controller.controller, pregrasp_index=task.pregrasp_index,
+            trial=task.trial, success=False, lift_heights_m=[0.0] * n, min_height_m=0.0,
+            objects_lifted=0, seconds=0.0, build_seconds=time.perf_counter() - start,
+            friction=task.perturbation.friction, mass_scale=task.perturbation.mass_scale,
+            error=f"{type(e).__name__}: {e}")
     built = time.perf_counter()
     simulator = Simulator(diagram, context)
     simulator.AdvanceTo(duration)

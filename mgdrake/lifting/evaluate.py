@@ -135,6 +135,7 @@ def Summarize(results: list[EpisodeResult], controller: str) -> dict:
         "success_rate": sum(r.success for r in mine) / n,
         "mean_min_height_m": float(np.mean([r.min_height_m for r in mine])),
         "any_object_lifted_rate": sum(r.objects_lifted > 0 for r in mine) / n,
+        "errors": sum(r.error is not None for r in mine),
         "seconds": float(sum(r.seconds + r.build_seconds for r in mine)),
         "sim_seconds_per_episode": float(np.mean([r.seconds for r in mine])),
         "build_seconds_per_episode": float(np.mean([r.build_seconds for r in mine])),
