@@ -20,16 +20,14 @@ from pydrake.all import RigidTransform, RollPitchYaw, RotationMatrix
 
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.objects import ObjectNames
+from mgdrake.pipeline.reach import TimeReach
 from mgdrake.planning.execute import ExecuteReach
 from mgdrake.planning.ik import UnreachableError
 from mgdrake.planning.planning_plant import MakePlanningPlant
 from mgdrake.planning.reach import PlanReach
-from mgdrake.planning.timing import TimePath
 from mgdrake.scene import SampleTabletopScene
 from mgdrake.station import ARM_INSTANCE, Scenario
 
-MAX_ACCELERATION = 3.0  # rad/s^2, every joint (UR publishes speeds, not accelerations)
-MAX_JERK = 30.0  # rad/s^3
 
 
 def FixturePregrasp(scene, rng, hand: HandModel):
@@ -71,10 +69,7 @@ def main() -> None:
             trial.update(planned=False, plan_time_s=time.perf_counter() - start, reason=str(e))
             trials.append(trial)
             continue
-        nq = plant.num_positions()
-        timed = TimePath(plan.trajectory, max_velocity=plant.GetVelocityUpperLimits(),
-                         max_acceleration=np.full(nq, MAX_ACCELERATION),
-                         max_jerk=np.full(nq, MAX_JERK))
+        timed = TimeReach(plant, plan)
         result = ExecuteReach(Scenario(hand="arm", scene=scene), plant, timed, X_WH)
         trial.update(planned=True, plan_time_s=plan.plan_time_s, duration_s=timed.duration,
                      palm_error_mm=1000 * result.palm_position_error_m,
