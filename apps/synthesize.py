@@ -7,6 +7,14 @@
 Work is split into independent (combination, seed, batch) tasks, each writing one shard;
 re-running the same command after an interruption resumes without repeating or losing a
 task. ``DIR/summary.json`` describes everything the directory holds.
+
+With ``--optimize``, the pre-grasp program (``mgdrake.grasp.program``) then refines every
+accepted grasp: the solved ones go to ``DIR/optimized``, a Grasp'Em dataset of its own in
+the same shard format (``mgdrake.grasp.program_tasks``), so ``DIR``'s shards are untouched,
+and ``summary.json`` gains a "program" entry (solved fraction, PN and Q1 before and after,
+median seconds per grasp).
+
+    .venv/bin/python apps/synthesize.py --objects duck,cube --num 20 --out data/graspem --optimize
 """
 
 import argparse
@@ -24,6 +32,7 @@ from tqdm import tqdm
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.dataset import ReadDataset
 from mgdrake.grasp.metrics import DiversityDeg
+from mgdrake.grasp.program import ProgramConfig
 from mgdrake.grasp.synthesis import SynthesisConfig, SynthesisError
 from mgdrake.grasp.tasks import NextTasks, RunSynthesisTask, TrainingCombinations
 
@@ -48,8 +57,9 @@ def Summary(out_dir: Path, seconds: float) -> dict:
 
 
 def run(*, combinations, num: int, seed: int, out: Path, config: SynthesisConfig,
-        workers: int, max_batches: int) -> dict:
-    """Runs tasks until every combination has ``num`` accepted grasps (or hits max_batches)."""
+        workers: int, max_batches: int, program: ProgramConfig | None = None) -> dict:
+    """Runs tasks until every combination has ``num`` accepted grasps (or hits max_batches),
+    then, when ``program`` is given, the pre-grasp program on every accepted grasp."""
     if num < 1:
         raise SynthesisError(f"--num must be at least 1, got {num}")
     out.mkdir(parents=True, exist_ok=True)
@@ -72,7 +82,16 @@ def run(*, combinations, num: int, seed: int, out: Path, config: SynthesisConfig
         if pool:
             pool.shutdown(cancel_futures=True)
         progress.close()
+    if program is not None:
+        # Imported here: synthesis alone does not need the program's Drake plant.
+        from mgdrake.grasp.program_tasks import OptimizeDataset, ProgramSummary
+
+        OptimizeDataset(out, config=program, workers=workers,
+                        progress=lambda key, n, solved: print(
+                            f"program: {key}: {solved}/{n} solved", file=sys.stderr))
     summary = Summary(out, time.perf_counter() - start)
+    if program is not None:
+        summary["program"] = ProgramSummary(out)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary
 
@@ -94,14 +113,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=1, help="parallel worker processes")
     parser.add_argument("--max-batches", type=int, default=1000,
                         help="give up on a combination after this many batches")
+    parser.add_argument("--optimize", action="store_true",
+                        help="refine every accepted grasp with the pre-grasp program "
+                             "(solved grasps go to OUT/optimized)")
+    parser.add_argument("--program-config", type=Path,
+                        help="ProgramConfig YAML for --optimize (default: ProgramConfig())")
     args = parser.parse_args(argv)
     try:
         combinations = (TrainingCombinations(args.split) if args.all_combinations
                         else [tuple(o for o in args.objects.split(",") if o)])
         config = SynthesisConfig(batch_size=args.batch_size, langevin_steps=args.steps,
                                  refine_steps=args.refine_steps)
+        program = None
+        if args.optimize:
+            program = (ProgramConfig.from_yaml(args.program_config.read_text())
+                       if args.program_config else ProgramConfig())
         summary = run(combinations=combinations, num=args.num, seed=args.seed, out=args.out,
-                      config=config, workers=args.workers, max_batches=args.max_batches)
+                      config=config, workers=args.workers, max_batches=args.max_batches,
+                      program=program)
     except MgdrakeError as e:
         print(f"synthesize: error: {e}", file=sys.stderr)
         return 2

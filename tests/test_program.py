@@ -1,0 +1,181 @@
+"""The pre-grasp program: the torch-to-Drake adapter's gradients, the torch palm pose against
+Drake, a penetrating start made non-penetrating with its contacts touching, and failures."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from pydrake.all import ExtractGradient, ExtractValue, InitializeAutoDiff, RigidTransform
+
+from mgdrake.grasp.energy import EnergyWeights, GraspEnergy, RolledContacts
+from mgdrake.grasp.metrics import MeshDistanceField
+from mgdrake.grasp.pregrasp import LoadPreGrasps, PreGrasp
+from mgdrake.grasp.program import PreGraspProgram, ProgramConfig, ProgramError
+from mgdrake.grasp.program_plant import PointKinematics
+from mgdrake.grasp.torch_drake import TorchFunction
+
+# A DFC grasp of duck + cube (apps/synthesize.py, seed 0), its contacts where they touch.
+START = Path(__file__).parent / "data" / "program_start.yaml"
+
+
+@pytest.fixture(scope="module")
+def start() -> PreGrasp:
+    return LoadPreGrasps(START)[0]
+
+
+@pytest.fixture(scope="module")
+def program(start) -> PreGraspProgram:
+    torch.set_num_threads(1)
+    return PreGraspProgram(start.scene)
+
+
+def _FiniteDifference(f, x, step=1e-6):
+    columns = []
+    for i in range(len(x)):
+        e = np.zeros(len(x))
+        e[i] = step
+        columns.append((f(x + e) - f(x - e)) / (2 * step))
+    return np.stack(columns, axis=1)
+
+
+def _AutoDiffJacobian(f, x, dx_dz):
+    """f's derivatives with respect to z when x carries derivatives dx_dz."""
+    y = f(InitializeAutoDiff(x, dx_dz).reshape(-1))
+    return ExtractValue(y).reshape(-1), ExtractGradient(y)
+
+
+def test_adapter_gradient_matches_finite_differences_and_chains():
+    def Function(x):
+        return torch.stack([torch.sin(x[0]) * x[1] ** 2, (x * x).sum().sqrt(), x[2] ** 3])
+
+    f = TorchFunction(Function)
+    x = np.array([0.3, -1.2, 0.7])
+    A = np.random.default_rng(0).normal(size=(3, 5))  # x = A z: the inner derivatives
+    value, gradient = _AutoDiffJacobian(f, x, A)
+    np.testing.assert_allclose(value, f(x))
+    np.testing.assert_allclose(gradient, _FiniteDifference(f, x) @ A, rtol=1e-6, atol=1e-8)
+
+
+def test_program_costs_and_distances_have_finite_difference_gradients(program, start):
+    x0 = program.hand_plant.Positions(start.X_WH, start.q)
+    index = torch.as_tensor(program.ContactIndex(start))[None]
+    costs = TorchFunction(lambda poses: program.CostTerms(poses, index))
+
+    def Costs(q):  # the program's cost: torch on Drake's link poses, by the chain rule
+        return costs(program.link_poses(q))
+
+    # The warm start's contacts touch, right on the attraction's kink at d = 0: back the
+    # palm off until no contact site is within 20 um of a kink (d = 0 or d = tau).
+    sites = torch.arange(len(program.hand.contact_candidates_L)).repeat(1, 2, 1)
+    X = start.X_WH
+    for back in np.arange(0.002, 0.004, 0.0001):
+        X_back = RigidTransform(X.rotation(), X.translation() + X.rotation().matrix()[:, 1] * back)
+        x1 = program.hand_plant.Positions(X_back, start.q)
+        poses = torch.as_tensor(program.link_poses.Value(x1))
+        d = RolledContacts(program.hand, program.objects, *program._LinkPoses(poses), sites)[2]
+        if torch.minimum(d.abs(), (d - program.tau).abs()).min() > 2e-5:
+            break
+    identity = np.eye(len(x0))
+    _, gradient = _AutoDiffJacobian(Costs, x1, identity)
+    np.testing.assert_allclose(gradient, _FiniteDifference(Costs, x1), rtol=1e-4, atol=1e-6)
+    # Drake's signed-distance gradients (n . J at the witness points) against finite
+    # differences; penetrating pairs come from EPA, whose witness points are approximate.
+    distances = program.distances.NonPenetration
+    _, gradient = _AutoDiffJacobian(distances, x0, identity)
+    expected = _FiniteDifference(distances, x0, 1e-7)
+    assert np.abs(expected).max() > 0.1
+    assert np.linalg.norm(gradient - expected) <= 0.05 * np.linalg.norm(expected)
+
+
+def test_force_closure_is_the_synthesis_energy(program, start):
+    """The program's force-closure term at the warm start is GraspEnergy's, and Drake's link
+    poses and points agree with the torch hand model's."""
+    x0 = program.hand_plant.Positions(start.X_WH, start.q)
+    index = program.ContactIndex(start)
+    X = start.X_WH
+    R_WH, p_WH = (torch.as_tensor(X.rotation().matrix())[None],
+                  torch.as_tensor(X.translation())[None])
+    q = torch.as_tensor(start.q)[None]
+    R_WL, p_WL = program.hand.LinkPoses(R_WH, p_WH, q)
+    poses = torch.as_tensor(program.link_poses.Value(x0))
+    np.testing.assert_allclose(program._LinkPoses(poses)[0].numpy(), R_WL.numpy(), atol=1e-12)
+    np.testing.assert_allclose(program._LinkPoses(poses)[1].numpy(), p_WL.numpy(), atol=1e-12)
+    energy = GraspEnergy(program.hand, program.objects, R_WH, p_WH, q,
+                         torch.as_tensor(index)[None],
+                         EnergyWeights(friction=program.config.friction))
+    terms = program.CostTerms(poses, torch.as_tensor(index)[None])
+    weight = program.config.force_closure_weight
+    assert float(terms[0]) == pytest.approx(weight * float(energy["force_closure"][0]), rel=1e-9)
+    sites = program.hand.contact_centres_L
+    points = PointKinematics(program.hand_plant, [sites.link[i] for i in index.reshape(-1)],
+                             sites.p_L[index.reshape(-1)]).Value(x0)
+    expected = program.hand.TransformPoints(R_WL, p_WL, sites)[0, index.reshape(-1)]
+    np.testing.assert_allclose(points, expected.numpy(), atol=1e-12)
+
+
+def _ExactContactDistances(program, pregrasp):
+    """Exact mesh distance [m] of each stored contact point to its object."""
+    X = pregrasp.X_WH
+    out = []
+    for o, c in enumerate(pregrasp.contacts):
+        field = MeshDistanceField(program.specs[o].LoadMesh().apply_transform(
+            program.X_WO[o].GetAsMatrix4()))
+        R_WL, p_WL = program.hand.LinkPoses(torch.as_tensor(X.rotation().matrix())[None],
+                                            torch.as_tensor(X.translation())[None],
+                                            torch.as_tensor(pregrasp.q)[None])
+        links = [program.hand.link_names.index(l) for l in c.links]
+        x_W = (R_WL[0, links] @ torch.as_tensor(c.p_L, dtype=torch.float64)[..., None])[..., 0] + p_WL[0, links]
+        out.append(field.SignedDistance(x_W.numpy()))
+    return np.concatenate(out)
+
+
+def test_a_penetrating_start_ends_non_penetrating_with_contacts_touching(program, start):
+    # Push the palm 4 mm along its normal (palm -y) into the objects.
+    X = start.X_WH
+    pushed = PreGrasp.from_yaml(start.to_yaml())
+    pushed.palm_translation = (X.translation() + X.rotation().matrix() @ [0, -0.004, 0]).tolist()
+    assert program.Measure(pushed)["PN_mm"] > 1.0
+    result = program.Solve(pushed)
+    assert result.success, result.message
+    assert result.status == "solved" and result.solver in ("SNOPT", "IPOPT")
+    assert result.metrics_before["PN_mm"] > 1.0
+    assert result.pregrasp.metrics["PN_mm"] <= 0.5
+    d = _ExactContactDistances(program, result.pregrasp)
+    assert np.all(np.abs(d) <= 0.001 + 1e-4), d
+    q = np.asarray(result.pregrasp.q)
+    for follower, leader, ratio, offset in program.hand.couplings:
+        assert q[follower] == pytest.approx(ratio * q[leader] + offset, abs=1e-6)
+    assert np.all(q >= program.hand.lower.numpy() - 1e-6)
+    assert np.all(q <= program.hand.upper.numpy() + 1e-6)
+    assert result.seconds["solve"] > 0 and result.stages
+
+
+def test_a_start_with_nan_fails_without_solving(program, start):
+    bad = PreGrasp.from_yaml(start.to_yaml())
+    bad.q = [float("nan")] + bad.q[1:]
+    result = program.Solve(bad)
+    assert not result.success and result.status == "invalid_start"
+    assert "not finite" in result.message and not result.stages
+
+
+def test_a_start_one_metre_away_is_reported_infeasible(program, start):
+    far = PreGrasp.from_yaml(start.to_yaml())
+    far.palm_translation = (np.asarray(start.palm_translation) + [1.0, 0.0, 0.0]).tolist()
+    config = ProgramConfig(attraction_thresholds=[0.001], snopt_major_iterations=20,
+                           ipopt_max_iterations=20, measure=False)
+    result = PreGraspProgram(start.scene, config=config, hand=program.hand).Solve(far)
+    assert not result.success and result.status == "infeasible" and result.solver == ""
+    assert any(name.startswith("contact_distance") for name in result.infeasible_constraints)
+    assert "contact_distance" in result.message
+
+
+def test_malformed_starts_and_config_raise_clear_errors(program, start):
+    wrong = PreGrasp.from_yaml(start.to_yaml())
+    wrong.contacts = wrong.contacts[:1]
+    with pytest.raises(ProgramError, match="assigns contacts to 1 objects"):
+        program.Solve(wrong)
+    config = ProgramConfig.from_yaml("attraction_thresholds: [0.002, 0.001]\nmin_distance: 0.0")
+    assert config.attraction_thresholds == [0.002, 0.001] and config.min_distance == 0.0
+    with pytest.raises(ProgramError, match="invalid program config"):
+        ProgramConfig.from_yaml("no_such_field: 1")
