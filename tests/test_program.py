@@ -1,6 +1,9 @@
-"""The pre-grasp program: the torch-to-Drake adapter's gradients, the torch palm pose against
-Drake, a penetrating start made non-penetrating with its contacts touching, and failures."""
+"""The pre-grasp program: the torch-to-Drake adapter's gradients, Drake's kinematics against
+the torch hand model, a penetrating start made non-penetrating with its contacts touching,
+failures reported as failures, parallel candidates, the dataset pass and the app's
+--optimize."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -8,10 +11,17 @@ import pytest
 import torch
 from pydrake.all import ExtractGradient, ExtractValue, InitializeAutoDiff, RigidTransform
 
+from mgdrake.grasp.dataset import GraspBatch, MakeProvenance, ReadDataset, VerifyDataset, WriteShard
 from mgdrake.grasp.energy import EnergyWeights, GraspEnergy, RolledContacts
 from mgdrake.grasp.metrics import MeshDistanceField
 from mgdrake.grasp.pregrasp import LoadPreGrasps, PreGrasp
-from mgdrake.grasp.program import PreGraspProgram, ProgramConfig, ProgramError
+from mgdrake.grasp.program import (
+    OptimizePreGrasps,
+    PreGraspProgram,
+    ProgramConfig,
+    ProgramError,
+)
+from mgdrake.grasp.program_tasks import OptimizeDataset, ProgramSummary
 from mgdrake.grasp.program_plant import PointKinematics
 from mgdrake.grasp.torch_drake import TorchFunction
 
@@ -179,3 +189,73 @@ def test_malformed_starts_and_config_raise_clear_errors(program, start):
     assert config.attraction_thresholds == [0.002, 0.001] and config.min_distance == 0.0
     with pytest.raises(ProgramError, match="invalid program config"):
         ProgramConfig.from_yaml("no_such_field: 1")
+
+
+def test_parallel_candidates_come_back_in_order(start):
+    bad = PreGrasp.from_yaml(start.to_yaml())
+    bad.palm_translation = [float("nan")] * 3
+    config = ProgramConfig(attraction_thresholds=[0.001])
+    results = OptimizePreGrasps([bad, start], config=config, workers=2)
+    assert [r.status for r in results] == ["invalid_start", "solved"]
+    assert results[1].pregrasp.metrics["PN_mm"] <= 0.5
+
+
+def _SourceDataset(directory: Path, start: PreGrasp, program: PreGraspProgram) -> None:
+    """A one-shard Grasp'Em dataset holding the fixture grasp twice."""
+    def Pose7(X):
+        q = X.rotation().ToQuaternion()
+        return [*X.translation(), q.w(), q.x(), q.y(), q.z()]
+
+    links = [[program.hand.link_names.index(l) for l in c.links] for c in start.contacts]
+    batch = GraspBatch(
+        object_names=[o.name for o in start.scene.objects],
+        object_scales=np.array([s.scale for s in program.specs]),
+        X_WO=np.array([[Pose7(X) for X in start.object_poses]] * 2),
+        X_WH=np.array([Pose7(start.X_WH)] * 2), q=np.array([start.q] * 2),
+        contact_link=np.array([links] * 2), contact_p_L=np.array([[c.p_L for c in start.contacts]] * 2),
+        contact_candidate=np.array([program.ContactIndex(start)] * 2),
+        energies={"total": np.zeros(2)},
+        metrics={k: np.full(2, start.metrics[k]) for k in ("Q1", "PN_mm", "contact_ratio")},
+        provenance=MakeProvenance("dfc", 0, "fixture_s0_b0"))
+    WriteShard(directory, "fixture_s0_b0", batch)
+
+
+def test_optimize_dataset_writes_solved_grasps_and_resumes(tmp_path, start, program):
+    _SourceDataset(tmp_path, start, program)
+    config = ProgramConfig(attraction_thresholds=[0.001])
+    target = OptimizeDataset(tmp_path, config=config)
+    assert target == tmp_path / "optimized" and VerifyDataset(target)["tasks"] == 1
+    (batch,) = ReadDataset(target)
+    assert len(batch) == 2 and batch.provenance["method"] == "dfc+program"
+    assert np.all(batch.metrics["PN_mm"] <= 0.5)
+    np.testing.assert_allclose(batch.metrics["PN_mm_before"], start.metrics["PN_mm"], atol=1e-4)
+    summary = ProgramSummary(tmp_path)
+    assert summary["attempted"] == 2 and summary["solved_fraction"] == 1.0
+    assert summary["PN_mm_max_after"] <= 0.5 and summary["seconds_per_grasp_median"] > 0
+    OptimizeDataset(tmp_path, config=config)  # resumes: nothing left to do
+    assert ProgramSummary(tmp_path)["attempted"] == 2
+    # The source dataset is untouched.
+    assert VerifyDataset(tmp_path)["tasks"] == 1 and len(ReadDataset(tmp_path)[0]) == 2
+
+
+def test_synthesize_app_optimize_adds_the_program_summary(tmp_path):
+    import importlib.util
+
+    import mgdrake
+    spec = importlib.util.spec_from_file_location("synthesize",
+                                                  mgdrake.REPO_ROOT / "apps" / "synthesize.py")
+    app = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(app)
+    config = tmp_path / "program.yaml"
+    config.write_text("attraction_thresholds: [0.001]\nsnopt_major_iterations: 10\n"
+                      "ipopt_fallback: false\n")
+    out = tmp_path / "graspem"
+    assert app.main(["--objects", "duck,cube", "--num", "1", "--seed", "0", "--out", str(out),
+                     "--batch-size", "8", "--steps", "20", "--refine-steps", "5",
+                     "--max-batches", "1", "--optimize", "--program-config", str(config)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("solved_fraction", "PN_mm_mean_before", "PN_mm_mean_after", "PN_mm_max_after",
+                "Q1_mean_before", "Q1_mean_after", "seconds_per_grasp_median"):
+        assert key in summary["program"]
+    assert summary["program"]["attempted"] == summary["accepted"]
+    assert "accept_rate" in summary and (out / "optimized" / "manifest.json").exists()
