@@ -1,0 +1,206 @@
+"""``LiftPolicySystem``: a learned lifting policy (torch) as a Diagram-composable LeafSystem.
+
+The policy runs in a periodic discrete update at ``PolicyConfig.rate_hz`` (50 Hz by
+default); every output is read from the discrete state, so no output has direct
+feedthrough and the simulator calls the network 50 times per simulated second (see
+``DESIGN.md``).
+
+Ports:
+
+- input ``state``: the station plant's full multibody state (the station's ``state``
+  output). The policy copies it into a private plant context and reads the hand joints and
+  the palm pose from it (Table I). The teacher also reads the objects' poses and
+  velocities from it: that is the teacher's object state, so there is no separate
+  ``object_state`` port. The student's observation has no object rows, so the object
+  entries of ``state`` never reach its network.
+- input ``contact_results``: the station's contact results (fingertip wrenches of Table I).
+- input ``point_cloud`` (student only): the fused scene cloud (the station's
+  ``point_cloud`` output, world frame).
+- outputs ``hand.desired_state`` (20 hand actuators, [q_d, v_d]), ``base.desired_state``
+  (floating) or ``arm.desired_state`` (arm) (6 joints, [q_d, v_d]), and ``action`` (the last
+  command: 18 actuated finger targets then the 6 driven-joint targets, Table I's
+  ``last_action``).
+
+Action mapping (a = the network's 24 outputs, clipped to [-1, 1]):
+
+- fingers: q_d[k] = q_pregrasp[k] + ``finger_residual_rad`` * a[k] for the 18 actuated
+  finger joints, clipped to the joint limits; the two wrist targets stay at 0; v_d = 0.
+- base: a base twist. Each period the 6 driven-joint targets move by
+  dt * speed * a[18:24] (``base_linear_speed_mps`` for base_x/y/z, ``base_angular_speed_radps``
+  for the rotations, and for all six UR10e joints) and v_d = speed * a[18:24].
+
+For PPO, pass ``seed`` (sampled, reproducible actions instead of the mean) and a
+``step_hook`` that receives every update's plant context, observation, action, log-prob
+and value.
+"""
+
+from collections.abc import Callable
+
+import numpy as np
+import torch
+from pydrake.all import (
+    AbstractValue,
+    BasicVector,
+    ContactResults,
+    Context,
+    DiscreteValues,
+    EventStatus,
+    LeafSystem,
+    MultibodyPlant,
+    PointCloud,
+)
+
+from mgdrake.errors import MgdrakeError
+from mgdrake.grasp.pregrasp import PreGrasp
+from mgdrake.lifting.contacts import HandActuation
+from mgdrake.lifting.observations import ObservationBuilder, ObservationGoals
+from mgdrake.lifting.policy import ACTION_SIZE, LiftPolicy
+from mgdrake.station import ARM_INSTANCE, BASE_INSTANCE
+from systems.lift_controller import NUM_DRIVEN, NUM_HAND, WRIST
+
+TRANSLATIONS = ("base_x", "base_y", "base_z")
+
+
+class PolicyInputError(MgdrakeError, RuntimeError):
+    """A required input of ``LiftPolicySystem`` is not connected."""
+
+
+def SubsamplePoints(points: np.ndarray, count: int) -> np.ndarray:
+    """``count`` points of an (N, 3) cloud: evenly strided, repeated when N < count.
+
+    An empty cloud gives zeros (the PointNet then sees only the origin).
+    """
+    points = np.asarray(points, float).reshape(-1, 3)
+    if len(points) == 0:
+        return np.zeros((count, 3))
+    return points[np.linspace(0, len(points) - 1, count).round().astype(int)]
+
+
+class LiftPolicySystem(LeafSystem):
+    """Runs a ``LiftPolicy`` at its control rate (see the module docstring).
+
+    Args:
+        plant: the station's finalized plant (``LiftingStationPlant(station)``).
+        policy: the network (e.g. ``LoadPolicyCheckpoint(dir)``); its config gives the rate,
+            the variant and the action mapping.
+        pregrasp: the pre-grasp the episode starts from (the goals and the finger residuals'
+            origin).
+        q_start: the plant's full position vector at the start (hand at the pre-grasp).
+        hand_variant: "floating" or "arm".
+        seed: None: deterministic (mean) actions; an int: sampled actions from a torch
+            generator seeded with it (PPO rollouts).
+        step_hook: called after every update as ``step_hook(plant_context, observation,
+            action, log_prob, value)``; ``plant_context`` is the policy's private plant
+            context at the update's time and state; ``observation`` is ``ObservationBuilder.Compute``'s
+            dict and ``action`` the unclipped network output.
+    """
+
+    def __init__(self, plant: MultibodyPlant, *, policy: LiftPolicy, pregrasp: PreGrasp,
+                 q_start: np.ndarray, hand_variant: str = "floating", seed: int | None = None,
+                 step_hook: Callable | None = None):
+        super().__init__()
+        if hand_variant not in ("floating", "arm"):
+            raise MgdrakeError(f"unknown hand variant '{hand_variant}': choose floating or arm")
+        self._policy = policy.eval()
+        config = policy.config
+        self._config = config
+        self._plant = plant
+        self._context = plant.CreateDefaultContext()
+        self._period = 1.0 / config.rate_hz
+        self._hook = step_hook
+        self._generator = None
+        if seed is not None:
+            self._generator = torch.Generator().manual_seed(int(seed))
+        act = HandActuation(plant)
+        self._lower, self._upper = act.lower, act.upper
+        q_start = np.asarray(q_start, float)
+        self._q_pre = q_start[[a.joint().position_start() for a in act.actuators]]
+        for k, name in enumerate(act.joint_names):
+            if name in WRIST:
+                self._q_pre[k] = 0.0
+        self._fingers = np.array([k for k, name in enumerate(act.joint_names)
+                                  if name not in WRIST])
+        if len(self._fingers) + NUM_DRIVEN != ACTION_SIZE:
+            raise MgdrakeError(f"the hand has {len(self._fingers)} actuated finger joints; "
+                               f"the policy's action expects {ACTION_SIZE - NUM_DRIVEN}")
+        instance = plant.GetModelInstanceByName(
+            BASE_INSTANCE if hand_variant == "floating" else ARM_INSTANCE)
+        driven = [plant.get_joint_actuator(i).joint()
+                  for i in plant.GetJointActuatorIndices(instance)]
+        q_driven = q_start[[j.position_start() for j in driven]]
+        self._speed = np.array([config.base_linear_speed_mps if j.name() in TRANSLATIONS
+                                else config.base_angular_speed_radps for j in driven])
+        object_names = pregrasp.scene.InstanceNames()
+        if config.variant == "teacher" and len(object_names) != config.num_objects:
+            raise MgdrakeError(f"the teacher policy was built for {config.num_objects} "
+                               f"objects; the scene has {len(object_names)}")
+        self._observations = ObservationBuilder(
+            plant, object_names=object_names, goals=ObservationGoals.FromPreGrasp(pregrasp),
+            variant=config.variant)
+
+        self._state_port = self.DeclareVectorInputPort("state", plant.num_multibody_states())
+        self._contact_port = self.DeclareAbstractInputPort(
+            "contact_results", AbstractValue.Make(ContactResults()))
+        self._cloud_port = None
+        if config.variant == "student":
+            self._cloud_port = self.DeclareAbstractInputPort(
+                "point_cloud", AbstractValue.Make(PointCloud()))
+        initial = np.concatenate([self._q_pre, np.zeros(NUM_HAND), q_driven,
+                                  np.zeros(NUM_DRIVEN)])
+        self._command = self.DeclareDiscreteState(initial)
+        self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._Update)
+        self.DeclareVectorOutputPort("hand.desired_state", 2 * NUM_HAND, self._CalcHand,
+                                     prerequisites_of_calc={self.xd_ticket()})
+        driven_name = "base.desired_state" if hand_variant == "floating" else "arm.desired_state"
+        self.DeclareVectorOutputPort(driven_name, 2 * NUM_DRIVEN, self._CalcDriven,
+                                     prerequisites_of_calc={self.xd_ticket()})
+        self.DeclareVectorOutputPort("action", ACTION_SIZE, self._CalcAction,
+                                     prerequisites_of_calc={self.xd_ticket()})
+
+    def _Update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
+        command = context.get_discrete_state(self._command).value()
+        if not self._contact_port.HasValue(context):
+            raise PolicyInputError("LiftPolicySystem: connect the station's 'contact_results' "
+                                   "output to the policy's 'contact_results' input")
+        self._context.SetTime(context.get_time())
+        self._plant.SetPositionsAndVelocities(self._context, self._state_port.Eval(context))
+        cloud = None
+        if self._cloud_port is not None:
+            if not self._cloud_port.HasValue(context):
+                raise PolicyInputError("LiftPolicySystem (student): connect the station's "
+                                       "'point_cloud' output (needs cameras) to the policy's "
+                                       "'point_cloud' input")
+            cloud = self._cloud_port.Eval(context).xyzs().T
+        observation = self._observations.Compute(
+            self._context, contact_results=self._contact_port.Eval(context),
+            hand_command=command[:2 * NUM_HAND], last_action=self._Action(command),
+            scene_points_W=cloud)
+        points = None
+        if cloud is not None:
+            points = SubsamplePoints(observation["points"], self._config.num_points)
+        action, log_prob, value = self._policy.Act(observation["vector"], points,
+                                                   generator=self._generator)
+        a = np.clip(action, -1.0, 1.0)
+        q_hand = self._q_pre.copy()
+        q_hand[self._fingers] += self._config.finger_residual_rad * a[:len(self._fingers)]
+        q_hand = np.clip(q_hand, self._lower, self._upper)
+        v_driven = self._speed * a[len(self._fingers):]
+        q_driven = command[2 * NUM_HAND:2 * NUM_HAND + NUM_DRIVEN] + self._period * v_driven
+        discrete_state.set_value(np.concatenate([q_hand, np.zeros(NUM_HAND), q_driven,
+                                                 v_driven]))
+        if self._hook is not None:
+            self._hook(self._context, observation, action, log_prob, value)
+        return EventStatus.Succeeded()
+
+    def _Action(self, command: np.ndarray) -> np.ndarray:
+        return np.concatenate([command[self._fingers],
+                               command[2 * NUM_HAND:2 * NUM_HAND + NUM_DRIVEN]])
+
+    def _CalcHand(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(context.get_discrete_state(self._command).value()[:2 * NUM_HAND])
+
+    def _CalcDriven(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(context.get_discrete_state(self._command).value()[2 * NUM_HAND:])
+
+    def _CalcAction(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self._Action(context.get_discrete_state(self._command).value()))
