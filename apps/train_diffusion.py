@@ -78,8 +78,8 @@ def WriteModelCard(out: Path, *, config: DiffusionConfig, data: Path, records: i
         f"- **Schedule:** T = {config.schedule.num_steps}, {config.schedule.beta_schedule} "
         f"betas, sampling with {config.schedule.sampling_steps} respaced steps.",
         f"- **Training:** {summary['step']} steps of batch {config.train.batch_size}, "
-        f"{summary['seconds'] / 3600:.2f} CPU-hours in total ({config.train.threads} torch "
-        f"threads).",
+        f"{summary['seconds'] / 3600:.2f} h of step wall time in total "
+        f"({config.train.threads} torch threads).",
         f"- **Loss (epsilon MSE, normalised units):** last logged {summary['loss']}, "
         f"validation (EMA) {summary['validation_loss']}. Full curve: `log.csv`.",
         "", "| combination | records |", "|---|---|", rows, "",

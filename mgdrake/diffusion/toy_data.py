@@ -101,3 +101,65 @@ def WriteToyDataset(out_dir: Path, combinations: list[tuple[str, ...]], *, place
             WriteShard(Path(out_dir), TaskKey(list(combination), seed, k), batch)
             total += len(batch)
     return total
+
+
+def CheckProxySampler(sampler, *, palm_direction=(0.3, -1.0, 0.0)) -> dict:
+    """How well a sampler trained on proxy data reproduces the proxy rule on new placements.
+
+    For three new placements (seeds 101-103, not used by ``WriteToyDataset`` with small
+    seeds) it samples (256 on the first, 32 on the others) and reports the time, the keypoint
+    IK error, the palm position's distance to the proxy rule, and, for 32 samples with a
+    desired palm direction, the palm-direction error.
+
+    Args:
+        sampler: a ``DiffusionSampler``.
+        palm_direction: the desired direction of the direction check.
+
+    Returns:
+        {combination: {measure: value}}.
+    """
+    import time
+
+    from mgdrake.diffusion.canonical import DirectionYaw, PalmYaw
+    from mgdrake.grasp.pregrasp import PreGraspsFromBatch
+
+    axis = np.asarray(sampler.config.palm_direction_axis_H, dtype=np.float64)
+    out = {}
+    for combination, seed, n in ((("duck", "cube"), 101, 256), (("mouse", "pear"), 102, 32),
+                                 (("cylinder", "knob"), 103, 32)):
+        batch = ToyGraspBatch(list(combination), 1, seed=seed, hand=sampler.hand)
+        scene = PreGraspsFromBatch(batch, sampler.hand.link_names)[0].scene
+        start = time.perf_counter()
+        grasps = sampler.sample(scene, n, seed=0)
+        seconds = time.perf_counter() - start
+        directed = sampler.sample(scene, 32, palm_direction=palm_direction, seed=1)
+        R = np.stack([g.X_WH.rotation().matrix() for g in directed])
+        error = np.degrees(np.abs(np.angle(np.exp(1j * (PalmYaw(R, axis)
+                                                        - DirectionYaw(palm_direction))))))
+        top = max(GetObjectSpec(name).LoadMesh().extents[2] for name in combination)
+        centre = np.array([*np.mean([o.translation[:2] for o in scene.objects], 0), 0.0])
+        distance = []
+        for g in grasps:
+            forward = g.X_WH.rotation().matrix()[:, 2] * [1.0, 1.0, 0.0]
+            forward /= np.linalg.norm(forward)
+            rule = centre + [0.0, 0.0, top + _CLEARANCE] - _FORWARD_OFFSET * forward
+            distance.append(np.linalg.norm(g.X_WH.translation() - rule))
+        ik = [g.metrics["ik_keypoint_error_mm"] for g in grasps]
+        out["+".join(combination)] = {
+            "samples": n, "seconds": seconds, "seconds_per_256": 256 * seconds / n,
+            "ik_error_mm_median": float(np.median(ik)),
+            "ik_error_mm_p90": float(np.percentile(ik, 90)),
+            "palm_to_rule_mm_median": float(1000 * np.median(distance)),
+            "palm_direction_error_deg_median": float(np.median(error)),
+            "palm_direction_error_deg_max": float(np.max(error))}
+    return out
+
+
+if __name__ == "__main__":
+    import json
+    import sys
+
+    from mgdrake.diffusion.sampler import DiffusionSampler
+
+    torch.set_num_threads(1)
+    print(json.dumps(CheckProxySampler(DiffusionSampler(Path(sys.argv[1]))), indent=1))
