@@ -1,0 +1,79 @@
+"""Trains the state-based lifting teacher with goal-conditioned PPO, resumably, on the CPU.
+
+Re-running the same command continues from the last completed iteration in ``--out``
+(the saved ``train_config.yaml`` is used; only ``--iterations`` may change on resume). It
+can run in the background::
+
+    nohup .venv/bin/python apps/train_policy.py --out checkpoints/lift_policy/teacher \\
+        --pregrasps data/pregrasps.yaml --iterations 500 --workers 2 > /tmp/ppo.log 2>&1 &
+
+The output directory gets ``config.yaml`` + ``policy.safetensors`` (what
+``LiftPolicySystem`` loads via ``LoadPolicyCheckpoint``), ``train_config.yaml``,
+``log.csv`` (one row per iteration), and the resume state (``state.json``,
+``optimizer.safetensors``). ``--ray-address`` is accepted but Ray workers are not
+implemented yet (it exits with an error).
+"""
+
+import argparse
+import sys
+from pathlib import Path
+
+import torch
+
+from mgdrake.errors import MgdrakeError
+from mgdrake.lifting.ppo import TRAIN_CONFIG_NAME, Train, TrainConfig
+
+
+def MakeConfig(args: argparse.Namespace) -> TrainConfig:
+    """The run's saved config (resuming), else ``--config`` or defaults, with CLI options."""
+    saved = Path(args.out) / TRAIN_CONFIG_NAME
+    resuming = saved.is_file()
+    if resuming:
+        config = TrainConfig.from_yaml(saved.read_text())
+    elif args.config:
+        config = TrainConfig.from_yaml(Path(args.config).read_text())
+    else:
+        config = TrainConfig()
+    if args.iterations is not None:
+        config.iterations = args.iterations
+    if not resuming:  # the rest would change a running experiment
+        for value, section, name in (
+                (args.steps_per_iteration, config, "steps_per_iteration"),
+                (args.workers, config, "num_workers"), (args.seed, config, "seed"),
+                (args.pregrasps, config.rollout, "pregrasps"),
+                (args.episode_s, config.rollout, "episode_s"),
+                (args.hidden, config.policy, "hidden_sizes"),
+                (args.minibatch_size, config.ppo, "minibatch_size")):
+            if value is not None:
+                setattr(section, name, value)
+    return TrainConfig.from_yaml(config.to_yaml())  # validates
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--out", required=True, help="checkpoint directory (resumed if present)")
+    parser.add_argument("--config", help="TrainConfig YAML for a new run")
+    parser.add_argument("--iterations", type=int, help="total PPO iterations")
+    parser.add_argument("--steps-per-iteration", type=int, help="control steps per iteration")
+    parser.add_argument("--workers", type=int, help="rollout worker processes")
+    parser.add_argument("--seed", type=int)
+    parser.add_argument("--pregrasps", help="pre-grasp YAML the episodes start from")
+    parser.add_argument("--episode-s", type=float, help="simulated seconds per episode")
+    parser.add_argument("--hidden", type=int, nargs="+", help="hidden layer widths")
+    parser.add_argument("--minibatch-size", type=int)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (learner)")
+    parser.add_argument("--ray-address", help="Ray cluster address (not implemented yet)")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    try:
+        config = MakeConfig(args)
+        Train(config=config, out_dir=Path(args.out), ray_address=args.ray_address,
+              log=lambda line: print(line, flush=True))
+    except MgdrakeError as e:
+        print(f"error: {type(e).__name__}: {e}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,198 @@
+"""PPO rollout workers: simulate lift episodes with the current policy, return transitions.
+
+``RolloutWorker.Collect(policy_weights, steps) -> RolloutBatch`` is the whole interface:
+weights in (numpy arrays, picklable), transitions out. A worker builds the floating lifting
+station for a pre-grasp drawn from its set, runs ``LiftPolicySystem`` with sampled actions
+(seeded) and a step hook that records each update's observation, action, log-prob and value
+and the Eq. (5) reward of the previous action, and simulates whole episodes until it has
+``steps`` transitions (the last episode is finished, so a batch can hold a little more).
+
+``MakeWorkerPool`` runs ``num_workers`` workers: in this process for one, else in a
+``ProcessPoolExecutor`` (spawned processes, each holding its worker). The same worker class
+is meant to run as a Ray actor when ``--ray-address`` is given; that path is not written
+yet and says so.
+"""
+
+import concurrent.futures
+import multiprocessing
+from pathlib import Path
+
+import numpy as np
+import torch
+from pydrake.all import DiagramBuilder, Simulator
+
+from mgdrake.grasp.pregrasp import LoadPreGrasps, PreGrasp
+from mgdrake.lifting.episode import EpisodeScenario
+from mgdrake.lifting.perturbation import Perturbation
+from mgdrake.lifting.policy import LiftPolicy, LoadPolicyWeights, PolicyWeights
+from mgdrake.lifting.ppo import LiftReward, RolloutBatch, TrainConfig, TrainingError
+from systems.lift_policy import LiftPolicySystem
+from systems.lifting_station import LiftingStationConfig, LiftingStationPlant, MakeLiftingStation
+
+
+class RolloutWorker:
+    """Collects PPO transitions (see the module docstring).
+
+    Args:
+        config: the training run (policy, reward and rollout settings).
+        seed: this worker's seed (pre-grasp draws and action noise).
+        pregrasps: the episodes' pre-grasps; default: ``config.rollout.pregrasps``, those
+            with ``config.policy.num_objects`` objects.
+    """
+
+    def __init__(self, config: TrainConfig, *, seed: int,
+                 pregrasps: list[PreGrasp] | None = None):
+        torch.set_num_threads(1)
+        self._config = config
+        if pregrasps is None:
+            pregrasps = [p for p in LoadPreGrasps(Path(config.rollout.pregrasps))
+                         if len(p.scene.objects) == config.policy.num_objects]
+        if not pregrasps:
+            raise TrainingError(f"no pre-grasp with {config.policy.num_objects} objects in "
+                                f"{config.rollout.pregrasps}")
+        if config.rollout.hand != "floating":
+            raise TrainingError("rollouts support the floating hand only (the paper's "
+                                "protocol); the arm needs an IK start per pre-grasp")
+        self._pregrasps = pregrasps
+        self._rng = np.random.default_rng(seed)
+        self._policy = LiftPolicy(config.policy)
+
+    def Collect(self, policy_weights: dict[str, np.ndarray], steps: int, *,
+                seed: int | None = None) -> RolloutBatch:
+        """At least ``steps`` transitions from whole episodes, with these weights.
+
+        Args:
+            policy_weights: ``PolicyWeights(policy)``.
+            steps: the fewest transitions to return.
+            seed: reseeds the worker first (the pool passes one per iteration and worker,
+                so a resumed run draws what an uninterrupted one would).
+        """
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        LoadPolicyWeights(self._policy, policy_weights)
+        batches, total = [], 0
+        while total < steps:
+            pregrasp = self._pregrasps[self._rng.integers(len(self._pregrasps))]
+            batch = self.Episode(pregrasp, seed=int(self._rng.integers(2 ** 31)))
+            batches.append(batch)
+            total += len(batch)
+        return RolloutBatch.Concatenate(batches)
+
+    def Episode(self, pregrasp: PreGrasp, *, seed: int) -> RolloutBatch:
+        """One episode from ``pregrasp`` with sampled actions (``seed``)."""
+        config = self._config
+        station_config = LiftingStationConfig(station=EpisodeScenario(
+            pregrasp, Perturbation.Identity(len(pregrasp.scene.objects)), hand="floating"))
+        builder = DiagramBuilder()
+        station = builder.AddNamedSystem("lifting_station", MakeLiftingStation(station_config))
+        plant = LiftingStationPlant(station)
+        start = plant.CreateDefaultContext()
+        bodies = [plant.GetBodyByName(n) for n in pregrasp.scene.InstanceNames()]
+        z_start = np.array([plant.EvalBodyPoseInWorld(start, b).translation()[2]
+                            for b in bodies])
+        records = []  # (observation vector, action, log_prob, value, reward, heights)
+
+        def Record(plant_context, observation, action, log_prob, value):
+            heights = np.array([plant.EvalBodyPoseInWorld(plant_context, b).translation()[2]
+                                for b in bodies]) - z_start
+            reward, _ = LiftReward(heights=heights, observation=observation,
+                                   config=config.reward)
+            records.append((observation["vector"], action, log_prob, value, reward, heights))
+
+        policy_system = builder.AddNamedSystem("lift_policy", LiftPolicySystem(
+            plant, policy=self._policy, pregrasp=pregrasp, q_start=plant.GetPositions(start),
+            hand_variant="floating", seed=seed, step_hook=Record))
+        builder.Connect(station.GetOutputPort("state"), policy_system.GetInputPort("state"))
+        builder.Connect(station.GetOutputPort("contact_results"),
+                        policy_system.GetInputPort("contact_results"))
+        for name in ("hand.desired_state", "base.desired_state"):
+            builder.Connect(policy_system.GetOutputPort(name), station.GetInputPort(name))
+        simulator = Simulator(builder.Build())
+        # Updates at 0, dt, ..., episode_s: the one at episode_s rewards the last action.
+        simulator.AdvanceTo(config.rollout.episode_s)
+        simulator.AdvancePendingEvents()
+        return _Transitions(records, success_height=config.reward.success_height_m)
+
+
+def _Transitions(records: list, *, success_height: float) -> RolloutBatch:
+    # Update k's record holds the reward of action k-1: T updates give T-1 transitions.
+    if len(records) < 2:
+        raise TrainingError("an episode needs at least two policy updates; lengthen "
+                            "rollout.episode_s")
+    obs, actions, log_probs, values, rewards, heights = zip(*records)
+    n = len(records) - 1
+    ends = np.zeros(n, bool)
+    ends[-1] = True
+    returns = float(np.sum(rewards[1:]))
+    return RolloutBatch(
+        observations=np.array(obs[:n]), actions=np.array(actions[:n]),
+        log_probs=np.array(log_probs[:n]), values=np.array(values[:n]),
+        next_values=np.array(values[1:]), rewards=np.array(rewards[1:]), episode_ends=ends,
+        episode_returns=[returns],
+        episode_successes=[bool(np.all(heights[-1] >= success_height))],
+        episode_min_heights=[float(np.min(heights[-1]))])
+
+
+_WORKER: RolloutWorker | None = None
+
+
+def _StartWorker(config: TrainConfig, seed: int) -> None:
+    global _WORKER
+    _WORKER = RolloutWorker(config, seed=seed)
+
+
+def _Collect(weights: dict[str, np.ndarray], steps: int, seed: int) -> RolloutBatch:
+    return _WORKER.Collect(weights, steps, seed=seed)
+
+
+class WorkerPool:
+    """``num_workers`` rollout workers; ``Collect`` splits the steps between them.
+
+    Args:
+        config: the training run (``num_workers``, ``seed``).
+    """
+
+    def __init__(self, config: TrainConfig):
+        self._config = config
+        self._executors = []
+        self._local = None
+        if config.num_workers == 1:
+            self._local = RolloutWorker(config, seed=config.seed * 1000 + 1)
+        else:
+            context = multiprocessing.get_context("spawn")
+            # One single-process executor per worker, so each keeps its own seeded worker.
+            self._executors = [concurrent.futures.ProcessPoolExecutor(
+                max_workers=1, mp_context=context, initializer=_StartWorker,
+                initargs=(config, config.seed * 1000 + 1 + i))
+                for i in range(config.num_workers)]
+
+    def Collect(self, policy: LiftPolicy, *, steps: int, iteration: int) -> RolloutBatch:
+        """Transitions from every worker with ``policy``'s current weights."""
+        weights = PolicyWeights(policy)
+        seed = (self._config.seed * 1_000_003 + iteration) * 1009
+        if self._local is not None:
+            return self._local.Collect(weights, steps, seed=seed)
+        share = -(-steps // len(self._executors))
+        futures = [e.submit(_Collect, weights, share, seed + i)
+                   for i, e in enumerate(self._executors)]
+        return RolloutBatch.Concatenate([f.result() for f in futures])
+
+    def __enter__(self) -> "WorkerPool":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for executor in self._executors:
+            executor.shutdown(cancel_futures=True)
+
+
+def MakeWorkerPool(*, config: TrainConfig, ray_address: str | None = None) -> WorkerPool:
+    """The local pool, or (with ``ray_address``) a Ray pool.
+
+    Raises:
+        TrainingError: ``ray_address`` was given: Ray workers are not implemented yet.
+    """
+    if ray_address:
+        raise TrainingError(f"--ray-address {ray_address}: Ray rollout workers are not "
+                            f"implemented yet (ray is not installed here); run without it "
+                            f"to use {config.num_workers} local worker processes")
+    return WorkerPool(config)
