@@ -67,16 +67,16 @@ def run(args) -> dict:
     """Runs the pipeline; returns the report (see the module docstring)."""
     from pydrake.all import Meshcat, MeshcatParams
 
-    from mgdrake.grasp.pregrasp import LoadPreGrasps
+    from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
     from mgdrake.grasp.synthesis import SynthesisConfig
     from mgdrake.lifting.controller_config import LiftControllerConfig
-    from mgdrake.pipeline.propose import ProposalConfig, ProposePreGrasps, RankKey
+    from mgdrake.pipeline.propose import ProposalConfig, ProposePreGrasps
     from mgdrake.pipeline.reach import PlanFirstReachable
     from mgdrake.pipeline.simulate import SimulateReachAndLift
 
     timings = {"sample": 0.0, "optimize": 0.0, "plan": 0.0, "simulate": 0.0}
     if args.pregrasps is not None:
-        candidates = sorted(LoadPreGrasps(args.pregrasps), key=RankKey)
+        candidates = LoadPreGrasps(args.pregrasps)
         scene = candidates[0].scene
         candidates = [c for c in candidates if c.scene.to_yaml() == scene.to_yaml()]
         print(f"loaded {len(candidates)} pre-grasps of one scene from {args.pregrasps}")
@@ -90,6 +90,9 @@ def run(args) -> dict:
                                       refine_steps=args.refine_steps))
         candidates, info = ProposePreGrasps(scene, config=config, seed=args.seed)
         timings.update(sample=info["sample"], optimize=info["optimize"])
+        if args.save_pregrasps:
+            SavePreGrasps(args.save_pregrasps, candidates)
+            print(f"wrote {len(candidates)} ranked pre-grasps to {args.save_pregrasps}")
     start = time.perf_counter()
     reach = PlanFirstReachable(candidates, seed=args.seed)
     timings["plan"] = time.perf_counter() - start
@@ -122,9 +125,6 @@ def run(args) -> dict:
     if args.png:
         _SavePng(args.png, outcome, names)
         print(f"wrote {args.png}")
-    if args.save_pregrasp:
-        from mgdrake.grasp.pregrasp import SavePreGrasps
-        SavePreGrasps(args.save_pregrasp, [reach.pregrasp])
     heights = ", ".join(f"{n} {100 * h:.1f} cm" for n, h in zip(names, outcome.object_heights_m))
     print(f"{'SUCCESS' if outcome.success else 'FAILED'}: rise {heights}")
     return report
@@ -145,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--controller", choices=["model_based", "squeeze", "direct"],
                         default="model_based", help="lifting controller")
     parser.add_argument("--pregrasps", type=Path, default=None,
-                        help="skip sampling: use the pre-grasps of this YAML file")
+                        help="skip sampling: use the pre-grasps of this YAML file, best first")
     parser.add_argument("--batch-size", type=int, default=64, help="DFC chains")
     parser.add_argument("--steps", type=int, default=1000, help="DFC Langevin steps")
     parser.add_argument("--refine-steps", type=int, default=200, help="DFC refinement steps")
@@ -156,8 +156,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--html", type=Path, default=None, help="Meshcat recording (HTML)")
     parser.add_argument("--report", type=Path, default=None, help="JSON report")
     parser.add_argument("--png", type=Path, default=None, help="summary picture")
-    parser.add_argument("--save-pregrasp", type=Path, default=None,
-                        help="write the executed pre-grasp as YAML")
+    parser.add_argument("--save-pregrasps", type=Path, default=None,
+                        help="write the ranked candidate pre-grasps as YAML (replay them "
+                             "with --pregrasps)")
     args = parser.parse_args(argv)
 
     from mgdrake.errors import MgdrakeError

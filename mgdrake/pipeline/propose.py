@@ -4,7 +4,9 @@ This is the first stage of ``apps/plan_and_lift.py``. Candidates come from the a
 Langevin synthesis (``sampler="dfc"``, slow, needs no model) or from the diffusion sampler
 (``sampler="diffusion"``, needs ``checkpoints/diffusion``); the pre-grasp program then
 refines each one, and failed solves are dropped. The survivors are ranked by exact quality:
-highest Q1 first, then the smallest penetration, then the most contacts touching.
+highest Q1 first, then the smallest penetration, then the most contacts touching; finally
+the best few are lifted once with the floating hand in simulation, and those that hold every
+object move to the front.
 """
 
 import time
@@ -41,6 +43,10 @@ class ProposalConfig:
         max_optimized: refine at most this many candidates (the best-ranked first).
         program: the pre-grasp program's settings.
         workers: processes for the program.
+        simulate_top_k: lift this many of the best candidates with the floating hand (no
+            reach, unperturbed, ``lift_controller``) and rank the ones that lift first: the
+            energies barely predict which grasps hold (DESIGN.md); 0 skips it.
+        lift_controller: the controller of those trial lifts.
     """
 
     sampler: str = "dfc"
@@ -50,6 +56,8 @@ class ProposalConfig:
     max_optimized: int = 8
     program: ProgramConfig = field(default_factory=ProgramConfig)
     workers: int = 1
+    simulate_top_k: int = 8
+    lift_controller: str = "model_based"
 
 
 def RankKey(pregrasp: PreGrasp) -> tuple[float, float, float]:
@@ -74,6 +82,27 @@ def SampleCandidates(scene: TabletopScene, *, config: ProposalConfig, seed: int
     batch = AcceptedBatch(hand, objects, scene, result, MakeProvenance(
         "dfc", seed, "plan_and_lift:" + "+".join(names), raw=int(len(result.accepted))))
     return sorted(PreGraspsFromBatch(batch, hand.link_names), key=RankKey)
+
+
+def RankBySimulatedLift(pregrasps: list[PreGrasp], *, controller: str = "model_based"
+                        ) -> list[PreGrasp]:
+    """Lifts each pre-grasp once with the floating hand and ranks them by the outcome.
+
+    Each gets ``metrics["trial_lift_success"]`` (1 or 0) and ``metrics["trial_lift_min_m"]``
+    (its lowest object's rise); those that lift every object come first, then the highest
+    lowest rise, then ``RankKey``.
+    """
+    from mgdrake.lifting.controller_config import LiftControllerConfig
+    from mgdrake.lifting.episode import EpisodeTask, RunLiftEpisode
+    from mgdrake.lifting.perturbation import Perturbation
+    for pregrasp in pregrasps:
+        result = RunLiftEpisode(EpisodeTask(
+            pregrasp=pregrasp, controller=LiftControllerConfig(controller=controller),
+            perturbation=Perturbation.Identity(len(pregrasp.scene.objects))))
+        pregrasp.metrics["trial_lift_success"] = float(result.success)
+        pregrasp.metrics["trial_lift_min_m"] = result.min_height_m
+    return sorted(pregrasps, key=lambda g: (-g.metrics["trial_lift_success"],
+                                            -g.metrics["trial_lift_min_m"], RankKey(g)))
 
 
 def ProposePreGrasps(scene: TabletopScene, *, config: ProposalConfig = ProposalConfig(),
@@ -109,6 +138,14 @@ def ProposePreGrasps(scene: TabletopScene, *, config: ProposalConfig = ProposalC
                     solved=len(candidates))
         progress(f"program: {len(candidates)} of {len(chosen)} solved in "
                  f"{info['optimize']:.1f} s")
+    if config.simulate_top_k > 0 and candidates:
+        start = time.perf_counter()
+        candidates = RankBySimulatedLift(candidates[:config.simulate_top_k],
+                                         controller=config.lift_controller)
+        info["simulate_rank"] = time.perf_counter() - start
+        lifted = sum(c.metrics.get("trial_lift_success", 0.0) > 0 for c in candidates)
+        progress(f"trial lifts: {lifted} of {len(candidates)} candidates lift every object "
+                 f"({info['simulate_rank']:.1f} s)")
     if not candidates:
         raise NoPreGraspError(
             f"no feasible pre-grasp for {[o.name for o in scene.objects]} (sampler "

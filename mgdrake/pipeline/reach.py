@@ -8,10 +8,12 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 from pydrake.all import MultibodyPlant
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp
+from mgdrake.hand.hand_model import HandModel
 from mgdrake.planning.ik import UnreachableError
 from mgdrake.planning.planning_plant import MakePlanningPlant
 from mgdrake.planning.reach import PlanReach, ReachConfig, ReachPlan
@@ -47,15 +49,29 @@ def TimeReach(planning: MultibodyPlant, plan: ReachPlan) -> TimedPath:
                     max_jerk=np.full(nq, MAX_JERK))
 
 
+def OpenedFingers(finger_positions: np.ndarray, opening: float) -> np.ndarray:
+    """The pre-grasp's finger joints moved ``opening`` of the way to the open hand.
+
+    A linear blend keeps the J0 = J1 couplings.
+    """
+    q_open = HandModel(dtype=torch.float64).OpenHand()[0].numpy()
+    return np.asarray(finger_positions) + opening * (q_open - np.asarray(finger_positions))
+
+
 def PlanFirstReachable(pregrasps: list[PreGrasp], *, arm_positions: list[float] | None = None,
                        max_attempts: int = 5, config: ReachConfig = ReachConfig(),
-                       seed: int = 0, progress=print) -> Reach:
+                       finger_opening: float = 0.2, seed: int = 0, progress=print) -> Reach:
     """Plans the reach to the best-ranked pre-grasp that the arm can reach.
+
+    The reach ends at the pre-grasp's palm pose with the fingers ``finger_opening`` of the way
+    open: pre-grasp contacts sit on the surfaces, and fingers that close while the palm
+    still moves push the objects; the lifting controller closes them from there.
 
     Args:
         pregrasps: candidates, best first (all of one scene).
         arm_positions: the UR10e's home joints (default: ``Scenario().arm_positions``).
         max_attempts: candidates tried before giving up.
+        finger_opening: fraction of the way from the pre-grasp's fingers to the open hand.
         config: reach planner settings.
         seed: IK seed.
         progress: called with one line of text per attempt.
@@ -73,7 +89,8 @@ def PlanFirstReachable(pregrasps: list[PreGrasp], *, arm_positions: list[float] 
     for attempt, pregrasp in enumerate(pregrasps[:max_attempts], start=1):
         planning.SetPositions(context, planning.GetModelInstanceByName(ARM_INSTANCE), home)
         try:
-            plan = PlanReach(planning, context, pregrasp.X_WH, pregrasp.finger_positions,
+            plan = PlanReach(planning, context, pregrasp.X_WH,
+                             OpenedFingers(pregrasp.finger_positions, finger_opening),
                              config=config, seed=seed)
         except UnreachableError as e:
             reasons.append(str(e))

@@ -18,7 +18,8 @@ from pydrake.all import DiagramBuilder, LogVectorOutput, Meshcat, Simulator
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.pipeline.reach import Reach
 from mgdrake.planning.execute import AddReachCommands, StationPositions
-from mgdrake.station import Scenario
+from mgdrake.hand.hand_model import HandModel
+from mgdrake.station import HAND_INSTANCE, Scenario
 from systems.lift_controller import LiftController
 from systems.lifting_station import (
     LiftingStationConfig,
@@ -77,6 +78,10 @@ def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
     q_start = StationPositions(reach.planning, plant, reach.timed.Position(0.0), q_default)
     q_goal = StationPositions(reach.planning, plant, reach.timed.Position(reach.timed.duration),
                               q_default)
+    # The controller starts from the pre-grasp's own fingers (the reach may stop short of them).
+    hand = plant.GetModelInstanceByName(HAND_INSTANCE)
+    for name, value in zip(HandModel().finger_joints, pregrasp.finger_positions):
+        q_goal[plant.GetJointByName(name, hand).position_start()] = value
     switch_time = reach.timed.duration + settle_s
     lift = builder.AddNamedSystem("controller", LiftController(
         plant, pregrasp=pregrasp, config=dataclasses.replace(controller,
