@@ -11,17 +11,22 @@ The output directory gets ``config.yaml`` + ``policy.safetensors`` (what
 ``LiftPolicySystem`` loads via ``LoadPolicyCheckpoint``), ``train_config.yaml``,
 ``log.csv`` (one row per iteration), and the resume state (``state.json``,
 ``optimizer.safetensors``). ``--ray-address`` is accepted but Ray workers are not
-implemented yet (it exits with an error).
+implemented yet (it exits with an error). ``--evaluate`` then runs the mean policy once from
+every pre-grasp and prints its success rate as JSON; rerunning a finished run's command
+with ``--evaluate`` evaluates its last checkpoint without training further.
 """
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
 import torch
 
 from mgdrake.errors import MgdrakeError
+from mgdrake.lifting.policy import LoadPolicyCheckpoint
 from mgdrake.lifting.ppo import TRAIN_CONFIG_NAME, Train, TrainConfig
+from mgdrake.lifting.rollout import EvaluatePolicy
 
 
 def MakeConfig(args: argparse.Namespace) -> TrainConfig:
@@ -63,12 +68,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--minibatch-size", type=int)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (learner)")
     parser.add_argument("--ray-address", help="Ray cluster address (not implemented yet)")
+    parser.add_argument("--evaluate", action="store_true",
+                        help="after training, run the mean policy once from every pre-grasp "
+                             "and print the success rate as JSON")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     try:
         config = MakeConfig(args)
         Train(config=config, out_dir=Path(args.out), ray_address=args.ray_address,
               log=lambda line: print(line, flush=True))
+        if args.evaluate:
+            print(json.dumps({"evaluation": EvaluatePolicy(LoadPolicyCheckpoint(args.out),
+                                                           config=config)}), flush=True)
     except MgdrakeError as e:
         print(f"error: {type(e).__name__}: {e}", file=sys.stderr)
         return 1

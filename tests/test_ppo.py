@@ -20,7 +20,7 @@ from mgdrake.lifting.ppo import (
     TrainConfig,
     TrainingError,
 )
-from mgdrake.lifting.rollout import MakeWorkerPool, RolloutWorker
+from mgdrake.lifting.rollout import EvaluatePolicy, MakeWorkerPool, RolloutWorker
 
 FIXTURE = str(Path(__file__).parent / "data" / "pregrasps_small.yaml")
 torch.set_num_threads(1)
@@ -123,5 +123,8 @@ def test_train_writes_a_loadable_checkpoint_and_resumes(tmp_path):
     assert json.loads((out / "state.json").read_text())["iteration"] == 2
     policy = LoadPolicyCheckpoint(out)
     assert float(policy.obs_count) == pytest.approx(10, abs=1e-3)  # normaliser saw both
+    evaluation = EvaluatePolicy(policy, config=_TinyConfig())
+    assert evaluation["episodes"] == 8  # the fixture's two-object pre-grasps, 0.1 s each
+    assert evaluation["success_rate"] == 0.0 and len(evaluation["min_heights_m"]) == 8
     with pytest.raises(TrainingError, match="another configuration"):
         Train(config=_TinyConfig(iterations=3, seed=9), out_dir=out, log=lambda line: None)

@@ -78,8 +78,8 @@ class RolloutWorker:
             total += len(batch)
         return RolloutBatch.Concatenate(batches)
 
-    def Episode(self, pregrasp: PreGrasp, *, seed: int) -> RolloutBatch:
-        """One episode from ``pregrasp`` with sampled actions (``seed``)."""
+    def Episode(self, pregrasp: PreGrasp, *, seed: int | None) -> RolloutBatch:
+        """One episode from ``pregrasp``: actions sampled with ``seed``, or (None) the mean."""
         config = self._config
         station_config = LiftingStationConfig(station=EpisodeScenario(
             pregrasp, Perturbation.Identity(len(pregrasp.scene.objects)), hand="floating"))
@@ -196,3 +196,23 @@ def MakeWorkerPool(*, config: TrainConfig, ray_address: str | None = None) -> Wo
                             f"implemented yet (ray is not installed here); run without it "
                             f"to use {config.num_workers} local worker processes")
     return WorkerPool(config)
+
+
+def EvaluatePolicy(policy: LiftPolicy, *, config: TrainConfig) -> dict:
+    """Deterministic (mean-action) episodes from every matching pre-grasp of the rollout set.
+
+    Success is Eq. (5)'s: every object at least ``reward.success_height_m`` above its start
+    at the episode's end, with identity perturbations (no pose noise, registry friction).
+
+    Returns:
+        ``episodes``, ``success_rate``, ``mean_return`` and per-episode
+        ``min_heights_m``.
+    """
+    worker = RolloutWorker(config, seed=config.seed)
+    worker._policy = policy.eval()
+    batches = [worker.Episode(pregrasp, seed=None) for pregrasp in worker._pregrasps]
+    batch = RolloutBatch.Concatenate(batches)
+    return {"episodes": len(batches),
+            "success_rate": float(np.mean(batch.episode_successes)),
+            "mean_return": float(np.mean(batch.episode_returns)),
+            "min_heights_m": [round(h, 4) for h in batch.episode_min_heights]}
