@@ -133,3 +133,11 @@ def test_bad_checkpoints_give_clear_errors(tmp_path):
     (tmp_path / "wide" / "config.yaml").write_text("variant: sideways\n")
     with pytest.raises(PolicyCheckpointError, match="unknown policy variant"):
         LoadPolicyCheckpoint(tmp_path / "wide")
+
+
+def test_committed_smoke_checkpoint_loads_and_steps(pregrasp):
+    checkpoint = Path(__file__).parents[1] / "checkpoints" / "lift_policy" / "teacher"
+    policy = LoadPolicyCheckpoint(checkpoint)
+    assert policy.config.variant == "teacher" and policy.config.num_objects == 2
+    actions = _Actions(pregrasp, policy, duration=0.04)
+    assert actions.shape == (2, 24) and np.all(np.isfinite(actions))
