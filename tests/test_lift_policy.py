@@ -141,3 +141,18 @@ def test_committed_smoke_checkpoint_loads_and_steps(pregrasp):
     assert policy.config.variant == "teacher" and policy.config.num_objects == 2
     actions = _Actions(pregrasp, policy, duration=0.04)
     assert actions.shape == (2, 24) and np.all(np.isfinite(actions))
+
+
+def test_student_variant_takes_a_point_cloud_and_says_when_it_is_missing(pregrasp):
+    from systems.lift_policy import PolicyInputError
+    policy = _Policy(variant="student", num_points=32)
+    assert policy.config.observation_size == 182  # Table I without the object rows
+    points = np.random.default_rng(0).normal(0.0, 0.05, (32, 3))
+    action, _, _ = policy.Act(np.zeros(182), points)
+    moved, _, _ = policy.Act(np.zeros(182), points + [0.0, 0.0, 0.05])
+    assert action.shape == (24,) and np.abs(action - moved).max() > 0  # the cloud matters
+    diagram, system = _Compose(pregrasp, policy)
+    assert [system.get_input_port(i).get_name() for i in range(system.num_input_ports())] == [
+        "state", "contact_results", "point_cloud"]
+    with pytest.raises(PolicyInputError, match="point_cloud"):
+        Simulator(diagram).AdvanceTo(0.01)  # the station has no cameras here
