@@ -72,9 +72,8 @@ def main() -> None:
     per_pair, every = {}, ([], [], [])
     for pair in args.pairs.split(","):
         names = pair.split("+")
-        batches = ReadDataset(args.dataset, object_names=names)
-        starts = [s for b in batches for s in PreGraspsFromBatch(b, hand.link_names)]
-        starts = starts[:args.per_pair]
+        batch = ReadDataset(args.dataset, object_names=names)
+        starts = PreGraspsFromBatch(batch, hand.link_names)[:args.per_pair]
         results, build = [], []
         programs = {}
         for start in starts:

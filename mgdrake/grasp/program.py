@@ -10,31 +10,43 @@ per-object contact assignment, ``PreGraspProgram.Solve`` refines the hand config
   then simply moves in the remaining directions), the two wrist joints (fixed at zero) and
   the 22 finger joints.
 - **Costs:**
-  - force closure of each object: ``energy.ForceClosureError`` at the assigned contact points
-    with the SDF-grid normals (``energy.GraspObjects``), the synthesis energy itself, reached
-    through the torch-to-Drake adapter ``torch_drake.TorchFunction``;
+  - force closure of each object: ``energy.ForceClosureError`` at the rolled contacts of
+    ``energy.RolledContacts`` (the capsule point nearest the object, with the SDF-grid
+    normal), i.e. the synthesis energy's term itself, computed by torch on Drake's link
+    poses (``program_plant.LinkPoseKinematics``) and reached through the one torch-to-Drake
+    adapter ``torch_drake.TorchFunction``. Its weight (10) is higher than in synthesis: the
+    contacts are constraints here, so force closure is the main thing left to improve;
   - contact attraction, paper Eq. (4): ``lambda_c / (N_o |S|) sum_j sum_{x in S, d <= tau}
-    d(x, O_j)`` over the hand's contact candidates S. The paper writes this term with a
-    minus sign, yet describes it as pulling floating fingers onto the surfaces; minimising
-    ``+d`` is what does that, so that is the sign used. Summing ``min(d, tau)`` instead of
-    ``d`` over the points with ``d <= tau`` differs only by a constant per point beyond tau,
-    and keeps the cost continuous at tau. Tau decreases over a coarse-to-fine sequence of
-    solves, 2.0 mm -> 1.0 mm by default, each warm-started from the previous one;
+    d(x, O_j)`` over the hand's contact sites S (every candidate, rolled on its capsule).
+    The paper writes this term with a minus sign, yet describes it as pulling floating
+    fingers onto the surfaces; minimising ``+d`` is what does that, so that is the sign
+    used. Summing ``min(d, tau)`` (d clamped at 0) instead of ``d`` over the points with
+    ``d <= tau`` differs only by a constant per point beyond tau and keeps the cost
+    continuous at tau. Tau decreases over a coarse-to-fine sequence of solves, 2.0, 1.5,
+    1.0 mm by default, each warm-started from the previous one;
   - a small quadratic regulariser towards the warm start.
 - **Constraints:**
-  - non-penetration: ``MinimumDistanceLowerBoundConstraint`` over every collision pair the
-    plant does not filter: hand vs. each object's convex (CoACD) pieces, hand vs. table, and
-    hand vs. itself (self-collision; adjacent links and the URDF's filter groups excluded);
+  - non-penetration: Drake's exact signed distance between each hand collision geometry
+    (capsules, boxes) and everything it may touch: each object's convex (CoACD) pieces, the
+    table, and the hand's own links where the plant's collision filters allow
+    (self-collision). One row per hand geometry (``hand_distance.HandDistances``), at least
+    ``min_distance``. (``MinimumDistanceLowerBoundConstraint`` sums penalties over all
+    close pairs; with six contacts touching at once that sum was infeasible although every
+    pair was above the bound.)
   - joint limits, the wrist held at zero, and the J0 = J1 couplings as linear equalities;
   - a trust region around the warm start's palm pose (the program refines, it does not
     search: a start far from its objects is reported infeasible);
-  - every assigned contact point within ``[contact_distance_min, contact_distance_max]`` of
-    its object's surface, by the same SDF grid the energies use (through the adapter).
+  - every assigned contact, as a site (capsule axis point and radius, or palm point), within
+    ``[contact_distance_min, contact_distance_max]`` = [0, 1 mm] of its object's convex
+    pieces (Drake point distance minus the radius: the rolled contact's distance).
 - **Solving:** SNOPT with explicit tolerances, IPOPT from SNOPT's last iterate when SNOPT
   ends infeasible. A result counts as solved only when it is finite and
   ``GetInfeasibleConstraintNames`` finds no violated constraint (SNOPT's status 41 is often
   feasible, and is then a success); otherwise it is reported as failed, with the violated
-  constraints named. A warm start that is not finite fails before solving.
+  constraints named (the geometry or contact of each row). A warm start that is not finite
+  fails before solving.
+- **Result:** the refined ``PreGrasp`` (contacts stored where they touch, in link frames, as
+  synthesis stores them), the solver status of every stage, and timings.
 
 ``OptimizePreGrasps`` runs many candidates, in parallel processes when asked.
 """
@@ -98,7 +110,6 @@ class ProgramConfig:
         snopt_major_optimality: SNOPT "Major optimality tolerance".
         snopt_major_feasibility: SNOPT "Major feasibility tolerance".
         snopt_major_iterations: SNOPT "Major iterations limit" per solve.
-        snopt_time_limit: SNOPT "Time limit" per solve [s].
         ipopt_fallback: run IPOPT when SNOPT ends infeasible.
         ipopt_tolerance: IPOPT "tol".
         ipopt_max_iterations: IPOPT "max_iter".
@@ -124,7 +135,6 @@ class ProgramConfig:
     snopt_major_optimality: float = 1e-3
     snopt_major_feasibility: float = 1e-6
     snopt_major_iterations: int = 30
-    snopt_time_limit: float = 10.0
     ipopt_fallback: bool = True
     ipopt_tolerance: float = 1e-6
     ipopt_max_iterations: int = 100
@@ -338,7 +348,8 @@ class PreGraspProgram:
         options.SetOption(solver_id, "Major feasibility tolerance",
                           self.config.snopt_major_feasibility)
         options.SetOption(solver_id, "Major iterations limit", self.config.snopt_major_iterations)
-        options.SetOption(solver_id, "Time limit", self.config.snopt_time_limit)
+        # No finite-difference gradient checks: tests/test_program.py checks the gradients.
+        options.SetOption(solver_id, "Verify level", -1)
         return options
 
     def _IpoptOptions(self) -> SolverOptions:
