@@ -5,6 +5,8 @@
         --pregrasps tests/data/pregrasps_small.yaml --trials 5 --out out/lift
     .venv/bin/python apps/evaluate.py --lift --controller direct,squeeze,model_based \\
         --pregrasps data/graspem --trials 5 --out out/lift --workers 2
+    .venv/bin/python apps/evaluate.py --lift --controller squeeze,model_based,policy \\
+        --policy-checkpoint checkpoints/lift_policy/teacher --pregrasps FILE --out out/lift
 
 ``--pregrasps`` takes a PreGrasp YAML file or a Grasp'Em dataset directory. Each pre-grasp
 is lifted ``--trials`` times under the perturbation protocol (object pose noise, friction and
@@ -12,6 +14,11 @@ mass randomised; see ``mgdrake.lifting.perturbation``) by each controller named,
 same perturbations. ``DIR/lift.json`` holds the first controller's summary at its top level
 (``controller``, ``episodes``, ``success_rate``, ``mean_min_height_m``, ``seconds``) and every
 controller under ``side_by_side``; ``DIR/lift.png`` is the bar chart.
+
+``policy`` is the learned lifting policy (``LiftPolicySystem``) loaded from
+``--policy-checkpoint DIR`` (default: the committed smoke-test teacher); a student checkpoint
+also needs ``--cameras`` (the station's three RGB-D cameras and fused point cloud). ``all``
+means the three model-based controllers.
 """
 
 import argparse
@@ -30,10 +37,17 @@ def _Range(text: str) -> list[float]:
 
 
 def _AddLiftArguments(parser: argparse.ArgumentParser) -> None:
-    from mgdrake.lifting.controller_config import CONTROLLERS
+    from mgdrake.lifting.controller_config import CONTROLLERS, POLICY
+    from mgdrake.lifting.evaluate import DEFAULT_POLICY_CHECKPOINT
     lift = parser.add_argument_group("lift evaluation (--lift)")
     lift.add_argument("--controller", default="model_based",
-                      help=f"one or more of {', '.join(CONTROLLERS)} (comma-separated), or all")
+                      help=f"one or more of {', '.join((*CONTROLLERS, POLICY))} "
+                           f"(comma-separated), or all (the first three)")
+    lift.add_argument("--policy-checkpoint", default=DEFAULT_POLICY_CHECKPOINT,
+                      help="the policy controller's checkpoint directory (config.yaml + "
+                           "policy.safetensors)")
+    lift.add_argument("--cameras", action="store_true",
+                      help="render the station's cameras (needed by a student policy)")
     lift.add_argument("--pregrasps", type=Path, help="PreGrasp YAML file or Grasp'Em dataset dir")
     lift.add_argument("--trials", type=int, default=5, help="perturbed trials per pre-grasp")
     lift.add_argument("--limit", type=int, default=None, help="use only the first N pre-grasps")
@@ -68,7 +82,8 @@ def RunLift(args: argparse.Namespace) -> dict:
                   if args.controller_config else LiftControllerConfig())
     config = EvaluationConfig(
         controllers=controllers, trials=args.trials, seed=args.seed, hand=args.hand,
-        workers=args.workers, controller=controller,
+        workers=args.workers, controller=controller, cameras=args.cameras,
+        policy_checkpoint=args.policy_checkpoint,
         perturbation=PerturbationConfig(position_noise_m=args.pose_noise_mm / 1000,
                                         friction_range=args.friction,
                                         mass_scale_range=args.mass_scale))

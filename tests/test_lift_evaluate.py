@@ -56,3 +56,43 @@ def test_cli_reports_bad_input(tmp_path, capsys):
     assert evaluate_app.main(["--lift", "--pregrasps", str(tmp_path / "missing.yaml"),
                               "--out", str(tmp_path)]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def _DualObjectFixture(tmp_path) -> Path:
+    from mgdrake.grasp.pregrasp import SavePreGrasps
+    path = tmp_path / "dual.yaml"
+    SavePreGrasps(path, [p for p in LoadPreGrasps(FIXTURE) if len(p.scene.objects) == 2][:1])
+    return path
+
+
+def test_cli_runs_the_policy_beside_the_controllers(tmp_path, capsys):
+    out = tmp_path / "out"
+    code = evaluate_app.main(["--lift", "--controller", "squeeze,model_based,policy",
+                              "--pregrasps", str(_DualObjectFixture(tmp_path)), "--trials", "1",
+                              "--workers", "1", "--out", str(out)])
+    assert code == 0
+    report = json.loads((out / "lift.json").read_text())
+    assert [s["controller"] for s in report["side_by_side"]] == [
+        "squeeze", "model_based", "policy"]
+    policy = report["side_by_side"][2]
+    assert policy["episodes"] == 1 and policy["errors"] == 0
+    assert 0.0 <= policy["success_rate"] <= 1.0 and np.isfinite(policy["mean_min_height_m"])
+    detail = [e for e in report["episodes_detail"] if e["controller"] == "policy"]
+    assert len(detail) == 1 and len(detail[0]["lift_heights_m"]) == 2
+    assert report["protocol"]["policy_checkpoint"].endswith("checkpoints/lift_policy/teacher")
+    assert json.loads(capsys.readouterr().out)["policy"]["episodes"] == 1
+
+
+def test_policy_tasks_are_picklable_and_a_missing_checkpoint_stops_the_cli(tmp_path, capsys):
+    import pickle
+    tasks = MakeEpisodeTasks(LoadPreGrasps(FIXTURE)[:1], EvaluationConfig(
+        controllers=["direct", "policy"], trials=1))
+    assert [t.controller.controller for t in tasks] == ["direct", "policy"]
+    assert pickle.loads(pickle.dumps(tasks[1])).policy_checkpoint == tasks[1].policy_checkpoint
+    assert evaluate_app.main(["--lift", "--controller", "direct,policy", "--pregrasps",
+                              str(FIXTURE), "--limit", "1", "--trials", "1", "--workers", "1",
+                              "--policy-checkpoint", str(tmp_path / "nothing"),
+                              "--out", str(tmp_path / "out")]) != 0
+    err = capsys.readouterr().err
+    assert "policy" in err and "config.yaml is missing" in err
+    assert not (tmp_path / "out" / "lift.json").exists()

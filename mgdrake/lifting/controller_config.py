@@ -1,7 +1,10 @@
 """``LiftControllerConfig``: every parameter of the lifting controllers, as typed YAML.
 
 One dataclass serves the three controllers run side by side (``direct``, ``squeeze``,
-``model_based``); each uses the fields its docstring names. Timeline of an episode:
+``model_based``); each uses the fields its docstring names. ``policy`` names the learned
+lifting policy (``systems/lift_policy.py``, loaded from a checkpoint by the episode runner);
+of this config it uses only the episode length (``duration_s``, unless the policy's own
+config sets one). Timeline of an episode:
 
     0 ──squeeze_s──► lift_s (base rises lift_height_m, minimum-jerk) ──► hold_s ──► end
 
@@ -14,7 +17,8 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
 from mgdrake.errors import MgdrakeError
 
-CONTROLLERS = ("direct", "squeeze", "model_based")
+CONTROLLERS = ("direct", "squeeze", "model_based")  # the model-based family ("all")
+POLICY = "policy"  # the learned policy (LiftPolicySystem from a checkpoint)
 
 
 class ControllerConfigError(MgdrakeError, ValueError):
@@ -28,7 +32,8 @@ class LiftControllerConfig:
     Attributes:
         controller: "direct" (hold the pre-grasp joints and lift: the paper's "w/o RL"),
             "squeeze" (constant closing offsets along the contact normals, then lift) or
-            "model_based" (grasp-force QP per object mapped to joint torques, then lift).
+            "model_based" (grasp-force QP per object mapped to joint torques, then lift), or
+            "policy" (the learned policy; see the module docstring).
         rate_hz: control rate; the controller is a periodic discrete update.
         squeeze_s: time over which the squeeze ramps up before the lift starts [s].
         lift_height_m: how far the palm rises [m] (the paper trains towards 15 cm).
@@ -74,9 +79,9 @@ class LiftControllerConfig:
         Raises:
             ControllerConfigError: an unknown controller or a non-positive duration or rate.
         """
-        if self.controller not in CONTROLLERS:
+        if self.controller not in (*CONTROLLERS, POLICY):
             raise ControllerConfigError(f"unknown controller '{self.controller}': choose one "
-                                        f"of {', '.join(CONTROLLERS)}")
+                                        f"of {', '.join((*CONTROLLERS, POLICY))}")
         if self.rate_hz <= 0 or self.squeeze_s <= 0 or self.lift_s <= 0 or self.hold_s < 0:
             raise ControllerConfigError("rate_hz, squeeze_s and lift_s must be positive and "
                                         "hold_s non-negative")

@@ -9,6 +9,14 @@ controller's squeeze-lift-hold timeline and reads the success monitor.
 The floating hand is the paper's protocol (the hand is placed at the pre-grasp; no reach).
 The arm variant first solves the UR10e's IK for the palm pose (``mgdrake.planning.ik``) and
 starts the arm there.
+
+The ``policy`` controller runs the learned policy instead: ``LiftPolicySystem`` (named
+"lift_policy") built from ``LoadPolicyCheckpoint(task.policy_checkpoint)`` and wired like the
+``LiftController`` (``state`` and ``contact_results`` in, the hand and base/arm targets out;
+a student policy also takes the station's ``point_cloud``, so its task needs ``cameras``).
+Its episode lasts ``PolicyConfig.episode_s`` or, when that is None, the controller config's
+``duration_s`` (squeeze + lift + hold), so the success monitor reads the same instant as for
+the model-based controllers.
 """
 
 import time
@@ -19,11 +27,23 @@ from pydrake.all import DiagramBuilder, Meshcat, RollPitchYaw, Simulator
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp
-from mgdrake.lifting.controller_config import LiftControllerConfig
+from mgdrake.lifting.controller_config import POLICY, LiftControllerConfig
 from mgdrake.lifting.perturbation import ApplyPerturbation, Perturbation, PerturbScene
 from mgdrake.station import Scenario
 from systems.lift_controller import LiftController
-from systems.lifting_station import LiftingStationConfig, LiftingStationPlant, MakeLiftingStation
+from systems.lifting_station import (
+    LiftingStationConfig,
+    LiftingStationPlant,
+    LoadLiftingStationConfig,
+    MakeLiftingStation,
+)
+
+
+class EpisodeConfigError(MgdrakeError, ValueError):
+    """An episode cannot be built as asked (e.g. a student policy without cameras).
+
+    Unlike a per-episode failure (an unreachable arm pre-grasp), it is raised, not recorded.
+    """
 
 
 @dataclass
@@ -37,6 +57,10 @@ class EpisodeTask:
         hand: "floating" (the paper's protocol) or "arm".
         pregrasp_index: the pre-grasp's index in its set (bookkeeping).
         trial: the trial number (bookkeeping).
+        policy_checkpoint: the ``policy`` controller's checkpoint directory (a string, so the
+            task stays picklable); unused by the other controllers.
+        cameras: build the station with ``systems/lifting_scenarios.yaml``'s ``WithCameras``
+            (needed by a student policy's point cloud); False: no rendering.
     """
 
     pregrasp: PreGrasp
@@ -45,6 +69,8 @@ class EpisodeTask:
     hand: str = "floating"
     pregrasp_index: int = 0
     trial: int = 0
+    policy_checkpoint: str | None = None
+    cameras: bool = False
 
 
 @dataclass
@@ -98,9 +124,17 @@ def BuildEpisode(task: EpisodeTask, *, meshcat: Meshcat | None = None,
         task: the episode.
         meshcat: optional visualisation.
         station_config: cameras and point cloud settings (its ``station`` is replaced by the
-            episode's scenario); default: no cameras.
+            episode's scenario); default: ``WithCameras`` if ``task.cameras``, else none.
+
+    Raises:
+        EpisodeConfigError: the ``policy`` controller without a (valid) checkpoint (the
+            ``PolicyCheckpointError`` is its cause), or a student policy in a station without
+            cameras.
+        MgdrakeError: this episode cannot run (e.g. ``UnreachableError``, or a teacher built
+            for another number of objects); ``RunLiftEpisode`` records it as a failure.
     """
-    config = station_config or LiftingStationConfig()
+    config = station_config or (LoadLiftingStationConfig("WithCameras") if task.cameras
+                                else LiftingStationConfig())
     config.station = EpisodeScenario(task.pregrasp, task.perturbation, hand=task.hand)
     builder = DiagramBuilder()
     lifting = builder.AddNamedSystem("lifting_station",
@@ -109,9 +143,13 @@ def BuildEpisode(task: EpisodeTask, *, meshcat: Meshcat | None = None,
     q_start = plant.GetPositions(plant.CreateDefaultContext())
     if task.hand == "arm":
         q_start = _ArmStart(lifting, task.pregrasp)
-    controller = builder.AddNamedSystem("controller", LiftController(
-        plant, pregrasp=task.pregrasp, config=task.controller, q_start=q_start,
-        hand_variant=task.hand))
+    duration = task.controller.duration_s
+    if task.controller.controller == POLICY:
+        controller, duration = _AddPolicy(builder, lifting, task, q_start)
+    else:
+        controller = builder.AddNamedSystem("controller", LiftController(
+            plant, pregrasp=task.pregrasp, config=task.controller, q_start=q_start,
+            hand_variant=task.hand))
     builder.Connect(lifting.GetOutputPort("state"), controller.GetInputPort("state"))
     for name in ("hand.desired_state", "base.desired_state", "arm.desired_state"):
         if lifting.HasInputPort(name):
@@ -129,7 +167,48 @@ def BuildEpisode(task: EpisodeTask, *, meshcat: Meshcat | None = None,
     bodies = [plant.GetBodyByName(n) for n in config.station.scene.InstanceNames()]
     ApplyPerturbation(plant, station.GetSubsystemByName("scene_graph"), context, bodies,
                       task.perturbation)
-    return diagram, context, task.controller.duration_s
+    return diagram, context, duration
+
+
+def LoadEpisodePolicy(checkpoint: str | None, *, cameras: bool):
+    """The ``policy`` controller's ``LiftPolicy``, checked for the station it will run in.
+
+    Args:
+        checkpoint: the checkpoint directory (``EpisodeTask.policy_checkpoint``).
+        cameras: whether the station renders (and so has a ``point_cloud`` output).
+
+    Raises:
+        EpisodeConfigError: no checkpoint, a missing or corrupt one (the
+            ``PolicyCheckpointError`` is its cause), or a student policy without cameras.
+    """
+    # torch only where it is used
+    from mgdrake.lifting.policy import LoadPolicyCheckpoint, PolicyCheckpointError
+    if not checkpoint:
+        raise EpisodeConfigError("the 'policy' controller needs a checkpoint directory "
+                                 "(EpisodeTask.policy_checkpoint, --policy-checkpoint DIR)")
+    try:
+        policy = LoadPolicyCheckpoint(checkpoint)
+    except PolicyCheckpointError as e:
+        raise EpisodeConfigError(f"the 'policy' controller: {e}") from e
+    if policy.config.variant == "student" and not cameras:
+        raise EpisodeConfigError(f"the student policy in {checkpoint} needs the scene point "
+                                 f"cloud: run with --cameras (EpisodeTask.cameras)")
+    return policy
+
+
+def _AddPolicy(builder: DiagramBuilder, lifting, task: EpisodeTask, q_start: np.ndarray):
+    """Adds "lift_policy" and connects its extra inputs; returns (system, duration)."""
+    from systems.lift_policy import LiftPolicySystem
+    policy = LoadEpisodePolicy(task.policy_checkpoint,
+                               cameras=lifting.HasOutputPort("point_cloud"))
+    system = builder.AddNamedSystem("lift_policy", LiftPolicySystem(
+        LiftingStationPlant(lifting), policy=policy, pregrasp=task.pregrasp, q_start=q_start,
+        hand_variant=task.hand))
+    builder.Connect(lifting.GetOutputPort("contact_results"),
+                    system.GetInputPort("contact_results"))
+    if system.HasInputPort("point_cloud"):
+        builder.Connect(lifting.GetOutputPort("point_cloud"), system.GetInputPort("point_cloud"))
+    return system, policy.config.episode_s or task.controller.duration_s
 
 
 def _ArmStart(lifting, pregrasp: PreGrasp) -> np.ndarray:
@@ -141,10 +220,19 @@ def _ArmStart(lifting, pregrasp: PreGrasp) -> np.ndarray:
 
 
 def RunLiftEpisode(task: EpisodeTask) -> EpisodeResult:
-    """Builds and simulates one episode; see the module docstring."""
+    """Builds and simulates one episode; see the module docstring.
+
+    An episode that cannot run (``MgdrakeError`` while building) is returned as a failure
+    with its ``error``.
+
+    Raises:
+        EpisodeConfigError: the task itself is wrong (see ``BuildEpisode``).
+    """
     start = time.perf_counter()
     try:
         diagram, context, duration = BuildEpisode(task)
+    except EpisodeConfigError:
+        raise
     except MgdrakeError as e:  # e.g. UnreachableError: the arm cannot reach the pre-grasp
         n = len(task.pregrasp.scene.objects)
         return EpisodeResult(

@@ -4,7 +4,9 @@
 runs them with ``RunLiftEpisode`` in a process pool (spawned workers; one function call per
 episode, so the same tasks can go to Ray unchanged), and summarises each controller.
 Every controller sees the same perturbations: trial k of pre-grasp i draws its perturbation
-from the seed (config.seed, i, k), so the comparison is paired.
+from the seed (config.seed, i, k), so the comparison is paired. The ``policy`` controller
+(the learned ``LiftPolicySystem`` from ``config.policy_checkpoint``) runs beside the others;
+its checkpoint is loaded and checked once before any episode starts.
 
 ``WriteReport(out_dir, report)`` writes ``lift.json`` and the bar chart ``lift.png``. The
 JSON's top level is the first controller's summary (``controller``, ``episodes``,
@@ -23,12 +25,20 @@ import numpy as np
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp
-from mgdrake.lifting.controller_config import CONTROLLERS, LiftControllerConfig
-from mgdrake.lifting.episode import EpisodeResult, EpisodeTask, RunLiftEpisode
+from mgdrake.lifting.controller_config import CONTROLLERS, POLICY, LiftControllerConfig
+from mgdrake.lifting.episode import (
+    EpisodeConfigError,
+    EpisodeResult,
+    EpisodeTask,
+    LoadEpisodePolicy,
+    RunLiftEpisode,
+)
 from mgdrake.lifting.perturbation import PerturbationConfig, SamplePerturbation
 
 HAND_FRICTION = 1.0  # the hand model's collision geometry (shadow_hand_right.urdf)
 TABLE_FRICTION = 0.5
+DEFAULT_POLICY_CHECKPOINT = str(Path(__file__).resolve().parents[2] / "checkpoints"
+                                / "lift_policy" / "teacher")
 
 
 class EvaluationError(MgdrakeError, ValueError):
@@ -40,13 +50,17 @@ class EvaluationConfig:
     """What to evaluate and how.
 
     Attributes:
-        controllers: controller names, run side by side on the same perturbations.
+        controllers: controller names (``CONTROLLERS`` and ``POLICY``), run side by side on
+            the same perturbations.
         trials: K, perturbed trials per pre-grasp.
         seed: seed of the perturbations.
         perturbation: the perturbation ranges.
         controller: parameters shared by the controllers (``controller`` is overridden).
         hand: "floating" (the paper's protocol) or "arm".
         workers: parallel processes (1: run in this process).
+        policy_checkpoint: the ``policy`` controller's checkpoint directory (default: the
+            committed smoke-test teacher, ``checkpoints/lift_policy/teacher``).
+        cameras: render the station's cameras (``WithCameras``; a student policy needs them).
     """
 
     controllers: list[str] = field(default_factory=lambda: list(CONTROLLERS))
@@ -56,6 +70,8 @@ class EvaluationConfig:
     controller: LiftControllerConfig = field(default_factory=LiftControllerConfig)
     hand: str = "floating"
     workers: int = 2
+    policy_checkpoint: str = DEFAULT_POLICY_CHECKPOINT
+    cameras: bool = False
 
 
 def LoadPreGraspsFrom(path: Path, *, limit: int | None = None) -> list[PreGrasp]:
@@ -91,15 +107,27 @@ def LoadPreGraspsFrom(path: Path, *, limit: int | None = None) -> list[PreGrasp]
 
 
 def MakeEpisodeTasks(pregrasps: list[PreGrasp], config: EvaluationConfig) -> list[EpisodeTask]:
-    """One task per (controller, pre-grasp, trial); perturbations shared across controllers."""
+    """One task per (controller, pre-grasp, trial); perturbations shared across controllers.
+
+    Raises:
+        EvaluationError: no pre-grasps, no trials, an unknown controller, or a ``policy``
+            checkpoint that cannot run here (missing, corrupt, or a student without cameras).
+    """
     if not pregrasps:
         raise EvaluationError("no pre-grasps to evaluate")
     if config.trials < 1:
         raise EvaluationError(f"trials must be at least 1, got {config.trials}")
-    unknown = [c for c in config.controllers if c not in CONTROLLERS]
+    unknown = [c for c in config.controllers if c not in (*CONTROLLERS, POLICY)]
     if unknown or not config.controllers:
         raise EvaluationError(f"unknown controller(s) {unknown}: choose from "
-                              f"{', '.join(CONTROLLERS)}")
+                              f"{', '.join((*CONTROLLERS, POLICY))}")
+    checkpoint = None
+    if POLICY in config.controllers:
+        checkpoint = str(Path(config.policy_checkpoint).resolve())
+        try:
+            LoadEpisodePolicy(checkpoint, cameras=config.cameras)
+        except EpisodeConfigError as e:
+            raise EvaluationError(str(e)) from e
     tasks = []
     for name in config.controllers:
         controller = replace(config.controller, controller=name).Validate()
@@ -110,7 +138,9 @@ def MakeEpisodeTasks(pregrasps: list[PreGrasp], config: EvaluationConfig) -> lis
                                                   len(pregrasp.scene.objects), seed=seed)
                 tasks.append(EpisodeTask(pregrasp=pregrasp, controller=controller,
                                          perturbation=perturbation, hand=config.hand,
-                                         pregrasp_index=i, trial=k))
+                                         pregrasp_index=i, trial=k,
+                                         policy_checkpoint=checkpoint,
+                                         cameras=config.cameras))
     return tasks
 
 
@@ -156,6 +186,8 @@ def Evaluate(pregrasps: list[PreGrasp], config: EvaluationConfig) -> dict:
         "pregrasps": len(pregrasps), "trials": config.trials, "seed": config.seed,
         "hand": config.hand, "perturbation": asdict(config.perturbation),
         "controller": asdict(config.controller), "workers": config.workers,
+        "cameras": config.cameras,
+        "policy_checkpoint": config.policy_checkpoint if POLICY in config.controllers else None,
         "hand_friction": HAND_FRICTION, "table_friction": TABLE_FRICTION,
         "success": "every object >= 10 cm above its start at the end of the hold",
         "approach": "hand placed at the pre-grasp (no reach)",

@@ -60,6 +60,9 @@ class PolicyConfig:
         base_angular_speed_radps: base (or arm) rotation targets move by this * action per
             second [rad/s].
         rate_hz: control rate of ``LiftPolicySystem`` (a periodic discrete update) [Hz].
+        episode_s: how long a lift-evaluation episode runs this policy (``BuildEpisode``) [s];
+            None: the controller config's squeeze_s + lift_s + hold_s (1.8 s by default, the
+            PPO episode length).
     """
 
     variant: str = "teacher"
@@ -72,6 +75,7 @@ class PolicyConfig:
     base_linear_speed_mps: float = 0.2
     base_angular_speed_radps: float = 0.5
     rate_hz: float = 50.0
+    episode_s: float | None = None
 
     @property
     def observation_size(self) -> int:
@@ -93,6 +97,9 @@ class PolicyConfig:
                 self.num_points < 1 or self.point_feature_size < 1)):
             raise PolicyCheckpointError("rate_hz, num_points and point_feature_size must be "
                                         "positive")
+        if self.episode_s is not None and self.episode_s <= 0:
+            raise PolicyCheckpointError(f"episode_s must be positive or None, got "
+                                        f"{self.episode_s}")
         return self
 
     def to_yaml(self) -> str:
