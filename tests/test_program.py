@@ -148,7 +148,7 @@ def test_a_penetrating_start_ends_non_penetrating_with_contacts_touching(program
     assert program.Measure(pushed)["PN_mm"] > 1.0
     result = program.Solve(pushed)
     assert result.success, result.message
-    assert result.status == "solved" and result.solver in ("SNOPT", "IPOPT")
+    assert result.status == "solved" and result.solver in ("SNOPT", "SNOPT (feasibility)", "IPOPT")
     assert result.metrics_before["PN_mm"] > 1.0
     assert result.pregrasp.metrics["PN_mm"] <= 0.5
     d = _ExactContactDistances(program, result.pregrasp)

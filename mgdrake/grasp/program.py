@@ -39,8 +39,9 @@ per-object contact assignment, ``PreGraspProgram.Solve`` refines the hand config
   - every assigned contact, as a site (capsule axis point and radius, or palm point), within
     ``[contact_distance_min, contact_distance_max]`` = [0, 1 mm] of its object's convex
     pieces (Drake point distance minus the radius: the rolled contact's distance).
-- **Solving:** SNOPT with explicit tolerances, IPOPT from SNOPT's last iterate when SNOPT
-  ends infeasible. A result counts as solved only when it is finite and
+- **Solving:** SNOPT with explicit tolerances. When it ends infeasible, a cost-free SNOPT
+  solve restores feasibility from its last iterate (and the costs are solved again from
+  there); IPOPT from SNOPT's last iterate is the last resort. A result counts as solved only when it is finite and
   ``GetInfeasibleConstraintNames`` finds no violated constraint (SNOPT's status 41 is often
   feasible, and is then a success); otherwise it is reported as failed, with the violated
   constraints named (the geometry or contact of each row). A warm start that is not finite
@@ -170,7 +171,9 @@ class ProgramResult:
         success: finite and every constraint satisfied within the feasibility tolerance.
         status: "solved", "infeasible" (constraints named in ``infeasible_constraints``),
             or "invalid_start".
-        solver: the solver whose solution is returned ("SNOPT", "IPOPT" or "").
+        solver: the solver whose solution is returned: "SNOPT", "SNOPT (feasibility)" (the
+            cost-free restoration, when SNOPT with the costs ended infeasible from it),
+            "IPOPT", or "" when failed.
         infeasible_constraints: descriptions of the violated constraints (when failed).
         stages: the solves that ran.
         metrics_before: exact metrics of the warm start.
@@ -289,8 +292,9 @@ class PreGraspProgram:
             return "the warm start is not finite (NaN or inf in the palm pose, joints or contacts)"
         return ""
 
-    def _Build(self, x0: np.ndarray, contact_index: np.ndarray):
-        """The program for one warm start; returns (prog, x, cost function)."""
+    def _Build(self, x0: np.ndarray, contact_index: np.ndarray, *, costs: bool = True):
+        """The program for one warm start; returns (prog, x). Without ``costs`` it keeps only
+        the constraints and the regulariser (a feasibility restoration)."""
         config, hp = self.config, self.hand_plant
         plant = hp.plant
         prog = MathematicalProgram()
@@ -329,10 +333,11 @@ class PreGraspProgram:
             np.full(len(flat), config.contact_distance_min),
             np.full(len(flat), config.contact_distance_max), x,
             description="contact_distance")
-        index = torch.as_tensor(contact_index)[None]
-        costs = TorchFunction(lambda poses: self.CostTerms(poses, index).sum())
-        prog.AddCost(lambda q: costs(self.link_poses(q))[0], x,
-                     description="force_closure+contact_attraction")
+        if costs:
+            index = torch.as_tensor(contact_index)[None]
+            terms = TorchFunction(lambda poses: self.CostTerms(poses, index).sum())
+            prog.AddCost(lambda q: terms(self.link_poses(q))[0], x,
+                         description="force_closure+contact_attraction")
         scale = np.full(len(x), config.regularizer_angle_scale)
         scale[base[:3]] = config.regularizer_translation_scale
         scale[wrist] = 1.0
@@ -419,6 +424,27 @@ class PreGraspProgram:
             if np.all(np.isfinite(solution)):
                 guess = solution
         infeasible = self._Infeasible(result, prog, x)
+        if infeasible:
+            # Restore feasibility from the last iterate without the costs (fast: the
+            # constraints and the regulariser are cheap), before trying another solver.
+            t = time.perf_counter()
+            restoration, y = self._Build(x0, contact_index, costs=False)
+            restored = snopt.Solve(restoration, guess, self._SnoptOptions())
+            stages.append(StageReport(tau=self.tau, solver="SNOPT (feasibility)",
+                                      status=str(restored.get_solution_result()),
+                                      cost=float(restored.get_optimal_cost()),
+                                      seconds=time.perf_counter() - t))
+            if not self._Infeasible(restored, restoration, y):
+                t = time.perf_counter()
+                result = snopt.Solve(prog, restored.GetSolution(y), self._SnoptOptions())
+                stages.append(StageReport(tau=self.tau, solver="SNOPT",
+                                          status=str(result.get_solution_result()),
+                                          cost=float(result.get_optimal_cost()),
+                                          seconds=time.perf_counter() - t))
+                infeasible = self._Infeasible(result, prog, x)
+                if infeasible:  # keep the feasible restoration
+                    result, prog, x, infeasible = restored, restoration, y, []
+                    solver_name = "SNOPT (feasibility)"
         if infeasible and config.ipopt_fallback:
             t = time.perf_counter()
             fallback = IpoptSolver().Solve(prog, guess, self._IpoptOptions())
