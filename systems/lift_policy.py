@@ -16,6 +16,10 @@ Ports:
 - input ``contact_results``: the station's contact results (fingertip wrenches of Table I).
 - input ``point_cloud`` (student only): the fused scene cloud (the station's
   ``point_cloud`` output, world frame).
+- inputs ``reference.hand.desired_state`` and ``reference.base.desired_state`` (floating) or
+  ``reference.arm.desired_state`` (arm) (``PolicyConfig.residual`` only): the reference
+  controller's commands (``LiftController``'s outputs of the same names without
+  ``reference.``).
 - outputs ``hand.desired_state`` (20 hand actuators, [q_d, v_d]), ``base.desired_state``
   (floating) or ``arm.desired_state`` (arm) (6 joints, [q_d, v_d]), and ``action`` (the last
   command: 18 actuated finger targets then the 6 driven-joint targets, Table I's
@@ -28,6 +32,13 @@ Action mapping (a = the network's 24 outputs, clipped to [-1, 1]):
 - base: a base twist. Each period the 6 driven-joint targets move by
   dt * speed * a[18:24] (``base_linear_speed_mps`` for base_x/y/z, ``base_angular_speed_radps``
   for the rotations, and for all six UR10e joints) and v_d = speed * a[18:24].
+- residual (``PolicyConfig.residual``): the same, on top of the reference controller: the
+  finger targets are the reference's finger targets + ``finger_residual_rad`` * a[k] (the
+  wrists follow the reference), the driven targets are the reference's targets plus the
+  twist integrated since the start (a separate discrete state), and v_d is the reference's
+  velocity + speed * a[18:24]. Both systems update at the same instants, so the policy uses
+  the reference's command of the previous period (one control period, 20 ms, old). A zero
+  action gives the reference's commands.
 
 For PPO, pass ``seed`` (sampled, reproducible actions instead of the mean) and a
 ``step_hook`` that receives every update's plant context, observation, action, log-prob
@@ -82,9 +93,10 @@ class LiftPolicySystem(LeafSystem):
     Args:
         plant: the station's finalized plant (``LiftingStationPlant(station)``).
         policy: the network (e.g. ``LoadPolicyCheckpoint(dir)``); its config gives the rate,
-            the variant and the action mapping.
-        pregrasp: the pre-grasp the episode starts from (the goals and the finger residuals'
-            origin).
+            the variant and the action mapping (``residual``: on a reference controller's
+            commands, with the ``reference.*`` inputs).
+        pregrasp: the pre-grasp the episode starts from (the goals and, unless residual, the
+            finger residuals' origin).
         q_start: the plant's full position vector at the start (hand at the pre-grasp).
         hand_variant: "floating" or "arm".
         seed: None: deterministic (mean) actions; an int: sampled actions from a torch
@@ -145,13 +157,21 @@ class LiftPolicySystem(LeafSystem):
         if config.variant == "student":
             self._cloud_port = self.DeclareAbstractInputPort(
                 "point_cloud", AbstractValue.Make(PointCloud()))
+        driven_name = "base.desired_state" if hand_variant == "floating" else "arm.desired_state"
+        self._reference_ports = None
+        if config.residual:
+            self._reference_ports = (
+                self.DeclareVectorInputPort("reference.hand.desired_state", 2 * NUM_HAND),
+                self.DeclareVectorInputPort(f"reference.{driven_name}", 2 * NUM_DRIVEN))
         initial = np.concatenate([self._q_pre, np.zeros(NUM_HAND), q_driven,
                                   np.zeros(NUM_DRIVEN)])
         self._command = self.DeclareDiscreteState(initial)
+        self._offset = None
+        if config.residual:  # the integrated base twist, added to the reference's targets
+            self._offset = self.DeclareDiscreteState(NUM_DRIVEN)
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._Update)
         self.DeclareVectorOutputPort("hand.desired_state", 2 * NUM_HAND, self._CalcHand,
                                      prerequisites_of_calc={self.xd_ticket()})
-        driven_name = "base.desired_state" if hand_variant == "floating" else "arm.desired_state"
         self.DeclareVectorOutputPort(driven_name, 2 * NUM_DRIVEN, self._CalcDriven,
                                      prerequisites_of_calc={self.xd_ticket()})
         self.DeclareVectorOutputPort("action", ACTION_SIZE, self._CalcAction,
@@ -181,13 +201,28 @@ class LiftPolicySystem(LeafSystem):
         action, log_prob, value = self._policy.Act(observation["vector"], points,
                                                    generator=self._generator)
         a = np.clip(action, -1.0, 1.0)
-        q_hand = self._q_pre.copy()
+        v_driven = self._speed * a[len(self._fingers):]
+        if self._reference_ports is None:
+            q_hand = self._q_pre.copy()
+            q_driven = command[2 * NUM_HAND:2 * NUM_HAND + NUM_DRIVEN] + self._period * v_driven
+        else:
+            hand_port, driven_port = self._reference_ports
+            if not (hand_port.HasValue(context) and driven_port.HasValue(context)):
+                raise PolicyInputError("LiftPolicySystem (residual): connect the reference "
+                                       "controller's outputs to the policy's "
+                                       f"'{hand_port.get_name()}' and "
+                                       f"'{driven_port.get_name()}' inputs")
+            reference = driven_port.Eval(context)
+            offset = (context.get_discrete_state(self._offset).value()
+                      + self._period * v_driven)
+            discrete_state.get_mutable_vector(self._offset).SetFromVector(offset)
+            q_hand = hand_port.Eval(context)[:NUM_HAND].copy()
+            q_driven = reference[:NUM_DRIVEN] + offset
+            v_driven = reference[NUM_DRIVEN:] + v_driven
         q_hand[self._fingers] += self._config.finger_residual_rad * a[:len(self._fingers)]
         q_hand = np.clip(q_hand, self._lower, self._upper)
-        v_driven = self._speed * a[len(self._fingers):]
-        q_driven = command[2 * NUM_HAND:2 * NUM_HAND + NUM_DRIVEN] + self._period * v_driven
-        discrete_state.set_value(np.concatenate([q_hand, np.zeros(NUM_HAND), q_driven,
-                                                 v_driven]))
+        discrete_state.get_mutable_vector(self._command).SetFromVector(
+            np.concatenate([q_hand, np.zeros(NUM_HAND), q_driven, v_driven]))
         if self._hook is not None:
             self._hook(self._context, observation, action, log_prob, value)
         return EventStatus.Succeeded()

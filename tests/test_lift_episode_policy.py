@@ -95,3 +95,55 @@ def test_bad_policy_tasks_raise_clear_errors(pregrasp, tmp_path):
     single = next(p for p in LoadPreGrasps(FIXTURE) if len(p.scene.objects) == 1)
     result = RunLiftEpisode(_Task(single, SMOKE_CHECKPOINT))
     assert not result.success and "2 objects" in result.error
+
+
+def test_zero_residual_on_the_model_based_controller_reproduces_its_lift(pregrasp, tmp_path):
+    policy = LiftPolicy(PolicyConfig(hidden_sizes=[16], residual=True))
+    with torch.no_grad():
+        policy.actor[-1].weight.zero_()  # the mean action is exactly 0
+    SavePolicyCheckpoint(tmp_path / "residual", policy=policy)
+    task = _Task(pregrasp, tmp_path / "residual")
+    diagram, context, duration = BuildEpisode(task)
+    names = _Subsystems(diagram)
+    assert "lift_policy" in names and "controller" in names  # the reference controller
+    system = diagram.GetSubsystemByName("lift_policy")
+    assert system.HasInputPort("reference.hand.desired_state")
+    assert system.HasInputPort("reference.base.desired_state")
+    Simulator(diagram, context).AdvanceTo(duration)
+    # In the hold the reference's base target is constant, so the policy's equals it.
+    reference = diagram.GetSubsystemByName("controller")
+    np.testing.assert_allclose(
+        system.GetOutputPort("base.desired_state").Eval(system.GetMyContextFromRoot(context)),
+        reference.GetOutputPort("base.desired_state").Eval(
+            reference.GetMyContextFromRoot(context)), atol=1e-9)
+    result = RunLiftEpisode(task)
+    model_based = RunLiftEpisode(EpisodeTask(
+        pregrasp=pregrasp, controller=LiftControllerConfig(controller="model_based"),
+        perturbation=task.perturbation))
+    assert model_based.success  # the fixture grasp lifts with the model-based controller
+    assert result.success and result.error is None
+    np.testing.assert_allclose(result.lift_heights_m, model_based.lift_heights_m, atol=0.01)
+
+
+def test_residual_policy_says_when_its_reference_is_not_connected(pregrasp):
+    from pydrake.all import DiagramBuilder
+
+    from mgdrake.lifting.episode import EpisodeScenario
+    from systems.lift_policy import LiftPolicySystem, PolicyInputError
+    from systems.lifting_station import (
+        LiftingStationConfig,
+        LiftingStationPlant,
+        MakeLiftingStation,
+    )
+    builder = DiagramBuilder()
+    station = builder.AddNamedSystem("lifting_station", MakeLiftingStation(LiftingStationConfig(
+        station=EpisodeScenario(pregrasp, Perturbation.Identity(2), hand="floating"))))
+    plant = LiftingStationPlant(station)
+    system = builder.AddSystem(LiftPolicySystem(
+        plant, policy=LiftPolicy(PolicyConfig(hidden_sizes=[16], residual=True)),
+        pregrasp=pregrasp, q_start=plant.GetPositions(plant.CreateDefaultContext())))
+    builder.Connect(station.GetOutputPort("state"), system.GetInputPort("state"))
+    builder.Connect(station.GetOutputPort("contact_results"),
+                    system.GetInputPort("contact_results"))
+    with pytest.raises(PolicyInputError, match="reference.hand.desired_state"):
+        Simulator(builder.Build()).AdvanceTo(0.01)

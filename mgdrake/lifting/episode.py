@@ -16,11 +16,14 @@ The ``policy`` controller runs the learned policy instead: ``LiftPolicySystem`` 
 a student policy also takes the station's ``point_cloud``, so its task needs ``cameras``).
 Its episode lasts ``PolicyConfig.episode_s`` or, when that is None, the controller config's
 ``duration_s`` (squeeze + lift + hold), so the success monitor reads the same instant as for
-the model-based controllers.
+the model-based controllers. A residual policy (``PolicyConfig.residual``) also gets the
+model-based ``LiftController`` (named "controller", the task's controller config with
+``controller="model_based"``) as its reference: the controller's commands feed the policy's
+``reference.*`` inputs and the policy's corrected commands drive the station.
 """
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from pydrake.all import DiagramBuilder, Meshcat, RollPitchYaw, Simulator
@@ -147,9 +150,7 @@ def BuildEpisode(task: EpisodeTask, *, meshcat: Meshcat | None = None,
     if task.controller.controller == POLICY:
         controller, duration = _AddPolicy(builder, lifting, task, q_start)
     else:
-        controller = builder.AddNamedSystem("controller", LiftController(
-            plant, pregrasp=task.pregrasp, config=task.controller, q_start=q_start,
-            hand_variant=task.hand))
+        controller = _AddController(builder, lifting, task, task.controller, q_start)
     builder.Connect(lifting.GetOutputPort("state"), controller.GetInputPort("state"))
     for name in ("hand.desired_state", "base.desired_state", "arm.desired_state"):
         if lifting.HasInputPort(name):
@@ -196,6 +197,13 @@ def LoadEpisodePolicy(checkpoint: str | None, *, cameras: bool):
     return policy
 
 
+def _AddController(builder: DiagramBuilder, lifting, task: EpisodeTask,
+                   config: LiftControllerConfig, q_start: np.ndarray) -> LiftController:
+    return builder.AddNamedSystem("controller", LiftController(
+        LiftingStationPlant(lifting), pregrasp=task.pregrasp, config=config, q_start=q_start,
+        hand_variant=task.hand))
+
+
 def _AddPolicy(builder: DiagramBuilder, lifting, task: EpisodeTask, q_start: np.ndarray):
     """Adds "lift_policy" and connects its extra inputs; returns (system, duration)."""
     from systems.lift_policy import LiftPolicySystem
@@ -208,6 +216,14 @@ def _AddPolicy(builder: DiagramBuilder, lifting, task: EpisodeTask, q_start: np.
                     system.GetInputPort("contact_results"))
     if system.HasInputPort("point_cloud"):
         builder.Connect(lifting.GetOutputPort("point_cloud"), system.GetInputPort("point_cloud"))
+    if policy.config.residual:
+        reference = _AddController(builder, lifting, task,
+                                   replace(task.controller, controller="model_based"), q_start)
+        builder.Connect(lifting.GetOutputPort("state"), reference.GetInputPort("state"))
+        for name in ("hand.desired_state", "base.desired_state", "arm.desired_state"):
+            if system.HasInputPort(f"reference.{name}"):
+                builder.Connect(reference.GetOutputPort(name),
+                                system.GetInputPort(f"reference.{name}"))
     return system, policy.config.episode_s or task.controller.duration_s
 
 

@@ -63,6 +63,13 @@ class PolicyConfig:
         episode_s: how long a lift-evaluation episode runs this policy (``BuildEpisode``) [s];
             None: the controller config's squeeze_s + lift_s + hold_s (1.8 s by default, the
             PPO episode length).
+        residual: False: the finger actions are residuals on the fixed pre-grasp joints and
+            the base twist is integrated from the start pose. True: the policy acts as a
+            residual on a reference controller (the model-based ``LiftController`` in
+            ``BuildEpisode``): its finger actions are added to the reference's finger
+            targets, its integrated base twist to the reference's base (or arm) targets and
+            its twist to the reference's velocities (``LiftPolicySystem``'s ``reference.*``
+            inputs); a zero action reproduces the reference.
     """
 
     variant: str = "teacher"
@@ -76,6 +83,7 @@ class PolicyConfig:
     base_angular_speed_radps: float = 0.5
     rate_hz: float = 50.0
     episode_s: float | None = None
+    residual: bool = False
 
     @property
     def observation_size(self) -> int:
