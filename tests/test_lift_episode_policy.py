@@ -147,3 +147,13 @@ def test_residual_policy_says_when_its_reference_is_not_connected(pregrasp):
                     system.GetInputPort("contact_results"))
     with pytest.raises(PolicyInputError, match="reference.hand.desired_state"):
         Simulator(builder.Build()).AdvanceTo(0.01)
+
+
+def test_student_policy_takes_the_station_point_cloud_with_cameras(pregrasp, tmp_path):
+    SavePolicyCheckpoint(tmp_path / "student", policy=LiftPolicy(
+        PolicyConfig(variant="student", hidden_sizes=[16], num_points=32)))
+    diagram, context, _ = BuildEpisode(_Task(pregrasp, tmp_path / "student", cameras=True))
+    system = diagram.GetSubsystemByName("lift_policy")
+    Simulator(diagram, context).AdvanceTo(0.02)  # two updates (t = 0, 0.02), no error
+    cloud = system.GetInputPort("point_cloud").Eval(system.GetMyContextFromRoot(context))
+    assert cloud.size() > 0  # the station's fused cloud reaches the policy
