@@ -220,3 +220,27 @@ def test_evaluation_after_the_program_and_when_it_fails(trained_checkpoint, tmp_
     report = EvaluatePregrasp("diffusion", 1, 0, tmp_path / "b", refiner=Broken, **common)
     assert report["Gen-Geo"]["after"] is None
     assert "solver exploded" in report["Gen-Geo"]["after_reason"]
+
+
+def test_train_app_resumes_and_writes_a_model_card(batches, tmp_path):
+    import importlib.util
+
+    import mgdrake
+    from mgdrake.grasp.dataset import WriteShard
+
+    spec = importlib.util.spec_from_file_location(
+        "train_diffusion", mgdrake.REPO_ROOT / "apps" / "train_diffusion.py")
+    app = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(app)
+    data, out, config = tmp_path / "data", tmp_path / "out", tmp_path / "tiny.yaml"
+    WriteShard(data, "toy_duck_cube", batches[0])
+    WriteShard(data, "toy_bulb_mouse", ToyGraspBatch(["bulb", "mouse"], 3, seed=3))  # held out
+    config.write_text(TinyConfig().to_yaml())
+    args = ["--data", str(data), "--out", str(out), "--config", str(config), "--log-every", "2"]
+    assert app.main([*args, "--steps", "2"]) == 0
+    assert app.main([*args, "--steps", "4"]) == 0  # resumes at step 2
+    steps = [line.split(",")[0] for line in (out / "log.csv").read_text().splitlines()[1:]]
+    assert steps == ["2", "4"]
+    card = (out / "MODEL_CARD.md").read_text()
+    assert "6 training records" in card and "bulb+mouse" not in card and "proxy" in card
+    assert app.main([*args, "--steps", "6", "--representation", "joints"]) == 2
