@@ -23,10 +23,12 @@ import numpy as np
 
 DEFAULT_OBJECTS = "cube,cylinder"
 DEFAULT_SEED = 0
+AUTO_SIZE = 0.07  # m: a user mesh too large for the hand is rescaled to this
 
 
 def _Scene(args):
-    from mgdrake.objects import ObjectNames
+    from mgdrake.errors import ObjectTooLargeError
+    from mgdrake.objects import GetObjectSpec, ObjectNames
     from mgdrake.scene import SampleTabletopScene
     if args.num_objects is not None:
         if not 1 <= args.num_objects <= 5:
@@ -36,7 +38,21 @@ def _Scene(args):
                                             replace=False)]
     else:
         names = [o for o in args.objects.split(",") if o]
-    return SampleTabletopScene(names, seed=args.seed)
+    scales, sizes = [], []
+    for name in names:
+        scale, size = None, None
+        if Path(name).suffix.lower() in (".obj", ".stl", ".ply"):
+            scale = args.scale
+            if scale is None:
+                try:
+                    GetObjectSpec(name)
+                except ObjectTooLargeError as e:
+                    size = AUTO_SIZE
+                    print(f"warning: {e}; rescaling it to {AUTO_SIZE * 100:.0f} cm across "
+                          f"(use --scale to choose)")
+        scales.append(scale)
+        sizes.append(size)
+    return SampleTabletopScene(names, seed=args.seed, scales=scales, target_sizes=sizes)
 
 
 def _SavePng(path: Path, outcome, names: list[str]) -> None:
@@ -135,6 +151,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--objects", default=DEFAULT_OBJECTS,
                         help=f"comma-separated registry names or mesh paths "
                              f"(default: {DEFAULT_OBJECTS})")
+    parser.add_argument("--scale", type=float, default=None,
+                        help="scale of the mesh-path objects (e.g. 0.001 for millimetres); "
+                             "without it, a mesh too large for the hand is rescaled to "
+                             f"{AUTO_SIZE * 100:.0f} cm with a warning")
     parser.add_argument("--num-objects", type=int, default=None,
                         help="instead of --objects: this many random training objects (1-5)")
     parser.add_argument("--seed", type=int, default=DEFAULT_SEED,

@@ -104,7 +104,9 @@ def _Footprint(mesh: trimesh.Trimesh, X_WO: np.ndarray) -> trimesh.Trimesh:
 def SampleTabletopScene(objects: list[str], *, seed: int, min_gap: float = 0.005,
                         max_spread: float = 0.15, workspace_radius: float = 0.0375,
                         min_pose_probability: float = 0.02,
-                        max_attempts: int = 200) -> TabletopScene:
+                        max_attempts: int = 200,
+                        scales: list[float | None] | None = None,
+                        target_sizes: list[float | None] | None = None) -> TabletopScene:
     """Places objects on the table at random, reproducibly.
 
     Each object takes one of its resting poses (``trimesh`` stable poses that a short Drake
@@ -122,6 +124,8 @@ def SampleTabletopScene(objects: list[str], *, seed: int, min_gap: float = 0.005
         workspace_radius: half-width of the square in which the first object's centre lies.
         min_pose_probability: resting poses less likely than this are not used.
         max_attempts: placements tried before giving up.
+        scales: per object, an explicit scale (None: the registry's or the file's size).
+        target_sizes: per object, a largest extent to rescale a mesh to [m] (None: as is).
 
     Returns:
         The scene.
@@ -131,7 +135,12 @@ def SampleTabletopScene(objects: list[str], *, seed: int, min_gap: float = 0.005
     """
     if not 1 <= len(objects) <= MAX_OBJECTS:
         raise PlacementError(f"a scene holds 1 to {MAX_OBJECTS} objects, got {len(objects)}")
-    specs = [GetObjectSpec(name) for name in objects]
+    scales = list(scales) if scales is not None else [None] * len(objects)
+    target_sizes = list(target_sizes) if target_sizes is not None else [None] * len(objects)
+    if not len(scales) == len(target_sizes) == len(objects):
+        raise PlacementError("scales and target_sizes need one entry per object")
+    specs = [GetObjectSpec(name, scale=s, target_size=t)
+             for name, s, t in zip(objects, scales, target_sizes)]
     largest = max(specs, key=lambda s: s.extent)
     if largest.extent > max_spread:
         raise PlacementError(f"'{largest.name}' is {largest.extent * 100:.1f} cm across, more "
@@ -155,7 +164,8 @@ def SampleTabletopScene(objects: list[str], *, seed: int, min_gap: float = 0.005
             poses.append(X)
         if _Acceptable(placed, poses, samples, min_gap, max_spread):
             return TabletopScene(objects=[
-                SceneObject.FromPose(name, RigidTransform(X)) for name, X in zip(objects, poses)],
+                SceneObject.FromPose(name, RigidTransform(X), scale=s, target_size=t)
+                for name, X, s, t in zip(objects, poses, scales, target_sizes)],
                 seed=seed)
     raise PlacementError(
         f"could not place {objects} with gaps >= {min_gap * 1000:.0f} mm within a "

@@ -34,3 +34,18 @@ def test_plan_and_lift_rejects_unknown_objects_with_exit_status_2(tmp_path, caps
     assert code == 2
     assert "no_such_object" in capsys.readouterr().err
     assert json.loads(report.read_text())["success"] is False
+
+
+def test_a_user_mesh_too_large_for_the_hand_is_rescaled_with_a_warning(tmp_path, capsys):
+    import argparse
+
+    import trimesh
+    path = tmp_path / "crate.stl"
+    trimesh.creation.box([0.2, 0.1, 0.08]).export(path)
+    args = argparse.Namespace(num_objects=None, objects=f"{path},cube", scale=None, seed=0)
+    scene = plan_and_lift._Scene(args)
+    assert "rescaling it to 7 cm" in capsys.readouterr().out
+    assert scene.Specs()[0].extent == pytest.approx(plan_and_lift.AUTO_SIZE)
+    # An explicit --scale is used as given (0.4 x 20 cm = 8 cm).
+    args.scale = 0.4
+    assert plan_and_lift._Scene(args).Specs()[0].extent == pytest.approx(0.08)
