@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Evaluates the pipeline's stages; ``--lift`` runs the lift evaluation of pre-grasps.
+"""Evaluates the pipeline's stages: ``--lift`` lifts pre-grasps, ``--pregrasp`` rates samplers.
 
     .venv/bin/python apps/evaluate.py --lift --controller model_based \\
         --pregrasps tests/data/pregrasps_small.yaml --trials 5 --out out/lift
@@ -7,6 +7,14 @@
         --pregrasps data/graspem --trials 5 --out out/lift --workers 2
     .venv/bin/python apps/evaluate.py --lift --controller squeeze,model_based,policy \\
         --policy-checkpoint checkpoints/lift_policy/teacher --pregrasps FILE --out out/lift
+
+    .venv/bin/python apps/evaluate.py --pregrasp --sampler diffusion --num-scenes 8 --seed 0 \\
+        --out out/pregrasp
+
+``--pregrasp`` samples pre-grasps on unseen placements of training pairs (Gen-Pl), held-out
+pairs (Gen-Com) and out-of-domain objects (Gen-Geo) and writes ``DIR/pregrasp.json`` and
+``DIR/pregrasp.md`` (Q1, PN, Div before and after the Drake program, seconds per 256; see
+``mgdrake.diffusion.evaluate``).
 
 ``--pregrasps`` takes a PreGrasp YAML file or a Grasp'Em dataset directory. Each pre-grasp
 is lifted ``--trials`` times under the perturbation protocol (object pose noise, friction and
@@ -26,6 +34,7 @@ import json
 import sys
 from pathlib import Path
 
+from mgdrake.diffusion.evaluate import AddPregraspArguments, RunPregraspEvaluation
 from mgdrake.errors import MgdrakeError
 
 
@@ -99,14 +108,20 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     mode = parser.add_mutually_exclusive_group(required=True)
     mode.add_argument("--lift", action="store_true", help="lift pre-grasps with controllers")
+    mode.add_argument("--pregrasp", action="store_true",
+                      help="pre-grasp quality (Q1, PN, Div, time) on Gen-Pl, Gen-Com, Gen-Geo, "
+                           "before and after the Drake program")
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=2, help="parallel worker processes")
     _AddLiftArguments(parser)
+    AddPregraspArguments(parser)
     args = parser.parse_args(argv)
     try:
         if args.lift:
             summary = RunLift(args)
+        else:
+            summary = RunPregraspEvaluation(args)
     except MgdrakeError as e:
         print(f"evaluate: error: {e}", file=sys.stderr)
         return 2

@@ -372,6 +372,34 @@ def EvaluateAblation(checkpoints: dict[str, Path], num_scenes: int, seed: int, o
     return rows
 
 
+def AddPregraspArguments(parser) -> None:
+    """Adds the pre-grasp evaluation options (``--seed`` and ``--out`` are the caller's)."""
+    group = parser.add_argument_group("pre-grasp evaluation (--pregrasp)")
+    group.add_argument("--sampler", choices=SAMPLER_KINDS, default="diffusion")
+    group.add_argument("--num-scenes", type=int, default=8, help="placements per setting")
+    group.add_argument("--grasps-per-scene", type=int, default=16)
+    group.add_argument("--timing-batch", type=int, default=256)
+    group.add_argument("--no-refine", action="store_true", help="skip the pre-grasp program")
+    group.add_argument("--program-workers", type=int, default=1)
+    group.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT_DIR,
+                       help="diffusion checkpoint directory")
+    group.add_argument("--settings", default=",".join(SETTINGS),
+                       help="comma-separated subset of " + ",".join(SETTINGS))
+
+
+def RunPregraspEvaluation(args) -> dict:
+    """Runs ``EvaluatePregrasp`` from parsed ``AddPregraspArguments`` (+ ``--seed``, ``--out``)."""
+    import sys
+
+    return EvaluatePregrasp(args.sampler, args.num_scenes, args.seed, args.out,
+                            grasps_per_scene=args.grasps_per_scene,
+                            timing_batch=args.timing_batch, refine=not args.no_refine,
+                            program_workers=args.program_workers,
+                            checkpoint_dir=args.checkpoint,
+                            settings=tuple(s for s in args.settings.split(",") if s),
+                            progress=lambda line: print(line, file=sys.stderr, flush=True))
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m mgdrake.diffusion.evaluate``: the same as ``apps/evaluate.py --pregrasp``.
 
@@ -386,24 +414,12 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = argparse.ArgumentParser(prog="python -m mgdrake.diffusion.evaluate",
                                      description="Pre-grasp evaluation (paper Table II).")
-    parser.add_argument("--sampler", choices=SAMPLER_KINDS, default="diffusion")
-    parser.add_argument("--num-scenes", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--grasps-per-scene", type=int, default=16)
-    parser.add_argument("--timing-batch", type=int, default=256)
-    parser.add_argument("--no-refine", action="store_true")
-    parser.add_argument("--program-workers", type=int, default=1)
-    parser.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT_DIR)
-    parser.add_argument("--settings", default=",".join(SETTINGS))
+    AddPregraspArguments(parser)
     args = parser.parse_args(argv)
     try:
-        EvaluatePregrasp(args.sampler, args.num_scenes, args.seed, args.out,
-                         grasps_per_scene=args.grasps_per_scene, timing_batch=args.timing_batch,
-                         refine=not args.no_refine, program_workers=args.program_workers,
-                         checkpoint_dir=args.checkpoint,
-                         settings=tuple(s for s in args.settings.split(",") if s),
-                         progress=lambda line: print(line, file=sys.stderr, flush=True))
+        RunPregraspEvaluation(args)
     except MgdrakeError as e:
         print(f"evaluate: error: {e}", file=sys.stderr)
         return 2
