@@ -24,6 +24,9 @@ import numpy as np
 DEFAULT_OBJECTS = "cube,cylinder"
 DEFAULT_SEED = 0
 AUTO_SIZE = 0.07  # m: a user mesh too large for the hand is rescaled to this
+# m: the commanded palm rise. On the default scene the objects rose 11.1 / 10.0 cm for a
+# 0.15 m command and 16.2 / 15.0 cm for 0.20 m: the arm's PD tracking falls short.
+ARM_LIFT_HEIGHT = 0.20
 
 
 def _Scene(args):
@@ -115,7 +118,8 @@ def run(args) -> dict:
     meshcat = Meshcat(MeshcatParams(host="localhost")) if args.html else None
     if meshcat is not None:
         meshcat.SetCameraPose(camera_in_world=[0.45, -0.6, 0.5], target_in_world=[0, 0, 0.1])
-    controller = LiftControllerConfig(controller=args.controller)
+    controller = LiftControllerConfig(controller=args.controller,
+                                      lift_height_m=args.lift_height)
     print(f"simulating the reach ({reach.timed.duration:.2f} s) and the {args.controller} lift")
     outcome = SimulateReachAndLift(reach, controller=controller, cameras=not args.no_cameras,
                                    meshcat=meshcat)
@@ -164,6 +168,10 @@ def main(argv: list[str] | None = None) -> int:
                              "diffusion sampler (needs checkpoints/diffusion)")
     parser.add_argument("--controller", choices=["model_based", "squeeze", "direct"],
                         default="model_based", help="lifting controller")
+    parser.add_argument("--lift-height", type=float, default=ARM_LIFT_HEIGHT,
+                        help="commanded palm rise [m]; the arm's PD tracking delivers about "
+                             "4-5 cm less (measured), so the default 0.20 lifts the objects "
+                             "about 15 cm")
     parser.add_argument("--pregrasps", type=Path, default=None,
                         help="skip sampling: use the pre-grasps of this YAML file, best first")
     parser.add_argument("--batch-size", type=int, default=64, help="DFC chains")
