@@ -39,7 +39,6 @@ import fcntl
 import hashlib
 import io
 import json
-import math
 import os
 import re
 import subprocess
@@ -842,254 +841,18 @@ def ReadDataset(out_dir: Path, *, object_names: Sequence[str] | None = None,
 
 
 # --------------------------------------------------------------------------------------------
-# Torch dataset
+# Lazy re-exports (torch and matplotlib load only when these are used)
 # --------------------------------------------------------------------------------------------
 
 
 def __getattr__(name: str) -> Any:
-    # torch takes seconds to import; shard writers, the resume check and the verify CLI need
-    # only numpy, so the torch class is defined on first use.
     if name == "GraspDataset":
-        cls = _DefineGraspDataset()
-        globals()["GraspDataset"] = cls
-        return cls
+        from mgdrake.grasp.dataset_torch import GraspDataset
+        return GraspDataset
+    if name == "PlotDatasetStatistics":
+        from mgdrake.grasp.dataset_stats import PlotDatasetStatistics
+        return PlotDatasetStatistics
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def _DefineGraspDataset() -> type:
-    """Defines ``GraspDataset``, a ``torch.utils.data.Dataset`` (see its docstring)."""
-    import torch
-    import torch.utils.data
-
-    class GraspDataset(torch.utils.data.Dataset):
-        """Every record of a dataset directory as padded torch tensors, for learning.
-
-        All shards are read into memory once. Scenes have different object counts O and contact
-        counts K, so each item is padded to ``O_max`` objects and ``K_max`` contacts:
-
-        - ``X_WH`` (7,), ``q`` (22,): the hand.
-        - ``X_WO`` (O_max, 7): object poses; padded slots hold the identity pose
-          [0, 0, 0, 1, 0, 0, 0] (a valid quaternion, so normalising it is safe).
-        - ``object_mask`` (O_max,) bool: True for a real object.
-        - ``object_index`` (O_max,) int64: index into ``vocabulary``; -1 in padded slots (mask
-          it, or clamp before an embedding lookup).
-        - ``object_scale`` (O_max,): 0 in padded slots. ``num_objects`` () int64: O.
-        - ``contact_link``, ``contact_candidate`` (O_max, K_max) int64: -1 where padded.
-        - ``contact_p_L`` (O_max, K_max, 3): 0 where padded. ``contact_mask`` (O_max, K_max) bool.
-        - ``combination`` () int64: index into ``combinations``.
-        - ``metrics`` and ``energies``: dicts name -> () tensor over the union of names in the
-          selected shards; NaN for a record whose shard lacks that name.
-
-        The default vocabulary is the sorted object names of the whole directory, not only of the
-        selected combinations, so train and validation splits of one directory share indices.
-
-        Args:
-            out_dir: the dataset directory.
-            combinations: keep only shards whose object names (in scene order) equal one of
-                these lists, e.g. a split's combinations; None keeps all.
-            max_objects: O_max; None uses the largest O among the selected shards. Pass the
-                same value to every split so their shapes agree.
-            max_contacts: K_max; None uses the largest K among the selected shards.
-            vocabulary: object names for ``object_index``; None as described above.
-            dtype: the float dtype of the tensors.
-            verify: check each shard's sha256 while reading.
-        """
-
-        def __init__(self, out_dir: Path, *, combinations: Sequence[Sequence[str]] | None = None,
-                     max_objects: int | None = None, max_contacts: int | None = None,
-                     vocabulary: Sequence[str] | None = None, dtype: torch.dtype = torch.float32,
-                     verify: bool = True):
-            out_dir = Path(out_dir)
-            manifest = ReadManifest(out_dir)
-            if not manifest["shards"] and not (out_dir / MANIFEST_NAME).exists():
-                raise DatasetError(f"{out_dir} is not a dataset: no {MANIFEST_NAME}")
-            wanted = None if combinations is None else {tuple(c) for c in combinations}
-            batches = [b for b in ReadDataset(out_dir, verify=verify)
-                       if wanted is None or tuple(b.object_names) in wanted]
-            self.batches = [b for b in batches if len(b)]
-            self.combinations = [b.object_names for b in self.batches]
-            names = vocabulary if vocabulary is not None else sorted(
-                {n for e in manifest["shards"].values() for n in e["object_names"]})
-            self.vocabulary = list(names)
-            index = {n: i for i, n in enumerate(self.vocabulary)}
-            missing = sorted({n for b in self.batches for n in b.object_names} - set(index))
-            if missing:
-                raise DatasetError(f"object names {missing} are not in the vocabulary")
-            O = max([b.num_objects for b in self.batches], default=1)
-            K = max([b.num_contacts for b in self.batches], default=0)
-            self.max_objects = O if max_objects is None else int(max_objects)
-            self.max_contacts = K if max_contacts is None else int(max_contacts)
-            if self.max_objects < O or self.max_contacts < K:
-                raise DatasetError(f"the data has up to {O} objects and {K} contacts, more than "
-                                   f"max_objects={max_objects}, max_contacts={max_contacts}")
-            O, K = self.max_objects, self.max_contacts
-            N = sum(len(b) for b in self.batches)
-            self.metric_names = sorted({k for b in self.batches for k in b.metrics})
-            self.energy_names = sorted({k for b in self.batches for k in b.energies})
-            a = {
-                "X_WH": np.zeros((N, POSE_SIZE)), "q": np.zeros((N, NUM_FINGER_JOINTS)),
-                "X_WO": np.tile(IDENTITY_POSE, (N, O, 1)), "object_mask": np.zeros((N, O), bool),
-                "object_index": np.full((N, O), -1, np.int64), "object_scale": np.zeros((N, O)),
-                "num_objects": np.zeros(N, np.int64),
-                "contact_link": np.full((N, O, K), -1, np.int64),
-                "contact_candidate": np.full((N, O, K), -1, np.int64),
-                "contact_p_L": np.zeros((N, O, K, 3)), "contact_mask": np.zeros((N, O, K), bool),
-                "combination": np.zeros(N, np.int64),
-            }
-            metrics = {k: np.full(N, np.nan) for k in self.metric_names}
-            energies = {k: np.full(N, np.nan) for k in self.energy_names}
-            start = 0
-            for c, b in enumerate(self.batches):
-                r, o, k = slice(start, start + len(b)), b.num_objects, b.num_contacts
-                a["X_WH"][r], a["q"][r], a["X_WO"][r, :o] = b.X_WH, b.q, b.X_WO
-                a["object_mask"][r, :o] = True
-                a["object_index"][r, :o] = [index[n] for n in b.object_names]
-                a["object_scale"][r, :o] = b.object_scales
-                a["num_objects"][r] = o
-                a["contact_link"][r, :o, :k] = b.contact_link
-                a["contact_candidate"][r, :o, :k] = b.contact_candidate
-                a["contact_p_L"][r, :o, :k] = b.contact_p_L
-                a["contact_mask"][r, :o, :k] = True
-                a["combination"][r] = c
-                for name, v in b.metrics.items():
-                    metrics[name][r] = v
-                for name, v in b.energies.items():
-                    energies[name][r] = v
-                start += len(b)
-
-            def Tensor(x: np.ndarray) -> torch.Tensor:
-                t = torch.from_numpy(x)
-                return t.to(dtype) if t.is_floating_point() else t
-
-            self._tensors = {k: Tensor(v) for k, v in a.items()}
-            self._metrics = {k: Tensor(v) for k, v in metrics.items()}
-            self._energies = {k: Tensor(v) for k, v in energies.items()}
-            self._length = N
-
-        def __len__(self) -> int:
-            return self._length
-
-        def __getitem__(self, i: int) -> dict[str, Any]:
-            if not -self._length <= i < self._length:
-                raise IndexError(f"index {i} out of range for a GraspDataset of {self._length}")
-            item: dict[str, Any] = {k: v[i] for k, v in self._tensors.items()}
-            item["metrics"] = {k: v[i] for k, v in self._metrics.items()}
-            item["energies"] = {k: v[i] for k, v in self._energies.items()}
-            return item
-
-    # The module-level name, so pickling (DataLoader workers with spawn) finds the class.
-    GraspDataset.__qualname__ = "GraspDataset"
-    return GraspDataset
-
-
-# --------------------------------------------------------------------------------------------
-# Statistics
-# --------------------------------------------------------------------------------------------
-
-
-def _Summary(x: np.ndarray) -> dict[str, float | int | None]:
-    x = np.asarray(x, float)
-    x = x[np.isfinite(x)]
-    if x.size == 0:
-        return {"count": 0, "mean": None, "std": None, "min": None, "median": None, "max": None}
-    return {"count": int(x.size), "mean": float(x.mean()), "std": float(x.std()),
-            "min": float(x.min()), "median": float(np.median(x)), "max": float(x.max())}
-
-
-def _CombinationLabel(names: Sequence[str]) -> str:
-    return "+".join(Path(n).stem if ("/" in n or "." in n) else n for n in names)
-
-
-def _FingerJointNames() -> list[str]:
-    try:
-        from mgdrake.hand.hand_model import HandModel
-        names = list(HandModel().finger_joints)
-    except (MgdrakeError, OSError):
-        names = []
-    # Labels only: fall back to positions rather than fail a statistics run.
-    return names if len(names) == NUM_FINGER_JOINTS else [f"q{i}" for i in
-                                                           range(NUM_FINGER_JOINTS)]
-
-
-def PlotDatasetStatistics(out_dir: Path, png_path: Path, *,
-                          joint_names: Sequence[str] | None = None, bins: int = 30) -> dict:
-    """Histograms of a dataset: joints, metrics, total energy, records per combination.
-
-    Args:
-        out_dir: the dataset directory.
-        png_path: the PNG to write (parent directories are created).
-        joint_names: 22 labels for the joint histograms; None reads them from the HandModel.
-        bins: histogram bins.
-
-    Returns:
-        ``{"tasks", "records", "combinations": {label: records}, "joints": {name: summary},
-        "metrics": {name: summary}, "energies": {"total": summary}}``, a summary being
-        count/mean/std/min/median/max of the finite values (None when there are none).
-    """
-    import matplotlib
-    matplotlib.use("Agg")  # headless: workers and CI have no display
-    import matplotlib.pyplot as plt
-
-    out_dir = Path(out_dir)
-    manifest = ReadManifest(out_dir)
-    batches = ReadDataset(out_dir)
-    joint_names = list(joint_names) if joint_names is not None else _FingerJointNames()
-    if len(joint_names) != NUM_FINGER_JOINTS:
-        raise DatasetError(f"joint_names needs {NUM_FINGER_JOINTS} names, got {len(joint_names)}")
-    q = np.concatenate([b.q for b in batches]) if batches else np.zeros((0, NUM_FINGER_JOINTS))
-    metric_names = sorted({k for b in batches for k in b.metrics})
-
-    def Column(group: str, name: str) -> np.ndarray:
-        parts = [getattr(b, group).get(name, np.full(len(b), np.nan)) for b in batches]
-        return np.concatenate(parts) if parts else np.zeros(0)
-
-    metrics = {k: Column("metrics", k) for k in metric_names}
-    total = Column("energies", "total")
-    per_combination: dict[str, int] = {}
-    for b in batches:
-        label = _CombinationLabel(b.object_names)
-        per_combination[label] = per_combination.get(label, 0) + len(b)
-
-    cols = 6
-    joint_rows = math.ceil(NUM_FINGER_JOINTS / cols)
-    extra = len(metric_names) + 1  # metrics and the total energy; the bar chart gets a row
-    extra_rows = math.ceil(extra / cols)
-    rows = joint_rows + extra_rows + 1
-    fig = plt.figure(figsize=(3.0 * cols, 2.4 * rows))
-    grid = fig.add_gridspec(rows, cols)
-    for j, name in enumerate(joint_names):
-        ax = fig.add_subplot(grid[j // cols, j % cols])
-        ax.hist(q[:, j], bins=bins, histtype="stepfilled", color="tab:blue")
-        ax.set_title(f"{name} [rad]", fontsize=8)
-        ax.tick_params(labelsize=6)
-        ax.locator_params(nbins=4)
-    panels = [(f"metric {k}", metrics[k]) for k in metric_names] + [("energy total", total)]
-    for p, (title, values) in enumerate(panels):
-        ax = fig.add_subplot(grid[joint_rows + p // cols, p % cols])
-        ax.hist(values[np.isfinite(values)], bins=bins, histtype="stepfilled",
-                color="tab:orange")
-        ax.set_title(title, fontsize=8)
-        ax.tick_params(labelsize=6)
-        ax.locator_params(nbins=4)
-    ax = fig.add_subplot(grid[rows - 1, :])
-    labels = list(per_combination)
-    ax.bar(range(len(labels)), [per_combination[k] for k in labels], color="tab:green")
-    ax.set_xticks(range(len(labels)), labels, rotation=30, ha="right", fontsize=7)
-    ax.set_title("records per combination", fontsize=8)
-    records = int(sum(per_combination.values()))
-    fig.suptitle(f"{out_dir.name}: {records} records, {len(manifest['shards'])} tasks")
-    # Fixed spacing instead of tight_layout, which draws the whole figure an extra time.
-    fig.subplots_adjust(left=0.04, right=0.99, bottom=0.08, top=0.94, hspace=0.7, wspace=0.3)
-    png_path = Path(png_path)
-    png_path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png_path, dpi=80)
-    plt.close(fig)
-    return {
-        "tasks": len(manifest["shards"]), "records": records, "combinations": per_combination,
-        "joints": {n: _Summary(q[:, j]) for j, n in enumerate(joint_names)},
-        "metrics": {k: _Summary(v) for k, v in metrics.items()},
-        "energies": {"total": _Summary(total)},
-    }
 
 
 # --------------------------------------------------------------------------------------------
@@ -1119,6 +882,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "stats":
             png = args.png or args.dir / "statistics.png"
+            from mgdrake.grasp.dataset_stats import PlotDatasetStatistics
             summary = PlotDatasetStatistics(args.dir, png)
             print(json.dumps(summary, indent=1))
             print(f"wrote {png}", file=sys.stderr)
