@@ -24,6 +24,7 @@ import numpy as np
 DEFAULT_OBJECTS = "cube,cylinder"
 DEFAULT_SEED = 0
 AUTO_SIZE = 0.07  # m: a user mesh too large for the hand is rescaled to this
+AUTO_RESCALE_MAX = 0.20  # m: ... unless it is larger than this (then --scale is required)
 # m: the commanded palm rise. On the default scene the objects rose 11.1 / 10.0 cm for a
 # 0.15 m command and 16.2 / 15.0 cm for 0.20 m: the arm's PD tracking falls short.
 ARM_LIFT_HEIGHT = 0.20
@@ -50,6 +51,12 @@ def _Scene(args):
                 try:
                     GetObjectSpec(name)
                 except ObjectTooLargeError as e:
+                    extent = GetObjectSpec(name, max_extent=float("inf")).extent
+                    if extent > AUTO_RESCALE_MAX:
+                        raise ObjectTooLargeError(
+                            f"{e}; at {extent * 100:.0f} cm it is too far from hand size to "
+                            f"rescale silently: pass --scale (e.g. --scale "
+                            f"{AUTO_SIZE / extent:.2f} for {AUTO_SIZE * 100:.0f} cm)") from e
                     size = AUTO_SIZE
                     print(f"warning: {e}; rescaling it to {AUTO_SIZE * 100:.0f} cm across "
                           f"(use --scale to choose)")
@@ -105,6 +112,7 @@ def run(args) -> dict:
                                     for n, o in zip(scene.InstanceNames(), scene.objects)))
         config = ProposalConfig(
             sampler=args.sampler, optimize=not args.no_optimize,
+            diffusion_checkpoint=str(args.diffusion_checkpoint or ""),
             synthesis=SynthesisConfig(batch_size=args.batch_size, langevin_steps=args.steps,
                                       refine_steps=args.refine_steps))
         candidates, info = ProposePreGrasps(scene, config=config, seed=args.seed)
@@ -166,6 +174,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sampler", choices=["dfc", "diffusion"], default="dfc",
                         help="pre-grasp proposals: DFC synthesis (no model needed) or the "
                              "diffusion sampler (needs checkpoints/diffusion)")
+    parser.add_argument("--diffusion-checkpoint", type=Path, default=None,
+                        help="diffusion checkpoint directory (default: checkpoints/diffusion)")
     parser.add_argument("--controller", choices=["model_based", "squeeze", "direct"],
                         default="model_based", help="lifting controller")
     parser.add_argument("--lift-height", type=float, default=ARM_LIFT_HEIGHT,

@@ -14,8 +14,9 @@ FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"
 
 def test_plan_and_lift_from_saved_pregrasps_writes_report_and_picture(tmp_path):
     report, png = tmp_path / "run.json", tmp_path / "run.png"
+    html = tmp_path / "run.html"
     code = plan_and_lift.main(["--pregrasps", str(FIXTURE), "--report", str(report),
-                               "--png", str(png), "--seed", "0"])
+                               "--png", str(png), "--html", str(html), "--seed", "0"])
     assert code == 0
     data = json.loads(report.read_text())
     assert set(data) >= {"success", "object_heights_m", "pregrasp", "reach", "timings_s", "seed"}
@@ -26,6 +27,8 @@ def test_plan_and_lift_from_saved_pregrasps_writes_report_and_picture(tmp_path):
     assert data["success"] == all(h >= 0.10 for h in heights)
     assert data["reach"]["max_object_displacement_mm"] < 10.0
     assert png.stat().st_size > 10_000
+    page = html.read_text()
+    assert page.startswith("<!DOCTYPE html>") and "meshcat" in page.lower()
 
 
 def test_plan_and_lift_rejects_unknown_objects_with_exit_status_2(tmp_path, capsys):
@@ -49,3 +52,21 @@ def test_a_user_mesh_too_large_for_the_hand_is_rescaled_with_a_warning(tmp_path,
     # An explicit --scale is used as given (0.4 x 20 cm = 8 cm).
     args.scale = 0.4
     assert plan_and_lift._Scene(args).Specs()[0].extent == pytest.approx(0.08)
+
+
+def test_an_object_30_cm_across_is_a_clear_error(tmp_path, capsys):
+    import trimesh
+    path = tmp_path / "table_lamp.stl"
+    trimesh.creation.box([0.3, 0.1, 0.1]).export(path)
+    code = plan_and_lift.main(["--objects", f"{path},cube"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "30" in err and "--scale" in err and "Traceback" not in err
+
+
+def test_the_diffusion_sampler_without_a_checkpoint_is_a_clear_error(tmp_path, capsys):
+    code = plan_and_lift.main(["--sampler", "diffusion", "--diffusion-checkpoint",
+                               str(tmp_path / "no_checkpoint"), "--report",
+                               str(tmp_path / "r.json")])
+    assert code == 2
+    assert "checkpoint" in capsys.readouterr().err.lower()

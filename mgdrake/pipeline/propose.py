@@ -38,6 +38,7 @@ class ProposalConfig:
     Attributes:
         sampler: "dfc" (annealed Langevin synthesis) or "diffusion" (the trained sampler).
         num_samples: diffusion samples drawn.
+        diffusion_checkpoint: the diffusion checkpoint directory ("": the committed one).
         synthesis: DFC settings (its batch is the number of chains).
         optimize: refine every candidate with the pre-grasp program.
         max_optimized: refine at most this many candidates (the best-ranked first).
@@ -51,6 +52,7 @@ class ProposalConfig:
 
     sampler: str = "dfc"
     num_samples: int = 64
+    diffusion_checkpoint: str = ""
     synthesis: SynthesisConfig = field(default_factory=lambda: SynthesisConfig(batch_size=64))
     optimize: bool = True
     max_optimized: int = 8
@@ -73,8 +75,10 @@ def SampleCandidates(scene: TabletopScene, *, config: ProposalConfig, seed: int
         raise NoPreGraspError(f"unknown sampler '{config.sampler}': choose one of "
                               f"{', '.join(SAMPLERS)}")
     if config.sampler == "diffusion":
-        from mgdrake.diffusion.sampler import sample  # torch model only where used
-        return sorted(sample(scene, config.num_samples, seed=seed), key=RankKey)
+        from mgdrake.diffusion.sampler import DEFAULT_CHECKPOINT_DIR, sample
+        checkpoint = config.diffusion_checkpoint or DEFAULT_CHECKPOINT_DIR
+        return sorted(sample(scene, config.num_samples, seed=seed, checkpoint_dir=checkpoint),
+                      key=RankKey)
     hand = HandModel()
     objects = GraspObjects(scene.Specs(), [o.X_WO for o in scene.objects])
     result = Synthesize(hand, objects, seed=seed, config=config.synthesis)
