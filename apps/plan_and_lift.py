@@ -28,6 +28,10 @@ AUTO_RESCALE_MAX = 0.20  # m: ... unless it is larger than this (then --scale is
 # m: the commanded palm rise. On the default scene the objects rose 11.1 / 10.0 cm for a
 # 0.15 m command and 16.2 / 15.0 cm for 0.20 m: the arm's PD tracking falls short.
 ARM_LIFT_HEIGHT = 0.20
+# DFC starts with the fingers pointing away from the UR10e's base (at x = -0.75 m), within
+# 60 degrees: free yaws gave palm poses the arm could not reach (3 of the 6 best candidates on
+# the default scene, the only candidate of a 3-object scene).
+ARM_FINGER_DIRECTION = [1.0, 0.0]
 
 
 def _Scene(args):
@@ -114,7 +118,8 @@ def run(args) -> dict:
             sampler=args.sampler, optimize=not args.no_optimize,
             diffusion_checkpoint=str(args.diffusion_checkpoint or ""),
             synthesis=SynthesisConfig(batch_size=args.batch_size, langevin_steps=args.steps,
-                                      refine_steps=args.refine_steps))
+                                      refine_steps=args.refine_steps,
+                                      finger_direction=ARM_FINGER_DIRECTION))
         candidates, info = ProposePreGrasps(scene, config=config, seed=args.seed)
         timings.update(sample=info["sample"], optimize=info["optimize"])
         if args.save_pregrasps:

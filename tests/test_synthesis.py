@@ -90,3 +90,19 @@ def test_app_bad_input_exits_cleanly(tmp_path, capsys, args, message):
     assert synthesize_app.main(args + ["--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
+
+
+def test_initial_fingers_point_the_requested_way(hand, objects):
+    """finger_direction: the fingers start within the spread of the wanted heading."""
+    from mgdrake.grasp.synthesis import _InitialStates
+    from mgdrake.hand.rotation import MatrixFromRot6d
+    config = SynthesisConfig(batch_size=256, finger_direction=[1.0, 0.0], finger_spread_deg=45)
+    _, r6, _, _ = _InitialStates(hand, objects, config, torch.Generator().manual_seed(0))
+    fingers = MatrixFromRot6d(r6)[:, :, 2]  # the palm frame's +z points along the fingers
+    horizontal = fingers[:, :2].norm(dim=-1) > 0.3
+    heading = torch.rad2deg(torch.atan2(fingers[:, 1], fingers[:, 0]))[horizontal]
+    assert horizontal.float().mean() > 0.5 and heading.abs().max() <= 45.0 + 1e-3
+    free = _InitialStates(hand, objects, SynthesisConfig(batch_size=256),
+                          torch.Generator().manual_seed(0))[1]
+    fingers = MatrixFromRot6d(free)[:, :, 2]
+    assert torch.rad2deg(torch.atan2(fingers[:, 1], fingers[:, 0])).abs().max() > 90

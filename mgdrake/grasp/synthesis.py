@@ -48,6 +48,10 @@ class SynthesisConfig:
         near_candidates: initial contacts and switches draw from this many candidates
             nearest to the object (the release draws uniformly from all candidates).
         max_tilt_deg: the palm normal starts within this angle of straight down.
+        finger_direction: if given, [x, y]: the fingers start pointing this way in the
+            horizontal plane (within ``finger_spread_deg``), e.g. away from an arm's base so
+            that the arm can reach the grasps; None: any direction (the dataset's default).
+        finger_spread_deg: half-width of the fingers' initial direction range [deg].
         standoff: initial gap between the palm and the objects' bounding sphere [m].
         refine_lr: Adam learning rate of the refinement.
         weights: energy weights of the Langevin stage.
@@ -76,6 +80,8 @@ class SynthesisConfig:
     switch_probability: float = 0.25
     near_candidates: int = 16
     max_tilt_deg: float = 60.0
+    finger_direction: list[float] | None = None
+    finger_spread_deg: float = 60.0
     standoff: float = 0.01
     refine_lr: float = 0.002
     weights: EnergyWeights = field(default_factory=lambda: EnergyWeights(contact_distance=30.0))
@@ -126,6 +132,17 @@ def _InitialStates(hand: HandModel, objects: GraspObjects, config: SynthesisConf
     v = torch.linalg.cross(d, u)
     yaw = 2 * np.pi * U(B, 1)
     z_P = torch.cos(yaw) * u + torch.sin(yaw) * v
+    if config.finger_direction is not None:
+        # The finger axis perpendicular to d whose horizontal heading is the drawn one:
+        # h + c e_z with c = -(h . d) / d_z (d_z <= -cos(max_tilt), so well defined).
+        heading = (np.arctan2(config.finger_direction[1], config.finger_direction[0])
+                   + np.radians(config.finger_spread_deg) * (2 * U(B) - 1))
+        h = torch.stack([torch.cos(heading), torch.sin(heading), torch.zeros_like(heading)], -1)
+        steep = d[:, 2:3].abs() > 0.2
+        c = -(h * d).sum(-1, keepdim=True) / torch.where(steep, d[:, 2:3], torch.ones_like(
+            d[:, 2:3]))
+        f = h + c * torch.tensor([0.0, 0.0, 1.0], dtype=dtype)
+        z_P = torch.where(steep, f / f.norm(dim=-1, keepdim=True), z_P)
     y_P = -d  # the palm normal is -y of the palm frame
     x_P = torch.linalg.cross(y_P, z_P)
     R = torch.stack([x_P, y_P, z_P], dim=-1)
