@@ -65,7 +65,9 @@ def PlanFirstReachable(pregrasps: list[PreGrasp], *, arm_positions: list[float] 
 
     The reach ends at the pre-grasp's palm pose with the fingers ``finger_opening`` of the way
     open: pre-grasp contacts sit on the surfaces, and fingers that close while the palm
-    still moves push the objects; the lifting controller closes them from there.
+    still moves push the objects; the lifting controller closes them from there. Where the
+    opened fingers would collide (they can swing into a neighbouring object), the grasp's
+    own fingers are tried before the next candidate.
 
     Args:
         pregrasps: candidates, best first (all of one scene).
@@ -87,17 +89,21 @@ def PlanFirstReachable(pregrasps: list[PreGrasp], *, arm_positions: list[float] 
     home = Scenario().arm_positions if arm_positions is None else arm_positions
     reasons = []
     for attempt, pregrasp in enumerate(pregrasps[:max_attempts], start=1):
-        planning.SetPositions(context, planning.GetModelInstanceByName(ARM_INSTANCE), home)
-        try:
-            plan = PlanReach(planning, context, pregrasp.X_WH,
-                             OpenedFingers(pregrasp.finger_positions, finger_opening),
-                             config=config, seed=seed)
-        except UnreachableError as e:
-            reasons.append(str(e))
-            progress(f"reach: candidate {attempt} unreachable ({e})")
-            continue
-        progress(f"reach: candidate {attempt} planned in {plan.plan_time_s:.2f} s")
-        return Reach(pregrasp, planning, plan, TimeReach(planning, plan), attempt,
-                     time.perf_counter() - start)
+        # Opened fingers can swing into a neighbouring object; then try the grasp's own.
+        for opening in dict.fromkeys((finger_opening, 0.0)):
+            planning.SetPositions(context, planning.GetModelInstanceByName(ARM_INSTANCE), home)
+            try:
+                plan = PlanReach(planning, context, pregrasp.X_WH,
+                                 OpenedFingers(pregrasp.finger_positions, opening),
+                                 config=config, seed=seed)
+            except UnreachableError as e:
+                reasons.append(str(e))
+                progress(f"reach: candidate {attempt}, fingers {opening:.0%} open: "
+                         f"unreachable ({str(e)[:120]})")
+                continue
+            progress(f"reach: candidate {attempt}, fingers {opening:.0%} open: planned in "
+                     f"{plan.plan_time_s:.2f} s")
+            return Reach(pregrasp, planning, plan, TimeReach(planning, plan), attempt,
+                         time.perf_counter() - start)
     raise NoReachError(f"none of the {min(len(pregrasps), max_attempts)} best pre-grasps is "
                        f"reachable by the UR10e: " + "; ".join(reasons))
