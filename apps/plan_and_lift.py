@@ -32,6 +32,11 @@ ARM_LIFT_HEIGHT = 0.20
 # 60 degrees: free yaws gave palm poses the arm could not reach (3 of the 6 best candidates on
 # the default scene, the only candidate of a 3-object scene).
 ARM_FINGER_DIRECTION = [1.0, 0.0]
+# DFC budgets. Two objects: 500 + 150 steps gave 2 candidates (both lifting) in 72 s on the
+# default scene, 1000 + 200 gave 9-14 in 229-452 s (benchmarks/RESULTS.md). Three objects:
+# 600 + 150 gave none on a cylinder + cube + mouse scene, 1000 + 200 one.
+FEW_STEPS, FEW_REFINE_STEPS = 600, 150
+MANY_STEPS, MANY_REFINE_STEPS = 1000, 200
 
 
 def _Scene(args):
@@ -114,11 +119,14 @@ def run(args) -> dict:
         scene = _Scene(args)
         print("scene: " + ", ".join(f"{n} at ({o.translation[0]:.3f}, {o.translation[1]:.3f})"
                                     for n, o in zip(scene.InstanceNames(), scene.objects)))
+        many = len(scene.objects) > 2
+        steps = args.steps or (MANY_STEPS if many else FEW_STEPS)
+        refine_steps = args.refine_steps or (MANY_REFINE_STEPS if many else FEW_REFINE_STEPS)
         config = ProposalConfig(
             sampler=args.sampler, optimize=not args.no_optimize,
             diffusion_checkpoint=str(args.diffusion_checkpoint or ""),
-            synthesis=SynthesisConfig(batch_size=args.batch_size, langevin_steps=args.steps,
-                                      refine_steps=args.refine_steps,
+            synthesis=SynthesisConfig(batch_size=args.batch_size, langevin_steps=steps,
+                                      refine_steps=refine_steps,
                                       finger_direction=ARM_FINGER_DIRECTION))
         candidates, info = ProposePreGrasps(scene, config=config, seed=args.seed)
         timings.update(sample=info["sample"], optimize=info["optimize"])
@@ -190,8 +198,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--pregrasps", type=Path, default=None,
                         help="skip sampling: use the pre-grasps of this YAML file, best first")
     parser.add_argument("--batch-size", type=int, default=64, help="DFC chains")
-    parser.add_argument("--steps", type=int, default=1000, help="DFC Langevin steps")
-    parser.add_argument("--refine-steps", type=int, default=200, help="DFC refinement steps")
+    parser.add_argument("--steps", type=int, default=None,
+                        help="DFC Langevin steps (default: 600 for up to two objects, 1000 "
+                             "for more)")
+    parser.add_argument("--refine-steps", type=int, default=None,
+                        help="DFC refinement steps (default: 150 for up to two objects, 200 "
+                             "for more)")
     parser.add_argument("--no-optimize", action="store_true",
                         help="skip the Drake pre-grasp program")
     parser.add_argument("--no-cameras", action="store_true",
