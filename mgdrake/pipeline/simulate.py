@@ -117,16 +117,14 @@ def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
         meshcat.StopRecording()
         meshcat.PublishRecording()
     log = logger.FindLog(context)
-    heights = lifting.GetOutputPort("lift_heights").Eval(
-        lifting.GetMyContextFromRoot(context))
+    lifting_context = lifting.GetMyContextFromRoot(context)
+    heights = lifting.GetOutputPort("lift_heights").Eval(lifting_context)
     image = None
     if cameras:
-        rgb = lifting.GetOutputPort(f"{config.cameras[0].name}.rgb_image").Eval(
-            lifting.GetMyContextFromRoot(context))
+        rgb = lifting.GetOutputPort(f"{config.cameras[0].name}.rgb_image").Eval(lifting_context)
         image = np.array(rgb.data, copy=True)[..., :3]
     return EpisodeOutcome(
-        success=bool(lifting.GetOutputPort("success").Eval(
-            lifting.GetMyContextFromRoot(context))[0]),
+        success=bool(lifting.GetOutputPort("success").Eval(lifting_context)[0]),
         object_heights_m=[float(h) for h in heights], times_s=log.sample_times(),
         heights_m=log.data().T, reach_end_s=switch_time,
         max_object_displacement_mm=1000.0 * float(max(moved)), camera_image=image,
