@@ -1,0 +1,33 @@
+"""Pipeline proposal stage: ranking by trial lifts, and a clear error when nothing survives."""
+
+from pathlib import Path
+
+import pytest
+
+from mgdrake.grasp.pregrasp import LoadPreGrasps
+from mgdrake.grasp.synthesis import SynthesisConfig
+from mgdrake.pipeline.propose import (NoPreGraspError, ProposalConfig, ProposePreGrasps,
+                                      RankBySimulatedLift)
+from mgdrake.scene import SampleTabletopScene
+
+FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"
+
+
+def test_trial_lifts_rank_the_grasps_that_hold_first():
+    pregrasps = LoadPreGrasps(FIXTURE)[4:8]  # cube + cylinder pre-grasps
+    ranked = RankBySimulatedLift(pregrasps, controller="direct")
+    keys = [(-g.metrics["trial_lift_success"], -g.metrics["trial_lift_min_m"]) for g in ranked]
+    assert keys == sorted(keys)
+    # The direct lift (no squeeze) drops these DFC grasps: every trial records a failure.
+    assert all(g.metrics["trial_lift_success"] == 0.0 for g in ranked)
+    squeezed = RankBySimulatedLift(pregrasps, controller="squeeze")
+    assert squeezed[0].metrics["trial_lift_success"] == 1.0
+    assert squeezed[0].metrics["trial_lift_min_m"] >= 0.10
+
+
+def test_a_budget_too_small_for_any_grasp_is_a_clear_error():
+    scene = SampleTabletopScene(["cube", "cylinder"], seed=0)
+    config = ProposalConfig(synthesis=SynthesisConfig(batch_size=4, langevin_steps=5,
+                                                      refine_steps=5))
+    with pytest.raises(NoPreGraspError, match="cube"):
+        ProposePreGrasps(scene, config=config, seed=0, progress=lambda line: None)
