@@ -22,10 +22,10 @@ import shutil
 from pathlib import Path
 
 import torch
-from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 
 from mgdrake.diffusion.config import CheckpointError, DiffusionConfig, DiffusionError
+from mgdrake.tensor_files import TENSOR_FILE_ERRORS, ReadTensorFile
 
 CONFIG_NAME = "config.yaml"
 WEIGHTS_NAME = "weights.safetensors"
@@ -57,11 +57,8 @@ def _LoadTensors(path: Path, step: int | None) -> dict[str, torch.Tensor]:
     if not path.is_file():
         raise CheckpointError(f"checkpoint file {path} is missing")
     try:
-        from safetensors import safe_open
-        with safe_open(str(path), framework="pt") as f:
-            metadata = f.metadata() or {}
-        tensors = load_file(str(path))
-    except (SafetensorError, OSError, ValueError) as e:
+        tensors, metadata = ReadTensorFile(path)
+    except TENSOR_FILE_ERRORS as e:
         raise CheckpointError(f"checkpoint file {path} is corrupt: {e}") from e
     if metadata.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not an mgdrake diffusion file "

@@ -28,11 +28,11 @@ from pathlib import Path
 import numpy as np
 import torch
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
-from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.lifting.observations import VARIANTS, ObservationLayout
+from mgdrake.tensor_files import TENSOR_FILE_ERRORS, ReadTensorFile
 
 ACTION_SIZE = 24  # 18 actuated finger targets, 6 base (or arm) joint entries
 CONFIG_NAME = "config.yaml"
@@ -275,11 +275,8 @@ def LoadPolicyCheckpoint(checkpoint_dir: Path) -> LiftPolicy:
                                     f"{e}") from e
     path = checkpoint_dir / WEIGHTS_NAME
     try:
-        from safetensors import safe_open
-        with safe_open(str(path), framework="pt") as f:
-            header = f.metadata() or {}
-        weights = load_file(str(path))
-    except (SafetensorError, OSError, ValueError) as e:
+        weights, header = ReadTensorFile(path)
+    except TENSOR_FILE_ERRORS as e:
         raise PolicyCheckpointError(f"{path} is corrupt: {e}; {hint}") from e
     if header.get("format") != FORMAT:
         raise PolicyCheckpointError(f"{path} is not a lifting-policy file (format "

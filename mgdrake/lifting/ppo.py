@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 
 from mgdrake.diffusion.checkpoint import LoadOptimizerTensors, OptimizerTensors
 from mgdrake.errors import MgdrakeError
@@ -47,6 +47,7 @@ from mgdrake.lifting.policy import (
     PolicyConfig,
     SavePolicyCheckpoint,
 )
+from mgdrake.tensor_files import ReadTensorFile
 
 TRAIN_CONFIG_NAME = "train_config.yaml"
 STATE_NAME = "state.json"
@@ -334,19 +335,17 @@ def _SaveTrainingState(out_dir: Path, *, policy: LiftPolicy, optimizer: torch.op
 
 def _Resume(out_dir: Path, policy: LiftPolicy, optimizer: torch.optim.Optimizer
             ) -> tuple[int, int]:
-    from safetensors import safe_open
     state = json.loads((out_dir / STATE_NAME).read_text())
     iteration = int(state["iteration"])
+    tensors = {}
     for name in ("policy.safetensors", OPTIMIZER_NAME):
-        with safe_open(str(out_dir / name), framework="pt") as f:
-            if (f.metadata() or {}).get("iteration") != str(iteration):
-                raise TrainingError(f"{out_dir / name} is not from iteration {iteration} "
-                                    f"(state.json): the directory is inconsistent; delete it "
-                                    f"to start over")
-    LoadPolicyWeights(policy, load_file(str(out_dir / "policy.safetensors")),
-                      where=f"weights in {out_dir}")
-    LoadOptimizerTensors(optimizer, load_file(str(out_dir / OPTIMIZER_NAME)),
-                         state["optimizer_groups"])
+        tensors[name], metadata = ReadTensorFile(out_dir / name)
+        if metadata.get("iteration") != str(iteration):
+            raise TrainingError(f"{out_dir / name} is not from iteration {iteration} "
+                                f"(state.json): the directory is inconsistent; delete it "
+                                f"to start over")
+    LoadPolicyWeights(policy, tensors["policy.safetensors"], where=f"weights in {out_dir}")
+    LoadOptimizerTensors(optimizer, tensors[OPTIMIZER_NAME], state["optimizer_groups"])
     return iteration, int(state["env_steps"])
 
 
