@@ -10,8 +10,10 @@ can run in the background::
 The output directory gets ``config.yaml`` + ``policy.safetensors`` (what
 ``LiftPolicySystem`` loads via ``LoadPolicyCheckpoint``), ``train_config.yaml``,
 ``log.csv`` (one row per iteration), and the resume state (``state.json``,
-``optimizer.safetensors``). ``--ray-address`` is accepted but Ray workers are not
-implemented yet (it exits with an error). ``--evaluate`` then runs the mean policy once from
+``optimizer.safetensors``). ``--residual`` (a new run) trains a residual policy on the
+model-based ``LiftController``, which lifts most refined pre-grasps on its own, so PPO
+starts from its success rate instead of from nothing. ``--ray-address`` is accepted but
+Ray workers are not implemented yet (it exits with an error). ``--evaluate`` then runs the mean policy once from
 every pre-grasp and prints its success rate as JSON; rerunning a finished run's command
 with ``--evaluate`` evaluates its last checkpoint without training further.
 """
@@ -51,6 +53,8 @@ def MakeConfig(args: argparse.Namespace) -> TrainConfig:
                 (args.minibatch_size, config.ppo, "minibatch_size")):
             if value is not None:
                 setattr(section, name, value)
+        if args.residual:
+            config.policy.residual = True
     return TrainConfig.from_yaml(config.to_yaml())  # validates
 
 
@@ -66,6 +70,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episode-s", type=float, help="simulated seconds per episode")
     parser.add_argument("--hidden", type=int, nargs="+", help="hidden layer widths")
     parser.add_argument("--minibatch-size", type=int)
+    parser.add_argument("--residual", action="store_true",
+                        help="new run: the policy corrects the model-based LiftController "
+                             "(PolicyConfig.residual) instead of acting alone")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (learner)")
     parser.add_argument("--ray-address", help="Ray cluster address (not implemented yet)")
     parser.add_argument("--evaluate", action="store_true",

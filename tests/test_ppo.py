@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.lifting.policy import LiftPolicy, LoadPolicyCheckpoint, PolicyConfig, PolicyWeights
 from mgdrake.lifting.ppo import (
     Gae,
@@ -23,6 +24,7 @@ from mgdrake.lifting.ppo import (
 from mgdrake.lifting.rollout import EvaluatePolicy, MakeWorkerPool, RolloutWorker
 
 FIXTURE = str(Path(__file__).parent / "data" / "pregrasps_small.yaml")
+CUBE_AND_CYLINDER = 4
 torch.set_num_threads(1)
 
 
@@ -111,6 +113,26 @@ def test_rollout_worker_collects_real_transitions_in_the_floating_station():
     np.testing.assert_array_equal(batch.actions, again.actions)  # seeded end to end
     with pytest.raises(TrainingError, match="not implemented"):
         MakeWorkerPool(config=config, ray_address="ray://head:10001")
+
+
+def test_residual_rollouts_start_from_the_model_based_lift():
+    pregrasp = LoadPreGrasps(FIXTURE)[CUBE_AND_CYLINDER]  # the model-based controller lifts it
+    heights = {}
+    for residual in (True, False):
+        config = TrainConfig(policy=PolicyConfig(hidden_sizes=[32], residual=residual),
+                             rollout=RolloutConfig(pregrasps=FIXTURE), num_workers=1)
+        torch.manual_seed(0)
+        policy = LiftPolicy(config.policy)
+        with torch.no_grad():
+            policy.actor[-1].weight.zero_()  # mean action 0; actions sampled around it
+        worker = RolloutWorker(config, seed=1, pregrasps=[pregrasp])
+        batch = worker.Collect(PolicyWeights(policy), steps=10, seed=3)
+        assert len(batch) == 90 and batch.episode_ends[-1]  # one 1.8 s episode at 50 Hz
+        heights[residual] = batch.episode_min_heights[0]
+        if residual:  # the reward follows the objects up: w_lift * ~0.14 m at the end
+            assert batch.rewards[-10:].mean() - batch.rewards[:10].mean() > 1.0
+    assert heights[True] > 0.10  # both objects lifted on the reference controller
+    assert heights[False] < 0.02  # alone, the untrained policy lifts nothing
 
 
 def test_train_writes_a_loadable_checkpoint_and_resumes(tmp_path):

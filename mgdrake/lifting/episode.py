@@ -20,9 +20,15 @@ the model-based controllers. A residual policy (``PolicyConfig.residual``) also 
 model-based ``LiftController`` (named "controller", the task's controller config with
 ``controller="model_based"``) as its reference: the controller's commands feed the policy's
 ``reference.*`` inputs and the policy's corrected commands drive the station.
+
+PPO rollouts (``mgdrake.lifting.rollout``) build their episodes here too, passing the
+network in memory (``BuildEpisode(task, policy=..., policy_seed=..., step_hook=...)``)
+instead of a checkpoint directory, so a residual policy is trained on exactly the wiring it
+is evaluated with.
 """
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -120,7 +126,8 @@ def EpisodeScenario(pregrasp: PreGrasp, perturbation: Perturbation, *, hand: str
 
 
 def BuildEpisode(task: EpisodeTask, *, meshcat: Meshcat | None = None,
-                 station_config: LiftingStationConfig | None = None):
+                 station_config: LiftingStationConfig | None = None, policy=None,
+                 policy_seed: int | None = None, step_hook: Callable | None = None):
     """(diagram, context, duration) of an episode, ready to simulate.
 
     Args:
@@ -128,6 +135,10 @@ def BuildEpisode(task: EpisodeTask, *, meshcat: Meshcat | None = None,
         meshcat: optional visualisation.
         station_config: cameras and point cloud settings (its ``station`` is replaced by the
             episode's scenario); default: ``WithCameras`` if ``task.cameras``, else none.
+        policy: the ``policy`` controller's ``LiftPolicy`` (PPO rollouts); None: loaded from
+            ``task.policy_checkpoint``.
+        policy_seed: ``LiftPolicySystem``'s ``seed`` (None: mean actions).
+        step_hook: ``LiftPolicySystem``'s ``step_hook``.
 
     Raises:
         EpisodeConfigError: the ``policy`` controller without a (valid) checkpoint (the
@@ -148,7 +159,8 @@ def BuildEpisode(task: EpisodeTask, *, meshcat: Meshcat | None = None,
         q_start = _ArmStart(lifting, task.pregrasp)
     duration = task.controller.duration_s
     if task.controller.controller == POLICY:
-        controller, duration = _AddPolicy(builder, lifting, task, q_start)
+        controller, duration = _AddPolicy(builder, lifting, task, q_start, policy=policy,
+                                          seed=policy_seed, step_hook=step_hook)
     else:
         controller = _AddController(builder, lifting, task, task.controller, q_start)
     builder.Connect(lifting.GetOutputPort("state"), controller.GetInputPort("state"))
@@ -204,14 +216,16 @@ def _AddController(builder: DiagramBuilder, lifting, task: EpisodeTask,
         hand_variant=task.hand))
 
 
-def _AddPolicy(builder: DiagramBuilder, lifting, task: EpisodeTask, q_start: np.ndarray):
+def _AddPolicy(builder: DiagramBuilder, lifting, task: EpisodeTask, q_start: np.ndarray, *,
+               policy, seed: int | None, step_hook: Callable | None):
     """Adds "lift_policy" and connects its extra inputs; returns (system, duration)."""
     from systems.lift_policy import LiftPolicySystem
-    policy = LoadEpisodePolicy(task.policy_checkpoint,
-                               cameras=lifting.HasOutputPort("point_cloud"))
+    if policy is None:
+        policy = LoadEpisodePolicy(task.policy_checkpoint,
+                                   cameras=lifting.HasOutputPort("point_cloud"))
     system = builder.AddNamedSystem("lift_policy", LiftPolicySystem(
         LiftingStationPlant(lifting), policy=policy, pregrasp=task.pregrasp, q_start=q_start,
-        hand_variant=task.hand))
+        hand_variant=task.hand, seed=seed, step_hook=step_hook))
     builder.Connect(lifting.GetOutputPort("contact_results"),
                     system.GetInputPort("contact_results"))
     if system.HasInputPort("point_cloud"):

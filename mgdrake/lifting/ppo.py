@@ -40,6 +40,7 @@ from safetensors.torch import save_file
 
 from mgdrake.diffusion.checkpoint import LoadOptimizerTensors, OptimizerTensors
 from mgdrake.errors import MgdrakeError
+from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.policy import (
     LiftPolicy,
     LoadPolicyWeights,
@@ -262,11 +263,15 @@ class RolloutConfig:
             with ``PolicyConfig.num_objects`` objects, drawn uniformly.
         hand: "floating" (the paper's protocol; the only variant trained so far).
         episode_s: simulated seconds per episode [s].
+        controller: a residual policy's reference, run as the ``model_based``
+            ``LiftController`` (its squeeze-lift-hold timeline: 1.8 s by default, the
+            default ``episode_s``); unused without ``PolicyConfig.residual``.
     """
 
     pregrasps: str = "tests/data/pregrasps_small.yaml"
     hand: str = "floating"
     episode_s: float = 1.8
+    controller: LiftControllerConfig = field(default_factory=LiftControllerConfig)
 
 
 @dataclass

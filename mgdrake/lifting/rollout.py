@@ -6,6 +6,9 @@ station for a pre-grasp drawn from its set, runs ``LiftPolicySystem`` with sampl
 (seeded) and a step hook that records each update's observation, action, log-prob and value
 and the Eq. (5) reward of the previous action, and simulates whole episodes until it has
 ``steps`` transitions (the last episode is finished, so a batch can hold a little more).
+Episodes are built by ``mgdrake.lifting.episode.BuildEpisode``, the evaluation's own
+wiring: a residual policy (``PolicyConfig.residual``) runs on the model-based
+``LiftController``, so PPO starts from that controller's lifts rather than from nothing.
 
 ``MakeWorkerPool`` runs ``num_workers`` workers: in this process for one, else in a
 ``ProcessPoolExecutor`` (spawned processes, each holding its worker). The same worker class
@@ -15,19 +18,20 @@ yet and says so.
 
 import concurrent.futures
 import multiprocessing
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import torch
-from pydrake.all import DiagramBuilder, Simulator
+from pydrake.all import Simulator
 
 from mgdrake.grasp.pregrasp import LoadPreGrasps, PreGrasp
-from mgdrake.lifting.episode import EpisodeScenario
+from mgdrake.lifting.controller_config import POLICY
+from mgdrake.lifting.episode import BuildEpisode, EpisodeTask
 from mgdrake.lifting.perturbation import Perturbation
 from mgdrake.lifting.policy import LiftPolicy, LoadPolicyWeights, PolicyWeights
 from mgdrake.lifting.ppo import LiftReward, RolloutBatch, TrainConfig, TrainingError
-from systems.lift_policy import LiftPolicySystem
-from systems.lifting_station import LiftingStationConfig, LiftingStationPlant, MakeLiftingStation
+from systems.lifting_station import LiftingStationPlant
 
 
 class RolloutWorker:
@@ -78,18 +82,25 @@ class RolloutWorker:
             total += len(batch)
         return RolloutBatch.Concatenate(batches)
 
-    def Episode(self, pregrasp: PreGrasp, *, seed: int | None) -> RolloutBatch:
-        """One episode from ``pregrasp``: actions sampled with ``seed``, or (None) the mean."""
+    def Episode(self, pregrasp: PreGrasp, *, seed: int | None,
+                perturbation: Perturbation | None = None) -> RolloutBatch:
+        """One episode from ``pregrasp``: actions sampled with ``seed``, or (None) the mean.
+
+        The episode is ``BuildEpisode``'s ``policy`` controller with this worker's network:
+        with ``PolicyConfig.residual`` the policy corrects the model-based
+        ``LiftController`` (``RolloutConfig.controller``, run as ``model_based``).
+
+        Args:
+            pregrasp: the episode's pre-grasp (its object poses are the policy's goals).
+            seed: the action noise's seed; None: the mean action.
+            perturbation: moves the objects away from the pre-grasp (and sets friction and
+                mass); default: none.
+        """
         config = self._config
-        station_config = LiftingStationConfig(station=EpisodeScenario(
-            pregrasp, Perturbation.Identity(len(pregrasp.scene.objects)), hand="floating"))
-        builder = DiagramBuilder()
-        station = builder.AddNamedSystem("lifting_station", MakeLiftingStation(station_config))
-        plant = LiftingStationPlant(station)
-        start = plant.CreateDefaultContext()
-        bodies = [plant.GetBodyByName(n) for n in pregrasp.scene.InstanceNames()]
-        z_start = np.array([plant.EvalBodyPoseInWorld(start, b).translation()[2]
-                            for b in bodies])
+        n = len(pregrasp.scene.objects)
+        task = EpisodeTask(pregrasp=pregrasp, perturbation=perturbation or
+                           Perturbation.Identity(n), hand=config.rollout.hand,
+                           controller=replace(config.rollout.controller, controller=POLICY))
         records = []  # (observation vector, action, log_prob, value, reward, heights)
 
         def Record(plant_context, observation, action, log_prob, value):
@@ -99,15 +110,14 @@ class RolloutWorker:
                                    config=config.reward)
             records.append((observation["vector"], action, log_prob, value, reward, heights))
 
-        policy_system = builder.AddNamedSystem("lift_policy", LiftPolicySystem(
-            plant, policy=self._policy, pregrasp=pregrasp, q_start=plant.GetPositions(start),
-            hand_variant="floating", seed=seed, step_hook=Record))
-        builder.Connect(station.GetOutputPort("state"), policy_system.GetInputPort("state"))
-        builder.Connect(station.GetOutputPort("contact_results"),
-                        policy_system.GetInputPort("contact_results"))
-        for name in ("hand.desired_state", "base.desired_state"):
-            builder.Connect(policy_system.GetOutputPort(name), station.GetInputPort(name))
-        simulator = Simulator(builder.Build())
+        diagram, context, _ = BuildEpisode(task, policy=self._policy, policy_seed=seed,
+                                           step_hook=Record)
+        plant = LiftingStationPlant(diagram.GetSubsystemByName("lifting_station"))
+        plant_context = plant.GetMyContextFromRoot(context)
+        bodies = [plant.GetBodyByName(name) for name in pregrasp.scene.InstanceNames()]
+        z_start = np.array([plant.EvalBodyPoseInWorld(plant_context, b).translation()[2]
+                            for b in bodies])
+        simulator = Simulator(diagram, context)
         # Updates at 0, dt, ..., episode_s: the one at episode_s rewards the last action.
         simulator.AdvanceTo(config.rollout.episode_s)
         simulator.AdvancePendingEvents()
