@@ -12,7 +12,10 @@ The output directory gets ``config.yaml`` + ``policy.safetensors`` (what
 ``log.csv`` (one row per iteration), and the resume state (``state.json``,
 ``optimizer.safetensors``). ``--residual`` (a new run) trains a residual policy on the
 model-based ``LiftController``, which lifts most refined pre-grasps on its own, so PPO
-starts from its success rate instead of from nothing. ``--ray-address`` is accepted but
+starts from its success rate instead of from nothing. ``--curriculum P2 P3`` turns on the
+paper's curriculum (``mgdrake.lifting.curriculum``): synthetic pre-grasps, then from
+iteration P2 a mix with imprecise ones (objects moved by up to 10 mm), from P3 mostly
+imprecise ones; ``log.csv`` records each iteration's phase. ``--ray-address`` is accepted but
 Ray workers are not implemented yet (it exits with an error). ``--evaluate`` then runs the mean policy once from
 every pre-grasp and prints its success rate as JSON; rerunning a finished run's command
 with ``--evaluate`` evaluates its last checkpoint without training further.
@@ -55,6 +58,9 @@ def MakeConfig(args: argparse.Namespace) -> TrainConfig:
                 setattr(section, name, value)
         if args.residual:
             config.policy.residual = True
+        if args.curriculum:
+            config.curriculum.enabled = True
+            config.curriculum.phase_starts = list(args.curriculum)
     return TrainConfig.from_yaml(config.to_yaml())  # validates
 
 
@@ -73,6 +79,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--residual", action="store_true",
                         help="new run: the policy corrects the model-based LiftController "
                              "(PolicyConfig.residual) instead of acting alone")
+    parser.add_argument("--curriculum", type=int, nargs=2, metavar=("P2", "P3"),
+                        help="new run: the Sec. III-C curriculum, phases 2 and 3 beginning at "
+                             "these iterations (fractions: the config's curriculum section)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (learner)")
     parser.add_argument("--ray-address", help="Ray cluster address (not implemented yet)")
     parser.add_argument("--evaluate", action="store_true",

@@ -9,6 +9,12 @@ import pytest
 import torch
 
 from mgdrake.grasp.pregrasp import LoadPreGrasps
+from mgdrake.lifting.curriculum import (
+    CurriculumConfig,
+    CurriculumError,
+    CurriculumPhase,
+    ImpreciseFraction,
+)
 from mgdrake.lifting.policy import LiftPolicy, LoadPolicyCheckpoint, PolicyConfig, PolicyWeights
 from mgdrake.lifting.ppo import (
     Gae,
@@ -135,6 +141,35 @@ def test_residual_rollouts_start_from_the_model_based_lift():
     assert heights[False] < 0.02  # alone, the untrained policy lifts nothing
 
 
+def test_curriculum_draws_imprecise_pregrasps_on_its_schedule():
+    curriculum = CurriculumConfig(enabled=True, phase_starts=[2, 4],
+                                  imprecise_fractions=[0.0, 0.5, 0.9])
+    assert [CurriculumPhase(curriculum, i) for i in range(6)] == [1, 1, 2, 2, 3, 3]
+    assert [ImpreciseFraction(curriculum, i) for i in (0, 2, 5)] == [0.0, 0.5, 0.9]
+    assert CurriculumPhase(CurriculumConfig(), 1000) == 1  # off by default
+    worker = RolloutWorker(_TinyConfig(curriculum=curriculum), seed=1)
+    for iteration in (0, 3, 5):
+        draws = [worker.DrawEpisode(ImpreciseFraction(curriculum, iteration))
+                 for _ in range(400)]
+        imprecise = [d for d in draws if d[2]]
+        expected = ImpreciseFraction(curriculum, iteration)
+        assert len(imprecise) / 400 == pytest.approx(expected, abs=0.06)
+        assert all(d[1] is None for d in draws if not d[2])  # synthetic: as synthesised
+        for _, perturbation, _ in imprecise:  # objects moved by up to 10 mm, nothing else
+            moved = np.linalg.norm(perturbation.offsets_m, axis=1)
+            assert np.all(moved <= 0.01) and np.all(moved > 0)
+            assert perturbation.friction is None and perturbation.mass_scale == [1.0, 1.0]
+    # An imprecise episode runs with its objects moved and the pre-grasp's goals.
+    weights = PolicyWeights(LiftPolicy(_TinyConfig().policy))
+    moved = worker.Collect(weights, steps=3, seed=5, imprecise_fraction=1.0)
+    synthetic = worker.Collect(weights, steps=3, seed=5, imprecise_fraction=0.0)
+    assert moved.episode_imprecise == [True] and synthetic.episode_imprecise == [False]
+    assert not np.allclose(moved.observations[0], synthetic.observations[0])
+    with pytest.raises(CurriculumError, match="phase_starts"):
+        TrainConfig.from_yaml(_TinyConfig(curriculum=CurriculumConfig(
+            phase_starts=[5, 2])).to_yaml())
+
+
 def test_train_writes_a_loadable_checkpoint_and_resumes(tmp_path):
     out = tmp_path / "run"
     Train(config=_TinyConfig(iterations=1), out_dir=out, log=lambda line: None)
@@ -142,6 +177,7 @@ def test_train_writes_a_loadable_checkpoint_and_resumes(tmp_path):
     rows = list(csv.DictReader(open(out / "log.csv")))
     assert [int(r["iteration"]) for r in rows] == [1, 2]
     assert [int(r["env_steps"]) for r in rows] == [5, 10]
+    assert [r["curriculum_phase"] for r in rows] == ["1", "1"]  # no curriculum: phase 1
     assert json.loads((out / "state.json").read_text())["iteration"] == 2
     policy = LoadPolicyCheckpoint(out)
     assert float(policy.obs_count) == pytest.approx(10, abs=1e-3)  # normaliser saw both

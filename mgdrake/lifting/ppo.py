@@ -22,8 +22,9 @@ surrogate plus a value loss minus an entropy bonus.
 
 ``Train`` runs iterations of collect (``mgdrake.lifting.rollout`` workers) / update, and
 after each one writes the checkpoint (``policy.safetensors`` + ``config.yaml``, what
-``LiftPolicySystem`` loads), the optimiser state, ``state.json`` and a row of ``log.csv``.
-Calling it again on the same directory resumes from the last completed iteration.
+``LiftPolicySystem`` loads), the optimiser state, ``state.json`` and a row of ``log.csv``
+(including the iteration's curriculum phase, ``mgdrake.lifting.curriculum``). Calling it
+again on the same directory resumes from the last completed iteration.
 """
 
 import csv
@@ -41,6 +42,7 @@ from safetensors.torch import save_file
 from mgdrake.diffusion.checkpoint import LoadOptimizerTensors, OptimizerTensors
 from mgdrake.errors import MgdrakeError
 from mgdrake.lifting.controller_config import LiftControllerConfig
+from mgdrake.lifting.curriculum import CurriculumConfig, CurriculumPhase, ImpreciseFraction
 from mgdrake.lifting.policy import (
     LiftPolicy,
     LoadPolicyWeights,
@@ -56,7 +58,8 @@ OPTIMIZER_NAME = "optimizer.safetensors"
 LOG_NAME = "log.csv"
 LOG_FIELDS = ("iteration", "env_steps", "episodes", "mean_step_reward", "mean_return",
               "success_rate", "mean_min_height_m", "policy_loss", "value_loss", "entropy",
-              "approx_kl", "clip_fraction", "collect_s", "update_s")
+              "approx_kl", "clip_fraction", "collect_s", "update_s", "curriculum_phase",
+              "imprecise_fraction", "imprecise_episodes")
 
 
 class TrainingError(MgdrakeError, ValueError):
@@ -147,6 +150,8 @@ class RolloutBatch:
         episode_returns: undiscounted return of each finished episode.
         episode_successes: whether each episode ended with every object lifted.
         episode_min_heights: the lowest object's final rise in each episode [m].
+        episode_imprecise: whether each episode started from an imprecise pre-grasp (its
+            objects moved; ``mgdrake.lifting.curriculum``).
     """
 
     observations: np.ndarray
@@ -159,6 +164,7 @@ class RolloutBatch:
     episode_returns: list[float] = field(default_factory=list)
     episode_successes: list[bool] = field(default_factory=list)
     episode_min_heights: list[float] = field(default_factory=list)
+    episode_imprecise: list[bool] = field(default_factory=list)
 
     def __len__(self) -> int:
         return len(self.rewards)
@@ -170,7 +176,8 @@ class RolloutBatch:
                   for name in ("observations", "actions", "log_probs", "values",
                                "next_values", "rewards", "episode_ends")}
         lists = {name: sum((getattr(b, name) for b in batches), [])
-                 for name in ("episode_returns", "episode_successes", "episode_min_heights")}
+                 for name in ("episode_returns", "episode_successes", "episode_min_heights",
+                              "episode_imprecise")}
         return RolloutBatch(**arrays, **lists)
 
 
@@ -287,6 +294,8 @@ class TrainConfig:
         steps_per_iteration: control steps collected per iteration, over all workers.
         num_workers: rollout worker processes (1: in this process).
         seed: seeds the network's initialisation, minibatch order and every worker.
+        curriculum: the phases of synthetic and imprecise pre-grasps (Sec. III-C; off by
+            default).
     """
 
     policy: PolicyConfig = field(default_factory=PolicyConfig)
@@ -297,6 +306,7 @@ class TrainConfig:
     steps_per_iteration: int = 4096
     num_workers: int = 2
     seed: int = 0
+    curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
 
     def to_yaml(self) -> str:
         """This config as YAML."""
@@ -310,6 +320,7 @@ class TrainConfig:
         except Exception as e:  # yaml_load_typed raises RuntimeError or yaml errors
             raise TrainingError(f"not a TrainConfig: {e}") from e
         config.policy.Validate()
+        config.curriculum.Validate()
         if config.policy.variant != "teacher":
             raise TrainingError("PPO trains the teacher (its reward needs object states); "
                                 "the student is distilled from it")
@@ -397,11 +408,16 @@ def Train(*, config: TrainConfig, out_dir: Path, ray_address: str | None = None,
     if not log_path.is_file():
         with open(log_path, "w", newline="") as f:
             csv.writer(f).writerow(LOG_FIELDS)
+    with open(log_path, newline="") as f:  # a run begun before a column was added keeps its
+        log_fields = next(csv.reader(f))    # header: new columns are left out of its rows
     with MakeWorkerPool(config=config, ray_address=ray_address) as pool:
         while iteration < config.iterations:
             generator = torch.Generator().manual_seed(config.seed * 100003 + iteration)
             start = time.perf_counter()
-            batch = pool.Collect(policy, steps=config.steps_per_iteration, iteration=iteration)
+            phase = CurriculumPhase(config.curriculum, iteration)
+            fraction = ImpreciseFraction(config.curriculum, iteration)
+            batch = pool.Collect(policy, steps=config.steps_per_iteration, iteration=iteration,
+                                 imprecise_fraction=fraction)
             collect_s = time.perf_counter() - start
             stats = PpoUpdate(policy, optimizer, batch, config=config.ppo, generator=generator)
             iteration += 1
@@ -416,9 +432,11 @@ def Train(*, config: TrainConfig, out_dir: Path, ray_address: str | None = None,
                    "mean_min_height_m": float(np.mean(batch.episode_min_heights or [np.nan])),
                    **{k: stats.get(k, np.nan) for k in ("policy_loss", "value_loss", "entropy",
                                                         "approx_kl", "clip_fraction")},
-                   "collect_s": collect_s, "update_s": time.perf_counter() - start - collect_s}
+                   "collect_s": collect_s, "update_s": time.perf_counter() - start - collect_s,
+                   "curriculum_phase": phase, "imprecise_fraction": fraction,
+                   "imprecise_episodes": int(np.sum(batch.episode_imprecise))}
             with open(log_path, "a", newline="") as f:
-                csv.writer(f).writerow([row[k] for k in LOG_FIELDS])
+                csv.writer(f).writerow([row.get(k, "") for k in log_fields])
             log(json.dumps({k: round(v, 4) if isinstance(v, float) else v
                             for k, v in row.items()}))
     return out_dir

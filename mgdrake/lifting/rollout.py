@@ -28,7 +28,7 @@ from pydrake.all import Simulator
 from mgdrake.grasp.pregrasp import LoadPreGrasps, PreGrasp
 from mgdrake.lifting.controller_config import POLICY
 from mgdrake.lifting.episode import BuildEpisode, EpisodeTask
-from mgdrake.lifting.perturbation import Perturbation
+from mgdrake.lifting.perturbation import Perturbation, SamplePerturbation
 from mgdrake.lifting.policy import LiftPolicy, LoadPolicyWeights, PolicyWeights
 from mgdrake.lifting.ppo import LiftReward, RolloutBatch, TrainConfig, TrainingError
 from systems.lifting_station import LiftingStationPlant
@@ -62,7 +62,7 @@ class RolloutWorker:
         self._policy = LiftPolicy(config.policy)
 
     def Collect(self, policy_weights: dict[str, np.ndarray], steps: int, *,
-                seed: int | None = None) -> RolloutBatch:
+                seed: int | None = None, imprecise_fraction: float = 0.0) -> RolloutBatch:
         """At least ``steps`` transitions from whole episodes, with these weights.
 
         Args:
@@ -70,17 +70,36 @@ class RolloutWorker:
             steps: the fewest transitions to return.
             seed: reseeds the worker first (the pool passes one per iteration and worker,
                 so a resumed run draws what an uninterrupted one would).
+            imprecise_fraction: each episode's chance of an imprecise start (``DrawEpisode``).
         """
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         LoadPolicyWeights(self._policy, policy_weights)
         batches, total = [], 0
         while total < steps:
-            pregrasp = self._pregrasps[self._rng.integers(len(self._pregrasps))]
-            batch = self.Episode(pregrasp, seed=int(self._rng.integers(2 ** 31)))
+            pregrasp, perturbation, imprecise = self.DrawEpisode(imprecise_fraction)
+            batch = self.Episode(pregrasp, seed=int(self._rng.integers(2 ** 31)),
+                                 perturbation=perturbation)
+            batch.episode_imprecise = [imprecise]
             batches.append(batch)
             total += len(batch)
         return RolloutBatch.Concatenate(batches)
+
+    def DrawEpisode(self, imprecise_fraction: float
+                    ) -> tuple[PreGrasp, Perturbation | None, bool]:
+        """(pre-grasp, perturbation, imprecise) of the next episode, from the worker's rng.
+
+        The pre-grasp is drawn uniformly; with probability ``imprecise_fraction`` its
+        objects are moved (``config.curriculum.imprecise``), else it starts as synthesised
+        (perturbation None).
+        """
+        pregrasp = self._pregrasps[self._rng.integers(len(self._pregrasps))]
+        if self._rng.uniform() >= imprecise_fraction:
+            return pregrasp, None, False
+        perturbation = SamplePerturbation(self._config.curriculum.imprecise,
+                                          len(pregrasp.scene.objects),
+                                          seed=int(self._rng.integers(2 ** 31)))
+        return pregrasp, perturbation, True
 
     def Episode(self, pregrasp: PreGrasp, *, seed: int | None,
                 perturbation: Perturbation | None = None) -> RolloutBatch:
@@ -151,8 +170,9 @@ def _StartWorker(config: TrainConfig, seed: int) -> None:
     _WORKER = RolloutWorker(config, seed=seed)
 
 
-def _Collect(weights: dict[str, np.ndarray], steps: int, seed: int) -> RolloutBatch:
-    return _WORKER.Collect(weights, steps, seed=seed)
+def _Collect(weights: dict[str, np.ndarray], steps: int, seed: int,
+             imprecise_fraction: float) -> RolloutBatch:
+    return _WORKER.Collect(weights, steps, seed=seed, imprecise_fraction=imprecise_fraction)
 
 
 class WorkerPool:
@@ -176,14 +196,23 @@ class WorkerPool:
                 initargs=(config, config.seed * 1000 + 1 + i))
                 for i in range(config.num_workers)]
 
-    def Collect(self, policy: LiftPolicy, *, steps: int, iteration: int) -> RolloutBatch:
-        """Transitions from every worker with ``policy``'s current weights."""
+    def Collect(self, policy: LiftPolicy, *, steps: int, iteration: int,
+                imprecise_fraction: float = 0.0) -> RolloutBatch:
+        """Transitions from every worker with ``policy``'s current weights.
+
+        Args:
+            policy: the learner's policy.
+            steps: the fewest transitions in all.
+            iteration: the 0-based iteration (seeds this iteration's draws).
+            imprecise_fraction: each episode's chance of an imprecise start (the curriculum).
+        """
         weights = PolicyWeights(policy)
         seed = (self._config.seed * 1_000_003 + iteration) * 1009
         if self._local is not None:
-            return self._local.Collect(weights, steps, seed=seed)
+            return self._local.Collect(weights, steps, seed=seed,
+                                       imprecise_fraction=imprecise_fraction)
         share = -(-steps // len(self._executors))
-        futures = [e.submit(_Collect, weights, share, seed + i)
+        futures = [e.submit(_Collect, weights, share, seed + i, imprecise_fraction)
                    for i, e in enumerate(self._executors)]
         return RolloutBatch.Concatenate([f.result() for f in futures])
 
