@@ -42,7 +42,8 @@ Action mapping (a = the network's 24 outputs, clipped to [-1, 1]):
 
 For PPO, pass ``seed`` (sampled, reproducible actions instead of the mean) and a
 ``step_hook`` that receives every update's plant context, observation, action, log-prob
-and value.
+and value. For DAgger, ``action_override`` may replace the network's action at any update
+with an expert's (``mgdrake.lifting.dagger``).
 """
 
 from collections.abc import Callable
@@ -105,11 +106,15 @@ class LiftPolicySystem(LeafSystem):
             action, log_prob, value)``; ``plant_context`` is the policy's private plant
             context at the update's time and state; ``observation`` is ``ObservationBuilder.Compute``'s
             dict and ``action`` the unclipped network output.
+        action_override: called at every update before the network as
+            ``action_override(plant_context, observation)``; when it returns an action (24,)
+            that action is applied instead (the network is not run; the hook then gets NaN
+            log-prob and value); None lets the network act.
     """
 
     def __init__(self, plant: MultibodyPlant, *, policy: LiftPolicy, pregrasp: PreGrasp,
                  q_start: np.ndarray, hand_variant: str = "floating", seed: int | None = None,
-                 step_hook: Callable | None = None):
+                 step_hook: Callable | None = None, action_override: Callable | None = None):
         super().__init__()
         if hand_variant not in ("floating", "arm"):
             raise MgdrakeError(f"unknown hand variant '{hand_variant}': choose floating or arm")
@@ -120,6 +125,7 @@ class LiftPolicySystem(LeafSystem):
         self._context = plant.CreateDefaultContext()
         self._period = 1.0 / config.rate_hz
         self._hook = step_hook
+        self._override = action_override
         self._generator = None
         if seed is not None:
             self._generator = torch.Generator().manual_seed(int(seed))
@@ -198,8 +204,14 @@ class LiftPolicySystem(LeafSystem):
         points = None
         if cloud is not None:
             points = SubsamplePoints(observation["points"], self._config.num_points)
-        action, log_prob, value = self._policy.Act(observation["vector"], points,
-                                                   generator=self._generator)
+        action = None
+        if self._override is not None:
+            action = self._override(self._context, observation)
+        if action is None:
+            action, log_prob, value = self._policy.Act(observation["vector"], points,
+                                                       generator=self._generator)
+        else:
+            action, log_prob, value = np.asarray(action, float), float("nan"), float("nan")
         a = np.clip(action, -1.0, 1.0)
         v_driven = self._speed * a[len(self._fingers):]
         if self._reference_ports is None:

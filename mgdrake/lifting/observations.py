@@ -147,16 +147,7 @@ class ObservationBuilder:
                "orientation_residue": _RotationVector(
                    X_WH.rotation() @ self._goals.R_WH.inverse())}
         if self._variant == "teacher":
-            R_HW = X_HW.rotation()
-            for i, (body, X_HO_goal) in enumerate(zip(self._objects, self._goals.X_HO)):
-                X_HO = X_HW @ plant.EvalBodyPoseInWorld(context, body)
-                V = plant.EvalBodySpatialVelocityInWorld(context, body)
-                obs[f"object_{i}_state"] = np.concatenate([
-                    _Pose6(X_HO), R_HW @ V.translational(), R_HW @ V.rotational()])
-                obs[f"object_{i}_goal"] = _Pose6(X_HO_goal)
-                obs[f"object_{i}_residue"] = np.concatenate([
-                    X_HO.translation() - X_HO_goal.translation(),
-                    _RotationVector(X_HO.rotation() @ X_HO_goal.rotation().inverse())])
+            obs.update(self.ObjectEntries(context))
         obs["vector"] = np.concatenate([np.ravel(obs[name]) for name, _ in self.layout])
         if len(obs["vector"]) != self.size:
             raise ObservationError(f"observation has {len(obs['vector'])} values, layout "
@@ -164,6 +155,27 @@ class ObservationBuilder:
         obs["points"] = (None if scene_points_W is None
                          else X_HW.multiply(np.asarray(scene_points_W).T).T)
         return obs
+
+    def ObjectEntries(self, context: Context) -> dict[str, np.ndarray]:
+        """The teacher-only rows (``object_{i}_state``, ``_goal``, ``_residue``) of every object.
+
+        They depend on the plant's context alone, so an expert can complete a student's
+        observation with them (the student layout is the teacher layout's prefix).
+        """
+        plant = self._plant
+        X_HW = plant.EvalBodyPoseInWorld(context, self._palm).inverse()
+        R_HW = X_HW.rotation()
+        entries = {}
+        for i, (body, X_HO_goal) in enumerate(zip(self._objects, self._goals.X_HO)):
+            X_HO = X_HW @ plant.EvalBodyPoseInWorld(context, body)
+            V = plant.EvalBodySpatialVelocityInWorld(context, body)
+            entries[f"object_{i}_state"] = np.concatenate([
+                _Pose6(X_HO), R_HW @ V.translational(), R_HW @ V.rotational()])
+            entries[f"object_{i}_goal"] = _Pose6(X_HO_goal)
+            entries[f"object_{i}_residue"] = np.concatenate([
+                X_HO.translation() - X_HO_goal.translation(),
+                _RotationVector(X_HO.rotation() @ X_HO_goal.rotation().inverse())])
+        return entries
 
     def _JointTorques(self, context: Context, hand_command: np.ndarray) -> np.ndarray:
         act = self._actuation
