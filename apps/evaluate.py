@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Evaluates the pipeline's stages: ``--lift`` lifts pre-grasps, ``--pregrasp`` rates samplers.
+"""Evaluates the pipeline: ``--lift`` lifts pre-grasps, ``--pregrasp`` rates samplers, ``--end-to-end`` both.
 
     .venv/bin/python apps/evaluate.py --lift --controller model_based \\
         --pregrasps tests/data/pregrasps_small.yaml --trials 5 --out out/lift
@@ -15,6 +15,17 @@
 pairs (Gen-Com) and out-of-domain objects (Gen-Geo) and writes ``DIR/pregrasp.json`` and
 ``DIR/pregrasp.md`` (Q1, PN, Div before and after the Drake program, seconds per 256; see
 ``mgdrake.diffusion.evaluate``).
+
+    .venv/bin/python apps/evaluate.py --end-to-end --rows Syn-Pl,Syn-Com,Syn-Geo \\
+        --num-scenes 8 --trials 5 --seed 0 --out out/end_to_end --workers 2
+
+``--end-to-end`` runs the arm pipeline of ``apps/plan_and_lift.py`` (propose, program, reach,
+then the reach and the lift simulated ``--trials`` times under the perturbation protocol) on
+``--num-scenes`` new placements per paper Table II row: ``Syn-`` rows sample with DFC,
+``Gen-`` rows with the diffusion sampler (``--checkpoint``); ``-Pl`` are training pairs,
+``-Com`` the held-out pairs, ``-Geo`` the out-of-domain objects. A scene whose pipeline fails
+counts as failed trials. It writes ``DIR/end_to_end.json``, ``.md`` and ``.png`` (see
+``mgdrake.pipeline.evaluate``).
 
 ``--pregrasps`` takes a PreGrasp YAML file or a Grasp'Em dataset directory. Each pre-grasp
 is lifted ``--trials`` times under the perturbation protocol (object pose noise, friction and
@@ -104,6 +115,23 @@ def RunLift(args: argparse.Namespace) -> dict:
             for s in report["side_by_side"]}
 
 
+def RunEndToEnd(args: argparse.Namespace) -> dict:
+    """The --end-to-end mode: writes DIR/end_to_end.json, .md and .png; returns the summaries."""
+    from mgdrake.lifting.perturbation import PerturbationConfig
+    from mgdrake.pipeline.evaluate import EndToEndConfig, EvaluateEndToEnd, WriteEndToEndReport
+    config = EndToEndConfig(
+        settings=[r for r in args.rows.split(",") if r], num_scenes=args.num_scenes,
+        trials=args.trials, seed=args.seed, controller=args.controller, cameras=args.cameras,
+        diffusion_checkpoint=str(args.checkpoint), workers=args.workers,
+        perturbation=PerturbationConfig(position_noise_m=args.pose_noise_mm / 1000,
+                                        friction_range=args.friction,
+                                        mass_scale_range=args.mass_scale)).Validate()
+    report = EvaluateEndToEnd(config, progress=lambda line: print(line, file=sys.stderr))
+    path = WriteEndToEndReport(args.out, report)
+    print(f"wrote {path}", file=sys.stderr)
+    return report["settings"]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     mode = parser.add_mutually_exclusive_group(required=True)
@@ -111,15 +139,26 @@ def main(argv: list[str] | None = None) -> int:
     mode.add_argument("--pregrasp", action="store_true",
                       help="pre-grasp quality (Q1, PN, Div, time) on Gen-Pl, Gen-Com, Gen-Geo, "
                            "before and after the Drake program")
+    mode.add_argument("--end-to-end", action="store_true",
+                      help="the arm pipeline (propose, reach, lift) on new scenes per Table II "
+                           "row")
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=2, help="parallel worker processes")
     _AddLiftArguments(parser)
     AddPregraspArguments(parser)
+    parser.add_argument_group("end-to-end evaluation (--end-to-end; also --num-scenes, --trials, "
+                              "--controller, --cameras, --checkpoint and the perturbation "
+                              "ranges)").add_argument(
+        "--rows", default="Syn-Pl,Syn-Com,Syn-Geo",
+        help="comma-separated Table II rows: Syn-Pl, Syn-Com, Syn-Geo (DFC), Gen-Pl, Gen-Com, "
+             "Gen-Geo (diffusion)")
     args = parser.parse_args(argv)
     try:
         if args.lift:
             summary = RunLift(args)
+        elif args.end_to_end:
+            summary = RunEndToEnd(args)
         else:
             summary = RunPregraspEvaluation(args)
     except MgdrakeError as e:

@@ -28,15 +28,6 @@ AUTO_RESCALE_MAX = 0.20  # m: ... unless it is larger than this (then --scale is
 # m: the commanded palm rise. On the default scene the objects rose 11.1 / 10.0 cm for a
 # 0.15 m command and 16.2 / 15.0 cm for 0.20 m: the arm's PD tracking falls short.
 ARM_LIFT_HEIGHT = 0.20
-# DFC starts with the fingers pointing away from the UR10e's base (at x = -0.75 m), within
-# 60 degrees: free yaws gave palm poses the arm could not reach (3 of the 6 best candidates on
-# the default scene, the only candidate of a 3-object scene).
-ARM_FINGER_DIRECTION = [1.0, 0.0]
-# DFC budgets. Two objects: 500 + 150 steps gave 2 candidates (both lifting) in 72 s on the
-# default scene, 1000 + 200 gave 9-14 in 229-452 s (benchmarks/RESULTS.md). Three objects:
-# 600 + 150 gave none on a cylinder + cube + mouse scene, 1000 + 200 one.
-FEW_STEPS, FEW_REFINE_STEPS = 600, 150
-MANY_STEPS, MANY_REFINE_STEPS = 1000, 200
 
 
 def _Scene(args):
@@ -103,9 +94,8 @@ def run(args) -> dict:
     from pydrake.all import Meshcat, MeshcatParams
 
     from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
-    from mgdrake.grasp.synthesis import SynthesisConfig
     from mgdrake.lifting.controller_config import LiftControllerConfig
-    from mgdrake.pipeline.propose import ProposalConfig, ProposePreGrasps
+    from mgdrake.pipeline.propose import ArmProposalConfig, ProposePreGrasps
     from mgdrake.pipeline.reach import PlanFirstReachable
     from mgdrake.pipeline.simulate import SimulateReachAndLift
 
@@ -119,15 +109,10 @@ def run(args) -> dict:
         scene = _Scene(args)
         print("scene: " + ", ".join(f"{n} at ({o.translation[0]:.3f}, {o.translation[1]:.3f})"
                                     for n, o in zip(scene.InstanceNames(), scene.objects)))
-        many = len(scene.objects) > 2
-        steps = args.steps or (MANY_STEPS if many else FEW_STEPS)
-        refine_steps = args.refine_steps or (MANY_REFINE_STEPS if many else FEW_REFINE_STEPS)
-        config = ProposalConfig(
-            sampler=args.sampler, optimize=not args.no_optimize,
-            diffusion_checkpoint=str(args.diffusion_checkpoint or ""),
-            synthesis=SynthesisConfig(batch_size=args.batch_size, langevin_steps=steps,
-                                      refine_steps=refine_steps,
-                                      finger_direction=ARM_FINGER_DIRECTION))
+        config = ArmProposalConfig(
+            len(scene.objects), sampler=args.sampler, optimize=not args.no_optimize,
+            batch_size=args.batch_size, steps=args.steps, refine_steps=args.refine_steps,
+            diffusion_checkpoint=str(args.diffusion_checkpoint or ""))
         candidates, info = ProposePreGrasps(scene, config=config, seed=args.seed)
         timings.update(sample=info["sample"], optimize=info["optimize"])
         if args.save_pregrasps:

@@ -8,6 +8,8 @@ station's ``query_object`` output. A sensor renders only when one of its outputs
 evaluated, so a diagram with cameras that nobody reads costs nothing per step.
 """
 
+import importlib.util
+
 import numpy as np
 from pydrake.all import (
     CameraConfig,
@@ -72,6 +74,17 @@ def CameraPoseInWorld(config: CameraConfig) -> RigidTransform:
     return config.X_PB.GetDeterministicValue() @ config.X_BD.GetDeterministicValue()
 
 
+def _LoadTritonBeforeMesa() -> None:
+    """Imports triton (when installed) before the first render.
+
+    The headless renderer's Mesa llvmpipe and triton, which torch imports lazily (for example
+    on the first ``torch.optim`` optimiser), each bring their own LLVM; importing triton after
+    Mesa has loaded crashes the process (a segfault in ``libtriton``), the other order works.
+    """
+    if importlib.util.find_spec("triton") is not None:
+        import triton  # noqa: F401
+
+
 def AddRgbdCameras(builder: DiagramBuilder, *, station: Diagram,
                    cameras: list[CameraConfig]) -> list[RgbdSensor]:
     """Adds one RgbdSensor per camera, named ``config.name``, rendering the station's scene.
@@ -85,6 +98,7 @@ def AddRgbdCameras(builder: DiagramBuilder, *, station: Diagram,
     Returns:
         The sensors, in the order given.
     """
+    _LoadTritonBeforeMesa()
     scene_graph: SceneGraph = station.GetSubsystemByName("scene_graph")
     sensors = []
     for config in cameras:

@@ -25,6 +25,15 @@ from mgdrake.hand.hand_model import HandModel
 from mgdrake.scene import TabletopScene
 
 SAMPLERS = ("dfc", "diffusion")
+# DFC starts with the fingers pointing away from the UR10e's base (at x = -0.75 m), within
+# 60 degrees: free yaws gave palm poses the arm could not reach (3 of the 6 best candidates on
+# the default scene, the only candidate of a 3-object scene).
+ARM_FINGER_DIRECTION = [1.0, 0.0]
+# DFC budgets. Two objects: 500 + 150 steps gave 2 candidates (both lifting) in 72 s on the
+# default scene, 1000 + 200 gave 9-14 in 229-452 s (benchmarks/RESULTS.md). Three objects:
+# 600 + 150 gave none on a cylinder + cube + mouse scene, 1000 + 200 one.
+FEW_STEPS, FEW_REFINE_STEPS = 600, 150
+MANY_STEPS, MANY_REFINE_STEPS = 1000, 200
 
 
 class NoPreGraspError(MgdrakeError, RuntimeError):
@@ -60,6 +69,30 @@ class ProposalConfig:
     workers: int = 1
     simulate_top_k: int = 8
     lift_controller: str = "model_based"
+
+
+def ArmProposalConfig(num_objects: int, *, sampler: str = "dfc", optimize: bool = True,
+                      batch_size: int = 64, steps: int | None = None,
+                      refine_steps: int | None = None,
+                      diffusion_checkpoint: str = "") -> ProposalConfig:
+    """The proposal settings of the arm pipeline (``apps/plan_and_lift.py``, its evaluation).
+
+    Args:
+        num_objects: objects in the scene; more than two get the larger DFC budget.
+        sampler: "dfc" or "diffusion".
+        optimize: refine with the pre-grasp program.
+        batch_size: DFC chains.
+        steps: DFC Langevin steps (None: 600 for up to two objects, 1000 for more).
+        refine_steps: DFC refinement steps (None: 150 for up to two objects, 200 for more).
+        diffusion_checkpoint: the diffusion checkpoint directory ("": the committed one).
+    """
+    many = num_objects > 2
+    return ProposalConfig(
+        sampler=sampler, optimize=optimize, diffusion_checkpoint=diffusion_checkpoint,
+        synthesis=SynthesisConfig(
+            batch_size=batch_size, langevin_steps=steps or (MANY_STEPS if many else FEW_STEPS),
+            refine_steps=refine_steps or (MANY_REFINE_STEPS if many else FEW_REFINE_STEPS),
+            finger_direction=ARM_FINGER_DIRECTION))
 
 
 def RankKey(pregrasp: PreGrasp) -> tuple[float, float, float]:

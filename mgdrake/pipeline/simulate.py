@@ -16,6 +16,7 @@ import numpy as np
 from pydrake.all import DiagramBuilder, LogVectorOutput, Meshcat, Simulator
 
 from mgdrake.lifting.controller_config import LiftControllerConfig
+from mgdrake.lifting.perturbation import ApplyPerturbation, Perturbation, PerturbScene
 from mgdrake.pipeline.reach import Reach
 from mgdrake.planning.execute import AddReachCommands, StationPositions
 from mgdrake.hand.hand_model import HandModel
@@ -57,7 +58,8 @@ class EpisodeOutcome:
 
 def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
                          cameras: bool = True, meshcat: Meshcat | None = None,
-                         settle_s: float = 0.3) -> EpisodeOutcome:
+                         settle_s: float = 0.3,
+                         perturbation: Perturbation | None = None) -> EpisodeOutcome:
     """Simulates the reach to ``reach.pregrasp`` and the lift, in one diagram.
 
     Args:
@@ -66,10 +68,14 @@ def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
         cameras: add the three RGB-D cameras (and the fused point cloud).
         meshcat: record the episode into this Meshcat.
         settle_s: time between the end of the reach and the controller's start [s].
+        perturbation: the trial's perturbation (objects moved from where the pre-grasp and
+            the reach were planned, friction, mass); None: the planned scene as it is.
     """
     pregrasp = reach.pregrasp
+    scene = pregrasp.scene if perturbation is None else PerturbScene(pregrasp.scene,
+                                                                     perturbation)
     config = LoadLiftingStationConfig("WithCameras") if cameras else LiftingStationConfig()
-    config.station = Scenario(hand="arm", scene=pregrasp.scene)
+    config.station = Scenario(hand="arm", scene=scene)
     builder = DiagramBuilder()
     lifting = builder.AddNamedSystem("lifting_station", MakeLiftingStation(config,
                                                                            meshcat=meshcat))
@@ -102,15 +108,18 @@ def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
     context = diagram.CreateDefaultContext()
     plant_context = plant.GetMyMutableContextFromRoot(context)
     plant.SetPositions(plant_context, q_start)
+    bodies = [plant.GetBodyByName(n) for n in scene.InstanceNames()]
+    if perturbation is not None:
+        ApplyPerturbation(plant, lifting.GetSubsystemByName("station").GetSubsystemByName(
+            "scene_graph"), context, bodies, perturbation)
 
     simulator = Simulator(diagram, context)
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=False)
     start = time.perf_counter()
     simulator.AdvanceTo(switch_time)
-    bodies = [plant.GetBodyByName(n) for n in pregrasp.scene.InstanceNames()]
     moved = [np.linalg.norm(plant.EvalBodyPoseInWorld(plant_context, b).translation()
-                            - o.X_WO.translation()) for b, o in zip(bodies, pregrasp.scene.objects)]
+                            - o.X_WO.translation()) for b, o in zip(bodies, scene.objects)]
     simulator.AdvanceTo(switch_time + controller.duration_s)
     seconds = time.perf_counter() - start
     if meshcat is not None:

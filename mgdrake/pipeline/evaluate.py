@@ -1,0 +1,282 @@
+"""End-to-end evaluation of the arm pipeline: paper Table II's execution column, reaching included.
+
+For each setting (``SETTINGS``) and each of N scenes: draw an object combination of the
+setting and a new placement, propose pre-grasps (DFC for the ``Syn-`` rows, the diffusion
+sampler for the ``Gen-`` rows, then the Drake program and the trial-lift ranking), plan the
+UR10e's reach to the first reachable one, then simulate the reach and the lift K times under
+the lifting protocol's perturbations (``mgdrake.lifting.perturbation``: objects moved after
+planning, randomised friction and mass). Success is every object at least the success
+height above its start at the end, as in ``apps/plan_and_lift.py``. A scene whose pipeline
+fails (no pre-grasp, no reach) counts its K trials as failures: the rate is end to end.
+
+Scenes are independent tasks (``SceneTask`` in, a dict out), run in spawned processes. The
+scene seeds start at ``SCENE_SEED_OFFSET`` so that the placements differ from the seeds the
+Grasp'Em dataset was synthesised with (unseen placements).
+
+``WriteEndToEndReport`` writes ``end_to_end.json``, ``end_to_end.md`` and ``end_to_end.png``.
+"""
+
+import json
+import os
+import time
+import traceback
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from mgdrake.errors import MgdrakeError
+from mgdrake.lifting.perturbation import PerturbationConfig
+
+SETTINGS = ("Syn-Pl", "Syn-Com", "Syn-Geo", "Gen-Pl", "Gen-Com", "Gen-Geo")
+SCENE_SEED_OFFSET = 100_000
+# Table II of the paper (execution success, %; specialist / generalist where it gives two).
+PAPER_SUCCESS = {"Syn-Pl": "68.34 / 44.13", "Syn-Com": "26.73", "Syn-Geo": "22.55",
+                 "Gen-Pl": "40.20 / 30.24", "Gen-Com": "23.32", "Gen-Geo": "15.65"}
+
+
+class EndToEndError(MgdrakeError, ValueError):
+    """An end-to-end evaluation request is invalid."""
+
+
+@dataclass
+class EndToEndConfig:
+    """What to evaluate.
+
+    Attributes:
+        settings: rows of ``SETTINGS``.
+        num_scenes: scenes per setting.
+        trials: perturbed reach-and-lift simulations per scene.
+        seed: seed of the combinations, placements, samplers and perturbations.
+        controller: lifting controller ("model_based", "squeeze" or "direct").
+        lift_height_m: commanded palm rise [m] (the app's default).
+        perturbation: the per-trial perturbation ranges.
+        cameras: simulate the three RGB-D cameras (slower; needed by a vision policy).
+        diffusion_checkpoint: the ``Gen-`` rows' checkpoint ("": the committed one).
+        workers: parallel scene processes.
+        batch_size: DFC chains.
+        steps: DFC Langevin steps (None: the app's default for the object count).
+        refine_steps: DFC refinement steps (None: the app's default).
+    """
+
+    settings: list[str] = field(default_factory=lambda: ["Syn-Pl"])
+    num_scenes: int = 10
+    trials: int = 5
+    seed: int = 0
+    controller: str = "model_based"
+    lift_height_m: float = 0.20
+    perturbation: PerturbationConfig = field(default_factory=PerturbationConfig)
+    cameras: bool = False
+    diffusion_checkpoint: str = ""
+    workers: int = 1
+    batch_size: int = 64
+    steps: int | None = None
+    refine_steps: int | None = None
+
+    def Validate(self) -> "EndToEndConfig":
+        unknown = [s for s in self.settings if s not in SETTINGS]
+        if unknown or not self.settings:
+            raise EndToEndError(f"unknown setting(s) {unknown or self.settings}: use "
+                                f"{', '.join(SETTINGS)}")
+        if self.num_scenes < 1 or self.trials < 1:
+            raise EndToEndError(f"need at least one scene and one trial, got "
+                                f"{self.num_scenes} scenes x {self.trials} trials")
+        return self
+
+
+@dataclass
+class SceneTask:
+    """One scene of one setting (picklable, so it can go to a worker process)."""
+
+    setting: str
+    index: int
+    objects: list[str]
+    scene_seed: int
+    config: EndToEndConfig
+
+
+def _Combination(setting: str, rng: np.random.Generator) -> list[str]:
+    from mgdrake.diffusion.splits import SettingCombinations
+    combinations = SettingCombinations("Gen-" + setting.split("-")[1])
+    return list(combinations[int(rng.integers(len(combinations)))])
+
+
+def MakeSceneTasks(config: EndToEndConfig) -> list[SceneTask]:
+    """The scenes of every setting, drawn reproducibly from ``config.seed``."""
+    config.Validate()
+    tasks = []
+    for s, setting in enumerate(config.settings):
+        rng = np.random.default_rng([config.seed, SETTINGS.index(setting)])
+        for i in range(config.num_scenes):
+            tasks.append(SceneTask(setting=setting, index=i, objects=_Combination(setting, rng),
+                                   scene_seed=SCENE_SEED_OFFSET + 1000 * s + i, config=config))
+    return tasks
+
+
+def RunScene(task: SceneTask, progress=None) -> dict:
+    """Proposes, reaches and lifts one scene ``task.config.trials`` times.
+
+    Returns:
+        {"setting", "index", "objects", "scene_seed", "stage" ("done", "scene", "propose"
+        or "reach"), "error", "trials": [{"success", "object_heights_m",
+        "max_object_displacement_mm"}], "pregrasp": {...metrics}, "timings_s"}.
+    """
+    import torch
+
+    from mgdrake.lifting.controller_config import LiftControllerConfig
+    from mgdrake.lifting.perturbation import SamplePerturbation
+    from mgdrake.pipeline.propose import ArmProposalConfig, ProposePreGrasps
+    from mgdrake.pipeline.reach import PlanFirstReachable
+    from mgdrake.pipeline.simulate import SimulateReachAndLift
+    from mgdrake.scene import SampleTabletopScene
+
+    torch.set_num_threads(int(os.environ.get("MGDRAKE_TORCH_THREADS", "1")))
+    config = task.config
+    quiet = progress or (lambda line: None)
+    out = {"setting": task.setting, "index": task.index, "objects": task.objects,
+           "scene_seed": task.scene_seed, "stage": "scene", "error": "", "trials": [],
+           "pregrasp": {}, "timings_s": {}}
+    start = time.perf_counter()
+    try:
+        scene = SampleTabletopScene(task.objects, seed=task.scene_seed)
+        out["stage"] = "propose"
+        proposal = ArmProposalConfig(
+            len(task.objects), sampler="dfc" if task.setting.startswith("Syn") else "diffusion",
+            diffusion_checkpoint=config.diffusion_checkpoint, batch_size=config.batch_size,
+            steps=config.steps, refine_steps=config.refine_steps)
+        candidates, info = ProposePreGrasps(scene, config=proposal, seed=task.scene_seed,
+                                            progress=quiet)
+        out["timings_s"].update(sample=info["sample"], optimize=info["optimize"])
+        out["stage"] = "reach"
+        reach = PlanFirstReachable(candidates, seed=task.scene_seed, progress=quiet)
+        out["timings_s"]["plan"] = reach.plan_time_s
+        out["stage"] = "done"
+    except (MgdrakeError, ValueError) as e:
+        out["error"] = str(e)
+        out["timings_s"]["total"] = time.perf_counter() - start
+        return out
+    out["pregrasp"] = {k: reach.pregrasp.metrics.get(k) for k in ("Q1", "PN_mm",
+                                                                  "contact_ratio")}
+    out["pregrasp"]["finger_positions"] = [float(q) for q in reach.pregrasp.finger_positions]
+    controller = LiftControllerConfig(controller=config.controller,
+                                      lift_height_m=config.lift_height_m)
+    simulate = time.perf_counter()
+    for k in range(config.trials):
+        perturbation = SamplePerturbation(config.perturbation, len(task.objects),
+                                          seed=[config.seed, task.scene_seed, k])
+        outcome = SimulateReachAndLift(reach, controller=controller, cameras=config.cameras,
+                                       perturbation=perturbation)
+        out["trials"].append({"success": outcome.success,
+                              "object_heights_m": outcome.object_heights_m,
+                              "max_object_displacement_mm": outcome.max_object_displacement_mm})
+    out["timings_s"]["simulate"] = time.perf_counter() - simulate
+    out["timings_s"]["total"] = time.perf_counter() - start
+    return out
+
+
+def _RunSceneInWorker(task: SceneTask) -> dict:
+    try:
+        return RunScene(task)
+    except Exception as e:  # noqa: BLE001 - one broken scene must not lose the others
+        return {"setting": task.setting, "index": task.index, "objects": task.objects,
+                "scene_seed": task.scene_seed, "stage": "crash",
+                "error": f"{type(e).__name__}: {e}\n{traceback.format_exc()}", "trials": [],
+                "pregrasp": {}, "timings_s": {}}
+
+
+def SummarizeSetting(scenes: list[dict], trials: int) -> dict:
+    """Success over scenes x trials (failed pipelines count as failed trials), and causes."""
+    successes = sum(t["success"] for s in scenes for t in s["trials"])
+    done = [s for s in scenes if s["stage"] == "done"]
+    stages = {}
+    for s in scenes:
+        stages[s["stage"]] = stages.get(s["stage"], 0) + 1
+    q = [s["pregrasp"]["finger_positions"] for s in done]
+    from mgdrake.grasp.metrics import DiversityDeg
+    return {
+        "scenes": len(scenes), "trials": len(scenes) * trials, "successes": int(successes),
+        "success_rate": successes / max(1, len(scenes) * trials),
+        "success_rate_of_reached": (successes / (len(done) * trials)) if done else 0.0,
+        "stages": stages,
+        "Q1_mean": float(np.mean([s["pregrasp"]["Q1"] for s in done])) if done else None,
+        "PN_mm_mean": float(np.mean([s["pregrasp"]["PN_mm"] for s in done])) if done else None,
+        "div_deg": float(DiversityDeg(np.array(q))) if len(q) > 1 else None,
+        "max_object_displacement_mm_mean": float(np.mean(
+            [t["max_object_displacement_mm"] for s in done for t in s["trials"]]))
+        if done else None,
+        "seconds_per_scene_mean": float(np.mean([s["timings_s"].get("total", 0.0)
+                                                 for s in scenes])),
+    }
+
+
+def EvaluateEndToEnd(config: EndToEndConfig, progress=print) -> dict:
+    """Runs every scene of every setting; returns the report (see the module docstring)."""
+    tasks = MakeSceneTasks(config)
+    results = []
+
+    def Done(result: dict) -> None:
+        results.append(result)
+        wins = sum(t["success"] for t in result["trials"])
+        note = (f"{wins}/{config.trials} lifted" if result["stage"] == "done"
+                else f"failed at {result['stage']}: {result['error'].splitlines()[0][:100]}")
+        progress(f"[{len(results)}/{len(tasks)}] {result['setting']} scene {result['index']} "
+                 f"({'+'.join(result['objects'])}): {note} "
+                 f"({result['timings_s'].get('total', 0.0):.0f} s)")
+
+    start = time.perf_counter()
+    if config.workers <= 1:
+        for task in tasks:
+            Done(_RunSceneInWorker(task))
+    else:
+        with ProcessPoolExecutor(max_workers=config.workers,
+                                 mp_context=get_context("spawn")) as pool:
+            for result in pool.map(_RunSceneInWorker, tasks):
+                Done(result)
+    results.sort(key=lambda r: (SETTINGS.index(r["setting"]), r["index"]))
+    return {
+        "config": asdict(config),
+        "settings": {s: SummarizeSetting([r for r in results if r["setting"] == s],
+                                         config.trials) for s in config.settings},
+        "seconds": time.perf_counter() - start,
+        "scenes": results,
+    }
+
+
+def WriteEndToEndReport(out_dir: Path, report: dict) -> Path:
+    """Writes ``end_to_end.json``, ``end_to_end.md`` (a Table II style table) and a bar chart."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "end_to_end.json"
+    path.write_text(json.dumps(report, indent=1))
+    config = report["config"]
+    rows = ["| setting | success (%) | of reached (%) | scenes x trials | pipeline failures | "
+            "Q1 | PN [mm] | Div [deg] | paper success (%) |", "|" + "---|" * 9]
+
+    def Fmt(x, spec):
+        return "—" if x is None else format(x, spec)
+
+    for setting, s in report["settings"].items():
+        failures = ", ".join(f"{k} {v}" for k, v in s["stages"].items() if k != "done") or "0"
+        rows.append(f"| {setting} | {100 * s['success_rate']:.1f} | "
+                    f"{100 * s['success_rate_of_reached']:.1f} | {s['scenes']} x "
+                    f"{config['trials']} | {failures} | {Fmt(s['Q1_mean'], '.3f')} | "
+                    f"{Fmt(s['PN_mm_mean'], '.2f')} | {Fmt(s['div_deg'], '.1f')} | "
+                    f"{PAPER_SUCCESS[setting]} |")
+    (out_dir / "end_to_end.md").write_text(
+        f"End-to-end (reach + lift, UR10e arm), controller {config['controller']}, "
+        f"seed {config['seed']}, {report['seconds'] / 60:.1f} min\n\n" + "\n".join(rows) + "\n")
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(1.2 * len(report["settings"]) + 2, 3))
+    names = list(report["settings"])
+    ax.bar(names, [100 * report["settings"][n]["success_rate"] for n in names])
+    ax.set_ylabel("end-to-end success [%]")
+    ax.set_ylim(0, 100)
+    ax.set_title(f"reach + lift, {config['controller']}")
+    fig.tight_layout()
+    fig.savefig(out_dir / "end_to_end.png", dpi=100)
+    plt.close(fig)
+    return path

@@ -1,0 +1,90 @@
+"""The end-to-end evaluation (``mgdrake.pipeline.evaluate``): scenes, failures, report."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mgdrake.diffusion.splits import HELD_OUT_PAIRS, IsTrainingCombination
+from mgdrake.grasp.pregrasp import LoadPreGrasps
+from mgdrake.lifting.controller_config import LiftControllerConfig
+from mgdrake.lifting.perturbation import Perturbation
+from mgdrake.objects import ObjectNames
+from mgdrake.pipeline.evaluate import (
+    EndToEndConfig,
+    EndToEndError,
+    MakeSceneTasks,
+    RunScene,
+    SummarizeSetting,
+    WriteEndToEndReport,
+)
+from mgdrake.pipeline.reach import PlanFirstReachable
+from mgdrake.pipeline.simulate import SimulateReachAndLift
+
+FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"
+
+
+def test_scene_tasks_follow_the_settings_and_the_seed():
+    config = EndToEndConfig(settings=["Syn-Pl", "Syn-Com", "Gen-Geo"], num_scenes=6, seed=3)
+    tasks = MakeSceneTasks(config)
+    assert [t.objects for t in tasks] == [t.objects for t in MakeSceneTasks(config)]
+    assert len({t.scene_seed for t in tasks}) == len(tasks) == 18
+    held_out = {tuple(sorted(p)) for p in HELD_OUT_PAIRS}
+    ood = set(ObjectNames(split="ood"))
+    for t in tasks:
+        assert len(t.objects) == 2
+        if t.setting == "Syn-Pl":
+            assert IsTrainingCombination(t.objects)
+        elif t.setting == "Syn-Com":
+            assert tuple(sorted(t.objects)) in held_out
+        else:
+            assert set(t.objects) <= ood
+    other = MakeSceneTasks(EndToEndConfig(settings=["Syn-Pl"], num_scenes=6, seed=4))
+    assert [t.objects for t in other] != [t.objects for t in tasks[:6]]
+
+
+def test_bad_requests_are_clear_errors():
+    with pytest.raises(EndToEndError, match="unknown setting"):
+        EndToEndConfig(settings=["Syn-Xx"]).Validate()
+    with pytest.raises(EndToEndError, match="at least one scene"):
+        EndToEndConfig(trials=0).Validate()
+
+
+def test_a_failed_pipeline_counts_its_trials_as_failures_and_is_reported(tmp_path):
+    # Ten Langevin steps accept nothing: the proposal fails, the scene's trials count as lost.
+    config = EndToEndConfig(settings=["Syn-Pl"], num_scenes=1, trials=3, batch_size=4,
+                            steps=10, refine_steps=2)
+    result = RunScene(MakeSceneTasks(config)[0])
+    assert result["stage"] == "propose" and "no feasible pre-grasp" in result["error"]
+    done = dict(result, stage="done", trials=[{"success": True, "object_heights_m": [0.2, 0.2],
+                                               "max_object_displacement_mm": 1.0}] * 3,
+                pregrasp={"Q1": 0.1, "PN_mm": 0.2, "finger_positions": [0.0] * 22})
+    summary = SummarizeSetting([result, done], trials=3)
+    assert summary["trials"] == 6 and summary["successes"] == 3
+    assert summary["success_rate"] == pytest.approx(0.5)
+    assert summary["success_rate_of_reached"] == pytest.approx(1.0)
+    assert summary["stages"] == {"propose": 1, "done": 1}
+    report = {"config": {"controller": "model_based", "seed": 0, "trials": 3},
+              "settings": {"Syn-Pl": summary}, "seconds": 1.0, "scenes": [result, done]}
+    path = WriteEndToEndReport(tmp_path, report)
+    assert json.loads(path.read_text())["settings"]["Syn-Pl"]["successes"] == 3
+    table = (tmp_path / "end_to_end.md").read_text()
+    assert "| Syn-Pl | 50.0 | 100.0 | 2 x 3 | propose 1 |" in table
+    assert (tmp_path / "end_to_end.png").stat().st_size > 0
+
+
+def test_a_perturbed_trial_starts_from_the_moved_objects():
+    pregrasps = [p for p in LoadPreGrasps(FIXTURE) if len(p.scene.objects) == 2]
+    reach = PlanFirstReachable(pregrasps, progress=lambda line: None)
+    controller = LiftControllerConfig(lift_s=0.2, hold_s=0.0)
+    nominal = SimulateReachAndLift(reach, controller=controller, cameras=False)
+    shifted = Perturbation(offsets_m=[[0.0, 0.03], [0.0, 0.03]], yaws_deg=[0.0, 0.0],
+                           friction=[0.8, 0.8], mass_scale=[1.0, 1.0])
+    moved = SimulateReachAndLift(reach, controller=controller, cameras=False,
+                                 perturbation=shifted)
+    # The displacement is measured from where each trial put the objects: a 3 cm shift the
+    # reach knows nothing about makes the hand hit them, where the planned scene does not.
+    assert nominal.max_object_displacement_mm < 10.0
+    assert moved.max_object_displacement_mm > nominal.max_object_displacement_mm
+    assert not np.allclose(moved.heights_m, nominal.heights_m)
