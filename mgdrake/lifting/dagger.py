@@ -46,10 +46,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-# Adam's constructor imports torch._dynamo, which imports triton; triton imported after the
-# headless renderer's Mesa llvmpipe has loaded (two LLVMs) segfaults (torch 2.15, Drake 1.58),
-# so it is imported here, before any episode renders.
-import torch._dynamo  # noqa: F401
 from pydrake.all import CameraConfig, Context, DiagramBuilder, MultibodyPlant, Simulator
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from safetensors.numpy import save_file
