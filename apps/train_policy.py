@@ -15,8 +15,10 @@ model-based ``LiftController``, which lifts most refined pre-grasps on its own, 
 starts from its success rate instead of from nothing. ``--curriculum P2 P3`` turns on the
 paper's curriculum (``mgdrake.lifting.curriculum``): synthetic pre-grasps, then from
 iteration P2 a mix with imprecise ones (objects moved by up to 10 mm), from P3 mostly
-imprecise ones; ``log.csv`` records each iteration's phase. ``--ray-address`` is accepted but
-Ray workers are not implemented yet (it exits with an error). ``--evaluate`` then runs the mean policy once from
+imprecise ones; ``log.csv`` records each iteration's phase. ``--ray-address local`` runs the
+``--workers`` rollout workers as Ray actors on a Ray instance started here (listening on
+127.0.0.1 only); ``--ray-address ADDRESS`` (e.g. ``auto``) joins a running cluster; both
+need ``pip install 'mgdrake[ray]'``. ``--evaluate`` then runs the mean policy once from
 every pre-grasp and prints its success rate as JSON; rerunning a finished run's command
 with ``--evaluate`` evaluates its last checkpoint without training further.
 """
@@ -83,7 +85,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="new run: the Sec. III-C curriculum, phases 2 and 3 beginning at "
                              "these iterations (fractions: the config's curriculum section)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (learner)")
-    parser.add_argument("--ray-address", help="Ray cluster address (not implemented yet)")
+    parser.add_argument("--ray-address",
+                        help="run the rollout workers as Ray actors: 'local' (a Ray instance "
+                             "on 127.0.0.1) or a cluster address (needs mgdrake[ray])")
     parser.add_argument("--evaluate", action="store_true",
                         help="after training, run the mean policy once from every pre-grasp "
                              "and print the success rate as JSON")

@@ -27,7 +27,7 @@ from mgdrake.lifting.ppo import (
     TrainConfig,
     TrainingError,
 )
-from mgdrake.lifting.rollout import EvaluatePolicy, MakeWorkerPool, RolloutWorker
+from mgdrake.lifting.rollout import EvaluatePolicy, RolloutWorker
 
 FIXTURE = str(Path(__file__).parent / "data" / "pregrasps_small.yaml")
 CUBE_AND_CYLINDER = 4
@@ -117,8 +117,6 @@ def test_rollout_worker_collects_real_transitions_in_the_floating_station():
     assert batch.episode_successes == [False] and abs(batch.episode_min_heights[0]) < 0.02
     again = RolloutWorker(config, seed=1).Collect(PolicyWeights(policy), steps=3, seed=5)
     np.testing.assert_array_equal(batch.actions, again.actions)  # seeded end to end
-    with pytest.raises(TrainingError, match="not implemented"):
-        MakeWorkerPool(config=config, ray_address="ray://head:10001")
 
 
 def test_residual_rollouts_start_from_the_model_based_lift():

@@ -225,7 +225,9 @@ def LoadPolicyWeights(policy: LiftPolicy, weights: dict, *, where: str = "weight
         PolicyCheckpointError: the weights do not fit the policy's config.
     """
     try:
-        policy.load_state_dict({k: torch.as_tensor(v) for k, v in weights.items()})
+        # Arrays are copied: those from Ray's object store are read-only.
+        policy.load_state_dict({k: v if isinstance(v, torch.Tensor) else
+                                torch.from_numpy(np.array(v)) for k, v in weights.items()})
     except RuntimeError as e:
         raise PolicyCheckpointError(f"{where} do not fit the policy of its config "
                                     f"({policy.config.variant}, "

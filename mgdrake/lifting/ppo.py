@@ -373,7 +373,8 @@ def Train(*, config: TrainConfig, out_dir: Path, ray_address: str | None = None,
         config: the run's configuration (saved as ``train_config.yaml``; a resumed run must
             use the same one, except for ``iterations``).
         out_dir: the checkpoint directory (see the module docstring).
-        ray_address: run the workers on a Ray cluster (not implemented yet).
+        ray_address: run the workers as Ray actors ("local": a Ray instance started
+            here; else a cluster address); None: local processes.
         log: called with one line per iteration.
 
     Raises:
@@ -392,8 +393,6 @@ def Train(*, config: TrainConfig, out_dir: Path, ray_address: str | None = None,
                                 f"({config_path}); use a new --out or the same config "
                                 f"(only iterations may change)")
     _AtomicWrite(config_path, config.to_yaml())
-    if ray_address:
-        MakeWorkerPool(config=config, ray_address=ray_address)  # raises: not implemented
     torch.manual_seed(config.seed)
     policy = LiftPolicy(config.policy)
     optimizer = torch.optim.Adam(policy.parameters(), lr=config.ppo.learning_rate)

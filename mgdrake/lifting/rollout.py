@@ -11,13 +11,16 @@ wiring: a residual policy (``PolicyConfig.residual``) runs on the model-based
 ``LiftController``, so PPO starts from that controller's lifts rather than from nothing.
 
 ``MakeWorkerPool`` runs ``num_workers`` workers: in this process for one, else in a
-``ProcessPoolExecutor`` (spawned processes, each holding its worker). The same worker class
-is meant to run as a Ray actor when ``--ray-address`` is given; that path is not written
-yet and says so.
+``ProcessPoolExecutor`` (spawned processes, each holding its worker), or, with
+``--ray-address``, as Ray actors (``RayWorkerPool``: "local" starts a Ray instance that
+listens on 127.0.0.1 only; any other address joins a running cluster). Every pool seeds and
+splits the work the same way, so the transitions do not depend on where they ran. Ray is
+an optional dependency (``pip install 'mgdrake[ray]'``).
 """
 
 import concurrent.futures
 import multiprocessing
+import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -32,6 +35,8 @@ from mgdrake.lifting.perturbation import Perturbation, SamplePerturbation
 from mgdrake.lifting.policy import LiftPolicy, LoadPolicyWeights, PolicyWeights
 from mgdrake.lifting.ppo import LiftReward, RolloutBatch, TrainConfig, TrainingError
 from systems.lifting_station import LiftingStationPlant
+
+LOCAL_RAY = "local"  # --ray-address: start a Ray instance on this machine
 
 
 class RolloutWorker:
@@ -187,13 +192,13 @@ class WorkerPool:
         self._executors = []
         self._local = None
         if config.num_workers == 1:
-            self._local = RolloutWorker(config, seed=config.seed * 1000 + 1)
+            self._local = RolloutWorker(config, seed=_WorkerSeed(config, 0))
         else:
             context = multiprocessing.get_context("spawn")
             # One single-process executor per worker, so each keeps its own seeded worker.
             self._executors = [concurrent.futures.ProcessPoolExecutor(
                 max_workers=1, mp_context=context, initializer=_StartWorker,
-                initargs=(config, config.seed * 1000 + 1 + i))
+                initargs=(config, _WorkerSeed(config, i)))
                 for i in range(config.num_workers)]
 
     def Collect(self, policy: LiftPolicy, *, steps: int, iteration: int,
@@ -211,10 +216,15 @@ class WorkerPool:
         if self._local is not None:
             return self._local.Collect(weights, steps, seed=seed,
                                        imprecise_fraction=imprecise_fraction)
-        share = -(-steps // len(self._executors))
+        share = -(-steps // self._config.num_workers)
+        return RolloutBatch.Concatenate(self._Run(weights, share, seed, imprecise_fraction))
+
+    def _Run(self, weights: dict[str, np.ndarray], share: int, seed: int,
+             imprecise_fraction: float) -> list[RolloutBatch]:
+        """Worker i collects ``share`` steps with seed ``seed + i``; their batches in order."""
         futures = [e.submit(_Collect, weights, share, seed + i, imprecise_fraction)
                    for i, e in enumerate(self._executors)]
-        return RolloutBatch.Concatenate([f.result() for f in futures])
+        return [f.result() for f in futures]
 
     def __enter__(self) -> "WorkerPool":
         return self
@@ -224,16 +234,83 @@ class WorkerPool:
             executor.shutdown(cancel_futures=True)
 
 
+def _WorkerSeed(config: TrainConfig, index: int) -> int:
+    return config.seed * 1000 + 1 + index
+
+
+def _ImportRay(address: str):
+    """The ``ray`` module, set up so that a local instance listens on 127.0.0.1 only.
+
+    Ray uses the loopback address as its node address (and binds its servers to it) when
+    clusters are disabled, the path its constant ``ENABLE_RAY_CLUSTER`` names; otherwise it
+    binds to the machine's outward address. The environment variable reaches the processes
+    Ray starts; the constant is also set in case ray was imported before.
+    """
+    if address == LOCAL_RAY:
+        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+    try:
+        import ray
+        from ray._private import ray_constants
+    except ImportError as e:
+        raise TrainingError(f"--ray-address {address} needs ray, which is not installed: "
+                            f"pip install 'mgdrake[ray]' (or run without --ray-address for "
+                            f"local worker processes)") from e
+    if address == LOCAL_RAY:
+        ray_constants.ENABLE_RAY_CLUSTER = False
+    return ray
+
+
+class RayWorkerPool(WorkerPool):
+    """``num_workers`` ``RolloutWorker``s as Ray actors (one CPU each), same interface.
+
+    Worker i is seeded and given steps exactly as ``WorkerPool``'s process i, so a run
+    collects the same transitions with either pool.
+
+    Args:
+        config: the training run (``num_workers``, ``seed``).
+        address: "local": start a Ray instance in this process (``num_workers`` CPUs, no
+            dashboard, listening on 127.0.0.1 only) and stop it on exit; else a running
+            cluster's address for ``ray.init`` (e.g. "auto" or "ray://head:10001"). An
+            already initialised Ray is used as it is.
+    """
+
+    def __init__(self, config: TrainConfig, *, address: str):
+        self._config = config
+        self._local = None  # even one worker is an actor: WorkerPool.Collect calls _Run
+        self._executors = []
+        self._ray = ray = _ImportRay(address)
+        self._started = not ray.is_initialized()
+        if self._started:
+            if address == LOCAL_RAY:
+                ray.init(num_cpus=config.num_workers, include_dashboard=False)
+            else:
+                ray.init(address=address)
+        actor = ray.remote(num_cpus=1)(RolloutWorker)
+        self._actors = [actor.remote(config, seed=_WorkerSeed(config, i))
+                        for i in range(config.num_workers)]
+
+    def _Run(self, weights: dict[str, np.ndarray], share: int, seed: int,
+             imprecise_fraction: float) -> list[RolloutBatch]:
+        weights = self._ray.put(weights)  # sent once, shared by every actor
+        return self._ray.get([actor.Collect.remote(weights, share, seed=seed + i,
+                                                   imprecise_fraction=imprecise_fraction)
+                              for i, actor in enumerate(self._actors)])
+
+    def __exit__(self, *exc) -> None:
+        for actor in self._actors:
+            self._ray.kill(actor)
+        if self._started:
+            self._ray.shutdown()
+
+
 def MakeWorkerPool(*, config: TrainConfig, ray_address: str | None = None) -> WorkerPool:
-    """The local pool, or (with ``ray_address``) a Ray pool.
+    """The local pool, or (with ``ray_address``) a ``RayWorkerPool``.
 
     Raises:
-        TrainingError: ``ray_address`` was given: Ray workers are not implemented yet.
+        TrainingError: ``ray_address`` was given but ray is not installed.
     """
     if ray_address:
-        raise TrainingError(f"--ray-address {ray_address}: Ray rollout workers are not "
-                            f"implemented yet (ray is not installed here); run without it "
-                            f"to use {config.num_workers} local worker processes")
+        return RayWorkerPool(config, address=ray_address)
     return WorkerPool(config)
 
 
