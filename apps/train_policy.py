@@ -7,6 +7,13 @@ can run in the background::
     nohup .venv/bin/python apps/train_policy.py --out checkpoints/lift_policy/teacher \\
         --pregrasps data/pregrasps.yaml --iterations 500 --workers 2 > /tmp/ppo.log 2>&1 &
 
+A residual teacher with the curriculum, on the program-refined pairs (a Grasp'Em
+directory)::
+
+    nohup .venv/bin/python apps/train_policy.py --out /tmp/ppo_residual --residual \\
+        --curriculum 50 150 --pregrasps benchmarks/data/dfc_program_pairs \\
+        --iterations 300 --workers 1 > /tmp/ppo_residual.log 2>&1 &
+
 The output directory gets ``config.yaml`` + ``policy.safetensors`` (what
 ``LiftPolicySystem`` loads via ``LoadPolicyCheckpoint``), ``train_config.yaml``,
 ``log.csv`` (one row per iteration), and the resume state (``state.json``,
@@ -74,7 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps-per-iteration", type=int, help="control steps per iteration")
     parser.add_argument("--workers", type=int, help="rollout worker processes")
     parser.add_argument("--seed", type=int)
-    parser.add_argument("--pregrasps", help="pre-grasp YAML the episodes start from")
+    parser.add_argument("--pregrasps", help="pre-grasp YAML or Grasp'Em dataset directory the "
+                                            "episodes start from")
     parser.add_argument("--episode-s", type=float, help="simulated seconds per episode")
     parser.add_argument("--hidden", type=int, nargs="+", help="hidden layer widths")
     parser.add_argument("--minibatch-size", type=int)

@@ -266,8 +266,9 @@ class RolloutConfig:
     """What rollout workers simulate.
 
     Attributes:
-        pregrasps: YAML file of pre-grasps (``LoadPreGrasps``); episodes start from those
-            with ``PolicyConfig.num_objects`` objects, drawn uniformly.
+        pregrasps: a pre-grasp YAML file or a Grasp'Em dataset directory
+            (``LoadPreGraspsFrom``); episodes start from those with
+            ``PolicyConfig.num_objects`` objects, drawn uniformly.
         hand: "floating" (the paper's protocol; the only variant trained so far).
         episode_s: simulated seconds per episode [s].
         controller: a residual policy's reference, run as the ``model_based``

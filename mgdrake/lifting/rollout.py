@@ -28,9 +28,10 @@ import numpy as np
 import torch
 from pydrake.all import Simulator
 
-from mgdrake.grasp.pregrasp import LoadPreGrasps, PreGrasp
+from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.lifting.controller_config import POLICY
 from mgdrake.lifting.episode import BuildEpisode, EpisodeTask
+from mgdrake.lifting.evaluate import LoadPreGraspsFrom
 from mgdrake.lifting.perturbation import Perturbation, SamplePerturbation
 from mgdrake.lifting.policy import LiftPolicy, LoadPolicyWeights, PolicyWeights
 from mgdrake.lifting.ppo import LiftReward, RolloutBatch, TrainConfig, TrainingError
@@ -54,7 +55,7 @@ class RolloutWorker:
         torch.set_num_threads(1)
         self._config = config
         if pregrasps is None:
-            pregrasps = [p for p in LoadPreGrasps(Path(config.rollout.pregrasps))
+            pregrasps = [p for p in LoadPreGraspsFrom(Path(config.rollout.pregrasps))
                          if len(p.scene.objects) == config.policy.num_objects]
         if not pregrasps:
             raise TrainingError(f"no pre-grasp with {config.policy.num_objects} objects in "
