@@ -14,7 +14,7 @@ from safetensors.torch import load_file
 
 from mgdrake.lifting.policy import PolicyConfig
 from mgdrake.lifting.ppo import PpoConfig, RolloutConfig, Train, TrainConfig, TrainingError
-from mgdrake.lifting.rollout import LOCAL_RAY, MakeWorkerPool, RayWorkerPool
+from mgdrake.lifting.rollout import LOCAL_RAY, ImportRay, MakeWorkerPool, RayWorkerPool
 
 FIXTURE = str(Path(__file__).parent / "data" / "pregrasps_small.yaml")
 torch.set_num_threads(1)
@@ -36,8 +36,7 @@ def test_missing_ray_is_a_clear_error(monkeypatch):
 @pytest.mark.skipif(importlib.util.find_spec("ray") is None,
                     reason="ray is not installed (optional: pip install 'mgdrake[ray]')")
 def test_ray_actors_train_exactly_like_the_local_worker(tmp_path):
-    from mgdrake.lifting.rollout import _ImportRay
-    ray = _ImportRay(LOCAL_RAY)  # loopback only, as the pool's own "local" start
+    ray = ImportRay(LOCAL_RAY)  # loopback only, as the pool's own "local" start
     ray.init(num_cpus=1, include_dashboard=False)
     try:
         assert ray.util.get_node_ip_address() == "127.0.0.1"  # nothing listens outside

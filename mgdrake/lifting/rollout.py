@@ -239,7 +239,7 @@ def _WorkerSeed(config: TrainConfig, index: int) -> int:
     return config.seed * 1000 + 1 + index
 
 
-def _ImportRay(address: str):
+def ImportRay(address: str):
     """The ``ray`` module, set up so that a local instance listens on 127.0.0.1 only.
 
     Ray uses the loopback address as its node address (and binds its servers to it) when
@@ -279,7 +279,7 @@ class RayWorkerPool(WorkerPool):
         self._config = config
         self._local = None  # even one worker is an actor: WorkerPool.Collect calls _Run
         self._executors = []
-        self._ray = ray = _ImportRay(address)
+        self._ray = ray = ImportRay(address)
         self._started = not ray.is_initialized()
         if self._started:
             if address == LOCAL_RAY:
