@@ -31,6 +31,10 @@ from mgdrake.hand.hand_model import HandModel
 from mgdrake.objects import GetObjectSpec, ObjectNames
 from mgdrake.scene import SampleTabletopScene, TabletopScene
 
+# mm: the exact penetration above which an accepted grasp is dropped (see AcceptedBatch). Of
+# the first 2471 Grasp'Em grasps, 8 exceeded 2 mm and 3 exceeded 3 mm (median 0.50, p99 1.5).
+MAX_EXACT_PN_MM = 3.0
+
 
 @dataclass(frozen=True)
 class SynthesisTask:
@@ -77,11 +81,16 @@ def _Pose7(R: np.ndarray, p: np.ndarray) -> np.ndarray:
 
 
 def AcceptedBatch(hand: HandModel, objects: GraspObjects, scene: TabletopScene,
-                  result: SynthesisResult, provenance: dict) -> GraspBatch:
+                  result: SynthesisResult, provenance: dict, *,
+                  max_pn_mm: float = MAX_EXACT_PN_MM) -> GraspBatch:
     """The accepted grasps of a synthesis result, measured exactly, as a ``GraspBatch``.
 
     Contacts are stored where they touch (rolled on their capsules, ``RolledContacts``), in
-    the frames of their links.
+    the frames of their links. Grasps that pass the energy filters but whose exact
+    penetration (``metrics.PN_mm``) exceeds ``max_pn_mm`` are dropped: the energies sample
+    the hand's surface, and thin parts of an object can slip between the samples (a bulb
+    grasp with an exact PN of 14 mm passed them). The provenance counts them under
+    ``"rejected_exact_pn"``.
 
     Args:
         hand: the hand model synthesis used.
@@ -89,6 +98,7 @@ def AcceptedBatch(hand: HandModel, objects: GraspObjects, scene: TabletopScene,
         scene: the scene (names, scales, poses).
         result: what ``Synthesize`` returned.
         provenance: the batch's provenance (``MakeProvenance``).
+        max_pn_mm: the largest exact penetration kept [mm].
     """
     specs = scene.Specs()
     X_WO = [o.X_WO for o in scene.objects]
@@ -111,6 +121,12 @@ def AcceptedBatch(hand: HandModel, objects: GraspObjects, scene: TabletopScene,
         metrics = GraspMetrics(hand, R, p, q, x.double().numpy(), specs, X_WO)
     else:
         metrics = {"Q1": np.zeros(0), "PN_mm": np.zeros(0), "contact_ratio": np.zeros(0)}
+    ok = np.asarray(metrics["PN_mm"], float) <= max_pn_mm
+    provenance = dict(provenance, rejected_exact_pn=int((~ok).sum()))
+    keep, R, p, q, contacts, contact_p_L = keep[torch.as_tensor(ok)], R[ok], p[ok], q[ok], contacts[ok], \
+        contact_p_L[ok]
+    metrics = {k: np.asarray(metrics[k], float)[ok] for k in ("Q1", "PN_mm", "contact_ratio")}
+    N = len(keep)
     object_pose = _Pose7(np.stack([X.rotation().matrix() for X in X_WO]),
                          np.stack([X.translation() for X in X_WO]))
     return GraspBatch(
@@ -123,7 +139,7 @@ def AcceptedBatch(hand: HandModel, objects: GraspObjects, scene: TabletopScene,
         contact_p_L=contact_p_L,
         contact_candidate=contacts,
         energies={k: v[keep].double().numpy() for k, v in result.energies.items()},
-        metrics={k: np.asarray(metrics[k], float) for k in ("Q1", "PN_mm", "contact_ratio")},
+        metrics=metrics,
         provenance=provenance,
     )
 
