@@ -15,6 +15,10 @@ and ``summary.json`` gains a "program" entry (solved fraction, PN and Q1 before 
 median seconds per grasp).
 
     .venv/bin/python apps/synthesize.py --objects duck,cube --num 20 --out data/graspem --optimize
+
+``--config FILE`` reads a ``SynthesisConfig`` YAML (``yaml_load_typed``: fields left out
+keep their defaults, also inside ``weights`` and ``refine_weights``), e.g. the
+non-default Q1-aligned energy of ``benchmarks/RESULTS.md``.
 """
 
 import argparse
@@ -27,6 +31,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
+from pydrake.common.yaml import yaml_load_typed
 from tqdm import tqdm
 
 from mgdrake.errors import MgdrakeError
@@ -106,10 +111,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--num", type=int, default=200, help="accepted grasps per combination")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, required=True, help="dataset directory")
-    parser.add_argument("--batch-size", type=int, default=SynthesisConfig.batch_size)
-    parser.add_argument("--steps", type=int, default=SynthesisConfig.langevin_steps,
-                        help="annealed Langevin steps per batch")
-    parser.add_argument("--refine-steps", type=int, default=SynthesisConfig.refine_steps)
+    parser.add_argument("--config", type=Path,
+                        help="SynthesisConfig YAML (default: SynthesisConfig()); --batch-size, "
+                             "--steps and --refine-steps override it when given")
+    parser.add_argument("--batch-size", type=int,
+                        help=f"parallel chains (default {SynthesisConfig.batch_size})")
+    parser.add_argument("--steps", type=int, help="annealed Langevin steps per batch "
+                        f"(default {SynthesisConfig.langevin_steps})")
+    parser.add_argument("--refine-steps", type=int,
+                        help=f"refinement steps (default {SynthesisConfig.refine_steps})")
     parser.add_argument("--workers", type=int, default=1, help="parallel worker processes")
     parser.add_argument("--max-batches", type=int, default=1000,
                         help="give up on a combination after this many batches")
@@ -122,8 +132,15 @@ def main(argv: list[str] | None = None) -> int:
     try:
         combinations = (TrainingCombinations(args.split) if args.all_combinations
                         else [tuple(o for o in args.objects.split(",") if o)])
-        config = SynthesisConfig(batch_size=args.batch_size, langevin_steps=args.steps,
-                                 refine_steps=args.refine_steps)
+        try:
+            config = (yaml_load_typed(schema=SynthesisConfig, data=args.config.read_text())
+                      if args.config else SynthesisConfig())
+        except (OSError, RuntimeError) as e:
+            raise SynthesisError(f"cannot read the synthesis config {args.config}: {e}") from e
+        for name, value in (("batch_size", args.batch_size), ("langevin_steps", args.steps),
+                            ("refine_steps", args.refine_steps)):
+            if value is not None:
+                setattr(config, name, value)
         program = None
         if args.optimize:
             program = (ProgramConfig.from_yaml(args.program_config.read_text())

@@ -92,6 +92,23 @@ def test_app_bad_input_exits_cleanly(tmp_path, capsys, args, message):
     assert message in err and "Traceback" not in err
 
 
+def test_app_reads_a_synthesis_config(tmp_path, capsys):
+    """--config: a SynthesisConfig YAML (here the Q1-aligned energy options); --steps etc.
+    still override it, and a bad file exits cleanly."""
+    config = tmp_path / "config.yaml"
+    config.write_text("batch_size: 4\nweights: {q1_torque_length: true, wrench_margin: 10.0}\n"
+                      "refine_weights: {q1_torque_length: true, wrench_margin: 10.0}\n")
+    out = tmp_path / "graspem"
+    args = ["--objects", "cube", "--num", "1", "--out", str(out), "--config", str(config),
+            "--steps", "5", "--refine-steps", "2", "--max-batches", "1"]
+    assert synthesize_app.main(args) == 0
+    assert json.loads((out / "summary.json").read_text())["raw"] == 4
+    config.write_text("weights: {no_such_weight: 1.0}\n")
+    assert synthesize_app.main(args) == 2
+    err = capsys.readouterr().err
+    assert "no_such_weight" in err and "Traceback" not in err
+
+
 def test_initial_fingers_point_the_requested_way(hand, objects):
     """finger_direction: the fingers start within the spread of the wanted heading."""
     from mgdrake.grasp.synthesis import _InitialStates

@@ -14,6 +14,11 @@ Choices, against the released code (``shared/reference/multigrasp-release.md``):
   balance of three contacts is too strict to reach; 0.1 m keeps torque a secondary term,
   about as in the release, where objects lie within 4 cm of the origin. Grasp quality with
   friction is measured separately (``metrics.Q1``).
+- Optional, off by default (``EnergyWeights``): Q1's own torque length (half each object's
+  extent) in the force-closure term, and a wrench-margin term (``WrenchMarginError``) that
+  asks the hull of Q1's friction-cone wrenches to reach a margin along fixed 6-D
+  directions, a differentiable upper bound of Q1 >= margin. The unit balance above can sit
+  with zero energy on the cone boundary, where Q1 is 0; the margin term cannot.
 - Contacts roll on their capsules (``RolledContacts``): a candidate names a point on a
   capsule's axis, and its contact point is the capsule surface point nearest the object.
 - Penetration, exact for the hand's primitives instead of 1974 surface points (DESIGN.md):
@@ -55,6 +60,16 @@ class EnergyWeights:
     self_penetration: float = 100.0
     table: float = 100.0
     joint_limits: float = 10.0
+    # Torques of the force-closure term over half each object's extent (Q1's torque
+    # length) instead of ``GraspObjects.torque_length`` (0.1 m). Off: the current dataset.
+    q1_torque_length: bool = False
+    # Weight of the wrench-margin term (``WrenchMarginError``); 0 leaves it out (and out of
+    # the returned terms), as the current dataset was made.
+    wrench_margin: float = 0.0
+    # The margin it asks for, in Q1's units (an ideal three-finger sphere grasp has 0.28).
+    wrench_margin_target: float = 0.25
+    # Friction coefficient of its cones: Q1's 0.5.
+    wrench_margin_friction: float = 0.5
 
 
 class GraspObjects:
@@ -149,6 +164,116 @@ def ForceClosureError(x_W: torch.Tensor, n_W: torch.Tensor, com_W: torch.Tensor,
     return (force * force).sum(-1) + (torque * torque).sum(-1)
 
 
+def MarginDirections(dtype: torch.dtype = torch.float64,
+                     device: torch.device | str = "cpu") -> torch.Tensor:
+    """(28, 6) unit starting directions of ``WrenchMarginError``'s search: the 12 axis
+    directions and 16 of the 64 diagonal ones (sign patterns over sqrt(6))."""
+    axes = torch.cat([torch.eye(6), -torch.eye(6)])
+    signs = torch.tensor([[1.0 if (i >> k) & 1 else -1.0 for k in range(6)]
+                          for i in range(0, 64, 4)])
+    return torch.cat([axes, signs / np.sqrt(6)]).to(dtype=dtype, device=device)
+
+
+def ConeWrenches(x_W: torch.Tensor, n_W: torch.Tensor, com_W: torch.Tensor,
+                 torque_length: torch.Tensor | float, *, friction: float = 0.5,
+                 num_edges: int = 8) -> torch.Tensor:
+    """(B, K * num_edges, 6) wrenches of the linearised friction cones, as Q1 builds them.
+
+    The torch twin of ``metrics.ContactWrenches`` (same edges, same tangent basis): each
+    edge ``f = -n + friction (cos a t1 + sin a t2)`` gives ``[f; (x - c) x f / rho]``.
+    """
+    inward = -n_W
+    helper = torch.where(inward[..., :1].abs() < 0.9,
+                         inward.new_tensor([1.0, 0.0, 0.0]), inward.new_tensor([0.0, 1.0, 0.0]))
+    t1 = torch.linalg.cross(inward, helper)
+    t1 = t1 / t1.norm(dim=-1, keepdim=True)
+    t2 = torch.linalg.cross(inward, t1)
+    angle = 2 * np.pi * torch.arange(num_edges, dtype=x_W.dtype, device=x_W.device) / num_edges
+    f = inward[:, :, None] + friction * (torch.cos(angle)[:, None] * t1[:, :, None]
+                                         + torch.sin(angle)[:, None] * t2[:, :, None])
+    r = ((x_W - com_W) / torque_length)[:, :, None].expand_as(f)
+    return torch.cat([f, torch.linalg.cross(r, f)], dim=-1).flatten(1, 2)
+
+
+def _WeakDirections(w: torch.Tensor, u: torch.Tensor, *, steps: int,
+                    polish: int) -> torch.Tensor:
+    """Local minimisers on the unit sphere of the support ``h(u) = max_j w_j . u``.
+
+    Projected gradient steps on a soft maximum (temperature 0.02), then ``polish`` facet
+    steps: the hyperplane ``a . w = 1`` through the 6 wrenches supporting ``u`` gives the
+    candidate ``a / |a|``, kept where it lowers the support. No autograd.
+
+    Args:
+        w: (B, M, 6) wrenches.
+        u: (B, D, 6) unit starting directions.
+        steps, polish: iterations of each stage.
+
+    Returns:
+        (B, D, 6) unit directions.
+    """
+    with torch.no_grad():
+        w = w.detach()
+        for _ in range(steps):
+            g = torch.softmax(u @ w.transpose(1, 2) / 0.02, dim=-1) @ w
+            u = u - 0.2 * (g - (g * u).sum(-1, keepdim=True) * u)
+            u = u / u.norm(dim=-1, keepdim=True)
+        h = (u @ w.transpose(1, 2)).amax(-1)
+        eye = 1e-9 * torch.eye(6, dtype=w.dtype, device=w.device)
+        for _ in range(polish):
+            top = (u @ w.transpose(1, 2)).topk(6, dim=-1).indices  # (B, D, 6)
+            W6 = w[:, None].expand(-1, u.shape[1], -1, -1).gather(
+                2, top[..., None].expand(-1, -1, -1, 6))
+            a = torch.linalg.solve_ex(W6 + eye, torch.ones_like(W6[..., :1]))[0][..., 0]
+            candidate = a / a.norm(dim=-1, keepdim=True)
+            h_candidate = (candidate @ w.transpose(1, 2)).amax(-1)
+            better = torch.isfinite(h_candidate) & (h_candidate < h)
+            u = torch.where(better[..., None], candidate, u)
+            h = torch.where(better, h_candidate, h)
+    return u
+
+
+def WrenchMarginError(x_W: torch.Tensor, n_W: torch.Tensor, com_W: torch.Tensor,
+                      torque_length: torch.Tensor | float, *, margin: float,
+                      friction: float = 0.5, num_edges: int = 8, search_steps: int = 8,
+                      polish_steps: int = 2,
+                      directions: torch.Tensor | None = None) -> torch.Tensor:
+    """How far the grasp's wrench hull falls short of a margin in its weakest directions.
+
+    The wrenches are Q1's (``ConeWrenches``). Q1 is ``min_u h(u)`` over unit 6-D directions
+    ``u`` of the support ``h(u) = max_j w_j . u`` (the distance from the origin to the
+    hull's nearest facet, when the origin is inside). From each fixed start
+    (``MarginDirections``) a local search (``_WeakDirections``) finds a weak direction
+    ``u_d``; the term is the mean of ``relu(margin - h(u_d))^2``, differentiated through the
+    wrenches only (envelope theorem: the directions are minimisers). It is zero when
+    Q1 >= margin and, unlike the balance of unit normal forces, positive for a grasp that
+    balances only on its cones' boundary. A local search can miss the weakest direction
+    (measured on random 3- and 4-contact sets: ``h(u_d)`` exceeds Q1 by 0.03-0.05 on
+    average), so the zero set holds grasps with Q1 somewhat below the margin: a proxy to
+    optimise, not a measurement.
+
+    Args:
+        x_W: (B, K, 3) contact points.
+        n_W: (B, K, 3) outward unit surface normals there.
+        com_W: (3,) the object's centre of mass.
+        torque_length: ``rho`` [m] (Q1 uses half the object's extent).
+        margin: the wanted Q1 (dimensionless).
+        friction: friction coefficient of the cones (Q1's 0.5).
+        num_edges: edges per cone (Q1's 8).
+        search_steps, polish_steps: iterations of the direction search.
+        directions: (D, 6) unit starting directions; ``MarginDirections()`` when None.
+
+    Returns:
+        (B,) mean over the directions of ``relu(margin - h(u_d))^2``.
+    """
+    if directions is None:
+        directions = MarginDirections(x_W.dtype, x_W.device)
+    w = ConeWrenches(x_W, n_W, com_W, torque_length, friction=friction, num_edges=num_edges)
+    u = _WeakDirections(w, directions.expand(len(w), -1, -1).clone(), steps=search_steps,
+                        polish=polish_steps)
+    support = (u @ w.transpose(1, 2)).amax(-1)  # (B, D)
+    return torch.relu(margin - support).square().mean(-1)
+
+
 def ContactPoints(hand: HandModel, R_WL: torch.Tensor, p_WL: torch.Tensor,
                   contact_index: torch.Tensor) -> torch.Tensor:
     """(B, O, K, 3) world positions of the assigned contact candidates (as listed, unrolled)."""
@@ -207,7 +332,8 @@ def GraspEnergy(hand: HandModel, objects: GraspObjects, R_WH: torch.Tensor, p_WH
 
     Returns:
         A dict with "force_closure", "contact_distance", "penetration", "self_penetration",
-        "table", "joint_limits" and "total" (and the details).
+        "table", "joint_limits" and "total" (and the details), and "wrench_margin" when
+        its weight is not 0.
     """
     R_WL, p_WL = hand.LinkPoses(R_WH, p_WH, q)
     x, n, d = RolledContacts(hand, objects, R_WL, p_WL, contact_index)
@@ -215,10 +341,15 @@ def GraspEnergy(hand: HandModel, objects: GraspObjects, R_WH: torch.Tensor, p_WH
     radii = hand._t(hand.collision_spheres_L.radius)
     capsule = torch.as_tensor(hand.collision_spheres_L.on_capsule, device=hand.device)
     R_WG, p_WG = hand.boxes.Poses(R_WL, p_WL)
-    fc, dist, pen = [], [], []
+    fc, dist, pen, margin = [], [], [], []
     for o in range(len(objects)):
-        fc.append(ForceClosureError(x[:, o], n[:, o], objects.com_W[o],
-                                    objects.torque_length[o], weights.friction))
+        rho = (objects.extent[o] / 2 if weights.q1_torque_length
+               else objects.torque_length[o])
+        fc.append(ForceClosureError(x[:, o], n[:, o], objects.com_W[o], rho, weights.friction))
+        if weights.wrench_margin:
+            margin.append(WrenchMarginError(
+                x[:, o], n[:, o], objects.com_W[o], objects.extent[o] / 2,
+                margin=weights.wrench_margin_target, friction=weights.wrench_margin_friction))
         dist.append(d[:, o].abs())
         # Capsules (exactly their sphere cover) against the object's distance grid, and the
         # object's surface points against the boxes' analytic distance.
@@ -238,6 +369,8 @@ def GraspEnergy(hand: HandModel, objects: GraspObjects, R_WH: torch.Tensor, p_WH
         "table": table.sum(-1),
         "joint_limits": hand.JointLimitViolation(q),
     }
+    if weights.wrench_margin:
+        terms["wrench_margin"] = torch.stack(margin, 1).sum(1)
     terms["total"] = sum(getattr(weights, name) * value for name, value in terms.items())
     if details:
         terms.update({

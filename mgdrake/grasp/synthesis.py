@@ -54,7 +54,9 @@ class SynthesisConfig:
         finger_spread_deg: half-width of the fingers' initial direction range [deg].
         standoff: initial gap between the palm and the objects' bounding sphere [m].
         refine_lr: Adam learning rate of the refinement.
-        weights: energy weights of the Langevin stage.
+        weights: energy weights of the Langevin stage (``EnergyWeights``; its
+            ``q1_torque_length`` and ``wrench_margin`` options align the force-closure
+            energy with Q1, off by default: see ``benchmarks/RESULTS.md``).
         refine_weights: energy weights of the refinement (contact distance weighted up).
         max_spread: objects spanning more than this [m] cannot share one hand.
         accept_force_closure: filter threshold on the force-closure error.
