@@ -31,3 +31,32 @@ def test_a_budget_too_small_for_any_grasp_is_a_clear_error():
                                                       refine_steps=5))
     with pytest.raises(NoPreGraspError, match="cube"):
         ProposePreGrasps(scene, config=config, seed=0, progress=lambda line: None)
+
+
+def test_each_attempt_draws_a_new_batch_until_the_budget_is_spent():
+    scene = SampleTabletopScene(["cube", "cylinder"], seed=0)
+    config = ProposalConfig(attempts=2, synthesis=SynthesisConfig(
+        batch_size=4, langevin_steps=5, refine_steps=5))
+    lines = []
+    with pytest.raises(NoPreGraspError, match="2 batches"):
+        ProposePreGrasps(scene, config=config, seed=0, progress=lines.append)
+    assert sum(line.startswith("dfc:") for line in lines) == 2
+    assert any(line.startswith("attempt 2 of 2") for line in lines)
+
+
+def test_a_batch_with_a_lifting_candidate_ends_the_attempts(monkeypatch):
+    import mgdrake.pipeline.propose as propose
+    fixtures = LoadPreGrasps(FIXTURE)[4:8]  # cube + cylinder pre-grasps
+    seeds = []
+
+    def Sample(scene, *, config, seed):
+        seeds.append(seed)
+        return [] if len(seeds) == 1 else list(fixtures)  # the first batch yields nothing
+
+    monkeypatch.setattr(propose, "SampleCandidates", Sample)
+    config = ProposalConfig(attempts=3, optimize=False, simulate_top_k=4,
+                            lift_controller="squeeze")
+    ranked, info = ProposePreGrasps(fixtures[0].scene, config=config, seed=5,
+                                    progress=lambda line: None)
+    assert info["attempts"] == 2 and len(seeds) == 2 and seeds[0] != seeds[1]
+    assert len(ranked) == 4 and ranked[0].metrics["trial_lift_success"] == 1.0

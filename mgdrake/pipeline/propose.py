@@ -57,6 +57,9 @@ class ProposalConfig:
             reach, unperturbed, ``lift_controller``) and rank the ones that lift first: the
             energies barely predict which grasps hold (DESIGN.md); 0 skips it.
         lift_controller: the controller of those trial lifts.
+        attempts: batches drawn (each with a new seed) until one yields a candidate that
+            survives the program and, with ``simulate_top_k``, lifts every object in its
+            trial; the candidates of all attempts are ranked together.
     """
 
     sampler: str = "dfc"
@@ -69,6 +72,7 @@ class ProposalConfig:
     workers: int = 1
     simulate_top_k: int = 8
     lift_controller: str = "model_based"
+    attempts: int = 3
 
 
 def ArmProposalConfig(num_objects: int, *, sampler: str = "dfc", optimize: bool = True,
@@ -142,31 +146,17 @@ def RankBySimulatedLift(pregrasps: list[PreGrasp], *, controller: str = "model_b
                                             -g.metrics["trial_lift_min_m"], RankKey(g)))
 
 
-def ProposePreGrasps(scene: TabletopScene, *, config: ProposalConfig = ProposalConfig(),
-                     seed: int = 0, progress=print) -> tuple[list[PreGrasp], dict]:
-    """Samples, refines and ranks pre-grasps for a scene.
-
-    Args:
-        scene: the objects on the table.
-        config: sampler, program and budgets.
-        seed: the random seed (the same seed gives the same candidates on this machine).
-        progress: called with one line of text per stage.
-
-    Returns:
-        (ranked pre-grasps, {"sample": s, "optimize": s, "candidates": n, "optimized": n,
-        "solved": n}).
-
-    Raises:
-        NoPreGraspError: nothing survived.
-    """
+def _ProposeOnce(scene: TabletopScene, config: ProposalConfig, seed: int, progress
+                 ) -> tuple[list[PreGrasp], dict]:
+    """One batch: sample, refine, and trial-lift the best; returns (candidates, timings)."""
     torch.manual_seed(seed)
     start = time.perf_counter()
     candidates = SampleCandidates(scene, config=config, seed=seed)
     sampled = time.perf_counter()
     progress(f"{config.sampler}: {len(candidates)} candidate pre-grasps in "
              f"{sampled - start:.1f} s")
-    info = {"sample": sampled - start, "optimize": 0.0, "candidates": len(candidates),
-            "optimized": 0, "solved": 0}
+    info = {"sample": sampled - start, "optimize": 0.0, "simulate_rank": 0.0,
+            "candidates": len(candidates), "optimized": 0, "solved": 0}
     if config.optimize and candidates:
         chosen = candidates[:config.max_optimized]
         results = OptimizePreGrasps(chosen, config=config.program, workers=config.workers)
@@ -183,9 +173,53 @@ def ProposePreGrasps(scene: TabletopScene, *, config: ProposalConfig = ProposalC
         lifted = sum(c.metrics.get("trial_lift_success", 0.0) > 0 for c in candidates)
         progress(f"trial lifts: {lifted} of {len(candidates)} candidates lift every object "
                  f"({info['simulate_rank']:.1f} s)")
+    return candidates, info
+
+
+def _Lifts(pregrasp: PreGrasp, config: ProposalConfig) -> bool:
+    return config.simulate_top_k <= 0 or pregrasp.metrics.get("trial_lift_success", 0.0) > 0
+
+
+def ProposePreGrasps(scene: TabletopScene, *, config: ProposalConfig = ProposalConfig(),
+                     seed: int = 0, progress=print) -> tuple[list[PreGrasp], dict]:
+    """Samples, refines and ranks pre-grasps for a scene.
+
+    A batch whose candidates all fail the program (or all drop an object in their trial
+    lift) is followed by another with a new seed, up to ``config.attempts`` batches.
+
+    Args:
+        scene: the objects on the table.
+        config: sampler, program and budgets.
+        seed: the random seed (the same seed gives the same candidates on this machine).
+        progress: called with one line of text per stage.
+
+    Returns:
+        (ranked pre-grasps, {"sample": s, "optimize": s, "simulate_rank": s, "candidates": n,
+        "optimized": n, "solved": n, "attempts": n}), times and counts summed over attempts.
+
+    Raises:
+        NoPreGraspError: nothing survived.
+    """
+    candidates: list[PreGrasp] = []
+    info: dict = {}
+    for attempt in range(max(1, config.attempts)):
+        if attempt:
+            progress(f"attempt {attempt + 1} of {config.attempts}: no candidate lifts every "
+                     f"object yet; sampling another batch")
+        found, more = _ProposeOnce(scene, config, seed + 7919 * attempt, progress)
+        info = {k: info.get(k, 0) + v for k, v in more.items()}
+        info["attempts"] = attempt + 1
+        candidates += found
+        if any(_Lifts(c, config) for c in found):
+            break
     if not candidates:
         raise NoPreGraspError(
             f"no feasible pre-grasp for {[o.name for o in scene.objects]} (sampler "
-            f"{config.sampler}, seed {seed}): try another --seed, more synthesis steps or "
-            f"a closer placement")
+            f"{config.sampler}, seed {seed}, {info['attempts']} batches): try another --seed, "
+            f"more synthesis steps or a closer placement")
+    if config.simulate_top_k > 0:
+        candidates.sort(key=lambda g: (-g.metrics["trial_lift_success"],
+                                       -g.metrics["trial_lift_min_m"], RankKey(g)))
+    else:
+        candidates.sort(key=RankKey)
     return candidates, info
