@@ -63,9 +63,10 @@ def _AddLiftArguments(parser: argparse.ArgumentParser) -> None:
     lift.add_argument("--controller", default="model_based",
                       help=f"one or more of {', '.join((*CONTROLLERS, POLICY))} "
                            f"(comma-separated), or all (the first three)")
-    lift.add_argument("--policy-checkpoint", default=DEFAULT_POLICY_CHECKPOINT,
+    lift.add_argument("--policy-checkpoint", default=None,
                       help="the policy controller's checkpoint directory (config.yaml + "
-                           "policy.safetensors)")
+                           f"policy.safetensors; --lift default: {DEFAULT_POLICY_CHECKPOINT}, "
+                           "--end-to-end default: the teacher's or the student's)")
     lift.add_argument("--cameras", action="store_true",
                       help="render the station's cameras (needed by a student policy)")
     lift.add_argument("--pregrasps", type=Path, help="PreGrasp YAML file or Grasp'Em dataset dir")
@@ -86,6 +87,7 @@ def RunLift(args: argparse.Namespace) -> dict:
     """The --lift mode: evaluates the pre-grasps and writes DIR/lift.json and DIR/lift.png."""
     from mgdrake.lifting.controller_config import CONTROLLERS, LiftControllerConfig
     from mgdrake.lifting.evaluate import (
+        DEFAULT_POLICY_CHECKPOINT,
         EvaluationConfig,
         Evaluate,
         EvaluationError,
@@ -103,7 +105,7 @@ def RunLift(args: argparse.Namespace) -> dict:
     config = EvaluationConfig(
         controllers=controllers, trials=args.trials, seed=args.seed, hand=args.hand,
         workers=args.workers, controller=controller, cameras=args.cameras,
-        policy_checkpoint=args.policy_checkpoint,
+        policy_checkpoint=args.policy_checkpoint or DEFAULT_POLICY_CHECKPOINT,
         perturbation=PerturbationConfig(position_noise_m=args.pose_noise_mm / 1000,
                                         friction_range=args.friction,
                                         mass_scale_range=args.mass_scale))
@@ -123,6 +125,8 @@ def RunEndToEnd(args: argparse.Namespace) -> dict:
         settings=[r for r in args.rows.split(",") if r], num_scenes=args.num_scenes,
         trials=args.trials, seed=args.seed, controller=args.controller, cameras=args.cameras,
         diffusion_checkpoint=str(args.checkpoint), workers=args.workers,
+        policy_checkpoint=args.policy_checkpoint or "", arm_trials=args.arm_trials,
+        pregrasp_cache=str(args.pregrasp_cache or ""),
         perturbation=PerturbationConfig(position_noise_m=args.pose_noise_mm / 1000,
                                         friction_range=args.friction,
                                         mass_scale_range=args.mass_scale)).Validate()
@@ -147,12 +151,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=2, help="parallel worker processes")
     _AddLiftArguments(parser)
     AddPregraspArguments(parser)
-    parser.add_argument_group("end-to-end evaluation (--end-to-end; also --num-scenes, --trials, "
-                              "--controller, --cameras, --checkpoint and the perturbation "
-                              "ranges)").add_argument(
+    end_to_end = parser.add_argument_group(
+        "end-to-end evaluation (--end-to-end; also --num-scenes, --trials, --controller "
+        "(model_based, squeeze, direct, teacher, policy), --policy-checkpoint, --cameras, "
+        "--checkpoint and the perturbation ranges)")
+    end_to_end.add_argument(
         "--rows", default="Syn-Pl,Syn-Com,Syn-Geo",
         help="comma-separated Table II rows: Syn-Pl, Syn-Com, Syn-Geo (DFC), Gen-Pl, Gen-Com, "
              "Gen-Geo (diffusion)")
+    end_to_end.add_argument(
+        "--arm-trials", type=int, default=3,
+        help="reachable candidates tried unperturbed (reach and lift) to choose the executed "
+             "one, as apps/plan_and_lift.py (0: the first reachable)")
+    end_to_end.add_argument(
+        "--pregrasp-cache", type=Path, default=None,
+        help="save each scene's proposals here and reuse them in later runs (compare "
+             "controllers on the same pre-grasps)")
     args = parser.parse_args(argv)
     try:
         if args.lift:

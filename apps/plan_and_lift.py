@@ -6,9 +6,11 @@
         --report run.json --png run.png
 
 Pipeline: a tabletop scene -> candidate pre-grasps (DFC synthesis, or the diffusion sampler)
--> the Drake pre-grasp program -> ranking by quality -> the first reachable one is planned
-for the UR10e (trajectory optimisation, jerk-limited timing) -> one simulation of the reach
-and the lift (three RGB-D cameras, lifting controller). Exit status 0 when the pipeline ran
+-> the Drake pre-grasp program -> ranking by quality and a floating-hand trial lift -> the
+UR10e's reach is planned to the best reachable ones (trajectory optimisation, jerk-limited
+timing) and each is tried once in simulation, reach and lift, until one lifts every object
+(``--arm-trials``) -> one simulation of the chosen reach and the lift (three RGB-D cameras,
+lifting controller or learned policy). Exit status 0 when the pipeline ran
 (whether or not the lift held every object), 2 when it could not (bad input, no feasible
 pre-grasp, no reachable one).
 """
@@ -20,6 +22,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from mgdrake.pipeline.lift_controllers import PIPELINE_CONTROLLERS
 
 DEFAULT_OBJECTS = "cube,cylinder"
 DEFAULT_SEED = 0
@@ -96,7 +100,9 @@ def run(args) -> dict:
     from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
     from mgdrake.lifting.controller_config import LiftControllerConfig
     from mgdrake.pipeline.propose import ArmProposalConfig, ProposePreGrasps
+    from mgdrake.pipeline.lift_controllers import ResolveLiftController
     from mgdrake.pipeline.reach import PlanFirstReachable
+    from mgdrake.pipeline.select import PlanByArmTrial
     from mgdrake.pipeline.simulate import SimulateReachAndLift
 
     timings = {"sample": 0.0, "optimize": 0.0, "plan": 0.0, "simulate": 0.0}
@@ -118,30 +124,40 @@ def run(args) -> dict:
         if args.save_pregrasps:
             SavePreGrasps(args.save_pregrasps, candidates)
             print(f"wrote {len(candidates)} ranked pre-grasps to {args.save_pregrasps}")
+    lifter = ResolveLiftController(args.controller, num_objects=len(scene.objects),
+                                   cameras=not args.no_cameras,
+                                   checkpoint=args.policy_checkpoint)
+    controller = LiftControllerConfig(controller=lifter.controller,
+                                      lift_height_m=args.lift_height)
     start = time.perf_counter()
-    reach = PlanFirstReachable(candidates, seed=args.seed)
+    if args.arm_trials > 0:
+        reach = PlanByArmTrial(candidates, controller=controller, policy=lifter.policy,
+                               max_trials=args.arm_trials, seed=args.seed)
+    else:
+        reach = PlanFirstReachable(candidates, seed=args.seed)
     timings["plan"] = time.perf_counter() - start
     meshcat = Meshcat(MeshcatParams(host="localhost")) if args.html else None
     if meshcat is not None:
         meshcat.SetCameraPose(camera_in_world=[0.45, -0.6, 0.5], target_in_world=[0, 0, 0.1])
-    controller = LiftControllerConfig(controller=args.controller,
-                                      lift_height_m=args.lift_height)
-    print(f"simulating the reach ({reach.timed.duration:.2f} s) and the {args.controller} lift")
+    print(f"simulating the reach ({reach.timed.duration:.2f} s) and the {lifter.name} lift")
     outcome = SimulateReachAndLift(reach, controller=controller, cameras=not args.no_cameras,
-                                   meshcat=meshcat)
+                                   meshcat=meshcat, policy=lifter.policy)
     timings["simulate"] = outcome.seconds
     names = scene.InstanceNames()
     report = {
         "success": outcome.success,
         "object_heights_m": dict(zip(names, outcome.object_heights_m)),
-        "pregrasp": {k: reach.pregrasp.metrics.get(k) for k in ("Q1", "PN_mm", "contact_ratio")},
+        "pregrasp": {k: reach.pregrasp.metrics.get(k) for k in (
+            "Q1", "PN_mm", "contact_ratio", "trial_lift_success", "arm_trial_success")
+            if k in reach.pregrasp.metrics},
         "reach": {"planned": True, "plan_time_s": reach.plan_time_s,
                   "attempts": reach.attempts, "duration_s": reach.timed.duration,
                   "max_object_displacement_mm": outcome.max_object_displacement_mm},
         "timings_s": timings,
         "seed": args.seed,
         "sampler": args.sampler if args.pregrasps is None else f"file:{args.pregrasps}",
-        "controller": args.controller,
+        "controller": lifter.name,
+        "policy_checkpoint": lifter.checkpoint,
         "objects": [o.name for o in scene.objects],
     }
     if args.html:
@@ -174,8 +190,18 @@ def main(argv: list[str] | None = None) -> int:
                              "diffusion sampler (needs checkpoints/diffusion)")
     parser.add_argument("--diffusion-checkpoint", type=Path, default=None,
                         help="diffusion checkpoint directory (default: checkpoints/diffusion)")
-    parser.add_argument("--controller", choices=["model_based", "squeeze", "direct"],
-                        default="model_based", help="lifting controller")
+    parser.add_argument("--controller", choices=PIPELINE_CONTROLLERS, default="model_based",
+                        help="lifting controller: the model-based family, 'teacher' (the "
+                             "state-based PPO policy) or 'policy' (the vision student); a "
+                             "learned one without its checkpoint falls back to model_based "
+                             "with a warning")
+    parser.add_argument("--policy-checkpoint", type=Path, default=None,
+                        help="the learned controller's checkpoint directory (default: "
+                             "checkpoints/lift_policy/teacher_residual or .../student)")
+    parser.add_argument("--arm-trials", type=int, default=3,
+                        help="reachable candidates tried in simulation (reach and lift, "
+                             "unperturbed) before the final run; the first that lifts every "
+                             "object is executed (0: the first reachable, untried)")
     parser.add_argument("--lift-height", type=float, default=ARM_LIFT_HEIGHT,
                         help="commanded palm rise [m]; the arm's PD tracking delivers about "
                              "4-5 cm less (measured), so the default 0.20 lifts the objects "
@@ -200,6 +226,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="write the ranked candidate pre-grasps as YAML (replay them "
                              "with --pregrasps)")
     args = parser.parse_args(argv)
+    if args.arm_trials < 0:
+        parser.error(f"--arm-trials must be >= 0, got {args.arm_trials}")
 
     from mgdrake.errors import MgdrakeError
     try:

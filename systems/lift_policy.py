@@ -22,23 +22,34 @@ Ports:
   ``reference.``).
 - outputs ``hand.desired_state`` (20 hand actuators, [q_d, v_d]), ``base.desired_state``
   (floating) or ``arm.desired_state`` (arm) (6 joints, [q_d, v_d]), and ``action`` (the last
-  command: 18 actuated finger targets then the 6 driven-joint targets, Table I's
+  command: 18 actuated finger targets then the 6 base coordinates, Table I's
   ``last_action``).
 
 Action mapping (a = the network's 24 outputs, clipped to [-1, 1]):
 
 - fingers: q_d[k] = q_pregrasp[k] + ``finger_residual_rad`` * a[k] for the 18 actuated
   finger joints, clipped to the joint limits; the two wrist targets stay at 0; v_d = 0.
-- base: a base twist. Each period the 6 driven-joint targets move by
-  dt * speed * a[18:24] (``base_linear_speed_mps`` for base_x/y/z, ``base_angular_speed_radps``
-  for the rotations, and for all six UR10e joints) and v_d = speed * a[18:24].
+- base: the floating base's six joints (x, y, z, yaw, pitch, roll:
+  ``mgdrake.lifting.arm_twist.FLOATING_DRIVEN``) move at rates speed * a[18:24]
+  (``base_linear_speed_mps`` for x, y, z, ``base_angular_speed_radps`` for the rotations):
+  each period their targets move by dt * rates and v_d = rates. On the arm station the same
+  six entries are the base coordinates of the hand's forearm-fixed frame that the floating
+  base would move (``ArmBaseEmulation``), turned into UR10e joint targets and velocities
+  by differential IK, so a policy trained on the floating hand moves the hand the same way
+  on the arm.
 - residual (``PolicyConfig.residual``): the same, on top of the reference controller: the
   finger targets are the reference's finger targets + ``finger_residual_rad`` * a[k] (the
-  wrists follow the reference), the driven targets are the reference's targets plus the
-  twist integrated since the start (a separate discrete state), and v_d is the reference's
-  velocity + speed * a[18:24]. Both systems update at the same instants, so the policy uses
-  the reference's command of the previous period (one control period, 20 ms, old). A zero
-  action gives the reference's commands.
+  wrists follow the reference), the base targets are the reference's (on the arm: the base
+  coordinates of the reference's arm targets) plus the rates integrated since the start (a
+  separate discrete state), and v_d is the reference's velocity plus the rates' (mapped to
+  the arm). Both systems update at the same instants, so the policy uses the reference's
+  command of the previous period (one control period, 20 ms, old). A zero action gives the
+  reference's commands.
+- ``action`` and the observation's ``last_action`` hold the base coordinates on both
+  stations, so the policy sees the same quantities on either.
+
+``start_time_s`` delays the first update (``apps/plan_and_lift.py`` runs the policy after
+the arm's reach); until then the outputs hold the initial command.
 
 For PPO, pass ``seed`` (sampled, reproducible actions instead of the mean) and a
 ``step_hook`` that receives every update's plant context, observation, action, log-prob
@@ -47,6 +58,7 @@ with an expert's (``mgdrake.lifting.dagger``).
 """
 
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 import torch
@@ -55,6 +67,8 @@ from pydrake.all import (
     BasicVector,
     ContactResults,
     Context,
+    Diagram,
+    DiagramBuilder,
     DiscreteValues,
     EventStatus,
     LeafSystem,
@@ -64,13 +78,19 @@ from pydrake.all import (
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp
+from mgdrake.lifting.arm_twist import (
+    FLOATING_DRIVEN,
+    ArmBaseEmulation,
+    BaseCoordinates,
+    BasePose,
+)
 from mgdrake.lifting.contacts import HandActuation
+from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.observations import ObservationBuilder, ObservationGoals
 from mgdrake.lifting.policy import ACTION_SIZE, LiftPolicy
 from mgdrake.station import ARM_INSTANCE, BASE_INSTANCE
-from systems.lift_controller import NUM_DRIVEN, NUM_HAND, WRIST
-
-TRANSLATIONS = ("base_x", "base_y", "base_z")
+from systems.lift_controller import NUM_DRIVEN, NUM_HAND, WRIST, LiftController
+from systems.lifting_station import LiftingStationPlant
 
 
 class PolicyInputError(MgdrakeError, RuntimeError):
@@ -110,11 +130,14 @@ class LiftPolicySystem(LeafSystem):
             ``action_override(plant_context, observation)``; when it returns an action (24,)
             that action is applied instead (the network is not run; the hook then gets NaN
             log-prob and value); None lets the network act.
+        start_time_s: time of the first update [s]; the outputs hold the initial command
+            until then.
     """
 
     def __init__(self, plant: MultibodyPlant, *, policy: LiftPolicy, pregrasp: PreGrasp,
                  q_start: np.ndarray, hand_variant: str = "floating", seed: int | None = None,
-                 step_hook: Callable | None = None, action_override: Callable | None = None):
+                 step_hook: Callable | None = None, action_override: Callable | None = None,
+                 start_time_s: float = 0.0):
         super().__init__()
         if hand_variant not in ("floating", "arm"):
             raise MgdrakeError(f"unknown hand variant '{hand_variant}': choose floating or arm")
@@ -146,8 +169,17 @@ class LiftPolicySystem(LeafSystem):
         driven = [plant.get_joint_actuator(i).joint()
                   for i in plant.GetJointActuatorIndices(instance)]
         q_driven = q_start[[j.position_start() for j in driven]]
-        self._speed = np.array([config.base_linear_speed_mps if j.name() in TRANSLATIONS
-                                else config.base_angular_speed_radps for j in driven])
+        self._arm = None
+        if hand_variant == "arm":
+            self._arm = ArmBaseEmulation(plant, q_start)
+            base = BaseCoordinates(self._arm.BasePoseAt(q_driven))
+        elif tuple(j.name() for j in driven) != FLOATING_DRIVEN:
+            raise MgdrakeError(f"the floating base's actuators {[j.name() for j in driven]} "
+                               f"are not in the policy's order {FLOATING_DRIVEN}")
+        else:
+            base = q_driven
+        self._speed = np.repeat([config.base_linear_speed_mps,
+                                 config.base_angular_speed_radps], 3)
         object_names = pregrasp.scene.InstanceNames()
         if config.variant == "teacher" and len(object_names) != config.num_objects:
             raise MgdrakeError(f"the teacher policy was built for {config.num_objects} "
@@ -172,10 +204,11 @@ class LiftPolicySystem(LeafSystem):
         initial = np.concatenate([self._q_pre, np.zeros(NUM_HAND), q_driven,
                                   np.zeros(NUM_DRIVEN)])
         self._command = self.DeclareDiscreteState(initial)
+        self._base = self.DeclareDiscreteState(base)  # the commanded base coordinates
         self._offset = None
-        if config.residual:  # the integrated base twist, added to the reference's targets
+        if config.residual:  # the integrated base rates, added to the reference's targets
             self._offset = self.DeclareDiscreteState(NUM_DRIVEN)
-        self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._Update)
+        self.DeclarePeriodicDiscreteUpdateEvent(self._period, start_time_s, self._Update)
         self.DeclareVectorOutputPort("hand.desired_state", 2 * NUM_HAND, self._CalcHand,
                                      prerequisites_of_calc={self.xd_ticket()})
         self.DeclareVectorOutputPort(driven_name, 2 * NUM_DRIVEN, self._CalcDriven,
@@ -199,7 +232,8 @@ class LiftPolicySystem(LeafSystem):
             cloud = self._cloud_port.Eval(context).xyzs().T
         observation = self._observations.Compute(
             self._context, contact_results=self._contact_port.Eval(context),
-            hand_command=command[:2 * NUM_HAND], last_action=self._Action(command),
+            hand_command=command[:2 * NUM_HAND],
+            last_action=self._Action(command, context.get_discrete_state(self._base).value()),
             scene_points_W=cloud)
         points = None
         if cloud is not None:
@@ -213,10 +247,12 @@ class LiftPolicySystem(LeafSystem):
         else:
             action, log_prob, value = np.asarray(action, float), float("nan"), float("nan")
         a = np.clip(action, -1.0, 1.0)
-        v_driven = self._speed * a[len(self._fingers):]
+        rates = self._speed * a[len(self._fingers):]
+        q_command = command[2 * NUM_HAND:2 * NUM_HAND + NUM_DRIVEN]
         if self._reference_ports is None:
             q_hand = self._q_pre.copy()
-            q_driven = command[2 * NUM_HAND:2 * NUM_HAND + NUM_DRIVEN] + self._period * v_driven
+            base = context.get_discrete_state(self._base).value() + self._period * rates
+            q_driven, v_driven = self._Driven(q_command, base, rates)
         else:
             hand_port, driven_port = self._reference_ports
             if not (hand_port.HasValue(context) and driven_port.HasValue(context)):
@@ -226,22 +262,39 @@ class LiftPolicySystem(LeafSystem):
                                        f"'{driven_port.get_name()}' inputs")
             reference = driven_port.Eval(context)
             offset = (context.get_discrete_state(self._offset).value()
-                      + self._period * v_driven)
+                      + self._period * rates)
             discrete_state.get_mutable_vector(self._offset).SetFromVector(offset)
             q_hand = hand_port.Eval(context)[:NUM_HAND].copy()
-            q_driven = reference[:NUM_DRIVEN] + offset
-            v_driven = reference[NUM_DRIVEN:] + v_driven
+            q_reference = reference[:NUM_DRIVEN]
+            if self._arm is not None:
+                q_reference_base = BaseCoordinates(self._arm.BasePoseAt(q_reference))
+            else:
+                q_reference_base = q_reference
+            base = q_reference_base + offset
+            q_driven, v_driven = self._Driven(q_reference, base, rates)
+            v_driven = v_driven + reference[NUM_DRIVEN:]
         q_hand[self._fingers] += self._config.finger_residual_rad * a[:len(self._fingers)]
         q_hand = np.clip(q_hand, self._lower, self._upper)
         discrete_state.get_mutable_vector(self._command).SetFromVector(
             np.concatenate([q_hand, np.zeros(NUM_HAND), q_driven, v_driven]))
+        discrete_state.get_mutable_vector(self._base).SetFromVector(base)
         if self._hook is not None:
             self._hook(self._context, observation, action, log_prob, value)
         return EventStatus.Succeeded()
 
-    def _Action(self, command: np.ndarray) -> np.ndarray:
-        return np.concatenate([command[self._fingers],
-                               command[2 * NUM_HAND:2 * NUM_HAND + NUM_DRIVEN]])
+    def _Driven(self, q_from: np.ndarray, base: np.ndarray, rates: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """(q_d, v_d) of the driven joints that put the base at ``base``, moving at ``rates``.
+
+        Floating: the base coordinates are the joints. Arm: IK from ``q_from``.
+        """
+        if self._arm is None:
+            return base.copy(), rates
+        q_driven = self._arm.ArmTargets(q_from, BasePose(base))
+        return q_driven, self._arm.ArmVelocities(q_driven, rates)
+
+    def _Action(self, command: np.ndarray, base: np.ndarray) -> np.ndarray:
+        return np.concatenate([command[self._fingers], base])
 
     def _CalcHand(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(context.get_discrete_state(self._command).value()[:2 * NUM_HAND])
@@ -250,4 +303,57 @@ class LiftPolicySystem(LeafSystem):
         output.SetFromVector(context.get_discrete_state(self._command).value()[2 * NUM_HAND:])
 
     def _CalcAction(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(self._Action(context.get_discrete_state(self._command).value()))
+        output.SetFromVector(self._Action(context.get_discrete_state(self._command).value(),
+                                          context.get_discrete_state(self._base).value()))
+
+
+def AddLiftPolicy(builder: DiagramBuilder, *, station: Diagram, policy: LiftPolicy,
+                  pregrasp: PreGrasp, q_start: np.ndarray, hand_variant: str,
+                  reference: LiftControllerConfig | None = None, start_time_s: float = 0.0,
+                  seed: int | None = None, step_hook: Callable | None = None,
+                  name: str = "lift_policy") -> LiftPolicySystem:
+    """Adds a ``LiftPolicySystem`` for a lifting station and connects its inputs.
+
+    The policy reads the station's ``state``, ``contact_results`` and (student)
+    ``point_cloud``; a residual policy also gets its reference controller, a model-based
+    ``LiftController`` added here (named ``{name}.reference``) with ``reference``'s settings
+    and the same ``start_time_s``. The caller connects the policy's outputs.
+
+    Args:
+        builder: the diagram builder that holds ``station``.
+        station: a lifting station (``systems.lifting_station.MakeLiftingStation``).
+        policy: the network.
+        pregrasp: the pre-grasp the lift starts from.
+        q_start: the station plant's positions when the policy starts.
+        hand_variant: "floating" or "arm".
+        reference: the residual policy's reference controller settings (default: the
+            model-based controller's defaults).
+        start_time_s: when the policy (and its reference) start [s].
+        seed: sampled actions from this seed (None: mean actions).
+        step_hook: see ``LiftPolicySystem``.
+        name: the policy system's name.
+
+    Returns:
+        The added policy system.
+    """
+    plant = LiftingStationPlant(station)
+    system = builder.AddNamedSystem(name, LiftPolicySystem(
+        plant, policy=policy, pregrasp=pregrasp, q_start=q_start, hand_variant=hand_variant,
+        seed=seed, step_hook=step_hook, start_time_s=start_time_s))
+    builder.Connect(station.GetOutputPort("state"), system.GetInputPort("state"))
+    builder.Connect(station.GetOutputPort("contact_results"),
+                    system.GetInputPort("contact_results"))
+    if system.HasInputPort("point_cloud"):
+        builder.Connect(station.GetOutputPort("point_cloud"), system.GetInputPort("point_cloud"))
+    if policy.config.residual:
+        config = replace(reference or LiftControllerConfig(), controller="model_based",
+                         start_time_s=start_time_s)
+        controller = builder.AddNamedSystem(f"{name}.reference", LiftController(
+            plant, pregrasp=pregrasp, config=config, q_start=q_start,
+            hand_variant=hand_variant))
+        builder.Connect(station.GetOutputPort("state"), controller.GetInputPort("state"))
+        for port in ("hand.desired_state", "base.desired_state", "arm.desired_state"):
+            if system.HasInputPort(f"reference.{port}"):
+                builder.Connect(controller.GetOutputPort(port),
+                                system.GetInputPort(f"reference.{port}"))
+    return system

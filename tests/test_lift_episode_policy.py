@@ -105,13 +105,13 @@ def test_zero_residual_on_the_model_based_controller_reproduces_its_lift(pregras
     task = _Task(pregrasp, tmp_path / "residual")
     diagram, context, duration = BuildEpisode(task)
     names = _Subsystems(diagram)
-    assert "lift_policy" in names and "controller" in names  # the reference controller
+    assert "lift_policy" in names and "lift_policy.reference" in names
     system = diagram.GetSubsystemByName("lift_policy")
     assert system.HasInputPort("reference.hand.desired_state")
     assert system.HasInputPort("reference.base.desired_state")
     Simulator(diagram, context).AdvanceTo(duration)
     # In the hold the reference's base target is constant, so the policy's equals it.
-    reference = diagram.GetSubsystemByName("controller")
+    reference = diagram.GetSubsystemByName("lift_policy.reference")
     np.testing.assert_allclose(
         system.GetOutputPort("base.desired_state").Eval(system.GetMyContextFromRoot(context)),
         reference.GetOutputPort("base.desired_state").Eval(

@@ -29,7 +29,7 @@ is evaluated with.
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.all import DiagramBuilder, Meshcat, RollPitchYaw, Simulator
@@ -163,7 +163,7 @@ def BuildEpisode(task: EpisodeTask, *, meshcat: Meshcat | None = None,
                                           seed=policy_seed, step_hook=step_hook)
     else:
         controller = _AddController(builder, lifting, task, task.controller, q_start)
-    builder.Connect(lifting.GetOutputPort("state"), controller.GetInputPort("state"))
+        builder.Connect(lifting.GetOutputPort("state"), controller.GetInputPort("state"))
     for name in ("hand.desired_state", "base.desired_state", "arm.desired_state"):
         if lifting.HasInputPort(name):
             builder.Connect(controller.GetOutputPort(name), lifting.GetInputPort(name))
@@ -218,26 +218,14 @@ def _AddController(builder: DiagramBuilder, lifting, task: EpisodeTask,
 
 def _AddPolicy(builder: DiagramBuilder, lifting, task: EpisodeTask, q_start: np.ndarray, *,
                policy, seed: int | None, step_hook: Callable | None):
-    """Adds "lift_policy" and connects its extra inputs; returns (system, duration)."""
-    from systems.lift_policy import LiftPolicySystem
+    """Adds "lift_policy" with its inputs connected; returns (system, duration)."""
+    from systems.lift_policy import AddLiftPolicy
     if policy is None:
         policy = LoadEpisodePolicy(task.policy_checkpoint,
                                    cameras=lifting.HasOutputPort("point_cloud"))
-    system = builder.AddNamedSystem("lift_policy", LiftPolicySystem(
-        LiftingStationPlant(lifting), policy=policy, pregrasp=task.pregrasp, q_start=q_start,
-        hand_variant=task.hand, seed=seed, step_hook=step_hook))
-    builder.Connect(lifting.GetOutputPort("contact_results"),
-                    system.GetInputPort("contact_results"))
-    if system.HasInputPort("point_cloud"):
-        builder.Connect(lifting.GetOutputPort("point_cloud"), system.GetInputPort("point_cloud"))
-    if policy.config.residual:
-        reference = _AddController(builder, lifting, task,
-                                   replace(task.controller, controller="model_based"), q_start)
-        builder.Connect(lifting.GetOutputPort("state"), reference.GetInputPort("state"))
-        for name in ("hand.desired_state", "base.desired_state", "arm.desired_state"):
-            if system.HasInputPort(f"reference.{name}"):
-                builder.Connect(reference.GetOutputPort(name),
-                                system.GetInputPort(f"reference.{name}"))
+    system = AddLiftPolicy(builder, station=lifting, policy=policy, pregrasp=task.pregrasp,
+                           q_start=q_start, hand_variant=task.hand,
+                           reference=task.controller, seed=seed, step_hook=step_hook)
     return system, policy.config.episode_s or task.controller.duration_s
 
 

@@ -3,11 +3,17 @@
 For each setting (``SETTINGS``) and each of N scenes: draw an object combination of the
 setting and a new placement, propose pre-grasps (DFC for the ``Syn-`` rows, the diffusion
 sampler for the ``Gen-`` rows, then the Drake program and the trial-lift ranking), plan the
-UR10e's reach to the first reachable one, then simulate the reach and the lift K times under
+UR10e's reach and choose by unperturbed trials of reach and lift (``arm_trials``, as
+``apps/plan_and_lift.py``; 0: the first reachable one), then simulate the reach and the lift
+K times under
 the lifting protocol's perturbations (``mgdrake.lifting.perturbation``: objects moved after
 planning, randomised friction and mass). Success is every object at least the success
 height above its start at the end, as in ``apps/plan_and_lift.py``. A scene whose pipeline
 fails (no pre-grasp, no reach) counts its K trials as failures: the rate is end to end.
+
+With ``pregrasp_cache`` each scene's ranked proposals are saved (and reused by a later run
+with the same proposal settings), so controllers and selection rules can be compared on the
+same pre-grasps without sampling again.
 
 Scenes are independent tasks (``SceneTask`` in, a dict out), run in spawned processes. The
 scene seeds start at ``SCENE_SEED_OFFSET`` so that the placements differ from the seeds the
@@ -16,6 +22,7 @@ Grasp'Em dataset was synthesised with (unseen placements).
 ``WriteEndToEndReport`` writes ``end_to_end.json``, ``end_to_end.md`` and ``end_to_end.png``.
 """
 
+import hashlib
 import json
 import os
 import time
@@ -50,7 +57,12 @@ class EndToEndConfig:
         num_scenes: scenes per setting.
         trials: perturbed reach-and-lift simulations per scene.
         seed: seed of the combinations, placements, samplers and perturbations.
-        controller: lifting controller ("model_based", "squeeze" or "direct").
+        controller: lifting controller (``PIPELINE_CONTROLLERS``: the model-based family,
+            "teacher" or "policy").
+        policy_checkpoint: the learned controller's checkpoint ("": its default).
+        arm_trials: reachable candidates tried unperturbed, reach and lift, before the
+            trials (0: the first reachable one).
+        pregrasp_cache: directory of saved proposals ("": none).
         lift_height_m: commanded palm rise [m] (the app's default).
         perturbation: the per-trial perturbation ranges.
         cameras: simulate the three RGB-D cameras (slower; needed by a vision policy).
@@ -66,6 +78,9 @@ class EndToEndConfig:
     trials: int = 5
     seed: int = 0
     controller: str = "model_based"
+    policy_checkpoint: str = ""
+    arm_trials: int = 3
+    pregrasp_cache: str = ""
     lift_height_m: float = 0.20
     perturbation: PerturbationConfig = field(default_factory=PerturbationConfig)
     cameras: bool = False
@@ -80,6 +95,10 @@ class EndToEndConfig:
         if unknown or not self.settings:
             raise EndToEndError(f"unknown setting(s) {unknown or self.settings}: use "
                                 f"{', '.join(SETTINGS)}")
+        from mgdrake.pipeline.lift_controllers import PIPELINE_CONTROLLERS
+        if self.controller not in PIPELINE_CONTROLLERS:
+            raise EndToEndError(f"unknown controller '{self.controller}': use "
+                                f"{', '.join(PIPELINE_CONTROLLERS)}")
         if self.num_scenes < 1 or self.trials < 1:
             raise EndToEndError(f"need at least one scene and one trial, got "
                                 f"{self.num_scenes} scenes x {self.trials} trials")
@@ -115,6 +134,46 @@ def MakeSceneTasks(config: EndToEndConfig) -> list[SceneTask]:
     return tasks
 
 
+def _CachePath(task: SceneTask, sampler: str) -> Path:
+    """The scene's proposal file, keyed by everything that changes the proposals."""
+    config = task.config
+    key = json.dumps([task.objects, task.scene_seed, sampler, config.batch_size, config.steps,
+                      config.refine_steps, config.diffusion_checkpoint])
+    digest = hashlib.sha1(key.encode()).hexdigest()[:12]
+    return Path(config.pregrasp_cache) / f"{task.setting}_{task.index:03d}_{digest}.yaml"
+
+
+def _Propose(task: SceneTask, scene, progress) -> tuple[list, dict]:
+    """Proposals for the scene, from the cache when it has them (failures are cached too)."""
+    from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
+    from mgdrake.pipeline.propose import ArmProposalConfig, NoPreGraspError, ProposePreGrasps
+    config = task.config
+    sampler = "dfc" if task.setting.startswith("Syn") else "diffusion"
+    cache = _CachePath(task, sampler) if config.pregrasp_cache else None
+    if cache is not None and cache.with_suffix(".json").exists():
+        info = json.loads(cache.with_suffix(".json").read_text())
+        if "error" in info:
+            raise NoPreGraspError(info["error"])
+        progress(f"proposals from {cache}")
+        return LoadPreGrasps(cache), info
+    proposal = ArmProposalConfig(
+        len(task.objects), sampler=sampler, diffusion_checkpoint=config.diffusion_checkpoint,
+        batch_size=config.batch_size, steps=config.steps, refine_steps=config.refine_steps)
+    try:
+        candidates, info = ProposePreGrasps(scene, config=proposal, seed=task.scene_seed,
+                                            progress=progress)
+    except NoPreGraspError as e:
+        if cache is not None:
+            cache.parent.mkdir(parents=True, exist_ok=True)
+            cache.with_suffix(".json").write_text(json.dumps({"error": str(e)}))
+        raise
+    if cache is not None:
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        SavePreGrasps(cache, candidates)
+        cache.with_suffix(".json").write_text(json.dumps(info))  # written last: complete
+    return candidates, info
+
+
 def RunScene(task: SceneTask, progress=None) -> dict:
     """Proposes, reaches and lifts one scene ``task.config.trials`` times.
 
@@ -127,8 +186,9 @@ def RunScene(task: SceneTask, progress=None) -> dict:
 
     from mgdrake.lifting.controller_config import LiftControllerConfig
     from mgdrake.lifting.perturbation import SamplePerturbation
-    from mgdrake.pipeline.propose import ArmProposalConfig, ProposePreGrasps
+    from mgdrake.pipeline.lift_controllers import ResolveLiftController
     from mgdrake.pipeline.reach import PlanFirstReachable
+    from mgdrake.pipeline.select import PlanByArmTrial
     from mgdrake.pipeline.simulate import SimulateReachAndLift
     from mgdrake.scene import SampleTabletopScene
 
@@ -142,32 +202,36 @@ def RunScene(task: SceneTask, progress=None) -> dict:
     try:
         scene = SampleTabletopScene(task.objects, seed=task.scene_seed)
         out["stage"] = "propose"
-        proposal = ArmProposalConfig(
-            len(task.objects), sampler="dfc" if task.setting.startswith("Syn") else "diffusion",
-            diffusion_checkpoint=config.diffusion_checkpoint, batch_size=config.batch_size,
-            steps=config.steps, refine_steps=config.refine_steps)
-        candidates, info = ProposePreGrasps(scene, config=proposal, seed=task.scene_seed,
-                                            progress=quiet)
+        candidates, info = _Propose(task, scene, quiet)
         out["timings_s"].update(sample=info["sample"], optimize=info["optimize"])
         out["stage"] = "reach"
-        reach = PlanFirstReachable(candidates, seed=task.scene_seed, progress=quiet)
+        lifter = ResolveLiftController(
+            config.controller, num_objects=len(task.objects), cameras=config.cameras,
+            checkpoint=config.policy_checkpoint or None, warn=quiet)
+        out["controller"] = lifter.name
+        controller = LiftControllerConfig(controller=lifter.controller,
+                                          lift_height_m=config.lift_height_m)
+        if config.arm_trials > 0:
+            reach = PlanByArmTrial(candidates, controller=controller, policy=lifter.policy,
+                                   max_trials=config.arm_trials, seed=task.scene_seed,
+                                   progress=quiet)
+        else:
+            reach = PlanFirstReachable(candidates, seed=task.scene_seed, progress=quiet)
         out["timings_s"]["plan"] = reach.plan_time_s
         out["stage"] = "done"
     except (MgdrakeError, ValueError) as e:
         out["error"] = str(e)
         out["timings_s"]["total"] = time.perf_counter() - start
         return out
-    out["pregrasp"] = {k: reach.pregrasp.metrics.get(k) for k in ("Q1", "PN_mm",
-                                                                  "contact_ratio")}
+    out["pregrasp"] = {k: reach.pregrasp.metrics.get(k) for k in (
+        "Q1", "PN_mm", "contact_ratio", "trial_lift_success", "arm_trial_success")}
     out["pregrasp"]["finger_positions"] = [float(q) for q in reach.pregrasp.finger_positions]
-    controller = LiftControllerConfig(controller=config.controller,
-                                      lift_height_m=config.lift_height_m)
     simulate = time.perf_counter()
     for k in range(config.trials):
         perturbation = SamplePerturbation(config.perturbation, len(task.objects),
                                           seed=[config.seed, task.scene_seed, k])
         outcome = SimulateReachAndLift(reach, controller=controller, cameras=config.cameras,
-                                       perturbation=perturbation)
+                                       perturbation=perturbation, policy=lifter.policy)
         out["trials"].append({"success": outcome.success,
                               "object_heights_m": outcome.object_heights_m,
                               "max_object_displacement_mm": outcome.max_object_displacement_mm})

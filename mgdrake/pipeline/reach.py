@@ -5,6 +5,7 @@ Candidates are tried best first; a candidate is skipped when the arm cannot reac
 """
 
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,10 +59,11 @@ def OpenedFingers(finger_positions: np.ndarray, opening: float) -> np.ndarray:
     return np.asarray(finger_positions) + opening * (q_open - np.asarray(finger_positions))
 
 
-def PlanFirstReachable(pregrasps: list[PreGrasp], *, arm_positions: list[float] | None = None,
-                       max_attempts: int = 5, config: ReachConfig = ReachConfig(),
-                       finger_opening: float = 0.2, seed: int = 0, progress=print) -> Reach:
-    """Plans the reach to the best-ranked pre-grasp that the arm can reach.
+def ReachableCandidates(pregrasps: list[PreGrasp], *, arm_positions: list[float] | None = None,
+                        max_attempts: int = 5, config: ReachConfig = ReachConfig(),
+                        finger_opening: float = 0.2, seed: int = 0, progress=print,
+                        reasons: list[str] | None = None) -> Iterator[Reach]:
+    """Plans reaches to the ranked pre-grasps in order, yielding each one the arm can reach.
 
     The reach ends at the pre-grasp's palm pose with the fingers ``finger_opening`` of the way
     open: pre-grasp contacts sit on the surfaces, and fingers that close while the palm
@@ -72,22 +74,23 @@ def PlanFirstReachable(pregrasps: list[PreGrasp], *, arm_positions: list[float] 
     Args:
         pregrasps: candidates, best first (all of one scene).
         arm_positions: the UR10e's home joints (default: ``Scenario().arm_positions``).
-        max_attempts: candidates tried before giving up.
+        max_attempts: candidates tried in all.
         finger_opening: fraction of the way from the pre-grasp's fingers to the open hand.
         config: reach planner settings.
         seed: IK seed.
         progress: called with one line of text per attempt.
+        reasons: if given, each unreachable candidate's reason is appended to it.
 
-    Raises:
-        NoReachError: no candidate could be reached.
+    Yields:
+        Each reachable candidate's ``Reach`` (``plan_time_s`` counts from the first attempt).
     """
     if not pregrasps:
-        raise NoReachError("no pre-grasp to reach")
+        return
     start = time.perf_counter()
     diagram, planning = MakePlanningPlant(pregrasps[0].scene)
     context = planning.GetMyContextFromRoot(diagram.CreateDefaultContext())
     home = Scenario().arm_positions if arm_positions is None else arm_positions
-    reasons = []
+    reasons = [] if reasons is None else reasons
     for attempt, pregrasp in enumerate(pregrasps[:max_attempts], start=1):
         # Opened fingers can swing into a neighbouring object; then try the grasp's own.
         for opening in dict.fromkeys((finger_opening, 0.0)):
@@ -103,7 +106,29 @@ def PlanFirstReachable(pregrasps: list[PreGrasp], *, arm_positions: list[float] 
                 continue
             progress(f"reach: candidate {attempt}, fingers {opening:.0%} open: planned in "
                      f"{plan.plan_time_s:.2f} s")
-            return Reach(pregrasp, planning, plan, TimeReach(planning, plan), attempt,
-                         time.perf_counter() - start)
+            yield Reach(pregrasp, planning, plan, TimeReach(planning, plan), attempt,
+                        time.perf_counter() - start)
+            break
+
+
+def PlanFirstReachable(pregrasps: list[PreGrasp], *, max_attempts: int = 5,
+                       **kwargs) -> Reach:
+    """Plans the reach to the best-ranked pre-grasp that the arm can reach.
+
+    Args:
+        pregrasps: candidates, best first (all of one scene).
+        max_attempts: candidates tried before giving up.
+        **kwargs: ``ReachableCandidates``' other options (arm_positions, config,
+            finger_opening, seed, progress).
+
+    Raises:
+        NoReachError: no candidate could be reached.
+    """
+    if not pregrasps:
+        raise NoReachError("no pre-grasp to reach")
+    reasons: list[str] = []
+    for reach in ReachableCandidates(pregrasps, max_attempts=max_attempts, reasons=reasons,
+                                     **kwargs):
+        return reach
     raise NoReachError(f"none of the {min(len(pregrasps), max_attempts)} best pre-grasps is "
                        f"reachable by the UR10e: " + "; ".join(reasons))

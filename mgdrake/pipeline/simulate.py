@@ -4,7 +4,8 @@ The lifting station (arm variant, optionally with its three RGB-D cameras) is dr
 played reach trajectory until the reach has settled, and by the lifting controller after
 that (``systems.phase_switch.PhaseSwitch`` on the ``arm.desired_state`` and
 ``hand.desired_state`` ports). The controller's timeline (squeeze, lift, hold) starts at the
-switch. Object heights are logged at the control rate; with a Meshcat, the whole episode is
+switch. A learned lifting policy (``LiftPolicySystem``, with its residual reference
+controller if it has one) can take the controller's place; it too starts at the switch. Object heights are logged at the control rate; with a Meshcat, the whole episode is
 recorded for an offline HTML page.
 """
 
@@ -15,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.all import DiagramBuilder, LogVectorOutput, Meshcat, Simulator
 
+from mgdrake.errors import MgdrakeError
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.perturbation import ApplyPerturbation, Perturbation, PerturbScene
 from mgdrake.pipeline.reach import Reach
@@ -22,6 +24,7 @@ from mgdrake.planning.execute import AddReachCommands, StationPositions
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.station import HAND_INSTANCE, Scenario
 from systems.lift_controller import LiftController
+from systems.lift_policy import AddLiftPolicy
 from systems.lifting_station import (
     LiftingStationConfig,
     LiftingStationPlant,
@@ -59,7 +62,8 @@ class EpisodeOutcome:
 def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
                          cameras: bool = True, meshcat: Meshcat | None = None,
                          settle_s: float = 0.3,
-                         perturbation: Perturbation | None = None) -> EpisodeOutcome:
+                         perturbation: Perturbation | None = None,
+                         policy=None) -> EpisodeOutcome:
     """Simulates the reach to ``reach.pregrasp`` and the lift, in one diagram.
 
     Args:
@@ -70,6 +74,9 @@ def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
         settle_s: time between the end of the reach and the controller's start [s].
         perturbation: the trial's perturbation (objects moved from where the pre-grasp and
             the reach were planned, friction, mass); None: the planned scene as it is.
+        policy: a ``LiftPolicy`` (``mgdrake.lifting.policy.LoadPolicyCheckpoint``) that lifts
+            instead of the controller (``controller`` then sets the episode length and the
+            residual reference); a student policy needs ``cameras``.
     """
     pregrasp = reach.pregrasp
     scene = pregrasp.scene if perturbation is None else PerturbScene(pregrasp.scene,
@@ -89,11 +96,21 @@ def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
     for name, value in zip(HandModel().finger_joints, pregrasp.finger_positions):
         q_goal[plant.GetJointByName(name, hand).position_start()] = value
     switch_time = reach.timed.duration + settle_s
-    lift = builder.AddNamedSystem("controller", LiftController(
-        plant, pregrasp=pregrasp, config=dataclasses.replace(controller,
-                                                             start_time_s=switch_time),
-        q_start=q_goal, hand_variant="arm"))
-    builder.Connect(lifting.GetOutputPort("state"), lift.GetInputPort("state"))
+    duration = controller.duration_s
+    if policy is None:
+        lift = builder.AddNamedSystem("controller", LiftController(
+            plant, pregrasp=pregrasp, config=dataclasses.replace(controller,
+                                                                 start_time_s=switch_time),
+            q_start=q_goal, hand_variant="arm"))
+        builder.Connect(lifting.GetOutputPort("state"), lift.GetInputPort("state"))
+    else:
+        if policy.config.variant == "student" and not cameras:
+            raise MgdrakeError("the vision policy needs the cameras' point cloud: simulate "
+                               "with cameras")
+        lift = AddLiftPolicy(builder, station=lifting, policy=policy, pregrasp=pregrasp,
+                             q_start=q_goal, hand_variant="arm", reference=controller,
+                             start_time_s=switch_time)
+        duration = policy.config.episode_s or duration
     reach_ports = AddReachCommands(builder, station_plant=plant, planning=reach.planning,
                                    timed=reach.timed)
     for name, source in reach_ports.items():
@@ -120,7 +137,7 @@ def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
     simulator.AdvanceTo(switch_time)
     moved = [np.linalg.norm(plant.EvalBodyPoseInWorld(plant_context, b).translation()
                             - o.X_WO.translation()) for b, o in zip(bodies, scene.objects)]
-    simulator.AdvanceTo(switch_time + controller.duration_s)
+    simulator.AdvanceTo(switch_time + duration)
     seconds = time.perf_counter() - start
     if meshcat is not None:
         meshcat.StopRecording()

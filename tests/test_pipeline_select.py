@@ -1,0 +1,107 @@
+"""Choosing the executed pre-grasp by arm trials, learned lifting controllers on the arm, and
+the proposal cache of the end-to-end evaluation."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
+from mgdrake.lifting.controller_config import LiftControllerConfig
+from mgdrake.lifting.policy import LiftPolicy, PolicyConfig, SavePolicyCheckpoint
+from mgdrake.pipeline import lift_controllers
+from mgdrake.pipeline.evaluate import EndToEndConfig, SceneTask, _CachePath, _Propose
+from mgdrake.pipeline.lift_controllers import LiftControllerError, ResolveLiftController
+from mgdrake.pipeline.reach import PlanFirstReachable
+from mgdrake.pipeline.select import PlanByArmTrial
+from mgdrake.pipeline.simulate import SimulateReachAndLift
+
+FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"
+SHORT = LiftControllerConfig(lift_s=0.4, hold_s=0.1, lift_height_m=0.1)
+
+
+@pytest.fixture(scope="module")
+def pairs():
+    return [p for p in LoadPreGrasps(FIXTURE) if len(p.scene.objects) == 2]
+
+
+@pytest.fixture(scope="module")
+def reach(pairs):
+    return PlanFirstReachable(pairs, progress=lambda line: None)
+
+
+def _ZeroResidual(tmp_path: Path) -> Path:
+    policy = LiftPolicy(PolicyConfig(hidden_sizes=[16], residual=True))
+    with torch.no_grad():
+        policy.actor[-1].weight.zero_()  # the mean action is exactly 0
+    SavePolicyCheckpoint(tmp_path / "residual", policy=policy)
+    return tmp_path / "residual"
+
+
+def test_a_zero_residual_policy_on_the_arm_lifts_as_its_reference(reach, tmp_path):
+    # The policy starts after the reach and maps its (zero) base rates through the arm's
+    # differential IK: it must reproduce the model-based controller's lift.
+    lifter = ResolveLiftController("teacher", num_objects=2, cameras=False,
+                                   checkpoint=_ZeroResidual(tmp_path))
+    assert lifter.name == "teacher" and lifter.policy is not None
+    model_based = SimulateReachAndLift(reach, controller=SHORT, cameras=False)
+    residual = SimulateReachAndLift(reach, controller=SHORT, cameras=False,
+                                    policy=lifter.policy)
+    assert residual.reach_end_s == model_based.reach_end_s
+    np.testing.assert_allclose(residual.object_heights_m, model_based.object_heights_m,
+                               atol=0.01)
+    assert residual.success == model_based.success
+
+
+def test_arm_trials_record_their_outcome_and_one_trial_keeps_the_first_reachable(pairs, reach):
+    lines = []
+    chosen = PlanByArmTrial(pairs, controller=SHORT, max_trials=1, progress=lines.append)
+    assert chosen.pregrasp.X_WH.IsExactlyEqualTo(reach.pregrasp.X_WH)
+    assert chosen.pregrasp.metrics["arm_trial_success"] in (0.0, 1.0)
+    assert "arm trial 1" in "\n".join(lines)
+
+
+def test_learned_controllers_fall_back_or_fail_clearly(tmp_path, monkeypatch):
+    warnings = []
+    assert ResolveLiftController("squeeze", num_objects=2, cameras=False).policy is None
+    monkeypatch.setattr(lift_controllers, "STUDENT_CHECKPOINT", tmp_path / "no_student")
+    fallback = ResolveLiftController("policy", num_objects=2, cameras=True,
+                                     warn=warnings.append)
+    assert fallback.name == "model_based" and fallback.policy is None
+    assert "no 'policy' checkpoint" in warnings[-1] and "distill_policy" in warnings[-1]
+    teacher = ResolveLiftController("teacher", num_objects=3, cameras=False,
+                                    warn=warnings.append)
+    assert teacher.name == "model_based" and "trained for 2 objects" in warnings[-1]
+    with pytest.raises(LiftControllerError, match="unknown lifting controller"):
+        ResolveLiftController("pid", num_objects=2, cameras=False)
+    (tmp_path / "broken").mkdir()
+    (tmp_path / "broken" / "config.yaml").write_text("variant: teacher\n")
+    (tmp_path / "broken" / "policy.safetensors").write_bytes(b"not a tensor file")
+    with pytest.raises(LiftControllerError, match="'teacher' controller"):
+        ResolveLiftController("teacher", num_objects=2, cameras=False,
+                              checkpoint=tmp_path / "broken")
+    with pytest.raises(LiftControllerError):  # a named checkpoint that is missing
+        ResolveLiftController("teacher", num_objects=2, cameras=False,
+                              checkpoint=tmp_path / "missing")
+    student = LiftPolicy(PolicyConfig(variant="student", hidden_sizes=[8]))
+    SavePolicyCheckpoint(tmp_path / "student", policy=student)
+    with pytest.raises(LiftControllerError, match="point cloud|--cameras"):
+        ResolveLiftController("policy", num_objects=2, cameras=False,
+                              checkpoint=tmp_path / "student")
+
+
+def test_the_proposal_cache_is_reused_and_keyed_by_the_proposal_settings(pairs, tmp_path):
+    config = EndToEndConfig(pregrasp_cache=str(tmp_path), steps=10, refine_steps=2)
+    objects = [o.name for o in pairs[0].scene.objects]
+    task = SceneTask(setting="Syn-Pl", index=0, objects=objects, scene_seed=5, config=config)
+    path = _CachePath(task, "dfc")
+    SavePreGrasps(path, pairs[:2])
+    path.with_suffix(".json").write_text(json.dumps({"sample": 12.0, "optimize": 3.0}))
+    candidates, info = _Propose(task, pairs[0].scene, progress=lambda line: None)
+    assert info["sample"] == 12.0 and len(candidates) == 2
+    assert candidates[0].X_WH.IsExactlyEqualTo(pairs[0].X_WH)
+    other = SceneTask(setting="Syn-Pl", index=0, objects=objects, scene_seed=5,
+                      config=EndToEndConfig(pregrasp_cache=str(tmp_path), steps=20))
+    assert _CachePath(other, "dfc") != path
