@@ -311,6 +311,7 @@ def AddLiftPolicy(builder: DiagramBuilder, *, station: Diagram, policy: LiftPoli
                   pregrasp: PreGrasp, q_start: np.ndarray, hand_variant: str,
                   reference: LiftControllerConfig | None = None, start_time_s: float = 0.0,
                   seed: int | None = None, step_hook: Callable | None = None,
+                  action_override: Callable | None = None,
                   name: str = "lift_policy") -> LiftPolicySystem:
     """Adds a ``LiftPolicySystem`` for a lifting station and connects its inputs.
 
@@ -330,7 +331,7 @@ def AddLiftPolicy(builder: DiagramBuilder, *, station: Diagram, policy: LiftPoli
             model-based controller's defaults).
         start_time_s: when the policy (and its reference) start [s].
         seed: sampled actions from this seed (None: mean actions).
-        step_hook: see ``LiftPolicySystem``.
+        step_hook, action_override: see ``LiftPolicySystem``.
         name: the policy system's name.
 
     Returns:
@@ -339,7 +340,8 @@ def AddLiftPolicy(builder: DiagramBuilder, *, station: Diagram, policy: LiftPoli
     plant = LiftingStationPlant(station)
     system = builder.AddNamedSystem(name, LiftPolicySystem(
         plant, policy=policy, pregrasp=pregrasp, q_start=q_start, hand_variant=hand_variant,
-        seed=seed, step_hook=step_hook, start_time_s=start_time_s))
+        seed=seed, step_hook=step_hook, action_override=action_override,
+        start_time_s=start_time_s))
     builder.Connect(station.GetOutputPort("state"), system.GetInputPort("state"))
     builder.Connect(station.GetOutputPort("contact_results"),
                     system.GetInputPort("contact_results"))

@@ -216,3 +216,19 @@ def test_checkpoints_are_students_and_resuming_duplicates_nothing(run, teacher_d
     assert len(grown) == 3 and len(list((out / "data").glob("*.safetensors"))) == 3
     assert int(grown[2]["dataset_size"]) == int(rows[1]["dataset_size"]) + len(_Shard(out, 2))
     assert json.loads((out / "state.json").read_text()) == {"iteration": 3}
+
+
+def test_a_residual_teacher_is_distilled_into_a_residual_student_on_its_reference(tmp_path):
+    torch.manual_seed(1)
+    teacher = LiftPolicy(PolicyConfig(hidden_sizes=[32], residual=True))
+    with torch.no_grad():
+        teacher.actor[-1].weight.normal_(0.0, 0.05)
+    config = _Config(teacher)
+    assert config.student.residual
+    task = DaggerEpisodeTask(pregrasp=LoadPreGrasps(FIXTURE)[CUBE_AND_CYLINDER],
+                             perturbation_seed=0, beta=1.0, seed=0, episode=0)
+    student = LiftPolicy(config.student)
+    outcome = RunEpisode(task, student=student, expert=TeacherExpert(teacher), config=config)
+    assert len(outcome.samples.expert_actions) == STEPS
+    assert np.abs(outcome.samples.expert_actions).max() > 1e-3
+    assert not outcome.samples.student_acted.any()  # beta 1: the teacher acted throughout

@@ -51,7 +51,7 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from safetensors.numpy import save_file
 
 from mgdrake.errors import MgdrakeError
-from mgdrake.grasp.pregrasp import LoadPreGrasps, PreGrasp
+from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.episode import EpisodeScenario
 from mgdrake.lifting.observations import ObservationBuilder, ObservationGoals, ObservationLayout
@@ -66,7 +66,7 @@ from mgdrake.lifting.policy import (
     SavePolicyCheckpoint,
 )
 from mgdrake.tensor_files import ReadTensorFile
-from systems.lift_policy import LiftPolicySystem, SubsamplePoints
+from systems.lift_policy import AddLiftPolicy, SubsamplePoints
 from systems.lifting_station import (
     LiftingStationConfig,
     LiftingStationPlant,
@@ -107,8 +107,8 @@ class DaggerConfig:
     Attributes:
         student: the student network (variant "student"; its action mapping must match the
             teacher's, see ``ACTION_MAPPING``).
-        pregrasps: the pre-grasp YAML the episodes start from (those with
-            ``student.num_objects`` objects are used).
+        pregrasps: the pre-grasp YAML or Grasp'Em dataset directory the episodes start
+            from (those with ``student.num_objects`` objects are used).
         iterations: DAgger iterations in total.
         episodes_per_iteration: episodes collected per iteration.
         episode_s: simulated seconds per episode; None: ``student.episode_s`` or the
@@ -159,9 +159,6 @@ class DaggerConfig:
         if self.student.variant != "student":
             raise DaggerError(f"DAgger trains the vision student: set student.variant to "
                               f"'student', not '{self.student.variant}'")
-        if self.student.residual:
-            raise DaggerError("a residual student needs the reference controller in its "
-                              "episodes, which DAgger does not build yet; use residual: false")
         if not self.cameras:
             raise DaggerError("the student sees the station's fused camera cloud: give at "
                               "least one camera (the default is WithCameras' three)")
@@ -206,14 +203,13 @@ class TeacherExpert:
         policy: a teacher-variant ``LiftPolicy`` (e.g. ``LoadPolicyCheckpoint(dir)``).
 
     Raises:
-        DaggerError: the policy is not a non-residual teacher.
+        DaggerError: the policy is not a teacher.
     """
 
     def __init__(self, policy: LiftPolicy):
-        if policy.config.variant != "teacher" or policy.config.residual:
-            raise DaggerError(f"the DAgger expert must be a non-residual teacher policy, got "
-                              f"variant '{policy.config.variant}' (residual "
-                              f"{policy.config.residual})")
+        if policy.config.variant != "teacher":
+            raise DaggerError(f"the DAgger expert must be a teacher policy, got variant "
+                              f"'{policy.config.variant}'")
         self.policy = policy.eval()
 
     def CheckStudent(self, student: PolicyConfig) -> None:
@@ -346,12 +342,10 @@ def RunEpisode(task: DaggerEpisodeTask, *, student: LiftPolicy, expert: Expert,
                         SubsamplePoints(observation["points"], student.config.num_points),
                         current["label"], not current["expert"]))
 
-    system = builder.AddNamedSystem("lift_policy", LiftPolicySystem(
-        plant, policy=student, pregrasp=pregrasp,
-        q_start=plant.GetPositions(plant.CreateDefaultContext()), hand_variant="floating",
-        step_hook=Record, action_override=Override))
-    for name in ("state", "contact_results", "point_cloud"):
-        builder.Connect(station.GetOutputPort(name), system.GetInputPort(name))
+    # A residual student gets the model-based reference controller, as its teacher had.
+    system = AddLiftPolicy(builder, station=station, policy=student, pregrasp=pregrasp,
+                           q_start=plant.GetPositions(plant.CreateDefaultContext()),
+                           hand_variant="floating", step_hook=Record, action_override=Override)
     for name in ("hand.desired_state", "base.desired_state"):
         builder.Connect(system.GetOutputPort(name), station.GetInputPort(name))
     diagram = builder.Build()
@@ -545,7 +539,8 @@ def RunDagger(*, config: DaggerConfig, expert: Expert, out_dir: Path,
     config, completed = _StartOrResume(config.Validate(), out_dir)
     if isinstance(expert, TeacherExpert):
         expert.CheckStudent(config.student)
-    pregrasps = [p for p in LoadPreGrasps(Path(config.pregrasps))
+    from mgdrake.lifting.evaluate import LoadPreGraspsFrom  # a YAML file or a dataset
+    pregrasps = [p for p in LoadPreGraspsFrom(Path(config.pregrasps))
                  if len(p.scene.objects) == config.student.num_objects]
     if not pregrasps:
         raise DaggerError(f"no pre-grasp with {config.student.num_objects} objects in "
