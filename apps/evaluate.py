@@ -57,12 +57,15 @@ def _Range(text: str) -> list[float]:
 
 
 def _AddLiftArguments(parser: argparse.ArgumentParser) -> None:
-    from mgdrake.lifting.controller_config import CONTROLLERS, POLICY
+    from mgdrake.lifting.controller_config import CONTROLLERS, POLICY, TEACHER, TEACHER_CHECKPOINT
     from mgdrake.lifting.evaluate import DEFAULT_POLICY_CHECKPOINT
     lift = parser.add_argument_group("lift evaluation (--lift)")
     lift.add_argument("--controller", default="model_based",
-                      help=f"one or more of {', '.join((*CONTROLLERS, POLICY))} "
-                           f"(comma-separated), or all (the first three)")
+                      help=f"one or more of {', '.join((*CONTROLLERS, TEACHER, POLICY))} "
+                           f"(comma-separated), or all (the first three); teacher runs "
+                           f"--teacher-checkpoint, policy --policy-checkpoint")
+    lift.add_argument("--teacher-checkpoint", default=str(TEACHER_CHECKPOINT),
+                      help="the teacher controller's checkpoint directory (--lift)")
     lift.add_argument("--policy-checkpoint", default=None,
                       help="the policy controller's checkpoint directory (config.yaml + "
                            f"policy.safetensors; --lift default: {DEFAULT_POLICY_CHECKPOINT}, "
@@ -106,6 +109,7 @@ def RunLift(args: argparse.Namespace) -> dict:
         controllers=controllers, trials=args.trials, seed=args.seed, hand=args.hand,
         workers=args.workers, controller=controller, cameras=args.cameras,
         policy_checkpoint=args.policy_checkpoint or DEFAULT_POLICY_CHECKPOINT,
+        teacher_checkpoint=args.teacher_checkpoint,
         perturbation=PerturbationConfig(position_noise_m=args.pose_noise_mm / 1000,
                                         friction_range=args.friction,
                                         mass_scale_range=args.mass_scale))

@@ -96,3 +96,31 @@ def test_policy_tasks_are_picklable_and_a_missing_checkpoint_stops_the_cli(tmp_p
     err = capsys.readouterr().err
     assert "policy" in err and "config.yaml is missing" in err
     assert not (tmp_path / "out" / "lift.json").exists()
+
+
+def test_the_teacher_and_a_policy_run_side_by_side_from_their_own_checkpoints(tmp_path):
+    from mgdrake.lifting.controller_config import TEACHER_CHECKPOINT
+    tasks = MakeEpisodeTasks(LoadPreGrasps(FIXTURE)[:1], EvaluationConfig(
+        controllers=["model_based", "teacher", "policy"], trials=2))
+    assert [t.label for t in tasks] == ["model_based"] * 2 + ["teacher"] * 2 + ["policy"] * 2
+    teacher, policy = tasks[2], tasks[4]
+    assert teacher.controller.controller == policy.controller.controller == "policy"
+    assert teacher.policy_checkpoint == str(TEACHER_CHECKPOINT.resolve())
+    assert policy.policy_checkpoint.endswith("checkpoints/lift_policy/teacher")
+    assert teacher.perturbation == policy.perturbation  # paired comparisons
+    out = tmp_path / "out"
+    assert evaluate_app.main(["--lift", "--controller", "teacher", "--pregrasps",
+                              str(_DualObjectFixture(tmp_path)), "--trials", "1",
+                              "--workers", "1", "--out", str(out)]) == 0
+    report = json.loads((out / "lift.json").read_text())
+    assert report["controller"] == "teacher" and report["episodes"] == 1
+    assert report["errors"] == 0
+    assert report["protocol"]["teacher_checkpoint"].endswith("teacher_residual")
+    # A student checkpoint given as the teacher is refused.
+    from mgdrake.lifting.policy import LiftPolicy, PolicyConfig, SavePolicyCheckpoint
+    SavePolicyCheckpoint(tmp_path / "student", policy=LiftPolicy(PolicyConfig(
+        variant="student", hidden_sizes=[8])))
+    with pytest.raises(EvaluationError, match="holds a 'student' policy"):
+        MakeEpisodeTasks(LoadPreGrasps(FIXTURE)[:1], EvaluationConfig(
+            controllers=["teacher"], teacher_checkpoint=str(tmp_path / "student"),
+            cameras=True))

@@ -15,10 +15,15 @@ from dataclasses import dataclass
 
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
+import mgdrake
 from mgdrake.errors import MgdrakeError
 
 CONTROLLERS = ("direct", "squeeze", "model_based")  # the model-based family ("all")
 POLICY = "policy"  # the learned policy (LiftPolicySystem from a checkpoint)
+TEACHER = "teacher"  # a policy run from the state-based teacher's checkpoint, by name
+POLICY_CHECKPOINTS = mgdrake.REPO_ROOT / "checkpoints" / "lift_policy"
+TEACHER_CHECKPOINT = POLICY_CHECKPOINTS / "teacher_residual"  # the trained state-based teacher
+STUDENT_CHECKPOINT = POLICY_CHECKPOINTS / "student"  # the vision student (DAgger)
 
 
 class ControllerConfigError(MgdrakeError, ValueError):

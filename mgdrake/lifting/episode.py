@@ -70,6 +70,8 @@ class EpisodeTask:
             task stays picklable); unused by the other controllers.
         cameras: build the station with ``systems/lifting_scenarios.yaml``'s ``WithCameras``
             (needed by a student policy's point cloud); False: no rendering.
+        label: the name the result is reported under ("": ``controller.controller``; e.g.
+            "teacher" for a ``policy`` episode run from the teacher's checkpoint).
     """
 
     pregrasp: PreGrasp
@@ -80,6 +82,7 @@ class EpisodeTask:
     trial: int = 0
     policy_checkpoint: str | None = None
     cameras: bool = False
+    label: str = ""
 
 
 @dataclass
@@ -254,8 +257,8 @@ def RunLiftEpisode(task: EpisodeTask) -> EpisodeResult:
     except MgdrakeError as e:  # e.g. UnreachableError: the arm cannot reach the pre-grasp
         n = len(task.pregrasp.scene.objects)
         return EpisodeResult(
-            controller=task.controller.controller, pregrasp_index=task.pregrasp_index,
-            trial=task.trial, success=False, lift_heights_m=[0.0] * n, min_height_m=0.0,
+            controller=task.label or task.controller.controller,
+            pregrasp_index=task.pregrasp_index, trial=task.trial, success=False, lift_heights_m=[0.0] * n, min_height_m=0.0,
             objects_lifted=0, seconds=0.0, build_seconds=time.perf_counter() - start,
             friction=task.perturbation.friction, mass_scale=task.perturbation.mass_scale,
             error=f"{type(e).__name__}: {e}")
@@ -267,8 +270,8 @@ def RunLiftEpisode(task: EpisodeTask) -> EpisodeResult:
     threshold = diagram.GetSubsystemByName("lifting_station").GetSubsystemByName(
         "success_monitor").threshold()
     return EpisodeResult(
-        controller=task.controller.controller, pregrasp_index=task.pregrasp_index,
-        trial=task.trial, success=bool(diagram.GetOutputPort("success").Eval(context)[0]),
+        controller=task.label or task.controller.controller,
+        pregrasp_index=task.pregrasp_index, trial=task.trial, success=bool(diagram.GetOutputPort("success").Eval(context)[0]),
         lift_heights_m=heights.tolist(), min_height_m=float(heights.min()),
         objects_lifted=int(np.sum(heights >= threshold)), seconds=seconds,
         build_seconds=built - start, friction=task.perturbation.friction,

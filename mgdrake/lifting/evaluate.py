@@ -25,7 +25,13 @@ import numpy as np
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp
-from mgdrake.lifting.controller_config import CONTROLLERS, POLICY, LiftControllerConfig
+from mgdrake.lifting.controller_config import (
+    CONTROLLERS,
+    POLICY,
+    TEACHER,
+    TEACHER_CHECKPOINT,
+    LiftControllerConfig,
+)
 from mgdrake.lifting.episode import (
     EpisodeConfigError,
     EpisodeResult,
@@ -60,6 +66,9 @@ class EvaluationConfig:
         workers: parallel processes (1: run in this process).
         policy_checkpoint: the ``policy`` controller's checkpoint directory (default: the
             committed smoke-test teacher, ``checkpoints/lift_policy/teacher``).
+        teacher_checkpoint: the ``teacher`` controller's checkpoint directory (a teacher
+            policy; default: ``checkpoints/lift_policy/teacher_residual``), so a teacher and
+            a student (``policy``) run side by side.
         cameras: render the station's cameras (``WithCameras``; a student policy needs them).
     """
 
@@ -71,6 +80,7 @@ class EvaluationConfig:
     hand: str = "floating"
     workers: int = 2
     policy_checkpoint: str = DEFAULT_POLICY_CHECKPOINT
+    teacher_checkpoint: str = str(TEACHER_CHECKPOINT)
     cameras: bool = False
 
 
@@ -117,20 +127,27 @@ def MakeEpisodeTasks(pregrasps: list[PreGrasp], config: EvaluationConfig) -> lis
         raise EvaluationError("no pre-grasps to evaluate")
     if config.trials < 1:
         raise EvaluationError(f"trials must be at least 1, got {config.trials}")
-    unknown = [c for c in config.controllers if c not in (*CONTROLLERS, POLICY)]
+    unknown = [c for c in config.controllers if c not in (*CONTROLLERS, POLICY, TEACHER)]
     if unknown or not config.controllers:
         raise EvaluationError(f"unknown controller(s) {unknown}: choose from "
-                              f"{', '.join((*CONTROLLERS, POLICY))}")
-    checkpoint = None
-    if POLICY in config.controllers:
-        checkpoint = str(Path(config.policy_checkpoint).resolve())
+                              f"{', '.join((*CONTROLLERS, POLICY, TEACHER))}")
+    checkpoints = {}
+    for name, directory in ((POLICY, config.policy_checkpoint),
+                            (TEACHER, config.teacher_checkpoint)):
+        if name not in config.controllers:
+            continue
+        checkpoints[name] = str(Path(directory).resolve())
         try:
-            LoadEpisodePolicy(checkpoint, cameras=config.cameras)
+            policy = LoadEpisodePolicy(checkpoints[name], cameras=config.cameras)
         except EpisodeConfigError as e:
             raise EvaluationError(str(e)) from e
+        if name == TEACHER and policy.config.variant != "teacher":
+            raise EvaluationError(f"the teacher controller's checkpoint {directory} holds a "
+                                  f"'{policy.config.variant}' policy")
     tasks = []
     for name in config.controllers:
-        controller = replace(config.controller, controller=name).Validate()
+        runs = POLICY if name == TEACHER else name
+        controller = replace(config.controller, controller=runs).Validate()
         for i, pregrasp in enumerate(pregrasps):
             for k in range(config.trials):
                 seed = int(np.random.SeedSequence([config.seed, i, k]).generate_state(1)[0])
@@ -139,8 +156,8 @@ def MakeEpisodeTasks(pregrasps: list[PreGrasp], config: EvaluationConfig) -> lis
                 tasks.append(EpisodeTask(pregrasp=pregrasp, controller=controller,
                                          perturbation=perturbation, hand=config.hand,
                                          pregrasp_index=i, trial=k,
-                                         policy_checkpoint=checkpoint,
-                                         cameras=config.cameras))
+                                         policy_checkpoint=checkpoints.get(name),
+                                         cameras=config.cameras, label=name))
     return tasks
 
 
@@ -188,6 +205,8 @@ def Evaluate(pregrasps: list[PreGrasp], config: EvaluationConfig) -> dict:
         "controller": asdict(config.controller), "workers": config.workers,
         "cameras": config.cameras,
         "policy_checkpoint": config.policy_checkpoint if POLICY in config.controllers else None,
+        "teacher_checkpoint": (config.teacher_checkpoint if TEACHER in config.controllers
+                               else None),
         "hand_friction": HAND_FRICTION, "table_friction": TABLE_FRICTION,
         "success": "every object >= 10 cm above its start at the end of the hold",
         "approach": "hand placed at the pre-grasp (no reach)",

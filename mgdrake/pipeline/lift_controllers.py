@@ -18,15 +18,17 @@ cannot be read is an error.
 from dataclasses import dataclass
 from pathlib import Path
 
-import mgdrake
 from mgdrake.errors import MgdrakeError
-from mgdrake.lifting.controller_config import CONTROLLERS
+from mgdrake.lifting.controller_config import (
+    CONTROLLERS,
+    POLICY,
+    STUDENT_CHECKPOINT,
+    TEACHER,
+    TEACHER_CHECKPOINT,
+)
 
-TEACHER, STUDENT = "teacher", "policy"
+STUDENT = POLICY  # the vision student is "the policy" of the app
 PIPELINE_CONTROLLERS = (*CONTROLLERS, TEACHER, STUDENT)
-POLICY_DIR = mgdrake.REPO_ROOT / "checkpoints" / "lift_policy"
-TEACHER_CHECKPOINT = POLICY_DIR / "teacher_residual"
-STUDENT_CHECKPOINT = POLICY_DIR / "student"
 FALLBACK = "model_based"
 
 
