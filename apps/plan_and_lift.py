@@ -102,15 +102,20 @@ def run(args) -> dict:
     from mgdrake.pipeline.propose import ArmProposalConfig, ProposePreGrasps
     from mgdrake.pipeline.lift_controllers import ResolveLiftController
     from mgdrake.pipeline.reach import PlanFirstReachable
-    from mgdrake.pipeline.select import PlanByArmTrial
+    from mgdrake.pipeline.select import ProposeAndChoose, RoundSeed
     from mgdrake.pipeline.simulate import SimulateReachAndLift
 
     timings = {"sample": 0.0, "optimize": 0.0, "plan": 0.0, "simulate": 0.0}
+    proposed = []  # every round's candidates, for --save-pregrasps
     if args.pregrasps is not None:
-        candidates = LoadPreGrasps(args.pregrasps)
-        scene = candidates[0].scene
-        candidates = [c for c in candidates if c.scene.to_yaml() == scene.to_yaml()]
-        print(f"loaded {len(candidates)} pre-grasps of one scene from {args.pregrasps}")
+        loaded = LoadPreGrasps(args.pregrasps)
+        scene = loaded[0].scene
+        loaded = [c for c in loaded if c.scene.to_yaml() == scene.to_yaml()]
+        print(f"loaded {len(loaded)} pre-grasps of one scene from {args.pregrasps}")
+        rounds = 1
+
+        def Propose(round_: int) -> list:
+            return loaded
     else:
         scene = _Scene(args)
         print("scene: " + ", ".join(f"{n} at ({o.translation[0]:.3f}, {o.translation[1]:.3f})"
@@ -119,23 +124,35 @@ def run(args) -> dict:
             len(scene.objects), sampler=args.sampler, optimize=not args.no_optimize,
             batch_size=args.batch_size, steps=args.steps, refine_steps=args.refine_steps,
             diffusion_checkpoint=str(args.diffusion_checkpoint or ""))
-        candidates, info = ProposePreGrasps(scene, config=config, seed=args.seed)
-        timings.update(sample=info["sample"], optimize=info["optimize"])
-        if args.save_pregrasps:
-            SavePreGrasps(args.save_pregrasps, candidates)
-            print(f"wrote {len(candidates)} ranked pre-grasps to {args.save_pregrasps}")
+        rounds = args.rounds
+
+        def Propose(round_: int) -> list:
+            start = time.perf_counter()
+            candidates, info = ProposePreGrasps(scene, config=config,
+                                                seed=RoundSeed(args.seed, round_))
+            timings["sample"] += info["sample"]
+            timings["optimize"] += info["optimize"]
+            timings["plan"] -= time.perf_counter() - start  # counted as proposing
+            proposed.extend(candidates)
+            return candidates
     lifter = ResolveLiftController(args.controller, num_objects=len(scene.objects),
                                    cameras=not args.no_cameras,
                                    checkpoint=args.policy_checkpoint)
     controller = LiftControllerConfig(controller=lifter.controller,
                                       lift_height_m=args.lift_height)
     start = time.perf_counter()
-    if args.arm_trials > 0:
-        reach = PlanByArmTrial(candidates, controller=controller, policy=lifter.policy,
-                               max_trials=args.arm_trials, seed=args.seed)
-    else:
-        reach = PlanFirstReachable(candidates, seed=args.seed)
-    timings["plan"] = time.perf_counter() - start
+    try:
+        if args.arm_trials > 0:
+            reach = ProposeAndChoose(Propose, rounds=rounds, controller=controller,
+                                     policy=lifter.policy, max_trials=args.arm_trials,
+                                     seed=args.seed)
+        else:
+            reach = PlanFirstReachable(Propose(0), seed=args.seed)
+    finally:
+        if args.save_pregrasps and proposed:
+            SavePreGrasps(args.save_pregrasps, proposed)
+            print(f"wrote {len(proposed)} ranked pre-grasps to {args.save_pregrasps}")
+    timings["plan"] += time.perf_counter() - start
     meshcat = Meshcat(MeshcatParams(host="localhost")) if args.html else None
     if meshcat is not None:
         meshcat.SetCameraPose(camera_in_world=[0.45, -0.6, 0.5], target_in_world=[0, 0, 0.1])
@@ -202,6 +219,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="reachable candidates tried in simulation (reach and lift, "
                              "unperturbed) before the final run; the first that lifts every "
                              "object is executed (0: the first reachable, untried)")
+    parser.add_argument("--rounds", type=int, default=2,
+                        help="with arm trials: proposal batches drawn at most until a trial "
+                             "lifts every object")
     parser.add_argument("--lift-height", type=float, default=ARM_LIFT_HEIGHT,
                         help="commanded palm rise [m]; the arm's PD tracking delivers about "
                              "4-5 cm less (measured), so the default 0.20 lifts the objects "
@@ -226,8 +246,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="write the ranked candidate pre-grasps as YAML (replay them "
                              "with --pregrasps)")
     args = parser.parse_args(argv)
-    if args.arm_trials < 0:
-        parser.error(f"--arm-trials must be >= 0, got {args.arm_trials}")
+    if args.arm_trials < 0 or args.rounds < 1:
+        parser.error(f"--arm-trials must be >= 0 and --rounds >= 1, got {args.arm_trials} "
+                     f"and {args.rounds}")
 
     from mgdrake.errors import MgdrakeError
     try:

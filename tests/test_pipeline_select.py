@@ -15,7 +15,8 @@ from mgdrake.pipeline import lift_controllers
 from mgdrake.pipeline.evaluate import EndToEndConfig, SceneTask, _CachePath, _Propose
 from mgdrake.pipeline.lift_controllers import LiftControllerError, ResolveLiftController
 from mgdrake.pipeline.reach import PlanFirstReachable
-from mgdrake.pipeline.select import PlanByArmTrial
+from mgdrake.pipeline.propose import NoPreGraspError
+from mgdrake.pipeline.select import ProposeAndChoose
 from mgdrake.pipeline.simulate import SimulateReachAndLift
 
 FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"
@@ -55,12 +56,25 @@ def test_a_zero_residual_policy_on_the_arm_lifts_as_its_reference(reach, tmp_pat
     assert residual.success == model_based.success
 
 
-def test_arm_trials_record_their_outcome_and_one_trial_keeps_the_first_reachable(pairs, reach):
-    lines = []
-    chosen = PlanByArmTrial(pairs, controller=SHORT, max_trials=1, progress=lines.append)
+def test_arm_trials_record_their_outcome_and_an_empty_round_is_followed_by_another(pairs,
+                                                                                   reach):
+    lines, rounds = [], []
+
+    def Propose(round_):
+        rounds.append(round_)
+        if round_ == 0:
+            raise NoPreGraspError("nothing in round 0")
+        return pairs
+
+    chosen = ProposeAndChoose(Propose, rounds=3, controller=SHORT, max_trials=1,
+                              progress=lines.append)
+    # One trial: the first reachable candidate of round 1, simulated for its metrics.
     assert chosen.pregrasp.X_WH.IsExactlyEqualTo(reach.pregrasp.X_WH)
-    assert chosen.pregrasp.metrics["arm_trial_success"] in (0.0, 1.0)
-    assert "arm trial 1" in "\n".join(lines)
+    lifted = chosen.pregrasp.metrics["arm_trial_success"]
+    assert lifted in (0.0, 1.0) and "arm trial 1" in "\n".join(lines)
+    assert rounds == ([0, 1] if lifted else [0, 1, 2])  # a lifting trial ends the rounds
+    with pytest.raises(NoPreGraspError, match="round 0"):
+        ProposeAndChoose(lambda r: Propose(0), rounds=2, controller=SHORT)
 
 
 def test_learned_controllers_fall_back_or_fail_clearly(tmp_path, monkeypatch):

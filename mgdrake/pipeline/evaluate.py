@@ -62,6 +62,8 @@ class EndToEndConfig:
         policy_checkpoint: the learned controller's checkpoint ("": its default).
         arm_trials: reachable candidates tried unperturbed, reach and lift, before the
             trials (0: the first reachable one).
+        proposal_rounds: with arm trials, proposal batches drawn at most until a trial
+            lifts every object (``select.ProposeAndChoose``).
         pregrasp_cache: directory of saved proposals ("": none).
         lift_height_m: commanded palm rise [m] (the app's default).
         perturbation: the per-trial perturbation ranges.
@@ -80,6 +82,7 @@ class EndToEndConfig:
     controller: str = "model_based"
     policy_checkpoint: str = ""
     arm_trials: int = 3
+    proposal_rounds: int = 3
     pregrasp_cache: str = ""
     lift_height_m: float = 0.20
     perturbation: PerturbationConfig = field(default_factory=PerturbationConfig)
@@ -134,22 +137,24 @@ def MakeSceneTasks(config: EndToEndConfig) -> list[SceneTask]:
     return tasks
 
 
-def _CachePath(task: SceneTask, sampler: str) -> Path:
+def _CachePath(task: SceneTask, sampler: str, round_: int = 0) -> Path:
     """The scene's proposal file, keyed by everything that changes the proposals."""
     config = task.config
     key = json.dumps([task.objects, task.scene_seed, sampler, config.batch_size, config.steps,
-                      config.refine_steps, config.diffusion_checkpoint])
+                      config.refine_steps, config.diffusion_checkpoint]
+                     + ([round_] if round_ else []))
     digest = hashlib.sha1(key.encode()).hexdigest()[:12]
     return Path(config.pregrasp_cache) / f"{task.setting}_{task.index:03d}_{digest}.yaml"
 
 
-def _Propose(task: SceneTask, scene, progress) -> tuple[list, dict]:
-    """Proposals for the scene, from the cache when it has them (failures are cached too)."""
+def _Propose(task: SceneTask, scene, progress, round_: int = 0) -> tuple[list, dict]:
+    """A round's proposals for the scene, from the cache when it has them (failures too)."""
     from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
     from mgdrake.pipeline.propose import ArmProposalConfig, NoPreGraspError, ProposePreGrasps
+    from mgdrake.pipeline.select import RoundSeed
     config = task.config
     sampler = "dfc" if task.setting.startswith("Syn") else "diffusion"
-    cache = _CachePath(task, sampler) if config.pregrasp_cache else None
+    cache = _CachePath(task, sampler, round_) if config.pregrasp_cache else None
     if cache is not None and cache.with_suffix(".json").exists():
         info = json.loads(cache.with_suffix(".json").read_text())
         if "error" in info:
@@ -160,7 +165,8 @@ def _Propose(task: SceneTask, scene, progress) -> tuple[list, dict]:
         len(task.objects), sampler=sampler, diffusion_checkpoint=config.diffusion_checkpoint,
         batch_size=config.batch_size, steps=config.steps, refine_steps=config.refine_steps)
     try:
-        candidates, info = ProposePreGrasps(scene, config=proposal, seed=task.scene_seed,
+        candidates, info = ProposePreGrasps(scene, config=proposal,
+                                            seed=RoundSeed(task.scene_seed, round_),
                                             progress=progress)
     except NoPreGraspError as e:
         if cache is not None:
@@ -187,8 +193,8 @@ def RunScene(task: SceneTask, progress=None) -> dict:
     from mgdrake.lifting.controller_config import LiftControllerConfig
     from mgdrake.lifting.perturbation import SamplePerturbation
     from mgdrake.pipeline.lift_controllers import ResolveLiftController
-    from mgdrake.pipeline.reach import PlanFirstReachable
-    from mgdrake.pipeline.select import PlanByArmTrial
+    from mgdrake.pipeline.reach import NoReachError, PlanFirstReachable
+    from mgdrake.pipeline.select import ProposeAndChoose
     from mgdrake.pipeline.simulate import SimulateReachAndLift
     from mgdrake.scene import SampleTabletopScene
 
@@ -201,25 +207,40 @@ def RunScene(task: SceneTask, progress=None) -> dict:
     start = time.perf_counter()
     try:
         scene = SampleTabletopScene(task.objects, seed=task.scene_seed)
-        out["stage"] = "propose"
-        candidates, info = _Propose(task, scene, quiet)
-        out["timings_s"].update(sample=info["sample"], optimize=info["optimize"])
-        out["stage"] = "reach"
         lifter = ResolveLiftController(
             config.controller, num_objects=len(task.objects), cameras=config.cameras,
             checkpoint=config.policy_checkpoint or None, warn=quiet)
         out["controller"] = lifter.name
         controller = LiftControllerConfig(controller=lifter.controller,
                                           lift_height_m=config.lift_height_m)
+        timings = out["timings_s"]
+        timings.update(sample=0.0, optimize=0.0)
+        proposing = [0.0]  # wall time spent proposing (near 0 from the cache)
+
+        def Propose(round_: int) -> list:
+            begin = time.perf_counter()
+            candidates, info = _Propose(task, scene, quiet, round_)
+            proposing[0] += time.perf_counter() - begin
+            timings["sample"] += info["sample"]
+            timings["optimize"] += info["optimize"]
+            out["rounds"] = round_ + 1
+            return candidates
+
+        out["stage"] = "propose"
+        chosen = time.perf_counter()
         if config.arm_trials > 0:
-            reach = PlanByArmTrial(candidates, controller=controller, policy=lifter.policy,
-                                   max_trials=config.arm_trials, seed=task.scene_seed,
-                                   progress=quiet)
+            reach = ProposeAndChoose(Propose, rounds=config.proposal_rounds,
+                                     controller=controller, policy=lifter.policy,
+                                     max_trials=config.arm_trials, seed=task.scene_seed,
+                                     progress=quiet)
         else:
-            reach = PlanFirstReachable(candidates, seed=task.scene_seed, progress=quiet)
-        out["timings_s"]["plan"] = reach.plan_time_s
+            reach = PlanFirstReachable(Propose(0), seed=task.scene_seed, progress=quiet)
+        # Planning and arm trials: the selection's time less the proposals' own.
+        timings["plan"] = time.perf_counter() - chosen - proposing[0]
         out["stage"] = "done"
     except (MgdrakeError, ValueError) as e:
+        if isinstance(e, NoReachError):
+            out["stage"] = "reach"
         out["error"] = str(e)
         out["timings_s"]["total"] = time.perf_counter() - start
         return out

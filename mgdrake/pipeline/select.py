@@ -8,12 +8,15 @@ held one object after the reach). So the ranked candidates that the arm can reac
 simulated once, reach and lift together, on the planned (unperturbed) scene, and the first
 that lifts every object is chosen; if none does, the one whose lowest object rose most.
 Each trial's outcome is written into the candidate's ``metrics`` (``arm_trial_success``,
-``arm_trial_min_m``), so reports show why it was chosen.
+``arm_trial_min_m``), so reports show why it was chosen. ``ProposeAndChoose`` draws new
+proposals when no trial of a batch lifts every object.
 """
 
 import time
+from collections.abc import Callable
 
 from mgdrake.lifting.controller_config import LiftControllerConfig
+from mgdrake.pipeline.propose import NoPreGraspError
 from mgdrake.pipeline.reach import NoReachError, Reach, ReachableCandidates
 from mgdrake.pipeline.simulate import SimulateReachAndLift
 
@@ -66,4 +69,56 @@ def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_tri
         raise NoReachError(f"none of the {min(len(pregrasps), max_attempts)} best pre-grasps "
                            f"is reachable by the UR10e: " + "; ".join(reasons))
     best.plan_time_s = time.perf_counter() - start
+    return best
+
+
+def RoundSeed(seed: int, round_: int) -> int:
+    """The proposal seed of a scene's round (round 0: the scene's own seed)."""
+    return seed + 104_729 * round_
+
+
+def _Key(reach: Reach) -> tuple[float, float]:
+    m = reach.pregrasp.metrics
+    return (m.get("arm_trial_success", 0.0), m.get("arm_trial_min_m", float("-inf")))
+
+
+def ProposeAndChoose(propose: Callable[[int], list], *, rounds: int,
+                     controller: LiftControllerConfig, max_trials: int = 3, seed: int = 0,
+                     progress=print, policy=None) -> Reach:
+    """Rounds of proposals and arm trials, until a trial lifts every object.
+
+    A scene whose ranked candidates all drop an object in their arm trials gets a new batch
+    of proposals (``propose(round)``, with its own seed), up to ``rounds`` batches; the best
+    trial over all rounds is kept.
+
+    Args:
+        propose: ``propose(round) -> ranked candidates`` (raises ``NoPreGraspError`` when a
+            round yields none).
+        rounds: proposal batches at most.
+        controller, max_trials, seed, progress, policy: as for ``PlanByArmTrial``.
+
+    Raises:
+        NoPreGraspError: no round proposed anything.
+        NoReachError: candidates were proposed, but none could be reached.
+    """
+    best, error = None, None
+    for round_ in range(max(1, rounds)):
+        if round_:
+            progress(f"round {round_ + 1} of {rounds}: no arm trial lifted every object; "
+                     f"proposing again")
+        try:
+            reach = PlanByArmTrial(propose(round_), controller=controller,
+                                   max_trials=max_trials, seed=seed, progress=progress,
+                                   policy=policy)
+        except (NoPreGraspError, NoReachError) as e:
+            # A reach failure outranks "nothing proposed" as the reason to report.
+            if error is None or isinstance(e, NoReachError):
+                error = e
+            continue
+        if best is None or _Key(reach) > _Key(best):
+            best = reach
+        if reach.pregrasp.metrics["arm_trial_success"] > 0:
+            break
+    if best is None:
+        raise error
     return best
