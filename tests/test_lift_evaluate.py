@@ -124,3 +124,19 @@ def test_the_teacher_and_a_policy_run_side_by_side_from_their_own_checkpoints(tm
         MakeEpisodeTasks(LoadPreGrasps(FIXTURE)[:1], EvaluationConfig(
             controllers=["teacher"], teacher_checkpoint=str(tmp_path / "student"),
             cameras=True))
+
+
+def test_a_directory_of_pregrasp_files_is_read_in_name_order(tmp_path):
+    from mgdrake.grasp.pregrasp import SavePreGrasps
+    from mgdrake.lifting.evaluate import LoadPreGraspsFrom
+    fixture = LoadPreGrasps(FIXTURE)
+    SavePreGrasps(tmp_path / "b.yaml", fixture[2:4])
+    SavePreGrasps(tmp_path / "a.yaml", fixture[:2])
+    (tmp_path / "a.json").write_text("{}")  # side files (an end-to-end cache) are ignored
+    loaded = LoadPreGraspsFrom(tmp_path)
+    assert [p.X_WH.translation().tolist() for p in loaded] == [
+        p.X_WH.translation().tolist() for p in fixture[:4]]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(EvaluationError, match="manifest.json"):
+        LoadPreGraspsFrom(empty)

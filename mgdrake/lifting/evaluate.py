@@ -88,15 +88,20 @@ def LoadPreGraspsFrom(path: Path, *, limit: int | None = None) -> list[PreGrasp]
     """Pre-grasps from a PreGrasp YAML file or a Grasp'Em dataset directory.
 
     Args:
-        path: a file written by ``SavePreGrasps`` (or one PreGrasp YAML), or a dataset
-            directory (``manifest.json`` + shards, from ``apps/synthesize.py``).
+        path: a file written by ``SavePreGrasps`` (or one PreGrasp YAML), a dataset
+            directory (``manifest.json`` + shards, from ``apps/synthesize.py``), or a
+            directory of such YAML files (e.g. an end-to-end ``pregrasp_cache``), read in
+            name order.
         limit: keep at most this many (the first ones); None keeps all.
 
     Raises:
         EvaluationError: the path does not exist or holds no pre-grasps.
     """
     path = Path(path)
-    if path.is_dir():
+    if path.is_dir() and not (path / "manifest.json").exists() and any(path.glob("*.yaml")):
+        from mgdrake.grasp.pregrasp import LoadPreGrasps
+        pregrasps = [p for f in sorted(path.glob("*.yaml")) for p in LoadPreGrasps(f)]
+    elif path.is_dir():
         from mgdrake.grasp.dataset import ReadDataset
         from mgdrake.grasp.pregrasp import PreGraspsFromBatch
         from mgdrake.lifting.contacts import CachedHandModel
