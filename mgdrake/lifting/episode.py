@@ -258,8 +258,9 @@ def RunLiftEpisode(task: EpisodeTask) -> EpisodeResult:
         n = len(task.pregrasp.scene.objects)
         return EpisodeResult(
             controller=task.label or task.controller.controller,
-            pregrasp_index=task.pregrasp_index, trial=task.trial, success=False, lift_heights_m=[0.0] * n, min_height_m=0.0,
-            objects_lifted=0, seconds=0.0, build_seconds=time.perf_counter() - start,
+            pregrasp_index=task.pregrasp_index, trial=task.trial, success=False,
+            lift_heights_m=[0.0] * n, min_height_m=0.0, objects_lifted=0, seconds=0.0,
+            build_seconds=time.perf_counter() - start,
             friction=task.perturbation.friction, mass_scale=task.perturbation.mass_scale,
             error=f"{type(e).__name__}: {e}")
     built = time.perf_counter()
@@ -271,7 +272,8 @@ def RunLiftEpisode(task: EpisodeTask) -> EpisodeResult:
         "success_monitor").threshold()
     return EpisodeResult(
         controller=task.label or task.controller.controller,
-        pregrasp_index=task.pregrasp_index, trial=task.trial, success=bool(diagram.GetOutputPort("success").Eval(context)[0]),
+        pregrasp_index=task.pregrasp_index, trial=task.trial,
+        success=bool(diagram.GetOutputPort("success").Eval(context)[0]),
         lift_heights_m=heights.tolist(), min_height_m=float(heights.min()),
         objects_lifted=int(np.sum(heights >= threshold)), seconds=seconds,
         build_seconds=built - start, friction=task.perturbation.friction,

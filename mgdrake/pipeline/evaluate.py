@@ -3,11 +3,11 @@
 For each setting (``SETTINGS``) and each of N scenes: draw an object combination of the
 setting and a new placement, propose pre-grasps (DFC for the ``Syn-`` rows, the diffusion
 sampler for the ``Gen-`` rows, then the Drake program and the trial-lift ranking), plan the
-UR10e's reach and choose by unperturbed trials of reach and lift (``arm_trials``, as
-``apps/plan_and_lift.py``; 0: the first reachable one), then simulate the reach and the lift
-K times under
-the lifting protocol's perturbations (``mgdrake.lifting.perturbation``: objects moved after
-planning, randomised friction and mass). Success is every object at least the success
+UR10e's reach and choose by unperturbed trials of reach and lift (``arm_trials``, with
+proposal rounds, as ``apps/plan_and_lift.py``; 0: the first reachable one), then simulate the
+reach and the lift K times under the lifting protocol's perturbations
+(``mgdrake.lifting.perturbation``: objects moved after planning, randomised friction and
+mass). Success is every object at least the success
 height above its start at the end, as in ``apps/plan_and_lift.py``. A scene whose pipeline
 fails (no pre-grasp, no reach) counts its K trials as failures: the rate is end to end.
 

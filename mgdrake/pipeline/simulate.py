@@ -5,8 +5,9 @@ played reach trajectory until the reach has settled, and by the lifting controll
 that (``systems.phase_switch.PhaseSwitch`` on the ``arm.desired_state`` and
 ``hand.desired_state`` ports). The controller's timeline (squeeze, lift, hold) starts at the
 switch. A learned lifting policy (``LiftPolicySystem``, with its residual reference
-controller if it has one) can take the controller's place; it too starts at the switch. Object heights are logged at the control rate; with a Meshcat, the whole episode is
-recorded for an offline HTML page.
+controller if it has one) can take the controller's place; it too starts at the switch.
+Object heights are logged at the control rate; with a Meshcat, the whole episode is recorded
+for an offline HTML page.
 """
 
 import dataclasses
