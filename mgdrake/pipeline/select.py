@@ -21,6 +21,12 @@ from mgdrake.pipeline.reach import NoReachError, Reach, ReachableCandidates
 from mgdrake.pipeline.simulate import SimulateReachAndLift
 
 
+def _Key(reach: Reach) -> tuple[float, float]:
+    """Trial outcome order: lifted every object, then the highest lowest rise."""
+    m = reach.pregrasp.metrics
+    return (m.get("arm_trial_success", 0.0), m.get("arm_trial_min_m", float("-inf")))
+
+
 def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_trials: int = 3,
                    max_attempts: int = 5, seed: int = 0, progress=print,
                    policy=None) -> Reach:
@@ -46,7 +52,7 @@ def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_tri
     if not pregrasps:
         raise NoReachError("no pre-grasp to reach")
     start = time.perf_counter()
-    best, best_key = None, None
+    best = None
     reasons: list[str] = []
     for trial, reach in enumerate(ReachableCandidates(
             pregrasps, max_attempts=max_attempts, seed=seed, progress=progress,
@@ -60,9 +66,8 @@ def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_tri
                  f"{'lifts every object' if outcome.success else 'drops an object'} "
                  f"(lowest rise {100 * lowest:.1f} cm, objects moved "
                  f"{outcome.max_object_displacement_mm:.1f} mm by the reach)")
-        key = (outcome.success, lowest)
-        if best_key is None or key > best_key:
-            best, best_key = reach, key
+        if best is None or _Key(reach) > _Key(best):
+            best = reach
         if outcome.success or trial >= max_trials:
             break
     if best is None:
@@ -75,11 +80,6 @@ def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_tri
 def RoundSeed(seed: int, round_: int) -> int:
     """The proposal seed of a scene's round (round 0: the scene's own seed)."""
     return seed + 104_729 * round_
-
-
-def _Key(reach: Reach) -> tuple[float, float]:
-    m = reach.pregrasp.metrics
-    return (m.get("arm_trial_success", 0.0), m.get("arm_trial_min_m", float("-inf")))
 
 
 def ProposeAndChoose(propose: Callable[[int], list], *, rounds: int,
