@@ -130,7 +130,7 @@ def RunEndToEnd(args: argparse.Namespace) -> dict:
         trials=args.trials, seed=args.seed, controller=args.controller, cameras=args.cameras,
         diffusion_checkpoint=str(args.checkpoint), workers=args.workers,
         policy_checkpoint=args.policy_checkpoint or "", arm_trials=args.arm_trials,
-        proposal_rounds=args.rounds,
+        proposal_rounds=args.rounds, robust_trials=args.robust_trials,
         pregrasp_cache=str(args.pregrasp_cache or ""),
         perturbation=PerturbationConfig(position_noise_m=args.pose_noise_mm / 1000,
                                         friction_range=args.friction,
@@ -170,8 +170,12 @@ def main(argv: list[str] | None = None) -> int:
              "one, as apps/plan_and_lift.py (0: the first reachable)")
     end_to_end.add_argument(
         "--rounds", type=int, default=3,
-        help="with arm trials: proposal batches drawn at most until a trial lifts every "
-             "object")
+        help="with arm trials: proposal batches drawn at most until a candidate lifts every "
+             "object in all its arm trials")
+    end_to_end.add_argument(
+        "--robust-trials", type=int, default=0,
+        help="with arm trials: perturbed trials (own seeds) of each candidate that lifts "
+             "unperturbed; candidates are ranked by the share that lift every object")
     end_to_end.add_argument(
         "--pregrasp-cache", type=Path, default=None,
         help="save each scene's proposals here and reuse them in later runs (compare "

@@ -145,7 +145,7 @@ def run(args) -> dict:
         if args.arm_trials > 0:
             reach = ProposeAndChoose(Propose, rounds=rounds, controller=controller,
                                      policy=lifter.policy, max_trials=args.arm_trials,
-                                     seed=args.seed)
+                                     seed=args.seed, robust_trials=args.robust_trials)
         else:
             reach = PlanFirstReachable(Propose(0), seed=args.seed)
     finally:
@@ -165,8 +165,8 @@ def run(args) -> dict:
         "success": outcome.success,
         "object_heights_m": dict(zip(names, outcome.object_heights_m)),
         "pregrasp": {k: reach.pregrasp.metrics.get(k) for k in (
-            "Q1", "PN_mm", "contact_ratio", "trial_lift_success", "arm_trial_success")
-            if k in reach.pregrasp.metrics},
+            "Q1", "PN_mm", "contact_ratio", "trial_lift_success", "arm_trial_success",
+            "arm_trial_rate") if k in reach.pregrasp.metrics},
         "reach": {"planned": True, "plan_time_s": reach.plan_time_s,
                   "attempts": reach.attempts, "duration_s": reach.timed.duration,
                   "max_object_displacement_mm": outcome.max_object_displacement_mm},
@@ -220,8 +220,12 @@ def main(argv: list[str] | None = None) -> int:
                              "unperturbed) before the final run; the first that lifts every "
                              "object is executed (0: the first reachable, untried)")
     parser.add_argument("--rounds", type=int, default=2,
-                        help="with arm trials: proposal batches drawn at most until a trial "
-                             "lifts every object")
+                        help="with arm trials: proposal batches drawn at most until a "
+                             "candidate lifts every object in all its arm trials")
+    parser.add_argument("--robust-trials", type=int, default=0,
+                        help="with arm trials: perturbed trials (objects moved up to 5 mm, "
+                             "friction, mass) of each candidate that lifts unperturbed; "
+                             "candidates are ranked by the share that lift every object")
     parser.add_argument("--lift-height", type=float, default=ARM_LIFT_HEIGHT,
                         help="commanded palm rise [m]; the arm's PD tracking delivers about "
                              "4-5 cm less (measured), so the default 0.20 lifts the objects "
@@ -246,9 +250,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="write the ranked candidate pre-grasps as YAML (replay them "
                              "with --pregrasps)")
     args = parser.parse_args(argv)
-    if args.arm_trials < 0 or args.rounds < 1:
-        parser.error(f"--arm-trials must be >= 0 and --rounds >= 1, got {args.arm_trials} "
-                     f"and {args.rounds}")
+    if args.arm_trials < 0 or args.rounds < 1 or args.robust_trials < 0:
+        parser.error(f"--arm-trials and --robust-trials must be >= 0 and --rounds >= 1, got "
+                     f"{args.arm_trials}, {args.robust_trials} and {args.rounds}")
 
     from mgdrake.errors import MgdrakeError
     try:

@@ -1,8 +1,10 @@
 """Choosing the executed pre-grasp by arm trials, learned lifting controllers on the arm, and
 the proposal cache of the end-to-end evaluation."""
 
+import dataclasses
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -11,12 +13,12 @@ import torch
 from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.policy import LiftPolicy, PolicyConfig, SavePolicyCheckpoint
-from mgdrake.pipeline import lift_controllers
+from mgdrake.pipeline import lift_controllers, select
 from mgdrake.pipeline.evaluate import EndToEndConfig, SceneTask, _CachePath, _Propose
 from mgdrake.pipeline.lift_controllers import LiftControllerError, ResolveLiftController
 from mgdrake.pipeline.reach import PlanFirstReachable
 from mgdrake.pipeline.propose import NoPreGraspError
-from mgdrake.pipeline.select import ProposeAndChoose
+from mgdrake.pipeline.select import PlanByArmTrial, ProposeAndChoose
 from mgdrake.pipeline.simulate import SimulateReachAndLift
 
 FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"
@@ -75,6 +77,50 @@ def test_arm_trials_record_their_outcome_and_an_empty_round_is_followed_by_anoth
     assert rounds == ([0, 1] if lifted else [0, 1, 2])  # a lifting trial ends the rounds
     with pytest.raises(NoPreGraspError, match="round 0"):
         ProposeAndChoose(lambda r: Propose(0), rounds=2, controller=SHORT)
+
+
+def test_robust_trials_perturb_a_lifting_candidate_and_record_the_share_that_lifts(pairs):
+    lines = []
+    chosen = PlanByArmTrial(pairs, controller=SHORT, max_trials=1, robust_trials=1,
+                            progress=lines.append)
+    m = chosen.pregrasp.metrics
+    log = "\n".join(lines)
+    if m["arm_trial_success"]:
+        assert "of 1 perturbed trials lift" in log and m["arm_trial_rate"] in (0.5, 1.0)
+    else:  # a candidate that drops an object unperturbed is not perturbed further
+        assert "perturbed" not in log and m["arm_trial_rate"] == 0.0
+
+
+def test_the_most_robust_candidate_is_chosen_and_one_that_always_lifts_ends_the_search(
+        pairs, monkeypatch):
+    # Selection logic only: candidate k's simulations lift in the trials listed for it.
+    plans = {0: [True, False, False], 1: [True, True, False], 2: [True, True, True],
+             3: [True, True, True]}
+    simulated = []
+
+    def Candidates(pregrasps, **kwargs):
+        for k, p in enumerate(pregrasps):
+            yield SimpleNamespace(pregrasp=dataclasses.replace(p, metrics={}), attempts=k,
+                                  plan_time_s=0.0)
+
+    def Simulate(reach, perturbation=None, **kwargs):
+        simulated.append((reach.attempts, perturbation is not None))
+        lifted = plans[reach.attempts][sum(k == reach.attempts for k, _ in simulated) - 1]
+        return SimpleNamespace(success=lifted, object_heights_m=[0.1 * lifted, 0.15],
+                               max_object_displacement_mm=0.0)
+
+    monkeypatch.setattr(select, "ReachableCandidates", Candidates)
+    monkeypatch.setattr(select, "SimulateReachAndLift", Simulate)
+    four = [pairs[0]] * 4
+    chosen = PlanByArmTrial(four, controller=SHORT, max_trials=4, robust_trials=2,
+                            progress=lambda line: None)
+    assert chosen.attempts == 2 and chosen.pregrasp.metrics["arm_trial_rate"] == 1.0
+    assert [k for k, _ in simulated] == [0] * 3 + [1] * 3 + [2] * 3  # 3 is never tried
+    assert [perturbed for _, perturbed in simulated[:3]] == [False, True, True]
+    simulated.clear()
+    chosen = PlanByArmTrial(four, controller=SHORT, max_trials=2, robust_trials=2,
+                            progress=lambda line: None)
+    assert chosen.attempts == 1 and chosen.pregrasp.metrics["arm_trial_rate"] == 2 / 3
 
 
 def test_learned_controllers_fall_back_or_fail_clearly(tmp_path, monkeypatch):

@@ -62,8 +62,10 @@ class EndToEndConfig:
         policy_checkpoint: the learned controller's checkpoint ("": its default).
         arm_trials: reachable candidates tried unperturbed, reach and lift, before the
             trials (0: the first reachable one).
-        proposal_rounds: with arm trials, proposal batches drawn at most until a trial
-            lifts every object (``select.ProposeAndChoose``).
+        proposal_rounds: with arm trials, proposal batches drawn at most until a candidate
+            lifts every object in all its trials (``select.ProposeAndChoose``).
+        robust_trials: with arm trials, perturbed trials of each candidate that lifts
+            unperturbed, to rank candidates by robustness (seeds apart from the trials').
         pregrasp_cache: directory of saved proposals ("": none).
         lift_height_m: commanded palm rise [m] (the app's default).
         perturbation: the per-trial perturbation ranges.
@@ -83,6 +85,7 @@ class EndToEndConfig:
     policy_checkpoint: str = ""
     arm_trials: int = 3
     proposal_rounds: int = 3
+    robust_trials: int = 0
     pregrasp_cache: str = ""
     lift_height_m: float = 0.20
     perturbation: PerturbationConfig = field(default_factory=PerturbationConfig)
@@ -232,7 +235,8 @@ def RunScene(task: SceneTask, progress=None) -> dict:
             reach = ProposeAndChoose(Propose, rounds=config.proposal_rounds,
                                      controller=controller, policy=lifter.policy,
                                      max_trials=config.arm_trials, seed=task.scene_seed,
-                                     progress=quiet)
+                                     progress=quiet, robust_trials=config.robust_trials,
+                                     perturbation=config.perturbation)
         else:
             reach = PlanFirstReachable(Propose(0), seed=task.scene_seed, progress=quiet)
         # Planning and arm trials: the selection's time less the proposals' own.
@@ -245,7 +249,8 @@ def RunScene(task: SceneTask, progress=None) -> dict:
         out["timings_s"]["total"] = time.perf_counter() - start
         return out
     out["pregrasp"] = {k: reach.pregrasp.metrics.get(k) for k in (
-        "Q1", "PN_mm", "contact_ratio", "trial_lift_success", "arm_trial_success")}
+        "Q1", "PN_mm", "contact_ratio", "trial_lift_success", "arm_trial_success",
+        "arm_trial_rate")}
     out["pregrasp"]["finger_positions"] = [float(q) for q in reach.pregrasp.finger_positions]
     simulate = time.perf_counter()
     for k in range(config.trials):

@@ -10,26 +10,47 @@ that lifts every object is chosen; if none does, the one whose lowest object ros
 Each trial's outcome is written into the candidate's ``metrics`` (``arm_trial_success``,
 ``arm_trial_min_m``), so reports show why it was chosen. ``ProposeAndChoose`` draws new
 proposals when no trial of a batch lifts every object.
+
+A candidate that lifts on the planned scene may still drop an object when the objects are a
+few millimetres from where they were planned (the end-to-end evaluation of 2026-12-16 lost
+14 of the 45 perturbed trials of such candidates). With ``robust_trials`` = R > 0, a
+candidate whose unperturbed trial lifts is simulated R more times, each with its own random
+perturbation drawn from the lifting protocol's ranges (objects moved after planning,
+friction, mass; seeds of their own, so they are not the evaluation's draws), and candidates
+are ranked by the share of their 1 + R trials that lift every object (``arm_trial_rate``).
+The search stops at the first candidate that lifts in all of them.
 """
 
 import time
 from collections.abc import Callable
 
 from mgdrake.lifting.controller_config import LiftControllerConfig
+from mgdrake.lifting.perturbation import PerturbationConfig, SamplePerturbation
 from mgdrake.pipeline.propose import NoPreGraspError
 from mgdrake.pipeline.reach import NoReachError, Reach, ReachableCandidates
 from mgdrake.pipeline.simulate import SimulateReachAndLift
 
 
-def _Key(reach: Reach) -> tuple[float, float]:
-    """Trial outcome order: lifted every object, then the highest lowest rise."""
+# Tags the robustness trials' perturbation seeds apart from the evaluation's.
+_ROBUST_SEED_TAG = 7919
+
+
+def _Key(reach: Reach) -> tuple[float, float, float]:
+    """Trial outcome order: share of trials that lifted every object, then the unperturbed
+    trial's outcome, then its lowest rise."""
     m = reach.pregrasp.metrics
-    return (m.get("arm_trial_success", 0.0), m.get("arm_trial_min_m", float("-inf")))
+    return (m.get("arm_trial_rate", 0.0), m.get("arm_trial_success", 0.0),
+            m.get("arm_trial_min_m", float("-inf")))
+
+
+def _LiftsAlways(reach: Reach) -> bool:
+    return reach.pregrasp.metrics.get("arm_trial_rate", 0.0) >= 1.0
 
 
 def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_trials: int = 3,
                    max_attempts: int = 5, seed: int = 0, progress=print,
-                   policy=None) -> Reach:
+                   policy=None, robust_trials: int = 0,
+                   perturbation: PerturbationConfig | None = None) -> Reach:
     """Plans reaches to the ranked candidates and keeps the one whose trial lifts best.
 
     Args:
@@ -42,6 +63,8 @@ def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_tri
         progress: called with one line of text per stage.
         policy: a learned lifting policy to run instead of ``controller`` (see
             ``SimulateReachAndLift``).
+        robust_trials: perturbed trials of each candidate whose unperturbed trial lifts.
+        perturbation: their ranges (None: the lifting protocol's defaults).
 
     Returns:
         The chosen reach (``plan_time_s``: planning and trials together).
@@ -60,21 +83,41 @@ def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_tri
         outcome = SimulateReachAndLift(reach, controller=controller, cameras=False,
                                        policy=policy)
         lowest = min(outcome.object_heights_m)
-        reach.pregrasp.metrics["arm_trial_success"] = float(outcome.success)
-        reach.pregrasp.metrics["arm_trial_min_m"] = float(lowest)
+        metrics = reach.pregrasp.metrics
+        metrics["arm_trial_success"] = float(outcome.success)
+        metrics["arm_trial_min_m"] = float(lowest)
         progress(f"arm trial {trial}: candidate {reach.attempts} "
                  f"{'lifts every object' if outcome.success else 'drops an object'} "
                  f"(lowest rise {100 * lowest:.1f} cm, objects moved "
                  f"{outcome.max_object_displacement_mm:.1f} mm by the reach)")
+        lifted = [outcome.success]
+        if outcome.success and robust_trials > 0:
+            lifted += _RobustTrials(reach, count=robust_trials, controller=controller,
+                                    perturbation=perturbation or PerturbationConfig(),
+                                    seed=[seed, _ROBUST_SEED_TAG, reach.attempts],
+                                    policy=policy)
+            progress(f"arm trial {trial}: {sum(lifted[1:])} of {robust_trials} perturbed "
+                     f"trials lift every object")
+        metrics["arm_trial_rate"] = sum(lifted) / (1 + robust_trials)
         if best is None or _Key(reach) > _Key(best):
             best = reach
-        if outcome.success or trial >= max_trials:
+        if _LiftsAlways(reach) or trial >= max_trials:
             break
     if best is None:
         raise NoReachError(f"none of the {min(len(pregrasps), max_attempts)} best pre-grasps "
                            f"is reachable by the UR10e: " + "; ".join(reasons))
     best.plan_time_s = time.perf_counter() - start
     return best
+
+
+def _RobustTrials(reach: Reach, *, count: int, controller: LiftControllerConfig,
+                  perturbation: PerturbationConfig, seed: list[int], policy) -> list[bool]:
+    """Whether each of ``count`` perturbed reach-and-lift simulations lifts every object."""
+    n = len(reach.pregrasp.scene.objects)
+    return [SimulateReachAndLift(
+        reach, controller=controller, cameras=False, policy=policy,
+        perturbation=SamplePerturbation(perturbation, n, seed=[*seed, k])).success
+        for k in range(count)]
 
 
 def RoundSeed(seed: int, round_: int) -> int:
@@ -84,18 +127,20 @@ def RoundSeed(seed: int, round_: int) -> int:
 
 def ProposeAndChoose(propose: Callable[[int], list], *, rounds: int,
                      controller: LiftControllerConfig, max_trials: int = 3, seed: int = 0,
-                     progress=print, policy=None) -> Reach:
-    """Rounds of proposals and arm trials, until a trial lifts every object.
+                     progress=print, policy=None, robust_trials: int = 0,
+                     perturbation: PerturbationConfig | None = None) -> Reach:
+    """Rounds of proposals and arm trials, until a candidate lifts in all its trials.
 
-    A scene whose ranked candidates all drop an object in their arm trials gets a new batch
+    A scene whose ranked candidates all drop an object in some arm trial gets a new batch
     of proposals (``propose(round)``, with its own seed), up to ``rounds`` batches; the best
-    trial over all rounds is kept.
+    candidate over all rounds is kept.
 
     Args:
         propose: ``propose(round) -> ranked candidates`` (raises ``NoPreGraspError`` when a
             round yields none).
         rounds: proposal batches at most.
-        controller, max_trials, seed, progress, policy: as for ``PlanByArmTrial``.
+        controller, max_trials, seed, progress, policy, robust_trials, perturbation: as for
+            ``PlanByArmTrial``.
 
     Raises:
         NoPreGraspError: no round proposed anything.
@@ -104,12 +149,13 @@ def ProposeAndChoose(propose: Callable[[int], list], *, rounds: int,
     best, error = None, None
     for round_ in range(max(1, rounds)):
         if round_:
-            progress(f"round {round_ + 1} of {rounds}: no arm trial lifted every object; "
-                     f"proposing again")
+            progress(f"round {round_ + 1} of {rounds}: no candidate lifted every object in "
+                     f"all its arm trials; proposing again")
         try:
             reach = PlanByArmTrial(propose(round_), controller=controller,
                                    max_trials=max_trials, seed=seed, progress=progress,
-                                   policy=policy)
+                                   policy=policy, robust_trials=robust_trials,
+                                   perturbation=perturbation)
         except (NoPreGraspError, NoReachError) as e:
             # A reach failure outranks "nothing proposed" as the reason to report.
             if error is None or isinstance(e, NoReachError):
@@ -117,7 +163,7 @@ def ProposeAndChoose(propose: Callable[[int], list], *, rounds: int,
             continue
         if best is None or _Key(reach) > _Key(best):
             best = reach
-        if reach.pregrasp.metrics["arm_trial_success"] > 0:
+        if _LiftsAlways(reach):
             break
     if best is None:
         raise error
