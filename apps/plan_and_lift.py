@@ -102,11 +102,9 @@ def run(args) -> dict:
     from mgdrake.pipeline.propose import ArmProposalConfig, ProposePreGrasps
     from mgdrake.pipeline.lift_controllers import ResolveLiftController
     from mgdrake.pipeline.reach import PlanFirstReachable
-    from mgdrake.pipeline.select import ProposeAndChoose, RoundSeed
+    from mgdrake.pipeline.select import ProposalClock, ProposeAndChoose, RoundSeed
     from mgdrake.pipeline.simulate import SimulateReachAndLift
 
-    timings = {"sample": 0.0, "optimize": 0.0, "plan": 0.0, "simulate": 0.0}
-    proposed = []  # every round's candidates, for --save-pregrasps
     if args.pregrasps is not None:
         loaded = LoadPreGrasps(args.pregrasps)
         scene = loaded[0].scene
@@ -114,8 +112,8 @@ def run(args) -> dict:
         print(f"loaded {len(loaded)} pre-grasps of one scene from {args.pregrasps}")
         rounds = 1
 
-        def Propose(round_: int) -> list:
-            return loaded
+        def Propose(round_: int) -> tuple[list, dict]:
+            return loaded, {"sample": 0.0, "optimize": 0.0}
     else:
         scene = _Scene(args)
         print("scene: " + ", ".join(f"{n} at ({o.translation[0]:.3f}, {o.translation[1]:.3f})"
@@ -126,33 +124,29 @@ def run(args) -> dict:
             diffusion_checkpoint=str(args.diffusion_checkpoint or ""))
         rounds = args.rounds
 
-        def Propose(round_: int) -> list:
-            start = time.perf_counter()
-            candidates, info = ProposePreGrasps(scene, config=config,
-                                                seed=RoundSeed(args.seed, round_))
-            timings["sample"] += info["sample"]
-            timings["optimize"] += info["optimize"]
-            timings["plan"] -= time.perf_counter() - start  # counted as proposing
-            proposed.extend(candidates)
-            return candidates
+        def Propose(round_: int) -> tuple[list, dict]:
+            return ProposePreGrasps(scene, config=config, seed=RoundSeed(args.seed, round_))
     lifter = ResolveLiftController(args.controller, num_objects=len(scene.objects),
                                    cameras=not args.no_cameras,
                                    checkpoint=args.policy_checkpoint)
     controller = LiftControllerConfig(controller=lifter.controller,
                                       lift_height_m=args.lift_height)
+    clock = ProposalClock(Propose)
     start = time.perf_counter()
     try:
         if args.arm_trials > 0:
-            reach = ProposeAndChoose(Propose, rounds=rounds, controller=controller,
+            reach = ProposeAndChoose(clock, rounds=rounds, controller=controller,
                                      policy=lifter.policy, max_trials=args.arm_trials,
                                      seed=args.seed, robust_trials=args.robust_trials)
         else:
-            reach = PlanFirstReachable(Propose(0), seed=args.seed)
+            reach = PlanFirstReachable(clock(0), seed=args.seed)
     finally:
-        if args.save_pregrasps and proposed:
-            SavePreGrasps(args.save_pregrasps, proposed)
-            print(f"wrote {len(proposed)} ranked pre-grasps to {args.save_pregrasps}")
-    timings["plan"] += time.perf_counter() - start
+        if args.save_pregrasps and clock.candidates:
+            SavePreGrasps(args.save_pregrasps, clock.candidates)
+            print(f"wrote {len(clock.candidates)} ranked pre-grasps to {args.save_pregrasps}")
+    # Planning and arm trials: the selection's time less the proposals' own.
+    timings = {"sample": clock.sample_s, "optimize": clock.optimize_s,
+               "plan": time.perf_counter() - start - clock.wall_s, "simulate": 0.0}
     meshcat = Meshcat(MeshcatParams(host="localhost")) if args.html else None
     if meshcat is not None:
         meshcat.SetCameraPose(camera_in_world=[0.45, -0.6, 0.5], target_in_world=[0, 0, 0.1])

@@ -18,7 +18,7 @@ from mgdrake.pipeline.evaluate import EndToEndConfig, SceneTask, _CachePath, _Pr
 from mgdrake.pipeline.lift_controllers import LiftControllerError, ResolveLiftController
 from mgdrake.pipeline.reach import PlanFirstReachable
 from mgdrake.pipeline.propose import NoPreGraspError
-from mgdrake.pipeline.select import PlanByArmTrial, ProposeAndChoose
+from mgdrake.pipeline.select import PlanByArmTrial, ProposalClock, ProposeAndChoose
 from mgdrake.pipeline.simulate import SimulateReachAndLift
 
 FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"
@@ -66,17 +66,21 @@ def test_arm_trials_record_their_outcome_and_an_empty_round_is_followed_by_anoth
         rounds.append(round_)
         if round_ == 0:
             raise NoPreGraspError("nothing in round 0")
-        return pairs
+        return pairs, {"sample": 1.5, "optimize": 0.5}
 
-    chosen = ProposeAndChoose(Propose, rounds=3, controller=SHORT, max_trials=1,
+    clock = ProposalClock(Propose)
+    chosen = ProposeAndChoose(clock, rounds=3, controller=SHORT, max_trials=1,
                               progress=lines.append)
     # One trial: the first reachable candidate of round 1, simulated for its metrics.
     assert chosen.pregrasp.X_WH.IsExactlyEqualTo(reach.pregrasp.X_WH)
     lifted = chosen.pregrasp.metrics["arm_trial_success"]
     assert lifted in (0.0, 1.0) and "arm trial 1" in "\n".join(lines)
     assert rounds == ([0, 1] if lifted else [0, 1, 2])  # a lifting trial ends the rounds
+    # The clock counts every round asked for, and the time of those that proposed.
+    assert clock.rounds == len(rounds) and len(clock.candidates) == len(pairs) * (len(rounds) - 1)
+    assert clock.sample_s == 1.5 * (len(rounds) - 1) and clock.wall_s > 0
     with pytest.raises(NoPreGraspError, match="round 0"):
-        ProposeAndChoose(lambda r: Propose(0), rounds=2, controller=SHORT)
+        ProposeAndChoose(ProposalClock(lambda r: Propose(0)), rounds=2, controller=SHORT)
 
 
 def test_robust_trials_perturb_a_lifting_candidate_and_record_the_share_that_lifts(pairs):

@@ -197,7 +197,7 @@ def RunScene(task: SceneTask, progress=None) -> dict:
     from mgdrake.lifting.perturbation import SamplePerturbation
     from mgdrake.pipeline.lift_controllers import ResolveLiftController
     from mgdrake.pipeline.reach import NoReachError, PlanFirstReachable
-    from mgdrake.pipeline.select import ProposeAndChoose
+    from mgdrake.pipeline.select import ProposalClock, ProposeAndChoose
     from mgdrake.pipeline.simulate import SimulateReachAndLift
     from mgdrake.scene import SampleTabletopScene
 
@@ -216,31 +216,23 @@ def RunScene(task: SceneTask, progress=None) -> dict:
         out["controller"] = lifter.name
         controller = LiftControllerConfig(controller=lifter.controller,
                                           lift_height_m=config.lift_height_m)
-        timings = out["timings_s"]
-        timings.update(sample=0.0, optimize=0.0)
-        proposing = [0.0]  # wall time spent proposing (near 0 from the cache)
-
-        def Propose(round_: int) -> list:
-            begin = time.perf_counter()
-            candidates, info = _Propose(task, scene, quiet, round_)
-            proposing[0] += time.perf_counter() - begin
-            timings["sample"] += info["sample"]
-            timings["optimize"] += info["optimize"]
-            out["rounds"] = round_ + 1
-            return candidates
-
+        clock = ProposalClock(lambda round_: _Propose(task, scene, quiet, round_))
         out["stage"] = "propose"
         chosen = time.perf_counter()
-        if config.arm_trials > 0:
-            reach = ProposeAndChoose(Propose, rounds=config.proposal_rounds,
-                                     controller=controller, policy=lifter.policy,
-                                     max_trials=config.arm_trials, seed=task.scene_seed,
-                                     progress=quiet, robust_trials=config.robust_trials,
-                                     perturbation=config.perturbation)
-        else:
-            reach = PlanFirstReachable(Propose(0), seed=task.scene_seed, progress=quiet)
-        # Planning and arm trials: the selection's time less the proposals' own.
-        timings["plan"] = time.perf_counter() - chosen - proposing[0]
+        try:
+            if config.arm_trials > 0:
+                reach = ProposeAndChoose(clock, rounds=config.proposal_rounds,
+                                         controller=controller, policy=lifter.policy,
+                                         max_trials=config.arm_trials, seed=task.scene_seed,
+                                         progress=quiet, robust_trials=config.robust_trials,
+                                         perturbation=config.perturbation)
+            else:
+                reach = PlanFirstReachable(clock(0), seed=task.scene_seed, progress=quiet)
+        finally:
+            # Planning and arm trials: the selection's time less the proposals' own.
+            out["rounds"] = clock.rounds
+            out["timings_s"].update(sample=clock.sample_s, optimize=clock.optimize_s,
+                                    plan=time.perf_counter() - chosen - clock.wall_s)
         out["stage"] = "done"
     except (MgdrakeError, ValueError) as e:
         if isinstance(e, NoReachError):

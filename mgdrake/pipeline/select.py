@@ -120,6 +120,39 @@ def _RobustTrials(reach: Reach, *, count: int, controller: LiftControllerConfig,
         for k in range(count)]
 
 
+class ProposalClock:
+    """``propose(round) -> (candidates, info)`` as ``ProposeAndChoose`` calls it, timed.
+
+    Selection interleaves proposing with planning and arm trials; the clock keeps the
+    proposals' share (``info``'s sampling and optimising seconds, and their wall time) so
+    that a report can give the selection's own time as the rest.
+
+    Attributes:
+        sample_s, optimize_s: the proposals' sampling and program time [s].
+        wall_s: wall time inside ``propose`` [s].
+        rounds: rounds asked for so far.
+        candidates: every round's candidates, in order.
+    """
+
+    def __init__(self, propose: Callable[[int], tuple[list, dict]]):
+        self._propose = propose
+        self.sample_s = self.optimize_s = self.wall_s = 0.0
+        self.rounds = 0
+        self.candidates: list = []
+
+    def __call__(self, round_: int) -> list:
+        start = time.perf_counter()
+        self.rounds = round_ + 1
+        try:
+            candidates, info = self._propose(round_)
+        finally:
+            self.wall_s += time.perf_counter() - start
+        self.sample_s += info["sample"]
+        self.optimize_s += info["optimize"]
+        self.candidates.extend(candidates)
+        return candidates
+
+
 def RoundSeed(seed: int, round_: int) -> int:
     """The proposal seed of a scene's round (round 0: the scene's own seed)."""
     return seed + 104_729 * round_
