@@ -12,12 +12,13 @@ from pathlib import Path
 import numpy as np
 import trimesh
 from pydrake.all import Quaternion, RigidTransform, RollPitchYaw, RotationMatrix
-from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.common.yaml import yaml_dump_typed
 
 from mgdrake.errors import PlacementError, ScenarioError
 from mgdrake.objects import GetObjectSpec, ObjectSpec
 from mgdrake.objects.resting import RestingPoses
 from mgdrake.objects.sdf import MeshSignedDistance
+from mgdrake.typed_yaml import LoadTypedYaml
 
 MAX_OBJECTS = 5
 
@@ -84,10 +85,7 @@ class TabletopScene:
 
     @staticmethod
     def from_yaml(text: str) -> "TabletopScene":
-        try:
-            return yaml_load_typed(schema=TabletopScene, data=text)
-        except RuntimeError as e:
-            raise ScenarioError(f"invalid scene YAML: {e}") from e
+        return LoadTypedYaml(TabletopScene, text, error=ScenarioError, what="scene")
 
     def Save(self, path: Path) -> None:
         Path(path).write_text(self.to_yaml())

@@ -40,6 +40,7 @@ from mgdrake import MODELS_DIR
 from mgdrake.errors import ScenarioError
 from mgdrake.objects import AddObject
 from mgdrake.scene import TabletopScene
+from mgdrake.typed_yaml import LoadTypedYaml
 
 PACKAGE_NAME = "shadow_hand_ur10e"
 PACKAGE_DIR = MODELS_DIR / PACKAGE_NAME
@@ -103,11 +104,7 @@ class Scenario:
 
     @staticmethod
     def from_yaml(text: str) -> "Scenario":
-        from pydrake.common.yaml import yaml_load_typed
-        try:
-            return yaml_load_typed(schema=Scenario, data=text)
-        except RuntimeError as e:
-            raise ScenarioError(f"invalid scenario YAML: {e}") from e
+        return LoadTypedYaml(Scenario, text, error=ScenarioError, what="scenario")
 
 
 def MakeParser(plant: MultibodyPlant) -> Parser:

@@ -16,9 +16,10 @@ cosine schedule ends at alpha_bar_T < 1e-4 with the same T. ``beta_schedule: lin
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.common.yaml import yaml_dump_typed
 
 from mgdrake.errors import MgdrakeError
+from mgdrake.typed_yaml import LoadTypedYaml
 
 REPRESENTATIONS = ("keypoints", "joints")
 SCHEDULES = ("cosine", "linear")
@@ -216,11 +217,8 @@ class DiffusionConfig:
         Raises:
             DiffusionError: the YAML does not match the schema.
         """
-        try:
-            config = yaml_load_typed(schema=DiffusionConfig, data=text)
-        except (RuntimeError, ValueError) as e:
-            raise DiffusionError(f"invalid diffusion config YAML: {e}") from e
-        return config.Validate()
+        return LoadTypedYaml(DiffusionConfig, text, error=DiffusionError,
+                             what="diffusion config").Validate()
 
     @staticmethod
     def Load(path: Path) -> "DiffusionConfig":

@@ -17,6 +17,7 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.scene import SceneObject, TabletopScene
+from mgdrake.typed_yaml import LoadTypedYaml
 
 NUM_FINGER_JOINTS = 22
 
@@ -107,11 +108,7 @@ class PreGrasp:
 
     @staticmethod
     def from_yaml(text: str) -> "PreGrasp":
-        try:
-            pregrasp = yaml_load_typed(schema=PreGrasp, data=text)
-        except (RuntimeError, ValueError) as e:
-            raise PreGraspError(f"invalid pre-grasp YAML: {e}") from e
-        return pregrasp.Validate()
+        return LoadTypedYaml(PreGrasp, text, error=PreGraspError, what="pre-grasp").Validate()
 
 
 @dataclass

@@ -67,7 +67,6 @@ from pydrake.all import (
     SnoptSolver,
     SolverOptions,
 )
-from pydrake.common.yaml import yaml_load_typed
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.energy import EnergyWeights, ForceClosureError, GraspObjects, RolledContacts
@@ -78,6 +77,7 @@ from mgdrake.grasp.program_plant import LinkPoseKinematics, MakeHandPlant, Point
 from mgdrake.grasp.torch_drake import EvaluateWithJacobian, TorchFunction
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.scene import TabletopScene
+from mgdrake.typed_yaml import LoadTypedYaml
 
 
 class ProgramError(MgdrakeError, ValueError):
@@ -144,10 +144,7 @@ class ProgramConfig:
 
     @staticmethod
     def from_yaml(text: str) -> "ProgramConfig":
-        try:
-            return yaml_load_typed(schema=ProgramConfig, data=text)
-        except RuntimeError as e:
-            raise ProgramError(f"invalid program config YAML: {e}") from e
+        return LoadTypedYaml(ProgramConfig, text, error=ProgramError, what="program config")
 
 
 @dataclass

@@ -13,10 +13,11 @@ Load with ``LiftControllerConfig.from_yaml(text)`` (``pydrake.common.yaml.yaml_l
 
 from dataclasses import dataclass
 
-from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.common.yaml import yaml_dump_typed
 
 import mgdrake
 from mgdrake.errors import MgdrakeError
+from mgdrake.typed_yaml import LoadTypedYaml
 
 CONTROLLERS = ("direct", "squeeze", "model_based")  # the model-based family ("all")
 POLICY = "policy"  # the learned policy (LiftPolicySystem from a checkpoint)
@@ -97,7 +98,5 @@ class LiftControllerConfig:
 
     @staticmethod
     def from_yaml(text: str) -> "LiftControllerConfig":
-        try:
-            return yaml_load_typed(schema=LiftControllerConfig, data=text).Validate()
-        except RuntimeError as e:
-            raise ControllerConfigError(f"invalid lifting-controller YAML: {e}") from e
+        return LoadTypedYaml(LiftControllerConfig, text, error=ControllerConfigError,
+                             what="lifting-controller").Validate()

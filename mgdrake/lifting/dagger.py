@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from pydrake.all import CameraConfig, Context, DiagramBuilder, MultibodyPlant, Simulator
-from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.common.yaml import yaml_dump_typed
 from safetensors.numpy import save_file
 
 from mgdrake.errors import MgdrakeError
@@ -66,6 +66,7 @@ from mgdrake.lifting.policy import (
     SavePolicyCheckpoint,
 )
 from mgdrake.tensor_files import ReadTensorFile
+from mgdrake.typed_yaml import LoadTypedYaml
 from systems.lift_policy import AddLiftPolicy, SubsamplePoints
 from systems.lifting_station import (
     LiftingStationConfig,
@@ -182,11 +183,8 @@ class DaggerConfig:
     @staticmethod
     def from_yaml(text: str) -> "DaggerConfig":
         """Parses (and validates) a config written by ``to_yaml``."""
-        try:
-            config = yaml_load_typed(schema=DaggerConfig, data=text)
-        except Exception as e:  # yaml_load_typed raises RuntimeError or yaml errors
-            raise DaggerError(f"not a DaggerConfig: {e}") from e
-        return config.Validate()
+        return LoadTypedYaml(DaggerConfig, text, error=DaggerError,
+                             what="DaggerConfig").Validate()
 
 
 def StudentConfigFor(teacher: PolicyConfig, **kwargs) -> PolicyConfig:

@@ -27,12 +27,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.common.yaml import yaml_dump_typed
 from safetensors.torch import save_file
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.lifting.observations import VARIANTS, ObservationLayout
 from mgdrake.tensor_files import TENSOR_FILE_ERRORS, ReadTensorFile
+from mgdrake.typed_yaml import LoadTypedYaml
 
 ACTION_SIZE = 24  # 18 actuated finger targets, 6 base (or arm) joint entries
 CONFIG_NAME = "config.yaml"
@@ -117,7 +118,8 @@ class PolicyConfig:
     @staticmethod
     def from_yaml(text: str) -> "PolicyConfig":
         """Parses (and validates) a config written by ``to_yaml``."""
-        return yaml_load_typed(schema=PolicyConfig, data=text).Validate()
+        return LoadTypedYaml(PolicyConfig, text, error=PolicyCheckpointError,
+                             what="PolicyConfig").Validate()
 
 
 def _Mlp(sizes: list[int]) -> torch.nn.Sequential:
@@ -272,9 +274,6 @@ def LoadPolicyCheckpoint(checkpoint_dir: Path) -> LiftPolicy:
         config = PolicyConfig.from_yaml((checkpoint_dir / CONFIG_NAME).read_text())
     except PolicyCheckpointError as e:
         raise PolicyCheckpointError(f"{checkpoint_dir / CONFIG_NAME}: {e}") from e
-    except Exception as e:  # yaml_load_typed raises RuntimeError or yaml errors
-        raise PolicyCheckpointError(f"{checkpoint_dir / CONFIG_NAME} is not a PolicyConfig: "
-                                    f"{e}") from e
     path = checkpoint_dir / WEIGHTS_NAME
     try:
         weights, header = ReadTensorFile(path)

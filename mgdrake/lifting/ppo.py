@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+from pydrake.common.yaml import yaml_dump_typed
 from safetensors.torch import save_file
 
 from mgdrake.diffusion.checkpoint import LoadOptimizerTensors, OptimizerTensors
@@ -51,6 +51,7 @@ from mgdrake.lifting.policy import (
     SavePolicyCheckpoint,
 )
 from mgdrake.tensor_files import ReadTensorFile
+from mgdrake.typed_yaml import LoadTypedYaml
 
 TRAIN_CONFIG_NAME = "train_config.yaml"
 STATE_NAME = "state.json"
@@ -316,10 +317,7 @@ class TrainConfig:
     @staticmethod
     def from_yaml(text: str) -> "TrainConfig":
         """Parses a config written by ``to_yaml`` (or by hand)."""
-        try:
-            config = yaml_load_typed(schema=TrainConfig, data=text)
-        except Exception as e:  # yaml_load_typed raises RuntimeError or yaml errors
-            raise TrainingError(f"not a TrainConfig: {e}") from e
+        config = LoadTypedYaml(TrainConfig, text, error=TrainingError, what="TrainConfig")
         config.policy.Validate()
         config.curriculum.Validate()
         if config.policy.variant != "teacher":
