@@ -322,10 +322,13 @@ def test_add_object_to_plant(name: str, registry: dict[str, ObjectSpec]) -> None
     builder.Build()
 
 
-@pytest.mark.parametrize("name", ALL)
-def test_object_rests_upright_with_hydroelastic_contact(
-    name: str, registry: dict[str, ObjectSpec]
-) -> None:
+def _SettleOnTable(spec: ObjectSpec, *, hydroelastic: bool, friction: float,
+                   table_size: float, drop_m: float, seconds: float):
+    """Drops the object upright onto a table (SAP, 10 ms) and simulates it.
+
+    Returns:
+        (start pose, final pose, final spatial velocity) of the object.
+    """
     from pydrake.geometry import (
         AddContactMaterial,
         AddRigidHydroelasticProperties,
@@ -347,26 +350,33 @@ def test_object_rests_upright_with_hydroelastic_contact(
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlantSceneGraph(builder, time_step=0.01)
     plant.set_discrete_contact_approximation(DiscreteContactApproximation.kSap)
-    plant.set_contact_model(ContactModel.kHydroelasticWithFallback)
+    plant.set_contact_model(ContactModel.kHydroelasticWithFallback if hydroelastic
+                            else ContactModel.kPoint)
     table = ProximityProperties()
-    AddContactMaterial(
-        dissipation=5.0, point_stiffness=2e4, friction=CoulombFriction(0.9, 0.9), properties=table
-    )
-    AddRigidHydroelasticProperties(0.01, table)
-    plant.RegisterCollisionGeometry(
-        plant.world_body(), RigidTransform([0, 0, -0.025]), Box(0.6, 0.6, 0.05), "table", table
-    )
-    spec = registry[name]
-    body = AddObject(plant, spec=spec, hydroelastic_modulus=1e5)
+    AddContactMaterial(dissipation=5.0, point_stiffness=2e4,
+                       friction=CoulombFriction(friction, friction), properties=table)
+    if hydroelastic:
+        AddRigidHydroelasticProperties(0.01, table)
+    plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([0, 0, -0.025]),
+                                    Box(table_size, table_size, 0.05), "table", table)
+    body = AddObject(plant, spec=spec, hydroelastic_modulus=1e5 if hydroelastic else None)
     plant.Finalize()
     simulator = Simulator(builder.Build())
     context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
-    # The identity orientation is the object's upright resting pose; drop it from 2 mm.
-    start = RigidTransform([0.0, 0.0, 0.002 - spec.LoadMesh().bounds[0, 2]])
+    # The identity orientation is the object's upright resting pose.
+    start = RigidTransform([0.0, 0.0, drop_m - spec.LoadMesh().bounds[0, 2]])
     plant.SetFreeBodyPose(context, body, start)
-    simulator.AdvanceTo(1.5)
-    pose = plant.EvalBodyPoseInWorld(context, body)
-    velocity = plant.EvalBodySpatialVelocityInWorld(context, body)
+    simulator.AdvanceTo(seconds)
+    return (start, plant.EvalBodyPoseInWorld(context, body),
+            plant.EvalBodySpatialVelocityInWorld(context, body))
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_object_rests_upright_with_hydroelastic_contact(
+    name: str, registry: dict[str, ObjectSpec]
+) -> None:
+    start, pose, velocity = _SettleOnTable(registry[name], hydroelastic=True, friction=0.9,
+                                           table_size=0.6, drop_m=0.002, seconds=1.5)
     assert np.linalg.norm(velocity.translational()) < 1e-3
     assert np.linalg.norm(velocity.rotational()) < 1e-2
     # It settled where it was dropped, without toppling.
@@ -378,42 +388,10 @@ def test_object_rests_upright_with_hydroelastic_contact(
 def test_object_stays_put_upright_with_point_contact(
     name: str, registry: dict[str, ObjectSpec]
 ) -> None:
-    from pydrake.geometry import AddContactMaterial, Box, ProximityProperties
-    from pydrake.math import RigidTransform
-    from pydrake.multibody.plant import (
-        AddMultibodyPlantSceneGraph,
-        ContactModel,
-        CoulombFriction,
-        DiscreteContactApproximation,
-    )
-    from pydrake.systems.analysis import Simulator
-    from pydrake.systems.framework import DiagramBuilder
-
-    from mgdrake.objects import AddObject
-
-    builder = DiagramBuilder()
-    plant, _ = AddMultibodyPlantSceneGraph(builder, time_step=0.01)
-    plant.set_discrete_contact_approximation(DiscreteContactApproximation.kSap)
-    plant.set_contact_model(ContactModel.kPoint)
-    table = ProximityProperties()
-    AddContactMaterial(
-        dissipation=5.0, point_stiffness=2e4, friction=CoulombFriction(0.5, 0.5), properties=table
-    )
-    plant.RegisterCollisionGeometry(
-        plant.world_body(), RigidTransform([0, 0, -0.025]), Box(1.2, 1.2, 0.05), "table", table
-    )
-    spec = registry[name]
-    body = AddObject(plant, spec=spec)
-    plant.Finalize()
-    simulator = Simulator(builder.Build())
-    context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
-    start = RigidTransform([0.0, 0.0, -spec.LoadMesh().bounds[0, 2]])
-    plant.SetFreeBodyPose(context, body, start)
-    simulator.AdvanceTo(3.0)
-    pose = plant.EvalBodyPoseInWorld(context, body)
+    start, pose, velocity = _SettleOnTable(registry[name], hydroelastic=False, friction=0.5,
+                                           table_size=1.2, drop_m=0.0, seconds=3.0)
     # Point contact gives one contact point per geometry pair, so some jitter remains;
     # the resting pieces are quartered so that it stays small and the object stays put.
     assert np.linalg.norm(pose.translation() - start.translation()) < 2e-3
     assert pose.rotation().ToAngleAxis().angle() < np.radians(2)
-    velocity = plant.EvalBodySpatialVelocityInWorld(context, body)
     assert np.linalg.norm(velocity.translational()) < 0.02
