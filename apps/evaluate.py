@@ -127,6 +127,7 @@ def RunEndToEnd(args: argparse.Namespace) -> dict:
     from mgdrake.pipeline.evaluate import EndToEndConfig, EvaluateEndToEnd, WriteEndToEndReport
     config = EndToEndConfig(
         settings=[r for r in args.rows.split(",") if r], num_scenes=args.num_scenes,
+        num_objects=args.num_objects,
         trials=args.trials, seed=args.seed, controller=args.controller, cameras=args.cameras,
         diffusion_checkpoint=str(args.checkpoint), workers=args.workers,
         policy_checkpoint=args.policy_checkpoint or "", arm_trials=args.arm_trials,
@@ -172,6 +173,9 @@ def main(argv: list[str] | None = None) -> int:
         "--rounds", type=int, default=3,
         help="with arm trials: proposal batches drawn at most until a candidate lifts every "
              "object in all its arm trials")
+    end_to_end.add_argument(
+        "--num-objects", type=int, default=2,
+        help="objects per scene (1-5; other than 2 only for the Syn-Pl and Gen-Pl rows)")
     end_to_end.add_argument(
         "--robust-trials", type=int, default=0,
         help="with arm trials: perturbed trials (own seeds) of each candidate that lifts "

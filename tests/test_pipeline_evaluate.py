@@ -44,11 +44,23 @@ def test_scene_tasks_follow_the_settings_and_the_seed():
     assert [t.objects for t in other] != [t.objects for t in tasks[:6]]
 
 
+def test_three_object_scenes_draw_distinct_training_objects():
+    tasks = MakeSceneTasks(EndToEndConfig(settings=["Syn-Pl"], num_objects=3, num_scenes=5))
+    train = set(ObjectNames(split="train"))
+    for t in tasks:
+        assert len(set(t.objects)) == 3 and set(t.objects) <= train
+    assert len({tuple(t.objects) for t in tasks}) > 1
+
+
 def test_bad_requests_are_clear_errors():
     with pytest.raises(EndToEndError, match="unknown setting"):
         EndToEndConfig(settings=["Syn-Xx"]).Validate()
     with pytest.raises(EndToEndError, match="at least one scene"):
         EndToEndConfig(trials=0).Validate()
+    with pytest.raises(EndToEndError, match="only the placement rows"):
+        EndToEndConfig(settings=["Syn-Pl", "Syn-Com"], num_objects=3).Validate()
+    with pytest.raises(EndToEndError, match="1 to 5"):
+        EndToEndConfig(num_objects=6).Validate()
 
 
 def test_a_failed_pipeline_counts_its_trials_as_failures_and_is_reported(tmp_path):

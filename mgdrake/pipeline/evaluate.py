@@ -55,6 +55,8 @@ class EndToEndConfig:
     Attributes:
         settings: rows of ``SETTINGS``.
         num_scenes: scenes per setting.
+        num_objects: objects per scene; other than 2 only for the placement rows (Syn-Pl,
+            Gen-Pl), whose scenes then draw distinct training objects (paper Sec. IV-E).
         trials: perturbed reach-and-lift simulations per scene.
         seed: seed of the combinations, placements, samplers and perturbations.
         controller: lifting controller (``PIPELINE_CONTROLLERS``: the model-based family,
@@ -79,6 +81,7 @@ class EndToEndConfig:
 
     settings: list[str] = field(default_factory=lambda: ["Syn-Pl"])
     num_scenes: int = 10
+    num_objects: int = 2
     trials: int = 5
     seed: int = 0
     controller: str = "model_based"
@@ -105,6 +108,11 @@ class EndToEndConfig:
         if self.controller not in PIPELINE_CONTROLLERS:
             raise EndToEndError(f"unknown controller '{self.controller}': use "
                                 f"{', '.join(PIPELINE_CONTROLLERS)}")
+        if not 1 <= self.num_objects <= 5:
+            raise EndToEndError(f"num_objects must be 1 to 5, got {self.num_objects}")
+        if self.num_objects != 2 and any(not s.endswith("-Pl") for s in self.settings):
+            raise EndToEndError(f"{self.num_objects} objects per scene: only the placement "
+                                f"rows (Syn-Pl, Gen-Pl) are defined for other than pairs")
         if self.num_scenes < 1 or self.trials < 1:
             raise EndToEndError(f"need at least one scene and one trial, got "
                                 f"{self.num_scenes} scenes x {self.trials} trials")
@@ -122,8 +130,12 @@ class SceneTask:
     config: EndToEndConfig
 
 
-def _Combination(setting: str, rng: np.random.Generator) -> list[str]:
+def _Combination(setting: str, rng: np.random.Generator, num_objects: int = 2) -> list[str]:
     from mgdrake.diffusion.splits import SettingCombinations
+    if num_objects != 2:  # placement rows only (Validate): distinct training objects
+        from mgdrake.objects import ObjectNames
+        return [str(n) for n in rng.choice(ObjectNames(split="train"), size=num_objects,
+                                           replace=False)]
     combinations = SettingCombinations("Gen-" + setting.split("-")[1])
     return list(combinations[int(rng.integers(len(combinations)))])
 
@@ -135,7 +147,8 @@ def MakeSceneTasks(config: EndToEndConfig) -> list[SceneTask]:
     for s, setting in enumerate(config.settings):
         rng = np.random.default_rng([config.seed, SETTINGS.index(setting)])
         for i in range(config.num_scenes):
-            tasks.append(SceneTask(setting=setting, index=i, objects=_Combination(setting, rng),
+            objects = _Combination(setting, rng, config.num_objects)
+            tasks.append(SceneTask(setting=setting, index=i, objects=objects,
                                    scene_seed=SCENE_SEED_OFFSET + 1000 * s + i, config=config))
     return tasks
 
@@ -333,6 +346,8 @@ def WriteEndToEndReport(out_dir: Path, report: dict) -> Path:
     path = out_dir / "end_to_end.json"
     path.write_text(json.dumps(report, indent=1))
     config = report["config"]
+    # The paper's rates are for pairs (Table II); Sec. IV-E gives none for more objects.
+    objects = config.get("num_objects", 2)
     rows = ["| setting | success (%) | of reached (%) | scenes x trials | pipeline failures | "
             "Q1 | PN [mm] | Div [deg] | paper success (%) |", "|" + "---|" * 9]
 
@@ -345,10 +360,11 @@ def WriteEndToEndReport(out_dir: Path, report: dict) -> Path:
                     f"{100 * s['success_rate_of_reached']:.1f} | {s['scenes']} x "
                     f"{config['trials']} | {failures} | {Fmt(s['Q1_mean'], '.3f')} | "
                     f"{Fmt(s['PN_mm_mean'], '.2f')} | {Fmt(s['div_deg'], '.1f')} | "
-                    f"{PAPER_SUCCESS[setting]} |")
+                    f"{PAPER_SUCCESS[setting] if objects == 2 else '—'} |")
     (out_dir / "end_to_end.md").write_text(
-        f"End-to-end (reach + lift, UR10e arm), controller {config['controller']}, "
-        f"seed {config['seed']}, {report['seconds'] / 60:.1f} min\n\n" + "\n".join(rows) + "\n")
+        f"End-to-end (reach + lift, UR10e arm), {objects} objects per scene, controller "
+        f"{config['controller']}, seed {config['seed']}, {report['seconds'] / 60:.1f} min\n\n"
+        + "\n".join(rows) + "\n")
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
