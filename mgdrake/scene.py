@@ -102,7 +102,7 @@ def _Footprint(mesh: trimesh.Trimesh, X_WO: np.ndarray) -> trimesh.Trimesh:
 def SampleTabletopScene(objects: list[str], *, seed: int, min_gap: float = 0.005,
                         max_spread: float = 0.15, workspace_radius: float = 0.0375,
                         min_pose_probability: float = 0.02,
-                        max_attempts: int = 200,
+                        max_attempts: int = 1000,
                         scales: list[float | None] | None = None,
                         target_sizes: list[float | None] | None = None) -> TabletopScene:
     """Places objects on the table at random, reproducibly.
@@ -121,7 +121,8 @@ def SampleTabletopScene(objects: list[str], *, seed: int, min_gap: float = 0.005
         max_spread: largest allowed diameter of the group's footprint [m] (fits one hand).
         workspace_radius: half-width of the square in which the first object's centre lies.
         min_pose_probability: resting poses less likely than this are not used.
-        max_attempts: placements tried before giving up.
+        max_attempts: placements tried before giving up (rejection sampling of three or more
+            objects in one hand's span needs several hundred for some seeds).
         scales: per object, an explicit scale (None: the registry's or the file's size).
         target_sizes: per object, a largest extent to rescale a mesh to [m] (None: as is).
 
