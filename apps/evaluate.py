@@ -132,6 +132,7 @@ def RunEndToEnd(args: argparse.Namespace) -> dict:
         diffusion_checkpoint=str(args.checkpoint), workers=args.workers,
         policy_checkpoint=args.policy_checkpoint or "", arm_trials=args.arm_trials,
         proposal_rounds=args.rounds, robust_trials=args.robust_trials,
+        finger_opening=args.finger_opening,
         pregrasp_cache=str(args.pregrasp_cache or ""),
         perturbation=PerturbationConfig(position_noise_m=args.pose_noise_mm / 1000,
                                         friction_range=args.friction,
@@ -173,6 +174,10 @@ def main(argv: list[str] | None = None) -> int:
         "--rounds", type=int, default=3,
         help="with arm trials: proposal batches drawn at most until a candidate lifts every "
              "object in all its arm trials")
+    end_to_end.add_argument(
+        "--finger-opening", type=float, default=0.2,
+        help="how far open the fingers arrive at the end of the reach (0: the pre-grasp's "
+             "own, 1: the flat open hand), as apps/plan_and_lift.py")
     end_to_end.add_argument(
         "--num-objects", type=int, default=2,
         help="objects per scene (1-5; other than 2 only for the Syn-Pl and Gen-Pl rows)")

@@ -137,9 +137,11 @@ def run(args) -> dict:
         if args.arm_trials > 0:
             reach = ProposeAndChoose(clock, rounds=rounds, controller=controller,
                                      policy=lifter.policy, max_trials=args.arm_trials,
-                                     seed=args.seed, robust_trials=args.robust_trials)
+                                     seed=args.seed, robust_trials=args.robust_trials,
+                                     finger_opening=args.finger_opening)
         else:
-            reach = PlanFirstReachable(clock(0), seed=args.seed)
+            reach = PlanFirstReachable(clock(0), seed=args.seed,
+                                       finger_opening=args.finger_opening)
     finally:
         if args.save_pregrasps and clock.candidates:
             SavePreGrasps(args.save_pregrasps, clock.candidates)
@@ -216,6 +218,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rounds", type=int, default=2,
                         help="with arm trials: proposal batches drawn at most until a "
                              "candidate lifts every object in all its arm trials")
+    parser.add_argument("--finger-opening", type=float, default=0.2,
+                        help="how far open the fingers arrive at the end of the reach (0: "
+                             "the pre-grasp's own, 1: the flat open hand); the lifting "
+                             "controller closes them")
     parser.add_argument("--robust-trials", type=int, default=0,
                         help="with arm trials: perturbed trials (objects moved up to 5 mm, "
                              "friction, mass) of each candidate that lifts unperturbed; "
@@ -244,6 +250,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="write the ranked candidate pre-grasps as YAML (replay them "
                              "with --pregrasps)")
     args = parser.parse_args(argv)
+    if not 0.0 <= args.finger_opening <= 1.0:
+        parser.error(f"--finger-opening must be in [0, 1], got {args.finger_opening}")
     if args.arm_trials < 0 or args.rounds < 1 or args.robust_trials < 0:
         parser.error(f"--arm-trials and --robust-trials must be >= 0 and --rounds >= 1, got "
                      f"{args.arm_trials}, {args.robust_trials} and {args.rounds}")

@@ -66,6 +66,8 @@ class EndToEndConfig:
             trials (0: the first reachable one).
         proposal_rounds: with arm trials, proposal batches drawn at most until a candidate
             lifts every object in all its trials (``select.ProposeAndChoose``).
+        finger_opening: how far open the fingers arrive at the end of the reach (fraction
+            of the way from the pre-grasp's fingers to the open hand).
         robust_trials: with arm trials, perturbed trials of each candidate that lifts
             unperturbed, to rank candidates by robustness (seeds apart from the trials').
         pregrasp_cache: directory of saved proposals ("": none).
@@ -89,6 +91,7 @@ class EndToEndConfig:
     arm_trials: int = 3
     proposal_rounds: int = 3
     robust_trials: int = 0
+    finger_opening: float = 0.2
     pregrasp_cache: str = ""
     lift_height_m: float = 0.20
     perturbation: PerturbationConfig = field(default_factory=PerturbationConfig)
@@ -108,6 +111,8 @@ class EndToEndConfig:
         if self.controller not in PIPELINE_CONTROLLERS:
             raise EndToEndError(f"unknown controller '{self.controller}': use "
                                 f"{', '.join(PIPELINE_CONTROLLERS)}")
+        if not 0.0 <= self.finger_opening <= 1.0:
+            raise EndToEndError(f"finger_opening must be in [0, 1], got {self.finger_opening}")
         if not 1 <= self.num_objects <= 5:
             raise EndToEndError(f"num_objects must be 1 to 5, got {self.num_objects}")
         if self.num_objects != 2 and any(not s.endswith("-Pl") for s in self.settings):
@@ -238,9 +243,11 @@ def RunScene(task: SceneTask, progress=None) -> dict:
                                          controller=controller, policy=lifter.policy,
                                          max_trials=config.arm_trials, seed=task.scene_seed,
                                          progress=quiet, robust_trials=config.robust_trials,
-                                         perturbation=config.perturbation)
+                                         perturbation=config.perturbation,
+                                         finger_opening=config.finger_opening)
             else:
-                reach = PlanFirstReachable(clock(0), seed=task.scene_seed, progress=quiet)
+                reach = PlanFirstReachable(clock(0), seed=task.scene_seed, progress=quiet,
+                                           finger_opening=config.finger_opening)
         finally:
             # Planning and arm trials: the selection's time less the proposals' own.
             out["rounds"] = clock.rounds

@@ -50,7 +50,8 @@ def _LiftsAlways(reach: Reach) -> bool:
 def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_trials: int = 3,
                    max_attempts: int = 5, seed: int = 0, progress=print,
                    policy=None, robust_trials: int = 0,
-                   perturbation: PerturbationConfig | None = None) -> Reach:
+                   perturbation: PerturbationConfig | None = None,
+                   finger_opening: float = 0.2) -> Reach:
     """Plans reaches to the ranked candidates and keeps the one whose trial lifts best.
 
     Args:
@@ -65,6 +66,7 @@ def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_tri
             ``SimulateReachAndLift``).
         robust_trials: perturbed trials of each candidate whose unperturbed trial lifts.
         perturbation: their ranges (None: the lifting protocol's defaults).
+        finger_opening: how far open the fingers arrive (``ReachableCandidates``).
 
     Returns:
         The chosen reach (``plan_time_s``: planning and trials together).
@@ -79,7 +81,7 @@ def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_tri
     reasons: list[str] = []
     for trial, reach in enumerate(ReachableCandidates(
             pregrasps, max_attempts=max_attempts, seed=seed, progress=progress,
-            reasons=reasons), start=1):
+            reasons=reasons, finger_opening=finger_opening), start=1):
         outcome = SimulateReachAndLift(reach, controller=controller, cameras=False,
                                        policy=policy)
         lowest = min(outcome.object_heights_m)
@@ -161,7 +163,8 @@ def RoundSeed(seed: int, round_: int) -> int:
 def ProposeAndChoose(propose: Callable[[int], list], *, rounds: int,
                      controller: LiftControllerConfig, max_trials: int = 3, seed: int = 0,
                      progress=print, policy=None, robust_trials: int = 0,
-                     perturbation: PerturbationConfig | None = None) -> Reach:
+                     perturbation: PerturbationConfig | None = None,
+                     finger_opening: float = 0.2) -> Reach:
     """Rounds of proposals and arm trials, until a candidate lifts in all its trials.
 
     A scene whose ranked candidates all drop an object in some arm trial gets a new batch
@@ -172,8 +175,8 @@ def ProposeAndChoose(propose: Callable[[int], list], *, rounds: int,
         propose: ``propose(round) -> ranked candidates`` (raises ``NoPreGraspError`` when a
             round yields none).
         rounds: proposal batches at most.
-        controller, max_trials, seed, progress, policy, robust_trials, perturbation: as for
-            ``PlanByArmTrial``.
+        controller, max_trials, seed, progress, policy, robust_trials, perturbation,
+            finger_opening: as for ``PlanByArmTrial``.
 
     Raises:
         NoPreGraspError: no round proposed anything.
@@ -188,7 +191,7 @@ def ProposeAndChoose(propose: Callable[[int], list], *, rounds: int,
             reach = PlanByArmTrial(propose(round_), controller=controller,
                                    max_trials=max_trials, seed=seed, progress=progress,
                                    policy=policy, robust_trials=robust_trials,
-                                   perturbation=perturbation)
+                                   perturbation=perturbation, finger_opening=finger_opening)
         except (NoPreGraspError, NoReachError) as e:
             # A reach failure outranks "nothing proposed" as the reason to report.
             if error is None or isinstance(e, NoReachError):
