@@ -56,15 +56,37 @@ def test_fixture_reach_respects_limits_coupling_and_clearance(planning):
     assert np.linalg.norm(X.translation() - X_WH.translation()) < 1e-3
     np.testing.assert_allclose(q[-1, index], fingers, atol=1e-6)
     # Collision clearance at samples between the optimiser's (a small allowance for the
-    # spline between constrained samples).
-    worst = np.inf
-    for qi in q[::5]:
-        plant.SetPositions(context, qi)
+    # spline between constrained samples): the approach leg's and the closing leg's funnel
+    # bound, then the final one.
+    closing = plan.trajectory.segment(1)
+    start, duration = closing.start_time(), closing.end_time() - closing.start_time()
+    tolerance = config.path_check_tolerance
+    for t in times[::5]:
+        plant.SetPositions(context, trajectory.value(t)[:, 0])
         query = plant.get_geometry_query_input_port().Eval(context)
-        pairs = query.ComputeSignedDistancePairwiseClosestPoints(0.05)
-        worst = min([worst] + [p.distance for p in pairs])
+        worst = min([np.inf] + [p.distance for p in
+                                query.ComputeSignedDistancePairwiseClosestPoints(0.05)])
+        if t < start:
+            bound = config.clearance
+        elif t < start + config.closing_funnel * duration:
+            bound = config.closing_clearance
+        else:
+            bound = config.final_clearance
+        assert worst > bound - tolerance, (t, worst, bound)
     plant.SetPositions(context, plan.q_home)
-    assert worst > config.final_clearance - 2e-3
+
+
+def test_the_planning_plant_ignores_the_hands_contacts_with_itself(planning):
+    plant, context, _ = planning
+    hand = plant.GetModelInstanceByName(HAND_INSTANCE)
+    inspector = plant.get_geometry_query_input_port().Eval(context).inspector()
+    pairs = inspector.GetCollisionCandidates()
+
+    def Instance(geometry):
+        return plant.GetBodyFromFrameId(inspector.GetFrameId(geometry)).model_instance()
+
+    assert pairs and not any(Instance(a) == hand and Instance(b) == hand for a, b in pairs)
+    assert any(hand in (Instance(a), Instance(b)) for a, b in pairs)  # hand vs the rest
 
 
 def test_timed_reach_is_jerk_limited_and_arrives_in_simulation(planning):

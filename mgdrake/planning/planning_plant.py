@@ -3,11 +3,18 @@
 Planners (IK, trajectory optimisation) need decision variables for the robot only, yet must
 avoid the objects. Welding each object at its current pose turns it into fixed collision
 geometry, so the plant's positions are exactly the 6 arm joints and the 24 hand joints.
+
+The hand's collisions with itself are filtered out by default: the open hand's fingers are
+2 mm apart, which would cap every clearance bound of the planners at 2 mm, while what the
+reach must keep its distance from is the objects (whose placement is uncertain by a few
+millimetres) and the table. The hand's own configurations are the pre-grasp program's and the
+open hand's, both free of self-contact, and the reach interpolates between them.
 """
 
 import numpy as np
 from pydrake.all import (
     AddMultibodyPlant,
+    CollisionFilterDeclaration,
     Diagram,
     DiagramBuilder,
     MultibodyPlant,
@@ -16,11 +23,11 @@ from pydrake.all import (
 
 from mgdrake.objects import AddObject
 from mgdrake.scene import TabletopScene
-from mgdrake.station import ARM_INSTANCE, AddRobot
+from mgdrake.station import ARM_INSTANCE, HAND_INSTANCE, AddRobot
 
 
-def MakePlanningPlant(scene: TabletopScene, *,
-                      arm_range: float = np.pi) -> tuple[Diagram, MultibodyPlant]:
+def MakePlanningPlant(scene: TabletopScene, *, arm_range: float = np.pi,
+                      hand_self_collisions: bool = False) -> tuple[Diagram, MultibodyPlant]:
     """(diagram, plant) with the arm, hand, table and the scene's objects welded at X_WO.
 
     Args:
@@ -28,10 +35,11 @@ def MakePlanningPlant(scene: TabletopScene, *,
         arm_range: planning limits of every arm joint, +-arm_range [rad]. The UR10e allows
             +-2 pi, but solutions that far out wind the arm around a whole turn; planning
             within +-pi keeps the home, approach and pre-grasp on one branch.
+        hand_self_collisions: keep the collision pairs between the hand's own links.
     """
     builder = DiagramBuilder()
     # Continuous and contact-free: only kinematics and signed distances are used.
-    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.0), builder)
+    plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.0), builder)
     added = AddRobot(plant, hand="arm")
     for index in plant.GetJointIndices(added[ARM_INSTANCE]):
         joint = plant.get_joint(index)
@@ -42,5 +50,10 @@ def MakePlanningPlant(scene: TabletopScene, *,
         body = AddObject(plant, spec=spec, name=name)
         plant.WeldFrames(plant.world_frame(), body.body_frame(), obj.X_WO)
     plant.Finalize()
+    if not hand_self_collisions:
+        hand = plant.GetBodyIndices(added[HAND_INSTANCE])
+        geometries = plant.CollectRegisteredGeometries([plant.get_body(b) for b in hand])
+        scene_graph.collision_filter_manager().Apply(
+            CollisionFilterDeclaration().ExcludeWithin(geometries))
     diagram = builder.Build()
     return diagram, plant

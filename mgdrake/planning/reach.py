@@ -6,6 +6,10 @@ open, then on to the pre-grasp while the fingers close to the pre-grasp joints. 
 a Drake ``KinematicTrajectoryOptimization`` (a B-spline over the 30 arm and hand joints)
 with position and velocity limits, the J0 = J1 couplings as linear constraints on the
 control points, and ``MinimumDistanceLowerBoundConstraint`` at sample points along the path.
+The closing leg keeps ``closing_clearance`` from everything over its first
+``closing_funnel`` and may touch only after that: the objects can lie a few millimetres
+from where they were planned, and an end-to-end diagnosis (``benchmarks/RESULTS.md``) found
+fingers that grazed them on the way in pushing them 20-36 mm.
 """
 
 import time
@@ -38,10 +42,15 @@ class ReachConfig:
         approach_offset: how far the approach pose backs off along the back of the hand [m].
         num_control_points: B-spline control points per leg.
         collision_samples: path samples with a collision constraint, per leg.
-        clearance: minimum signed distance on the way to the approach pose [m]; the open
-            hand's own fingers are 2 mm apart, which bounds it.
-        final_clearance: minimum signed distance on the closing leg; negative so the fingers
-            may touch their objects within 1 mm at the pre-grasp [m].
+        clearance: minimum signed distance on the way to the approach pose, and at it [m]
+            (the planning plant ignores the hand's contacts with itself, see
+            ``MakePlanningPlant``).
+        closing_clearance: minimum signed distance over the first ``closing_funnel`` of the
+            closing leg's path [m]: the objects may lie a few millimetres from where they
+            were planned, and fingers that graze them on the way in push them away.
+        closing_funnel: the share of the closing leg held at ``closing_clearance``.
+        final_clearance: minimum signed distance over the rest of the closing leg; negative
+            so the fingers may touch their objects within 1 mm at the pre-grasp [m].
         min_duration, max_duration: bounds on each leg's duration [s].
         path_check_tolerance: how far below the clearance the densely checked path may dip
             between the optimiser's collision samples [m].
@@ -51,7 +60,9 @@ class ReachConfig:
     approach_offset: float = 0.06
     num_control_points: int = 10
     collision_samples: int = 20
-    clearance: float = 0.001
+    clearance: float = 0.004
+    closing_clearance: float = 0.004
+    closing_funnel: float = 0.6
     final_clearance: float = -0.001
     min_duration: float = 0.5
     max_duration: float = 8.0
@@ -71,7 +82,9 @@ class ReachPlan:
 
 
 def _Leg(plant: MultibodyPlant, context, q_start: np.ndarray, q_end: np.ndarray,
-         clearance: float, config: ReachConfig, couplings: list[tuple[int, int, float]]):
+         clearance: float, config: ReachConfig, couplings: list[tuple[int, int, float]],
+         funnel: tuple[float, float] | None = None):
+    """One B-spline leg; ``funnel`` (share, bound): a different bound over its first share."""
     nq = plant.num_positions()
     trajopt = KinematicTrajectoryOptimization(nq, config.num_control_points)
     prog = trajopt.get_mutable_prog()
@@ -91,8 +104,14 @@ def _Leg(plant: MultibodyPlant, context, q_start: np.ndarray, q_end: np.ndarray,
         for k in range(control.shape[1]):
             prog.AddLinearEqualityConstraint(control[follower, k] - ratio * control[leader, k], 0)
     collision = MinimumDistanceLowerBoundConstraint(plant, clearance, context, None, 0.02)
+    bounds = [clearance]
+    if funnel is not None:
+        funnel_collision = MinimumDistanceLowerBoundConstraint(plant, funnel[1], context, None,
+                                                               0.02)
+        bounds.append(funnel[1])
     for s in np.linspace(0, 1, config.collision_samples)[1:-1]:
-        trajopt.AddPathPositionConstraint(collision, s)
+        in_funnel = funnel is not None and s < funnel[0]
+        trajopt.AddPathPositionConstraint(funnel_collision if in_funnel else collision, s)
     guess = BsplineTrajectory(trajopt.basis(),
                               np.linspace(q_start, q_end, config.num_control_points).T)
     trajopt.SetInitialGuess(guess)
@@ -109,7 +128,7 @@ def _Leg(plant: MultibodyPlant, context, q_start: np.ndarray, q_end: np.ndarray,
     trajectory = trajopt.ReconstructTrajectory(result)
     # Collisions are constrained at samples only: check the whole path densely.
     worst = _MinimumDistanceAlong(plant, context, trajectory, 5 * config.collision_samples)
-    if worst < clearance - config.path_check_tolerance:
+    if worst < min(bounds) - config.path_check_tolerance:
         raise UnreachableError(f"the optimised path passes {-worst * 1000:.1f} mm into an "
                                f"obstacle between its collision samples")
     return trajectory
@@ -160,7 +179,8 @@ def PlanReach(plant: MultibodyPlant, context, X_WH: RigidTransform,
     q_approach = SolveArmIk(plant, context, X_WA, np.zeros(len(index)), config=approach_ik,
                             seed=seed, q_nominal=q_goal)
     first = _Leg(plant, context, q_home, q_approach, config.clearance, config, couplings)
-    second = _Leg(plant, context, q_approach, q_goal, config.final_clearance, config, couplings)
+    second = _Leg(plant, context, q_approach, q_goal, config.final_clearance, config, couplings,
+                  funnel=(config.closing_funnel, config.closing_clearance))
     plant.SetPositions(context, q_home)
     basis = second.basis()
     shifted = BsplineTrajectory(
