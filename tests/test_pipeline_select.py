@@ -127,6 +127,18 @@ def test_the_most_robust_candidate_is_chosen_and_one_that_always_lifts_ends_the_
     assert chosen.attempts == 1 and chosen.pregrasp.metrics["arm_trial_rate"] == 2 / 3
 
 
+def test_arm_trials_of_a_vision_student_render_its_cameras(pairs, tmp_path):
+    student = LiftPolicy(PolicyConfig(variant="student", hidden_sizes=[8], residual=True))
+    with torch.no_grad():
+        student.actor[-1].weight.zero_()
+    SavePolicyCheckpoint(tmp_path / "student", policy=student)
+    lifter = ResolveLiftController("policy", num_objects=2, cameras=True,
+                                   checkpoint=tmp_path / "student")
+    chosen = PlanByArmTrial(pairs, controller=SHORT, max_trials=1, policy=lifter.policy,
+                            progress=lambda line: None)
+    assert chosen.pregrasp.metrics["arm_trial_success"] in (0.0, 1.0)
+
+
 def test_learned_controllers_fall_back_or_fail_clearly(tmp_path, monkeypatch):
     warnings = []
     assert ResolveLiftController("squeeze", num_objects=2, cameras=False).policy is None

@@ -43,6 +43,11 @@ def _Key(reach: Reach) -> tuple[float, float, float]:
             m.get("arm_trial_min_m", float("-inf")))
 
 
+def _Sees(policy) -> bool:
+    """Trials render the cameras only for a vision policy (they cost 10x the simulation)."""
+    return policy is not None and policy.config.variant == "student"
+
+
 def _LiftsAlways(reach: Reach) -> bool:
     return reach.pregrasp.metrics.get("arm_trial_rate", 0.0) >= 1.0
 
@@ -82,7 +87,7 @@ def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_tri
     for trial, reach in enumerate(ReachableCandidates(
             pregrasps, max_attempts=max_attempts, seed=seed, progress=progress,
             reasons=reasons, finger_opening=finger_opening), start=1):
-        outcome = SimulateReachAndLift(reach, controller=controller, cameras=False,
+        outcome = SimulateReachAndLift(reach, controller=controller, cameras=_Sees(policy),
                                        policy=policy)
         lowest = min(outcome.object_heights_m)
         metrics = reach.pregrasp.metrics
@@ -117,7 +122,7 @@ def _RobustTrials(reach: Reach, *, count: int, controller: LiftControllerConfig,
     """Whether each of ``count`` perturbed reach-and-lift simulations lifts every object."""
     n = len(reach.pregrasp.scene.objects)
     return [SimulateReachAndLift(
-        reach, controller=controller, cameras=False, policy=policy,
+        reach, controller=controller, cameras=_Sees(policy), policy=policy,
         perturbation=SamplePerturbation(perturbation, n, seed=[*seed, k])).success
         for k in range(count)]
 
