@@ -102,7 +102,12 @@ def run(args) -> dict:
     from mgdrake.pipeline.propose import ArmProposalConfig, ProposePreGrasps
     from mgdrake.pipeline.lift_controllers import ResolveLiftController
     from mgdrake.pipeline.reach import PlanFirstReachable
-    from mgdrake.pipeline.select import ProposalClock, ProposeAndChoose, RoundSeed
+    from mgdrake.pipeline.select import (
+        REPORTED_METRICS,
+        ProposalClock,
+        ProposeAndChoose,
+        RoundSeed,
+    )
     from mgdrake.pipeline.simulate import SimulateReachAndLift
 
     if args.pregrasps is not None:
@@ -160,9 +165,8 @@ def run(args) -> dict:
     report = {
         "success": outcome.success,
         "object_heights_m": dict(zip(names, outcome.object_heights_m)),
-        "pregrasp": {k: reach.pregrasp.metrics.get(k) for k in (
-            "Q1", "PN_mm", "contact_ratio", "trial_lift_success", "arm_trial_success",
-            "arm_trial_rate") if k in reach.pregrasp.metrics},
+        "pregrasp": {k: reach.pregrasp.metrics[k] for k in REPORTED_METRICS
+                     if k in reach.pregrasp.metrics},
         "reach": {"planned": True, "plan_time_s": reach.plan_time_s,
                   "attempts": reach.attempts, "duration_s": reach.timed.duration,
                   "max_object_displacement_mm": outcome.max_object_displacement_mm},

@@ -17,7 +17,7 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.scene import SceneObject, TabletopScene
-from mgdrake.typed_yaml import LoadTypedYaml
+from mgdrake.typed_yaml import YAML_ERRORS, LoadTypedYaml
 
 NUM_FINGER_JOINTS = 22
 
@@ -136,7 +136,7 @@ def LoadPreGrasps(path: Path) -> list[PreGrasp]:
         else:
             pregrasps = [yaml_load_typed(schema=PreGrasp, data=text)]
         return [p.Validate() for p in pregrasps]
-    except (RuntimeError, ValueError, yaml.YAMLError) as e:
+    except YAML_ERRORS as e:
         raise PreGraspError(f"{path}: invalid pre-grasp YAML: {e}") from e
 
 

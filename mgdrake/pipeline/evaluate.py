@@ -215,7 +215,7 @@ def RunScene(task: SceneTask, progress=None) -> dict:
     from mgdrake.lifting.perturbation import SamplePerturbation
     from mgdrake.pipeline.lift_controllers import ResolveLiftController
     from mgdrake.pipeline.reach import NoReachError, PlanFirstReachable
-    from mgdrake.pipeline.select import ProposalClock, ProposeAndChoose
+    from mgdrake.pipeline.select import REPORTED_METRICS, ProposalClock, ProposeAndChoose
     from mgdrake.pipeline.simulate import SimulateReachAndLift
     from mgdrake.scene import SampleTabletopScene
 
@@ -249,8 +249,8 @@ def RunScene(task: SceneTask, progress=None) -> dict:
                 reach = PlanFirstReachable(clock(0), seed=task.scene_seed, progress=quiet,
                                            finger_opening=config.finger_opening)
         finally:
-            # Planning and arm trials: the selection's time less the proposals' own.
             out["rounds"] = clock.rounds
+            # Planning and arm trials: the selection's time less the proposals' own.
             out["timings_s"].update(sample=clock.sample_s, optimize=clock.optimize_s,
                                     plan=time.perf_counter() - chosen - clock.wall_s)
         out["stage"] = "done"
@@ -260,9 +260,7 @@ def RunScene(task: SceneTask, progress=None) -> dict:
         out["error"] = str(e)
         out["timings_s"]["total"] = time.perf_counter() - start
         return out
-    out["pregrasp"] = {k: reach.pregrasp.metrics.get(k) for k in (
-        "Q1", "PN_mm", "contact_ratio", "trial_lift_success", "arm_trial_success",
-        "arm_trial_rate")}
+    out["pregrasp"] = {k: reach.pregrasp.metrics.get(k) for k in REPORTED_METRICS}
     out["pregrasp"]["finger_positions"] = [float(q) for q in reach.pregrasp.finger_positions]
     simulate = time.perf_counter()
     for k in range(config.trials):

@@ -31,6 +31,10 @@ from mgdrake.pipeline.reach import NoReachError, Reach, ReachableCandidates
 from mgdrake.pipeline.simulate import SimulateReachAndLift
 
 
+# The candidate metrics that reports show: the proposal's and the selection's.
+REPORTED_METRICS = ("Q1", "PN_mm", "contact_ratio", "trial_lift_success", "arm_trial_success",
+                    "arm_trial_rate")
+
 # Tags the robustness trials' perturbation seeds apart from the evaluation's.
 _ROBUST_SEED_TAG = 7919
 
