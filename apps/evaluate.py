@@ -47,6 +47,7 @@ from pathlib import Path
 
 from mgdrake.diffusion.evaluate import AddPregraspArguments, RunPregraspEvaluation
 from mgdrake.errors import MgdrakeError
+from mgdrake.torch_threads import UseTorchThreads
 
 
 def _Range(text: str) -> list[float]:
@@ -191,6 +192,7 @@ def main(argv: list[str] | None = None) -> int:
              "controllers on the same pre-grasps)")
     args = parser.parse_args(argv)
     try:
+        UseTorchThreads()
         if args.lift:
             summary = RunLift(args)
         elif args.end_to_end:

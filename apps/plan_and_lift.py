@@ -261,7 +261,9 @@ def main(argv: list[str] | None = None) -> int:
                      f"{args.arm_trials}, {args.robust_trials} and {args.rounds}")
 
     from mgdrake.errors import MgdrakeError
+    from mgdrake.torch_threads import UseTorchThreads
     try:
+        UseTorchThreads()
         report = run(args)
     except (MgdrakeError, ValueError) as e:
         print(f"plan_and_lift: error: {e}", file=sys.stderr)

@@ -55,6 +55,12 @@ For PPO, pass ``seed`` (sampled, reproducible actions instead of the mean) and a
 ``step_hook`` that receives every update's plant context, observation, action, log-prob
 and value. For DAgger, ``action_override`` may replace the network's action at any update
 with an expert's (``mgdrake.lifting.dagger``).
+
+Threads: the network is evaluated on one observation at a time, which torch's intra-op
+thread pool slows down, badly on a loaded CPU (``mgdrake.torch_threads``: 0.03 ms with one
+thread, 29 ms with two on a busy 2-core machine). mgdrake's apps set one thread; a program
+of your own that steps this system should call ``torch.set_num_threads(1)`` (or
+``mgdrake.torch_threads.UseTorchThreads()``) unless it needs torch's threads elsewhere.
 """
 
 from collections.abc import Callable

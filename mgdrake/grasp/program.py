@@ -52,7 +52,6 @@ per-object contact assignment, ``PreGraspProgram.Solve`` refines the hand config
 ``OptimizePreGrasps`` runs many candidates, in parallel processes when asked.
 """
 
-import os
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -78,6 +77,7 @@ from mgdrake.grasp.torch_drake import EvaluateWithJacobian, TorchFunction
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.scene import TabletopScene
 from mgdrake.typed_yaml import LoadTypedYaml
+from mgdrake.torch_threads import UseTorchThreads
 
 
 class ProgramError(MgdrakeError, ValueError):
@@ -550,7 +550,7 @@ def OptimizePreGrasp(start: PreGrasp, *, config: ProgramConfig = ProgramConfig()
 
 
 def _Worker(start: PreGrasp, config: ProgramConfig) -> ProgramResult:
-    torch.set_num_threads(int(os.environ.get("MGDRAKE_TORCH_THREADS", "1")))
+    UseTorchThreads()
     return OptimizePreGrasp(start, config=config)
 
 

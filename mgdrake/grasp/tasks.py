@@ -30,6 +30,7 @@ from mgdrake.grasp.synthesis import SynthesisConfig, SynthesisError, SynthesisRe
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.objects import GetObjectSpec, ObjectNames
 from mgdrake.scene import SampleTabletopScene, TabletopScene
+from mgdrake.torch_threads import UseTorchThreads
 
 # mm: the exact penetration above which an accepted grasp is dropped (see AcceptedBatch). Of
 # the first 2471 Grasp'Em grasps, 8 exceeded 2 mm and 3 exceeded 3 mm (median 0.50, p99 1.5).
@@ -150,7 +151,7 @@ def RunSynthesisTask(task: SynthesisTask, *, out_dir, config: SynthesisConfig) -
     Returns:
         {"key", "raw", "accepted", "seconds"}.
     """
-    torch.set_num_threads(int(os.environ.get("MGDRAKE_TORCH_THREADS", "1")))
+    UseTorchThreads()
     start = time.perf_counter()
     hand = _Hand()
     scene = SampleTabletopScene(list(task.objects), seed=task.task_seed)

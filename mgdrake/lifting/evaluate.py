@@ -40,6 +40,7 @@ from mgdrake.lifting.episode import (
     RunLiftEpisode,
 )
 from mgdrake.lifting.perturbation import PerturbationConfig, SamplePerturbation
+from mgdrake.torch_threads import UseTorchThreads
 
 HAND_FRICTION = 1.0  # the hand model's collision geometry (shadow_hand_right.urdf)
 TABLE_FRICTION = 0.5
@@ -171,7 +172,8 @@ def RunEpisodes(tasks: list[EpisodeTask], *, workers: int) -> list[EpisodeResult
     if workers <= 1:
         return [RunLiftEpisode(task) for task in tasks]
     # Spawned, not forked: torch's and Drake's thread pools do not survive a fork.
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                             initializer=UseTorchThreads) as pool:
         return list(pool.map(RunLiftEpisode, tasks, chunksize=max(1, len(tasks) // (8 * workers))))
 
 

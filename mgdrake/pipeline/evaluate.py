@@ -24,7 +24,6 @@ Grasp'Em dataset was synthesised with (unseen placements).
 
 import hashlib
 import json
-import os
 import time
 import traceback
 from concurrent.futures import ProcessPoolExecutor
@@ -209,8 +208,6 @@ def RunScene(task: SceneTask, progress=None) -> dict:
         or "reach"), "error", "trials": [{"success", "object_heights_m",
         "max_object_displacement_mm"}], "pregrasp": {...metrics}, "timings_s"}.
     """
-    import torch
-
     from mgdrake.lifting.controller_config import LiftControllerConfig
     from mgdrake.lifting.perturbation import SamplePerturbation
     from mgdrake.pipeline.lift_controllers import ResolveLiftController
@@ -218,8 +215,9 @@ def RunScene(task: SceneTask, progress=None) -> dict:
     from mgdrake.pipeline.select import REPORTED_METRICS, ProposalClock, ProposeAndChoose
     from mgdrake.pipeline.simulate import SimulateReachAndLift
     from mgdrake.scene import SampleTabletopScene
+    from mgdrake.torch_threads import UseTorchThreads
 
-    torch.set_num_threads(int(os.environ.get("MGDRAKE_TORCH_THREADS", "1")))
+    UseTorchThreads()
     config = task.config
     quiet = progress or (lambda line: None)
     out = {"setting": task.setting, "index": task.index, "objects": task.objects,
