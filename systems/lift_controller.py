@@ -85,16 +85,18 @@ class LiftController(LeafSystem):
             self._lift = ArmPalmLift(plant, q_start, height=config.lift_height_m,
                                      duration=config.lift_s)
         hand = plant.GetModelInstanceByName(HAND_INSTANCE)
-        self._objects = []  # (contact geometry, object body, its QP, contact link bodies)
+        # (contact geometry, object body index, its QP, contact link body indices): indices,
+        # not element references (see ``HandActuation.actuators``).
+        self._objects = []
         for geometry in PreGraspContactGeometry(plant, pregrasp):
             if not geometry.links:
                 continue
-            body = plant.GetBodyByName(geometry.body_name)
+            body = plant.GetBodyByName(geometry.body_name).index()
             self._objects.append((geometry, body, GraspForceQp(
                 len(geometry.links), friction=config.design_friction,
                 min_normal_force=config.min_normal_force_n,
                 pyramid_sides=config.pyramid_sides),
-                [plant.GetBodyByName(link, hand) for link in geometry.links]))
+                [plant.GetBodyByName(link, hand).index() for link in geometry.links]))
         self._contact_fingers = {LinkFinger(link) for g, _, _, _ in self._objects
                                  for link in g.links} - {None}
         self._closing = self._ClosingDirections()
@@ -129,8 +131,8 @@ class LiftController(LeafSystem):
         return tau
 
     def _NormalsInWorld(self, context: Context) -> list[np.ndarray]:
-        return [self._plant.EvalBodyPoseInWorld(context, body).rotation().multiply(g.n_O.T).T
-                for g, body, _, _ in self._objects]
+        return [self._plant.EvalBodyPoseInWorld(context, self._plant.get_body(body))
+                .rotation().multiply(g.n_O.T).T for g, body, _, _ in self._objects]
 
     def _ClosingDirections(self) -> np.ndarray:
         # Joint-space closing direction per finger, scaled so its largest entry is 1.
@@ -165,10 +167,12 @@ class LiftController(LeafSystem):
         _, _, a_z = MinimumJerk(t - config.squeeze_s, config.lift_s)
         a_z *= config.lift_height_m
         forces = []
+        plant = self._plant
         for (geometry, body, qp, links), n_W in zip(self._objects, self._NormalsInWorld(self._context)):
-            X_WO = self._plant.EvalBodyPoseInWorld(self._context, body)
-            p_W = np.array([self._plant.EvalBodyPoseInWorld(self._context, link).multiply(p)
-                            for link, p in zip(links, geometry.p_L)])
+            body = plant.get_body(body)
+            X_WO = plant.EvalBodyPoseInWorld(self._context, body)
+            p_W = np.array([plant.EvalBodyPoseInWorld(self._context, plant.get_body(link))
+                            .multiply(p) for link, p in zip(links, geometry.p_L)])
             solution = qp.Solve(p_WC=p_W, n_WC=n_W, p_WCm=X_WO.translation(),
                                 mass=body.default_mass(), a_WCm=np.array([0.0, 0.0, a_z]))
             forces.append(solution.f_W)

@@ -72,10 +72,15 @@ class ArmBaseEmulation:
         joints = [plant.get_joint_actuator(i).joint() for i in plant.GetJointActuatorIndices(arm)]
         self._arm_q = [j.position_start() for j in joints]
         self._arm_v = [j.velocity_start() for j in joints]
-        self._forearm = plant.GetFrameByName("forearm",
-                                             plant.GetModelInstanceByName(HAND_INSTANCE))
+        # An index, not the frame (see ``mgdrake.lifting.contacts.HandActuation.actuators``).
+        self._forearm_index = plant.GetFrameByName(
+            "forearm", plant.GetModelInstanceByName(HAND_INSTANCE)).index()
         self._X_FB = ForearmInBase().inverse()
         self._damping, self._iterations = damping, iterations
+
+    @property
+    def _forearm(self):
+        return self._plant.get_frame(self._forearm_index)
 
     def _Set(self, q_arm: np.ndarray) -> None:
         self._q[self._arm_q] = q_arm

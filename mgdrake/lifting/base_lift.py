@@ -83,10 +83,16 @@ class ArmPalmLift:
                        for i in plant.GetJointActuatorIndices(arm)]
         self._arm_q = [plant.get_joint_actuator(i).joint().position_start()
                        for i in plant.GetJointActuatorIndices(arm)]
-        self._palm = plant.GetFrameByName("palm", plant.GetModelInstanceByName(HAND_INSTANCE))
+        # An index, not the frame (see ``mgdrake.lifting.contacts.HandActuation.actuators``).
+        self._palm_index = plant.GetFrameByName(
+            "palm", plant.GetModelInstanceByName(HAND_INSTANCE)).index()
         self._X_WH0 = plant.CalcRelativeTransform(self._context, plant.world_frame(), self._palm)
         self._height, self._duration, self._damping = height, duration, damping
         self._q = np.asarray(q_start, float)[self._arm_q].copy()
+
+    @property
+    def _palm(self):
+        return self._plant.get_frame(self._palm_index)
 
     def Targets(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         s, ds, _ = MinimumJerk(t, self._duration)

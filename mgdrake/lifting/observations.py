@@ -111,11 +111,32 @@ class ObservationBuilder:
         self.size = sum(size for _, size in self.layout)
         self._plant, self._goals, self._variant = plant, goals, variant
         hand = plant.GetModelInstanceByName(HAND_INSTANCE)
-        self._joints = [plant.GetJointByName(n, hand) for n in CachedHandModel().finger_joints]
-        self._palm = plant.GetBodyByName("palm", hand)
-        self._tips = [plant.GetBodyByName(n, hand) for n in FINGERTIPS]
-        self._objects = [plant.GetBodyByName(n) for n in object_names]
+        # Indices, not element references (see ``HandActuation.actuators``).
+        self._joint_indices = [plant.GetJointByName(n, hand).index()
+                               for n in CachedHandModel().finger_joints]
+        self._palm_index = plant.GetBodyByName("palm", hand).index()
+        self._tip_indices = [plant.GetBodyByName(n, hand).index() for n in FINGERTIPS]
+        self._object_indices = [plant.GetBodyByName(n).index() for n in object_names]
         self._actuation = HandActuation(plant)
+        actuators = self._actuation.actuators
+        self._actuator_q = [a.joint().position_start() for a in actuators]
+        self._actuator_v = [a.joint().velocity_start() for a in actuators]
+
+    @property
+    def _joints(self) -> list:
+        return [self._plant.get_joint(i) for i in self._joint_indices]
+
+    @property
+    def _palm(self):
+        return self._plant.get_body(self._palm_index)
+
+    @property
+    def _tips(self) -> list:
+        return [self._plant.get_body(i) for i in self._tip_indices]
+
+    @property
+    def _objects(self) -> list:
+        return [self._plant.get_body(i) for i in self._object_indices]
 
     def Compute(self, context: Context, *, contact_results: ContactResults,
                 hand_command: np.ndarray, last_action: np.ndarray,
@@ -181,19 +202,18 @@ class ObservationBuilder:
         act = self._actuation
         q_all = self._plant.GetPositions(context)
         v_all = self._plant.GetVelocities(context)
-        n = len(act.actuators)
-        tau = np.clip(act.kp * (hand_command[:n] - q_all[[a.joint().position_start()
-                                                           for a in act.actuators]])
-                      + act.kd * (hand_command[n:] - v_all[[a.joint().velocity_start()
-                                                            for a in act.actuators]]),
+        n = len(self._actuator_q)
+        tau = np.clip(act.kp * (hand_command[:n] - q_all[self._actuator_q])
+                      + act.kd * (hand_command[n:] - v_all[self._actuator_v]),
                       -act.effort_limits, act.effort_limits)
         by_joint = dict(zip(act.joint_names, tau))
         return np.array([by_joint.get(j.name(), 0.0) for j in self._joints])
 
     def _FingertipWrenches(self, context: Context, contact_results: ContactResults,
                            X_HW: RigidTransform) -> np.ndarray:
-        wrenches = np.zeros((len(self._tips), 6))
-        index = {int(b.index()): k for k, b in enumerate(self._tips)}
+        tips = self._tips
+        wrenches = np.zeros((len(tips), 6))
+        index = {int(i): k for k, i in enumerate(self._tip_indices)}
         for i in range(contact_results.num_point_pair_contacts()):
             info = contact_results.point_pair_contact_info(i)
             f_W, p_W = info.contact_force(), info.contact_point()  # force on body B
@@ -201,7 +221,7 @@ class ObservationBuilder:
                 k = index.get(int(body_index))
                 if k is None:
                     continue
-                X_WL = self._plant.EvalBodyPoseInWorld(context, self._tips[k])
+                X_WL = self._plant.EvalBodyPoseInWorld(context, tips[k])
                 f = sign * f_W
                 wrenches[k, :3] += X_HW.rotation() @ f
                 wrenches[k, 3:] += X_HW.rotation() @ np.cross(p_W - X_WL.translation(), f)
