@@ -70,3 +70,18 @@ def test_the_diffusion_sampler_without_a_checkpoint_is_a_clear_error(tmp_path, c
                                str(tmp_path / "r.json")])
     assert code == 2
     assert "checkpoint" in capsys.readouterr().err.lower()
+
+
+def test_a_user_mesh_by_path_runs_the_whole_pipeline(tmp_path):
+    # DFC, the program, the reach and the lift on a mesh file that is not in the registry.
+    import trimesh
+    path = tmp_path / "userbox.stl"
+    trimesh.creation.box([0.05, 0.04, 0.04]).export(path)
+    report = tmp_path / "user.json"
+    code = plan_and_lift.main(["--objects", f"{path},cube", "--no-cameras", "--arm-trials", "1",
+                               "--rounds", "1", "--report", str(report)])
+    assert code == 0
+    data = json.loads(report.read_text())
+    assert set(data["object_heights_m"]) == {"userbox", "cube"}
+    assert data["reach"]["planned"] and data["pregrasp"]["PN_mm"] < 1.0
+    assert data["timings_s"]["sample"] > 0
