@@ -2,7 +2,7 @@
 
 A LeafSystem that holds references to bodies, joints, actuators or frames of a plant inside a
 sub-diagram keeps its whole Diagram alive through keep-alive links that Python's cycle
-collector cannot see; every episode leaked 3.7 MB that way (15 GB over a long PPO run).
+collector cannot see; every episode leaked 3.7 MB that way (17.7 GB over a 406 k-step PPO run).
 """
 
 import gc

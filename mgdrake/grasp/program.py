@@ -76,8 +76,8 @@ from mgdrake.grasp.program_plant import LinkPoseKinematics, MakeHandPlant, Point
 from mgdrake.grasp.torch_drake import EvaluateWithJacobian, TorchFunction
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.scene import TabletopScene
-from mgdrake.typed_yaml import LoadTypedYaml
 from mgdrake.torch_threads import UseTorchThreads
+from mgdrake.typed_yaml import LoadTypedYaml
 
 
 class ProgramError(MgdrakeError, ValueError):

@@ -148,7 +148,7 @@ class HandActuation:
         element references (actuators, joints, bodies, frames): a LeafSystem holding
         references to the elements of a plant inside a sub-diagram keeps its whole Diagram
         alive after use, through keep-alive links that Python's cycle collector cannot see.
-        Every episode leaked its diagram that way (3.7 MB each; 15 GB over a 340 k-step PPO
+        Every episode leaked its diagram that way (3.7 MB each; 17.7 GB over a 406 k-step PPO
         run); ``tests/test_lift_episode_memory.py`` checks that an episode's diagram is freed.
         """
         return [self.plant.get_joint_actuator(i) for i in self.actuator_indices]
