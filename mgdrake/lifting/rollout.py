@@ -127,15 +127,10 @@ class RolloutWorker:
                            Perturbation.Identity(n), hand=config.rollout.hand,
                            controller=replace(config.rollout.controller, controller=POLICY))
         records = []  # (observation vector, action, log_prob, value, reward, heights)
-        # The hook reaches the plant's bodies through this dict, cleared after the episode:
-        # the policy system holds the hook, so a closure over the bodies would keep the
-        # diagram alive (see ``mgdrake.lifting.contacts.HandActuation.actuators``).
-        station = {}
 
         def Record(plant_context, observation, action, log_prob, value):
-            plant, bodies = station["plant"], station["bodies"]
-            heights = np.array([plant.EvalBodyPoseInWorld(plant_context, b).translation()[2]
-                                for b in bodies]) - station["z_start"]
+            heights = np.array([plant.EvalBodyPoseInWorld(plant_context, plant.get_body(i))
+                                .translation()[2] for i in bodies]) - z_start
             reward, _ = LiftReward(heights=heights, observation=observation,
                                    config=config.reward)
             records.append((observation["vector"], action, log_prob, value, reward, heights))
@@ -144,16 +139,15 @@ class RolloutWorker:
                                            step_hook=Record)
         plant = LiftingStationPlant(diagram.GetSubsystemByName("lifting_station"))
         plant_context = plant.GetMyContextFromRoot(context)
-        bodies = [plant.GetBodyByName(name) for name in pregrasp.scene.InstanceNames()]
-        station.update(plant=plant, bodies=bodies, z_start=np.array(
-            [plant.EvalBodyPoseInWorld(plant_context, b).translation()[2] for b in bodies]))
-        try:
-            simulator = Simulator(diagram, context)
-            # Updates at 0, dt, ..., episode_s: the one at episode_s rewards the last action.
-            simulator.AdvanceTo(config.rollout.episode_s)
-            simulator.AdvancePendingEvents()
-        finally:
-            station.clear()
+        # Body indices, not bodies: the policy system holds this hook (see
+        # ``mgdrake.lifting.contacts.HandActuation.actuators``).
+        bodies = [plant.GetBodyByName(name).index() for name in pregrasp.scene.InstanceNames()]
+        z_start = np.array([plant.EvalBodyPoseInWorld(plant_context, plant.get_body(i))
+                            .translation()[2] for i in bodies])
+        simulator = Simulator(diagram, context)
+        # Updates at 0, dt, ..., episode_s: the one at episode_s rewards the last action.
+        simulator.AdvanceTo(config.rollout.episode_s)
+        simulator.AdvancePendingEvents()
         return _Transitions(records, success_height=config.reward.success_height_m)
 
 
