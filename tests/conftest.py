@@ -1,9 +1,22 @@
-"""Shared fixtures: plants built from the package's model files."""
+"""Shared fixtures: plants built from the package's model files, and a fixture pre-grasp."""
+
+from pathlib import Path
 
 import pytest
 from pydrake.all import AddMultibodyPlant, DiagramBuilder, MultibodyPlantConfig
 
+from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.station import AddRobot
+
+PREGRASPS_SMALL = Path(__file__).parent / "data" / "pregrasps_small.yaml"
+CUBE_AND_CYLINDER = 4  # its index in PREGRASPS_SMALL
+
+
+@pytest.fixture(scope="module")
+def pregrasp():
+    """The cube + cylinder pre-grasp of ``tests/data/pregrasps_small.yaml``, which the
+    model-based controller lifts."""
+    return LoadPreGrasps(PREGRASPS_SMALL)[CUBE_AND_CYLINDER]
 
 
 @pytest.fixture(scope="session")

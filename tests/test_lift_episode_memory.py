@@ -13,7 +13,6 @@ import pytest
 import torch
 
 import mgdrake.lifting.rollout as rollout
-from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.episode import BuildEpisode, EpisodeTask
 from mgdrake.lifting.perturbation import Perturbation
@@ -21,13 +20,7 @@ from mgdrake.lifting.policy import LiftPolicy, PolicyConfig, PolicyWeights
 from mgdrake.lifting.ppo import RolloutConfig, TrainConfig
 
 FIXTURE = Path(__file__).parent / "data" / "pregrasps_small.yaml"
-CUBE_AND_CYLINDER = 4
 torch.set_num_threads(1)
-
-
-@pytest.fixture(scope="module")
-def pregrasp():
-    return LoadPreGrasps(FIXTURE)[CUBE_AND_CYLINDER]
 
 
 def _Freed(ref) -> bool:

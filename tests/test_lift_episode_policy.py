@@ -26,13 +26,7 @@ from mgdrake.lifting.policy import (
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURE = ROOT / "tests" / "data" / "pregrasps_small.yaml"
 SMOKE_CHECKPOINT = ROOT / "checkpoints" / "lift_policy" / "teacher"
-CUBE_AND_CYLINDER = 4
 torch.set_num_threads(1)
-
-
-@pytest.fixture(scope="module")
-def pregrasp():
-    return LoadPreGrasps(FIXTURE)[CUBE_AND_CYLINDER]
 
 
 def _Task(pregrasp, checkpoint, **kwargs) -> EpisodeTask:

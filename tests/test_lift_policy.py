@@ -8,7 +8,6 @@ import torch
 from pydrake.all import DiagramBuilder, Simulator
 
 from mgdrake.errors import MgdrakeError
-from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.lifting.episode import EpisodeScenario
 from mgdrake.lifting.perturbation import Perturbation
 from mgdrake.lifting.policy import (
@@ -21,14 +20,7 @@ from mgdrake.lifting.policy import (
 from systems.lift_policy import LiftPolicySystem
 from systems.lifting_station import LiftingStationConfig, LiftingStationPlant, MakeLiftingStation
 
-FIXTURE = Path(__file__).parent / "data" / "pregrasps_small.yaml"
-CUBE_AND_CYLINDER = 4
 torch.set_num_threads(1)
-
-
-@pytest.fixture(scope="module")
-def pregrasp():
-    return LoadPreGrasps(FIXTURE)[CUBE_AND_CYLINDER]
 
 
 def _Policy(seed: int = 0, **kwargs) -> LiftPolicy:
