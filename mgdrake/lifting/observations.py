@@ -112,8 +112,6 @@ class ObservationBuilder:
         self._plant, self._goals, self._variant = plant, goals, variant
         hand = plant.GetModelInstanceByName(HAND_INSTANCE)
         # Indices, not element references (see ``HandActuation.actuators``).
-        self._joint_indices = [plant.GetJointByName(n, hand).index()
-                               for n in CachedHandModel().finger_joints]
         self._palm_index = plant.GetBodyByName("palm", hand).index()
         self._tip_indices = [plant.GetBodyByName(n, hand).index() for n in FINGERTIPS]
         self._object_indices = [plant.GetBodyByName(n).index() for n in object_names]
@@ -121,10 +119,12 @@ class ObservationBuilder:
         actuators = self._actuation.actuators
         self._actuator_q = [a.joint().position_start() for a in actuators]
         self._actuator_v = [a.joint().velocity_start() for a in actuators]
-
-    @property
-    def _joints(self) -> list:
-        return [self._plant.get_joint(i) for i in self._joint_indices]
+        joints = [plant.GetJointByName(n, hand) for n in CachedHandModel().finger_joints]
+        self._joint_q = [j.position_start() for j in joints]  # one-dof revolute joints
+        self._joint_v = [j.velocity_start() for j in joints]
+        # Each finger joint's actuator column (None: a coupled follower, no actuator).
+        column = {name: k for k, name in enumerate(self._actuation.joint_names)}
+        self._joint_actuator = [column.get(j.name()) for j in joints]
 
     @property
     def _palm(self):
@@ -151,8 +151,8 @@ class ObservationBuilder:
             scene_points_W: (N, 3) scene cloud in the world (student), or None.
         """
         plant = self._plant
-        q = np.array([j.get_angle(context) for j in self._joints])
-        v = np.array([j.get_angular_rate(context) for j in self._joints])
+        q = plant.GetPositions(context)[self._joint_q]
+        v = plant.GetVelocities(context)[self._joint_v]
         X_WH = plant.EvalBodyPoseInWorld(context, self._palm)
         V_WH = plant.EvalBodySpatialVelocityInWorld(context, self._palm)
         X_HW = X_WH.inverse()
@@ -206,8 +206,7 @@ class ObservationBuilder:
         tau = np.clip(act.kp * (hand_command[:n] - q_all[self._actuator_q])
                       + act.kd * (hand_command[n:] - v_all[self._actuator_v]),
                       -act.effort_limits, act.effort_limits)
-        by_joint = dict(zip(act.joint_names, tau))
-        return np.array([by_joint.get(j.name(), 0.0) for j in self._joints])
+        return np.array([0.0 if k is None else tau[k] for k in self._joint_actuator])
 
     def _FingertipWrenches(self, context: Context, contact_results: ContactResults,
                            X_HW: RigidTransform) -> np.ndarray:
