@@ -202,9 +202,11 @@ def main(argv: list[str] | None = None) -> int:
                         help="instead of --objects: this many random training objects (1-5)")
     parser.add_argument("--seed", type=int, default=DEFAULT_SEED,
                         help="seed of the placement, the sampler and the planner")
-    parser.add_argument("--sampler", choices=["dfc", "diffusion"], default="dfc",
-                        help="pre-grasp proposals: DFC synthesis (no model needed) or the "
-                             "diffusion sampler (needs checkpoints/diffusion)")
+    parser.add_argument("--sampler", choices=["dfc", "diffusion", "diffusion+dfc"],
+                        default="dfc",
+                        help="pre-grasp proposals: DFC synthesis (no model needed), the "
+                             "diffusion sampler, or DFC started from diffusion samples (both "
+                             "need checkpoints/diffusion)")
     parser.add_argument("--diffusion-checkpoint", type=Path, default=None,
                         help="diffusion checkpoint directory (default: checkpoints/diffusion)")
     parser.add_argument("--controller", choices=PIPELINE_CONTROLLERS, default="model_based",

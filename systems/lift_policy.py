@@ -198,7 +198,7 @@ class LiftPolicySystem(LeafSystem):
         self._contact_port = self.DeclareAbstractInputPort(
             "contact_results", AbstractValue.Make(ContactResults()))
         self._cloud_port = None
-        if config.variant == "student":
+        if config.sees_point_cloud:
             self._cloud_port = self.DeclareAbstractInputPort(
                 "point_cloud", AbstractValue.Make(PointCloud()))
         driven_name = "base.desired_state" if hand_variant == "floating" else "arm.desired_state"

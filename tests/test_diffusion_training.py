@@ -156,6 +156,32 @@ def test_sampler_is_deterministic_by_seed(batches, hand, trained_checkpoint):
         sampler.sample(scene, 1, palm_direction=[0.0, 0.0, -1.0])
 
 
+def test_warm_started_dfc_starts_one_chain_at_each_diffusion_sample(
+        batches, hand, trained_checkpoint, monkeypatch):
+    from mgdrake.diffusion import warm_start
+    from mgdrake.grasp.synthesis import SynthesisConfig
+
+    scene = ToyScene(batches[0], hand)
+    proposals = DiffusionSampler(trained_checkpoint).sample(scene, 3, seed=5)
+    initial = warm_start.InitialGraspsOf(proposals)
+    for g, R, p, q in zip(proposals, initial.R_WH, initial.p_WH, initial.q):
+        np.testing.assert_allclose(R.numpy(), g.X_WH.rotation().matrix(), atol=1e-12)
+        np.testing.assert_allclose(p.numpy(), g.X_WH.translation(), atol=1e-12)
+        np.testing.assert_allclose(q.numpy(), g.q, atol=1e-12)
+    calls = []
+    monkeypatch.setattr(warm_start, "SynthesizePreGrasps",
+                        lambda hand, scene, **kwargs: calls.append(kwargs) or [])
+    sampler = warm_start.WarmStartedDfcSampler(
+        trained_checkpoint, config=SynthesisConfig(batch_size=64, langevin_steps=7))
+    assert sampler.sample(scene, 3, seed=5) == []
+    [call] = calls
+    assert call["config"].batch_size == 3 and call["config"].langevin_steps == 7
+    assert call["method"] == "diffusion+dfc" and call["seed"] == 5
+    for a, b in zip((call["initial"].R_WH, call["initial"].p_WH, call["initial"].q),
+                    (initial.R_WH, initial.p_WH, initial.q)):
+        assert torch.equal(a, b)
+
+
 def ToyScene(batch, hand):
     from mgdrake.grasp.pregrasp import PreGraspsFromBatch
     return PreGraspsFromBatch(batch.Select([0]), hand.link_names)[0].scene
@@ -191,7 +217,7 @@ def test_evaluation_writes_the_settings_table(trained_checkpoint, tmp_path):
                               timing_batch=0, refine=False, checkpoint_dir=trained_checkpoint,
                               settings=("Gen-Geo",))
     entry = report["Gen-Geo"]
-    assert set(entry["before"]) >= {"Q1", "PN_mm", "div_deg"}
+    assert set(entry["before"]) >= {"Q1", "Q1_paper", "PN_mm", "div_deg"}
     assert entry["before"]["num_grasps"] == 2 and entry["before"]["PN_mm"] >= 0
     assert entry["after"] is None and "not requested" in entry["after_reason"]
     assert entry["seconds_per_256"] > 0

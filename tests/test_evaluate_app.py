@@ -17,7 +17,7 @@ def test_pregrasp_mode_writes_the_settings_table(tmp_path):
     assert code == 0
     report = json.loads((tmp_path / "pregrasp.json").read_text())
     before = report["Gen-Pl"]["before"]
-    assert set(before) >= {"Q1", "PN_mm", "div_deg"} and before["num_grasps"] == 2
+    assert set(before) >= {"Q1", "Q1_paper", "PN_mm", "div_deg"} and before["num_grasps"] == 2
     assert report["Gen-Pl"]["after"] is None and report["Gen-Pl"]["seconds_per_256"] > 0
     assert "Gen-Pl" in (tmp_path / "pregrasp.md").read_text()
 

@@ -15,9 +15,11 @@ from mgdrake.grasp.metrics import (
     DiversityDeg,
     GraspMetrics,
     GraspQ1,
+    LinkContacts,
     MeshDistanceField,
     ObjectsInContact,
     PenetrationDepth,
+    PaperQ1,
     PN_mm,
     Q1,
 )
@@ -284,6 +286,45 @@ def test_contact_ratio():
     np.testing.assert_allclose(ObjectsInContact(d, min_contacts=2), [0.5, 1.0])
 
 
+# ------------------------------------------------------------------------- the paper's Q1
+def test_link_contacts_find_the_fingertip_nearest_a_sphere(hand):
+    # A 1 cm sphere 4 mm beyond the index fingertip, on its axis: the middle fingertip, 22
+    # mm to the side, is 13 mm away, every other link farther.
+    X_WG, capsule = _CollisionFrame(hand, R_WH, p_WH, "ffdistal")
+    r, length = capsule.size
+    axis_W = X_WG[:3, 2]
+    centre_W = X_WG[:3, :3] @ [0.0, 0.0, length / 2 + r + 0.004 + 0.01] + X_WG[:3, 3]
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.01)
+    field = MeshDistanceField(sphere.apply_translation(centre_W))
+    [(x, n, links)] = LinkContacts(hand, R_WH[None], p_WH[None], Q_OPEN[None], field,
+                                   threshold=0.006)
+    assert links == ["ffdistal"]
+    np.testing.assert_allclose(x[0], centre_W - 0.01 * axis_W, atol=1e-4)
+    np.testing.assert_allclose(n[0], -axis_W, atol=1e-2)  # faceted: central differences
+    [(x, _, links)] = LinkContacts(hand, R_WH[None], p_WH[None], Q_OPEN[None], field,
+                                   threshold=0.0035)
+    assert links == [] and x.shape == (0, 3)
+    # One contact cannot close: the paper's Q1 is 0 however generous its constants.
+    worst, per_object = PaperQ1(hand, R_WH[None], p_WH[None], Q_OPEN[None], [field],
+                                [centre_W])
+    assert worst[0] == 0.0 and per_object.shape == (1, 1)
+
+
+def test_paper_q1_uses_the_links_not_the_assigned_contacts(hand):
+    # The grasp of the constructed test below, with the hand placed so that every finger
+    # link lies within 1 cm of a ball: the paper's Q1 is the Q1 of those links' contacts
+    # with friction 1 and torque length 0.1 m, capped at 1.
+    X_WG, capsule = _CollisionFrame(hand, R_WH, p_WH, "mfmiddle")
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=0.02)
+    centre_W = X_WG[:3, :3] @ [0.0, -0.03, 0.0] + X_WG[:3, 3]
+    field = MeshDistanceField(ball.apply_translation(centre_W))
+    [(x, n, links)] = LinkContacts(hand, R_WH[None], p_WH[None], Q_OPEN[None], field)
+    assert len(links) >= 2
+    expected = min(1.0, Q1(x, n, centre_W, torque_length=0.1, friction=1.0))
+    worst, _ = PaperQ1(hand, R_WH[None], p_WH[None], Q_OPEN[None], [field], [centre_W])
+    assert worst[0] == pytest.approx(expected)
+
+
 # ------------------------------------------------------------------------------ together
 def test_grasp_metrics_of_a_constructed_grasp(hand):
     ball = trimesh.creation.icosphere(subdivisions=4, radius=RADIUS)
@@ -300,6 +341,8 @@ def test_grasp_metrics_of_a_constructed_grasp(hand):
     # The points are projected onto the faceted sphere and take its distance gradient.
     assert out["Q1"][0] == pytest.approx(expected, rel=0.01)
     assert out["Q1_per_object"].shape == (1, 1)
+    # The paper's Q1 takes the hand's links, all far above: no contact, 0.
+    assert out["Q1_paper"][0] == 0.0 and out["Q1_paper_per_object"].shape == (1, 1)
     given = GraspMetrics(hand, R_WH[None], (p_WH + [0, 0, 1])[None], Q_OPEN[None],
                          [points[None]], [spec], [X_WO.GetAsMatrix4()],
                          contact_normals_W=[np.concatenate([n, [[0, 0, 1.0]]])[None]],

@@ -2,6 +2,7 @@
 
 import importlib.util
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -11,7 +12,12 @@ import mgdrake
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.dataset import ReadDataset, VerifyDataset
 from mgdrake.grasp.energy import GraspObjects
-from mgdrake.grasp.synthesis import SynthesisConfig, SynthesisError, Synthesize
+from mgdrake.grasp.synthesis import (
+    InitialGrasps,
+    SynthesisConfig,
+    SynthesisError,
+    Synthesize,
+)
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.scene import SampleTabletopScene
 
@@ -51,6 +57,24 @@ def test_synthesis_lowers_the_energy_and_is_deterministic(hand, objects):
     assert all(len(set(row.tolist())) == flat.shape[1] for row in flat)
     for follower, leader, ratio, offset in hand.couplings:
         torch.testing.assert_close(a.q[:, follower], ratio * a.q[:, leader] + offset)
+
+
+def test_chains_start_from_given_grasps(hand, objects):
+    a = Synthesize(hand, objects, seed=3, config=TINY)
+    initial = InitialGrasps(a.R_WH, a.p_WH, a.q)
+    # Without steps the chains end where they start: one chain per given grasp, whatever
+    # the configured batch size.
+    still = replace(TINY, batch_size=3, langevin_steps=0, refine_steps=0)
+    b = Synthesize(hand, objects, seed=5, config=still, initial=initial)
+    assert len(b.p_WH) == len(a.p_WH) == TINY.batch_size
+    torch.testing.assert_close(b.p_WH, a.p_WH)
+    torch.testing.assert_close(b.R_WH, a.R_WH, atol=1e-5, rtol=0)
+    torch.testing.assert_close(b.q, a.q, atol=1e-6, rtol=0)
+    # With steps they move, deterministically.
+    c = Synthesize(hand, objects, seed=5, config=TINY, initial=initial)
+    d = Synthesize(hand, objects, seed=5, config=TINY, initial=initial)
+    torch.testing.assert_close(c.p_WH, d.p_WH, rtol=0, atol=0)
+    assert not torch.equal(c.p_WH, a.p_WH)
 
 
 def test_objects_too_far_apart_for_one_hand_are_rejected(hand):

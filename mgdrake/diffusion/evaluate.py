@@ -7,7 +7,8 @@ from ``SampleTabletopScene`` with seeds far from the synthesis tasks'), proposes
 exactly, and, when the pre-grasp program is available, refines them and measures again. It
 writes ``out_dir/pregrasp.json``::
 
-    {"Gen-Pl": {"before": {"Q1", "PN_mm", "div_deg", "contact_ratio", "num_grasps"},
+    {"Gen-Pl": {"before": {"Q1", "Q1_paper", "PN_mm", "div_deg", "contact_ratio",
+                           "num_grasps"},
                 "after": {... , "success_rate"} or null, "after_reason": str or null,
                 "seconds_per_256": float, "seconds_per_256_method": str, "scenes": [...]},
      "Gen-Com": ..., "Gen-Geo": ..., "config": {...}}
@@ -15,7 +16,9 @@ writes ``out_dir/pregrasp.json``::
 and ``out_dir/pregrasp.md`` with the same numbers as a table. Definitions (``metrics``):
 Q1 is the mean over grasps of the minimum over objects; PN_mm the mean over grasps of the
 deepest penetration; div_deg the paper's Div over all grasps of the setting (std of each of
-the 22 joints, averaged, degrees). Q1 uses each record's assigned contacts.
+the 22 joints, averaged, degrees). Q1 uses each record's assigned contacts; Q1_paper is the
+paper's convention (``metrics.PaperQ1``: every link within 1 cm, friction 1, torque length
+0.1 m), the one that compares with the paper's Table II.
 
 ``seconds_per_256``: the wall time of one call sampling 256 pre-grasps on the setting's first
 scene (``timing_batch``); with ``timing_batch=0`` it is extrapolated from the evaluation
@@ -43,11 +46,11 @@ from mgdrake.diffusion.sampler import DEFAULT_CHECKPOINT_DIR, DiffusionSampler
 from mgdrake.diffusion.splits import SETTINGS, SettingCombinations
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.metrics import DiversityDeg, GraspMetrics
-from mgdrake.grasp.pregrasp import PreGrasp, PreGraspsFromBatch
+from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.scene import SampleTabletopScene, TabletopScene
 
-SAMPLER_KINDS = ("diffusion", "dfc")
+SAMPLER_KINDS = ("diffusion", "dfc", "diffusion+dfc")
 # Evaluation scene seeds start here; synthesis task seeds are below 2**31 - 1 but are
 # (seed * 1_000_003 + batch) for small seeds, far from this range.
 _SCENE_SEED_BASE = 1_900_000_000
@@ -101,17 +104,11 @@ class DfcSampler:
         """The accepted grasps of one DFC batch of ``n`` chains."""
         from dataclasses import replace
 
-        from mgdrake.grasp.dataset import MakeProvenance
-        from mgdrake.grasp.energy import GraspObjects
-        from mgdrake.grasp.synthesis import Synthesize
-        from mgdrake.grasp.tasks import AcceptedBatch
+        from mgdrake.grasp.tasks import SynthesizePreGrasps
 
-        objects = GraspObjects(scene.Specs(), [o.X_WO for o in scene.objects])
-        result = Synthesize(self.hand, objects, seed=seed,
-                            config=replace(self.config, batch_size=n))
-        batch = AcceptedBatch(self.hand, objects, scene, result,
-                              MakeProvenance("dfc", seed, f"evaluate_s{seed}"))
-        return PreGraspsFromBatch(batch, self.hand.link_names)
+        return SynthesizePreGrasps(self.hand, scene, seed=seed,
+                                   config=replace(self.config, batch_size=n), method="dfc",
+                                   task_key=f"evaluate_s{seed}")
 
 
 def MakeSampler(sampler_kind: str, *, checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR):
@@ -125,6 +122,9 @@ def MakeSampler(sampler_kind: str, *, checkpoint_dir: Path = DEFAULT_CHECKPOINT_
         return DiffusionSampler(checkpoint_dir)
     if sampler_kind == "dfc":
         return DfcSampler()
+    if sampler_kind == "diffusion+dfc":
+        from mgdrake.diffusion.warm_start import WarmStartedDfcSampler
+        return WarmStartedDfcSampler(checkpoint_dir)
     raise EvaluationError(f"unknown sampler {sampler_kind!r}; use one of {SAMPLER_KINDS}")
 
 
@@ -158,15 +158,19 @@ def _HandArrays(pregrasps: list[PreGrasp]):
     return R, p, q
 
 
+_MEASURED = ("Q1", "Q1_paper", "PN_mm", "contact_ratio")
+
+
 def MeasurePreGrasps(hand: HandModel, pregrasps: list[PreGrasp]) -> dict[str, np.ndarray]:
-    """Exact Q1, PN_mm and contact ratio of pre-grasps of one scene (``GraspMetrics``)."""
+    """Exact Q1, Q1_paper, PN_mm and contact ratio of pre-grasps of one scene
+    (``GraspMetrics``)."""
     if not pregrasps:
-        return {"Q1": np.zeros(0), "PN_mm": np.zeros(0), "contact_ratio": np.zeros(0)}
+        return {k: np.zeros(0) for k in _MEASURED}
     scene = pregrasps[0].scene
     R, p, q = _HandArrays(pregrasps)
     m = GraspMetrics(hand, R, p, q, ContactPointsW(hand, pregrasps), scene.Specs(),
                      [o.X_WO for o in scene.objects])
-    return {k: np.asarray(m[k], float) for k in ("Q1", "PN_mm", "contact_ratio")}
+    return {k: np.asarray(m[k], float) for k in _MEASURED}
 
 
 def _Summary(measured: list[dict[str, np.ndarray]], q: list[np.ndarray]) -> dict:
@@ -175,9 +179,9 @@ def _Summary(measured: list[dict[str, np.ndarray]], q: list[np.ndarray]) -> dict
         return float(values.mean()) if values.size else None
 
     joints = np.concatenate(q) if q else np.zeros((0, 22))
-    return {"Q1": Mean("Q1"), "PN_mm": Mean("PN_mm"), "div_deg": DiversityDeg(joints)
-            if len(joints) else None, "contact_ratio": Mean("contact_ratio"),
-            "num_grasps": int(len(joints))}
+    return {"Q1": Mean("Q1"), "Q1_paper": Mean("Q1_paper"), "PN_mm": Mean("PN_mm"),
+            "div_deg": DiversityDeg(joints) if len(joints) else None,
+            "contact_ratio": Mean("contact_ratio"), "num_grasps": int(len(joints))}
 
 
 def _ProgramRefiner():
@@ -318,8 +322,9 @@ def MarkdownTable(report: dict) -> str:
     lines = [f"Pre-grasp evaluation: sampler `{config['sampler_kind']}`, "
              f"{config['num_scenes']} scenes x {config['grasps_per_scene']} grasps per "
              f"setting, seed {config['seed']}. Cells: before -> after the program.", "",
-             "| setting | Q1 | PN (mm) | Div (deg) | contact ratio | s / 256 | after |",
-             "|---|---|---|---|---|---|---|"]
+             "| setting | Q1 | Q1 (paper's convention) | PN (mm) | Div (deg) | contact ratio "
+             "| s / 256 | after |",
+             "|---|---|---|---|---|---|---|---|"]
     for setting in SETTINGS:
         if setting not in report:
             continue
@@ -327,7 +332,8 @@ def MarkdownTable(report: dict) -> str:
         after = (f"solved {e['after']['success_rate']:.0%}" if e["after"] and
                  e["after"].get("success_rate") is not None else e.get("after_reason") or "")
         t = e["seconds_per_256"]
-        lines.append(f"| {setting} | {Cell(e, 'Q1', 3)} | {Cell(e, 'PN_mm', 2)} | "
+        lines.append(f"| {setting} | {Cell(e, 'Q1', 3)} | {Cell(e, 'Q1_paper', 3)} | "
+                     f"{Cell(e, 'PN_mm', 2)} | "
                      f"{Cell(e, 'div_deg', 2)} | {Cell(e, 'contact_ratio', 2)} | "
                      f"{'n/a' if t is None else f'{t:.1f}'} | {after} |")
     return "\n".join(lines) + "\n"

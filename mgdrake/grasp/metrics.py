@@ -21,6 +21,13 @@ inside; only the reported names ``PN_mm`` and ``DiversityDeg`` carry mm and degr
 - ``DiversityDeg``: mean over joints of the joint angle's standard deviation across grasps.
 - ``ContactRatio``: the fraction of assigned contact points within ``threshold`` of their
   object's surface (the paper discards pre-grasps with an insufficient contact ratio).
+- ``PaperQ1``: Q1 in the convention the paper reports (it follows Liu et al. [57]; the
+  constants are those of the released evaluation code of the paper's lineage): the
+  contacts are every hand link's point nearest the object when it lies within 1 cm
+  (``PAPER_Q1_CONTACT_THRESHOLD``), not the optimiser's assigned contacts; friction 1.0;
+  torques weighted by 10 / m (torque length 0.1 m); capped at 1. It is more generous than
+  ``Q1`` (more contacts, twice the friction, a torque length 2-4 times our objects' half
+  extents) and is what compares with the paper's Table II values (Syn 0.30).
 - ``GraspMetrics``: all of the above that apply to one batch of grasps of one scene.
 """
 
@@ -44,6 +51,13 @@ Q1_NUM_EDGES = 8
 # the signed-distance grids the optimisation uses (energy.GraspObjects), and small against
 # the fingertip capsules (7 mm radius).
 CONTACT_THRESHOLD = 0.002  # m
+# The paper's Q1 convention (see the module docstring and PaperQ1).
+PAPER_Q1_FRICTION = 1.0
+PAPER_Q1_TORQUE_LENGTH = 0.1  # m: torques weighted by 10 / m
+PAPER_Q1_CONTACT_THRESHOLD = 0.01  # m
+# Sampling of the hand's collision primitives when looking for each link's nearest point.
+LINK_AXIS_RESOLUTION = 0.5e-3  # m, along a capsule's axis
+LINK_FACE_RESOLUTION = 2e-3  # m, on a box's faces
 # Penetration search resolutions (see BatchPenetrationDepth for the resulting tolerance).
 CAPSULE_RESOLUTION = 0.25e-3  # m, along a capsule's axis
 BOX_RESOLUTION = 0.5e-3  # m, edge of the finest squares on a box's faces
@@ -697,6 +711,107 @@ def _PerObject(x, O: int) -> list[np.ndarray]:
     return [_AsArray(a) for a in x]
 
 
+def _PrimitiveSamples(kind: str, size: np.ndarray) -> tuple[np.ndarray, float]:
+    """Points (N, 3) in a primitive's frame whose distance minus the returned radius is the
+    primitive's distance: a capsule's axis, or a box's faces."""
+    if kind == "capsule":
+        radius, length = float(size[0]), float(size[1])
+        z = np.linspace(-length / 2, length / 2, int(np.ceil(length / LINK_AXIS_RESOLUTION)) + 1)
+        return np.stack([np.zeros_like(z), np.zeros_like(z), z], axis=1), radius
+    half = np.asarray(size, dtype=np.float64) / 2
+    faces = []
+    for axis in range(3):
+        a, b = [i for i in range(3) if i != axis]
+        u, v = (np.linspace(-half[i], half[i], int(np.ceil(2 * half[i] / LINK_FACE_RESOLUTION))
+                            + 1) for i in (a, b))
+        U, V = np.meshgrid(u, v, indexing="ij")
+        for sign in (-1.0, 1.0):
+            face = np.zeros((U.size, 3))
+            face[:, a], face[:, b], face[:, axis] = U.ravel(), V.ravel(), sign * half[axis]
+            faces.append(face)
+    return np.concatenate(faces), 0.0
+
+
+def LinkContacts(hand: HandModel, R_WH, p_WH, q, field: MeshDistanceField, *,
+                 threshold: float = PAPER_Q1_CONTACT_THRESHOLD
+                 ) -> list[tuple[np.ndarray, np.ndarray, list[str]]]:
+    """Each hand link's point nearest an object, where the link is within ``threshold``.
+
+    The link's collision primitives are sampled (capsule axes every 0.5 mm, box faces every
+    2 mm); the link's distance is its nearest sample's signed distance minus the capsule
+    radius, and its contact is the object surface point nearest that sample, with the
+    object's outward normal there.
+
+    Args:
+        hand: the hand model.
+        R_WH: (B, 3, 3) palm orientations.
+        p_WH: (B, 3) palm positions [m].
+        q: (B, 22) finger joints.
+        field: the object's exact distance, in the world.
+        threshold: links farther than this [m] have no contact.
+
+    Returns:
+        Per grasp: (K, 3) contact points on the object, (K, 3) outward normals, and the K
+        link names.
+    """
+    collisions = hand.urdf.collisions
+    samples = [_PrimitiveSamples(c.kind, c.size) for c in collisions]
+    with torch.no_grad():
+        R_WL, p_WL = hand.LinkPoses(_AsArray(R_WH), _AsArray(p_WH), _AsArray(q))
+    R_WL, p_WL = R_WL.double().cpu().numpy(), p_WL.double().cpu().numpy()
+    B = len(p_WL)
+    points_W, owner = [], []
+    for i, (c, (points_G, _)) in enumerate(zip(collisions, samples)):
+        link = hand.link_names.index(c.link)
+        points_L = points_G @ c.X_LG[:3, :3].T + c.X_LG[:3, 3]
+        points_W.append(np.einsum("bij,nj->bni", R_WL[:, link], points_L) + p_WL[:, None, link])
+        owner.append(np.full(len(points_G), i))
+    points_W, owner = np.concatenate(points_W, axis=1), np.concatenate(owner)
+    radius = np.array([r for _, r in samples])[owner]
+    d, closest, _ = field.ClosestPoints(points_W.reshape(-1, 3))
+    d = d.reshape(B, -1) - radius
+    closest = closest.reshape(B, -1, 3)
+    link_of = np.array([c.link for c in collisions])[owner]
+    links = list(dict.fromkeys(c.link for c in collisions))
+    out = []
+    for b in range(B):
+        picked, names = [], []
+        for link in links:
+            rows = np.flatnonzero(link_of == link)
+            k = rows[np.argmin(d[b, rows])]
+            if d[b, k] <= threshold:
+                picked.append(k)
+                names.append(link)
+        x = closest[b, picked].reshape(-1, 3)
+        out.append((x, field.Normals(x) if len(x) else np.zeros((0, 3)), names))
+    return out
+
+
+def PaperQ1(hand: HandModel, R_WH, p_WH, q, fields: Sequence[MeshDistanceField],
+            com_W: Sequence) -> tuple[np.ndarray, np.ndarray]:
+    """Q1 in the paper's convention (see the module docstring), per grasp and object.
+
+    Args:
+        hand: the hand model.
+        R_WH: (B, 3, 3) palm orientations.
+        p_WH: (B, 3) palm positions [m].
+        q: (B, 22) finger joints.
+        fields: per object, its exact distance in the world.
+        com_W: per object, the torque reference (its centre of mass) in the world.
+
+    Returns:
+        ((B,) the minimum over objects, (B, O) per object), each at most 1.
+    """
+    B, O = len(_AsArray(p_WH)), len(fields)
+    per_object = np.zeros((B, O))
+    for o, field in enumerate(fields):
+        for b, (x, n, _) in enumerate(LinkContacts(hand, R_WH, p_WH, q, field)):
+            per_object[b, o] = min(1.0, Q1(x, n, _AsArray(com_W[o]),
+                                           torque_length=PAPER_Q1_TORQUE_LENGTH,
+                                           friction=PAPER_Q1_FRICTION))
+    return (per_object.min(axis=1) if O else np.zeros(B)), per_object
+
+
 def GraspMetrics(hand: HandModel, R_WH, p_WH, q, contact_points_W, specs: Sequence,
                  X_WO: Sequence, *, contact_normals_W=None,
                  friction: float | None = Q1_FRICTION, num_edges: int = Q1_NUM_EDGES,
@@ -727,7 +842,8 @@ def GraspMetrics(hand: HandModel, R_WH, p_WH, q, contact_points_W, specs: Sequen
         contact_threshold: contact tolerance [m].
 
     Returns:
-        {"Q1": (B,) minimum over objects, "Q1_per_object": (B, O), "PN_mm": (B,),
+        {"Q1": (B,) minimum over objects, "Q1_per_object": (B, O), "Q1_paper": (B,) and
+        "Q1_paper_per_object": (B, O) in the paper's convention (``PaperQ1``), "PN_mm": (B,),
         "contact_ratio": (B,) over all assigned points}.
     """
     O = len(specs)
@@ -753,8 +869,11 @@ def GraspMetrics(hand: HandModel, R_WH, p_WH, q, contact_points_W, specs: Sequen
             touching = np.abs(d[b]) <= contact_threshold
             q1[b, o] = Q1(closest[b][touching], n[b][touching], X[o][:3, 3],
                           torque_length=specs[o].extent / 2, friction=mu, num_edges=num_edges)
+    q1_paper, q1_paper_per_object = PaperQ1(hand, R_WH, p_WH, q, fields,
+                                            [x[:3, 3] for x in X])
     pn = BatchPenetrationDepth(hand, R_WH, p_WH, q, fields, table_z=table_z)["max"]
     ratio = ContactRatio([[d[b] for d in distances] for b in range(B)],
                          threshold=contact_threshold)
     return {"Q1": q1.min(axis=1) if O else np.zeros(B), "Q1_per_object": q1,
+            "Q1_paper": q1_paper, "Q1_paper_per_object": q1_paper_per_object,
             "PN_mm": 1000.0 * pn, "contact_ratio": ratio}

@@ -376,8 +376,7 @@ class PreGraspProgram:
         m = GraspMetrics(self.hand, X.rotation().matrix()[None], X.translation()[None],
                          np.asarray(pregrasp.q, float)[None],
                          [p[None] for p in np.split(x_W.numpy(), split)], self.specs, self.X_WO)
-        return {"Q1": float(m["Q1"][0]), "PN_mm": float(m["PN_mm"][0]),
-                "contact_ratio": float(m["contact_ratio"][0])}
+        return {k: float(m[k][0]) for k in ("Q1", "Q1_paper", "PN_mm", "contact_ratio")}
 
     def Solve(self, start: PreGrasp) -> ProgramResult:
         """Refines one warm start; never raises for an unsolvable start, reports it.

@@ -9,6 +9,10 @@ candidate in one contact slot per object, and accepts it by the Metropolis rule 
 annealed temperature. A short Adam refinement follows, and the filters keep the grasps
 whose force closure, contact distance and penetrations pass the thresholds.
 
+The chains may instead start from given grasps (``InitialGrasps``, e.g. the diffusion
+sampler's: the ``diffusion+dfc`` sampler), which then only need to be brought into force
+closure and contact.
+
 The energies are ``mgdrake.grasp.energy.GraspEnergy``; everything is seeded.
 """
 
@@ -110,6 +114,15 @@ class SynthesisResult:
     seconds: float
 
 
+@dataclass
+class InitialGrasps:
+    """Chain starting points given instead of drawn (e.g. diffusion samples)."""
+
+    R_WH: torch.Tensor  # (B, 3, 3)
+    p_WH: torch.Tensor  # (B, 3)
+    q: torch.Tensor  # (B, 22)
+
+
 def _InitialStates(hand: HandModel, objects: GraspObjects, config: SynthesisConfig,
                    generator: torch.Generator):
     """Palm poses facing the objects from above or the side, pre-shaped fingers, contacts."""
@@ -161,7 +174,24 @@ def _InitialStates(hand: HandModel, objects: GraspObjects, config: SynthesisConf
     q18 = (mean + 0.1 * (hi - lo) * torch.randn(B, len(lo), generator=generator, dtype=dtype))
     q18 = torch.maximum(torch.minimum(q18, hi), lo)
     r6 = R[:, :, :2].transpose(1, 2).reshape(B, 6)
-    near = _NearestCandidates(hand, objects, (p, r6, q18), config.near_candidates)
+    return p, r6, q18, _InitialContacts(hand, objects, (p, r6, q18), config, generator)
+
+
+def _GivenStates(hand: HandModel, objects: GraspObjects, config: SynthesisConfig,
+                 generator: torch.Generator, initial: InitialGrasps):
+    """The given grasps as chain states (fingers re-coupled and clamped), with contacts."""
+    t = hand._t
+    R, p = t(initial.R_WH), t(initial.p_WH)
+    q18 = hand.Actuated(hand.ClampToLimits(hand.ApplyCoupling(t(initial.q))))
+    r6 = R[:, :, :2].transpose(1, 2).reshape(len(R), 6)
+    return p, r6, q18, _InitialContacts(hand, objects, (p, r6, q18), config, generator)
+
+
+def _InitialContacts(hand: HandModel, objects: GraspObjects, state, config: SynthesisConfig,
+                     generator: torch.Generator) -> torch.Tensor:
+    """(B, O, K) distinct contacts, each a random candidate among those nearest its object."""
+    B = len(state[0])
+    near = _NearestCandidates(hand, objects, state, config.near_candidates)
     contacts = torch.empty(B, len(objects), config.contacts_per_object, dtype=torch.long)
     taken = torch.zeros(B, len(hand.contact_candidates_L), dtype=torch.bool)
     rows = torch.arange(B)
@@ -173,7 +203,7 @@ def _InitialStates(hand: HandModel, objects: GraspObjects, config: SynthesisConf
             pick = near[:, o].gather(1, scores.argmin(1, keepdim=True))[:, 0]
             contacts[:, o, k] = pick
             taken[rows, pick] = True
-    return p, r6, q18, contacts
+    return contacts
 
 
 def _NearestCandidates(hand: HandModel, objects: GraspObjects, state, n: int) -> torch.Tensor:
@@ -220,7 +250,8 @@ def _Energy(hand, objects, state, contacts, weights):
 
 def Synthesize(hand: HandModel, objects: GraspObjects, *, seed: int,
                config: SynthesisConfig = SynthesisConfig(),
-               progress: Callable[[int, torch.Tensor], None] | None = None) -> SynthesisResult:
+               progress: Callable[[int, torch.Tensor], None] | None = None,
+               initial: InitialGrasps | None = None) -> SynthesisResult:
     """Runs annealed MALA with contact switching, then the refinement, then the filters.
 
     Args:
@@ -230,6 +261,9 @@ def Synthesize(hand: HandModel, objects: GraspObjects, *, seed: int,
         config: the parameters.
         progress: called after every step with the step number (Langevin steps first, then
             refinement steps) and the current (B,) total energies.
+        initial: the chains' starting grasps (then the batch is their number, not
+            ``config.batch_size``); None draws them (palm facing the objects, see
+            ``_InitialStates``). Contacts are drawn near the objects either way.
 
     Returns:
         Every chain's final grasp, its energies and whether it passed the filters.
@@ -250,7 +284,10 @@ def Synthesize(hand: HandModel, objects: GraspObjects, *, seed: int,
                              f"{config.max_spread * 100:.1f} cm")
     start = time.perf_counter()
     generator = torch.Generator().manual_seed(seed)
-    p, r6, q18, contacts = _InitialStates(hand, objects, config, generator)
+    if initial is None:
+        p, r6, q18, contacts = _InitialStates(hand, objects, config, generator)
+    else:
+        p, r6, q18, contacts = _GivenStates(hand, objects, config, generator, initial)
     state = [p, r6, q18]
     steps = [config.step_translation, config.step_rotation, config.step_joints]
     ema = [torch.zeros_like(x[0]) for x in state]

@@ -26,7 +26,14 @@ from mgdrake.grasp.dataset import (
 )
 from mgdrake.grasp.energy import GraspObjects, RolledContacts
 from mgdrake.grasp.metrics import GraspMetrics
-from mgdrake.grasp.synthesis import SynthesisConfig, SynthesisError, SynthesisResult, Synthesize
+from mgdrake.grasp.pregrasp import PreGrasp, PreGraspsFromBatch
+from mgdrake.grasp.synthesis import (
+    InitialGrasps,
+    SynthesisConfig,
+    SynthesisError,
+    SynthesisResult,
+    Synthesize,
+)
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.objects import GetObjectSpec, ObjectNames
 from mgdrake.scene import SampleTabletopScene, TabletopScene
@@ -143,6 +150,30 @@ def AcceptedBatch(hand: HandModel, objects: GraspObjects, scene: TabletopScene,
         metrics=metrics,
         provenance=provenance,
     )
+
+
+def SynthesizePreGrasps(hand: HandModel, scene: TabletopScene, *, seed: int,
+                        config: SynthesisConfig, method: str, task_key: str,
+                        initial: InitialGrasps | None = None) -> list[PreGrasp]:
+    """One synthesis batch on a scene, as the accepted grasps' PreGrasp records.
+
+    Args:
+        hand: the hand model.
+        scene: the objects and their poses.
+        seed: the synthesis seed.
+        config: the synthesis settings (``config.batch_size`` chains unless ``initial``).
+        method: the provenance's method (e.g. "dfc").
+        task_key: the provenance's task key.
+        initial: the chains' starting grasps (``Synthesize``), or None to draw them.
+
+    Returns:
+        The accepted grasps, measured exactly (``AcceptedBatch``).
+    """
+    objects = GraspObjects(scene.Specs(), [o.X_WO for o in scene.objects])
+    result = Synthesize(hand, objects, seed=seed, config=config, initial=initial)
+    batch = AcceptedBatch(hand, objects, scene, result, MakeProvenance(
+        method, seed, task_key, raw=int(len(result.accepted))))
+    return PreGraspsFromBatch(batch, hand.link_names)
 
 
 def RunSynthesisTask(task: SynthesisTask, *, out_dir, config: SynthesisConfig) -> dict:

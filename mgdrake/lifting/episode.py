@@ -206,7 +206,7 @@ def LoadEpisodePolicy(checkpoint: str | None, *, cameras: bool):
         policy = LoadPolicyCheckpoint(checkpoint)
     except PolicyCheckpointError as e:
         raise EpisodeConfigError(f"the 'policy' controller: {e}") from e
-    if policy.config.variant == "student" and not cameras:
+    if policy.config.sees_point_cloud and not cameras:
         raise EpisodeConfigError(f"the student policy in {checkpoint} needs the scene point "
                                  f"cloud: run with --cameras (EpisodeTask.cameras)")
     return policy

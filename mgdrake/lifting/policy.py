@@ -87,6 +87,11 @@ class PolicyConfig:
     residual: bool = False
 
     @property
+    def sees_point_cloud(self) -> bool:
+        """Whether the policy takes the cameras' point cloud (so needs a rendering station)."""
+        return self.variant == "student"
+
+    @property
     def observation_size(self) -> int:
         """Length of the flat Table I vector for this variant."""
         return sum(size for _, size in ObservationLayout(self.variant, self.num_objects))
@@ -102,7 +107,7 @@ class PolicyConfig:
                                         f"of {', '.join(VARIANTS)}")
         if self.num_objects < 1 or not self.hidden_sizes or min(self.hidden_sizes) < 1:
             raise PolicyCheckpointError("num_objects and every hidden size must be positive")
-        if self.rate_hz <= 0 or (self.variant == "student" and (
+        if self.rate_hz <= 0 or (self.sees_point_cloud and (
                 self.num_points < 1 or self.point_feature_size < 1)):
             raise PolicyCheckpointError("rate_hz, num_points and point_feature_size must be "
                                         "positive")
@@ -146,7 +151,7 @@ class LiftPolicy(torch.nn.Module):
         self.register_buffer("obs_var", torch.ones(n, dtype=torch.float64))
         self.register_buffer("obs_count", torch.tensor(1e-4, dtype=torch.float64))
         feature = 0
-        if config.variant == "student":
+        if config.sees_point_cloud:
             feature = config.point_feature_size
             self.point_net = _Mlp([3, 64, feature])
         self.actor = _Mlp([n + feature, *config.hidden_sizes, ACTION_SIZE])
@@ -165,7 +170,7 @@ class LiftPolicy(torch.nn.Module):
         """
         z = (obs.double() - self.obs_mean) / torch.sqrt(self.obs_var + 1e-8)
         z = torch.clamp(z, -10.0, 10.0).float()
-        if self.config.variant == "student":
+        if self.config.sees_point_cloud:
             if points is None:
                 raise PolicyCheckpointError("the student policy needs the scene point cloud")
             z = torch.cat([z, self.point_net(points.float()).max(dim=1).values], dim=-1)

@@ -15,16 +15,14 @@ from dataclasses import dataclass, field
 import torch
 
 from mgdrake.errors import MgdrakeError
-from mgdrake.grasp.dataset import MakeProvenance
-from mgdrake.grasp.energy import GraspObjects
-from mgdrake.grasp.pregrasp import PreGrasp, PreGraspsFromBatch
+from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.grasp.program import OptimizePreGrasps, ProgramConfig
-from mgdrake.grasp.synthesis import SynthesisConfig, Synthesize
-from mgdrake.grasp.tasks import AcceptedBatch
+from mgdrake.grasp.synthesis import SynthesisConfig
+from mgdrake.grasp.tasks import SynthesizePreGrasps
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.scene import TabletopScene
 
-SAMPLERS = ("dfc", "diffusion")
+SAMPLERS = ("dfc", "diffusion", "diffusion+dfc")
 # DFC starts with the fingers pointing away from the UR10e's base (at x = -0.75 m), within
 # 60 degrees: free yaws gave palm poses the arm could not reach (3 of the 6 best candidates on
 # the default scene, the only candidate of a 3-object scene).
@@ -111,18 +109,22 @@ def SampleCandidates(scene: TabletopScene, *, config: ProposalConfig, seed: int
     if config.sampler not in SAMPLERS:
         raise NoPreGraspError(f"unknown sampler '{config.sampler}': choose one of "
                               f"{', '.join(SAMPLERS)}")
+    checkpoint = config.diffusion_checkpoint or None
     if config.sampler == "diffusion":
         from mgdrake.diffusion.sampler import DEFAULT_CHECKPOINT_DIR, sample
-        checkpoint = config.diffusion_checkpoint or DEFAULT_CHECKPOINT_DIR
-        return sorted(sample(scene, config.num_samples, seed=seed, checkpoint_dir=checkpoint),
+        return sorted(sample(scene, config.num_samples, seed=seed,
+                             checkpoint_dir=checkpoint or DEFAULT_CHECKPOINT_DIR), key=RankKey)
+    names = "+".join(o.name for o in scene.objects)
+    if config.sampler == "diffusion+dfc":
+        from mgdrake.diffusion.sampler import DEFAULT_CHECKPOINT_DIR
+        from mgdrake.diffusion.warm_start import WarmStartedDfcSampler
+        sampler = WarmStartedDfcSampler(checkpoint or DEFAULT_CHECKPOINT_DIR,
+                                        config=config.synthesis)
+        return sorted(sampler.sample(scene, config.synthesis.batch_size, seed=seed),
                       key=RankKey)
-    hand = HandModel()
-    objects = GraspObjects(scene.Specs(), [o.X_WO for o in scene.objects])
-    result = Synthesize(hand, objects, seed=seed, config=config.synthesis)
-    names = [o.name for o in scene.objects]
-    batch = AcceptedBatch(hand, objects, scene, result, MakeProvenance(
-        "dfc", seed, "plan_and_lift:" + "+".join(names), raw=int(len(result.accepted))))
-    return sorted(PreGraspsFromBatch(batch, hand.link_names), key=RankKey)
+    return sorted(SynthesizePreGrasps(HandModel(), scene, seed=seed, config=config.synthesis,
+                                      method="dfc", task_key="plan_and_lift:" + names),
+                  key=RankKey)
 
 
 def RankBySimulatedLift(pregrasps: list[PreGrasp], *, controller: str = "model_based"

@@ -32,8 +32,8 @@ from mgdrake.pipeline.simulate import SimulateReachAndLift
 
 
 # The candidate metrics that reports show: the proposal's and the selection's.
-REPORTED_METRICS = ("Q1", "PN_mm", "contact_ratio", "trial_lift_success", "arm_trial_success",
-                    "arm_trial_rate")
+REPORTED_METRICS = ("Q1", "Q1_paper", "PN_mm", "contact_ratio", "trial_lift_success",
+                    "arm_trial_success", "arm_trial_rate")
 
 # Tags the robustness trials' perturbation seeds apart from the evaluation's.
 _ROBUST_SEED_TAG = 7919
@@ -49,7 +49,7 @@ def _Key(reach: Reach) -> tuple[float, float, float]:
 
 def _Sees(policy) -> bool:
     """Trials render the cameras only for a vision policy (they cost 10x the simulation)."""
-    return policy is not None and policy.config.variant == "student"
+    return policy is not None and policy.config.sees_point_cloud
 
 
 def _LiftsAlways(reach: Reach) -> bool:

@@ -105,7 +105,7 @@ def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
             q_start=q_goal, hand_variant="arm"))
         builder.Connect(lifting.GetOutputPort("state"), lift.GetInputPort("state"))
     else:
-        if policy.config.variant == "student" and not cameras:
+        if policy.config.sees_point_cloud and not cameras:
             raise MgdrakeError("the vision policy needs the cameras' point cloud: simulate "
                                "with cameras")
         lift = AddLiftPolicy(builder, station=lifting, policy=policy, pregrasp=pregrasp,

@@ -1,0 +1,64 @@
+"""DFC warm-started by the diffusion sampler: the ``diffusion+dfc`` sampler.
+
+The diffusion sampler proposes hands in the right place around the objects, but its
+proposals penetrate them by about 15 mm and none holds force closure (benchmarks/RESULTS.md,
+"Diffusion pre-grasp sampler"); DFC from its own random palm poses spends most of its
+annealed-Langevin steps getting the hand there. Here every DFC chain starts from one
+diffusion sample instead (``synthesis.InitialGrasps``), with contacts drawn near the objects
+as usual, and runs a shortened schedule; the filters and the exact measurements are DFC's.
+"""
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from mgdrake.diffusion.sampler import DEFAULT_CHECKPOINT_DIR, DiffusionSampler
+from mgdrake.grasp.pregrasp import PreGrasp
+from mgdrake.grasp.synthesis import InitialGrasps, SynthesisConfig
+from mgdrake.grasp.tasks import SynthesizePreGrasps
+from mgdrake.hand.hand_model import HandModel
+from mgdrake.scene import TabletopScene
+
+METHOD = "diffusion+dfc"
+# The shortened schedule: on 3 Gen-Pl scenes x 64 chains it accepted 19 grasps against plain
+# DFC's 7 with the same steps (benchmarks/RESULTS.md).
+WARM_LANGEVIN_STEPS = 600
+WARM_REFINE_STEPS = 150
+
+
+def InitialGraspsOf(pregrasps: list[PreGrasp]) -> InitialGrasps:
+    """The palm poses and finger joints of pre-grasps as synthesis starting points."""
+    return InitialGrasps(
+        R_WH=torch.as_tensor(np.stack([g.X_WH.rotation().matrix() for g in pregrasps])),
+        p_WH=torch.as_tensor(np.stack([g.X_WH.translation() for g in pregrasps])),
+        q=torch.as_tensor(np.stack([g.q for g in pregrasps]), dtype=torch.float64))
+
+
+class WarmStartedDfcSampler:
+    """``sample(scene, n, palm_direction=None, seed=0)``: the accepted grasps of n DFC
+    chains started from n diffusion samples.
+
+    Args:
+        checkpoint_dir: the diffusion checkpoint.
+        config: DFC settings (its ``batch_size`` is ignored: one chain per sample); None
+            uses ``SynthesisConfig`` with the shortened schedule.
+    """
+
+    def __init__(self, checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR, *,
+                 config: SynthesisConfig | None = None):
+        self.diffusion = DiffusionSampler(checkpoint_dir)
+        self.config = config or SynthesisConfig(langevin_steps=WARM_LANGEVIN_STEPS,
+                                                refine_steps=WARM_REFINE_STEPS)
+        self.hand = HandModel()
+
+    def sample(self, scene: TabletopScene, n: int, palm_direction=None,
+               seed: int = 0) -> list[PreGrasp]:
+        """Up to ``n`` accepted pre-grasps (``palm_direction`` steers the diffusion samples)."""
+        proposals = self.diffusion.sample(scene, n, palm_direction=palm_direction, seed=seed)
+        names = "+".join(o.name for o in scene.objects)
+        return SynthesizePreGrasps(self.hand, scene, seed=seed,
+                                   config=replace(self.config, batch_size=n), method=METHOD,
+                                   task_key=f"{METHOD}:{names}",
+                                   initial=InitialGraspsOf(proposals))
