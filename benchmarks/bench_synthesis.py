@@ -6,7 +6,9 @@
 For each object pair it samples a placement, runs one synthesis batch with the default
 configuration, and measures the accepted grasps exactly (Q1, PN, Div). It prints one JSON
 object (accepted grasps per wall second and per CPU second, and the quality figures) and
-writes a histogram plot next to ``--plot``.
+writes a histogram plot next to ``--plot``. With ``--warm-start`` every chain starts from a
+diffusion sample (the ``diffusion+dfc`` sampler, ``mgdrake.diffusion.warm_start``; the
+sampling is timed with the synthesis, the checkpoint load is not).
 """
 
 import argparse
@@ -36,10 +38,18 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=SynthesisConfig.batch_size)
     parser.add_argument("--threads", type=int, default=torch.get_num_threads())
     parser.add_argument("--plot", default="benchmarks/bench_synthesis.png")
+    parser.add_argument("--warm-start", action="store_true",
+                        help="start the chains from diffusion samples (--checkpoint)")
+    parser.add_argument("--checkpoint", default="checkpoints/diffusion")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     hand = HandModel()
     config = SynthesisConfig(batch_size=args.batch_size)
+    diffusion = None
+    if args.warm_start:
+        from mgdrake.diffusion.sampler import DiffusionSampler
+        from mgdrake.diffusion.warm_start import InitialGraspsOf
+        diffusion = DiffusionSampler(args.checkpoint)
     rows, q1, q1_paper, pn, joints = [], [], [], [], []
     wall = cpu = accepted = raw = 0.0
     for pair in args.pairs.split(","):
@@ -48,7 +58,9 @@ def main() -> None:
         specs, X_WO = scene.Specs(), [o.X_WO for o in scene.objects]
         objects = GraspObjects(specs, X_WO)
         t0, c0 = time.perf_counter(), time.process_time()
-        result = Synthesize(hand, objects, seed=args.seed, config=config)
+        initial = (None if diffusion is None else InitialGraspsOf(
+            diffusion.sample(scene, args.batch_size, seed=args.seed)))
+        result = Synthesize(hand, objects, seed=args.seed, config=config, initial=initial)
         dt, dc = time.perf_counter() - t0, time.process_time() - c0
         keep = result.accepted
         n = int(keep.sum())
@@ -70,7 +82,8 @@ def main() -> None:
     out = {
         "machine": f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} torch threads",
         "config": {"batch_size": config.batch_size, "langevin_steps": config.langevin_steps,
-                   "refine_steps": config.refine_steps},
+                   "refine_steps": config.refine_steps,
+                   "warm_start": args.checkpoint if args.warm_start else None},
         "per_pair": rows,
         "accepted": int(accepted), "raw": int(raw), "accept_rate": accepted / raw,
         "accepted_per_wall_second": accepted / wall, "accepted_per_cpu_second": accepted / cpu,

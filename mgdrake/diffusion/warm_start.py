@@ -2,10 +2,12 @@
 
 The diffusion sampler proposes hands in the right place around the objects, but its
 proposals penetrate them by about 15 mm and none holds force closure (benchmarks/RESULTS.md,
-"Diffusion pre-grasp sampler"); DFC from its own random palm poses spends most of its
+"Diffusion pre-grasp sampler"); DFC from its own random palm poses spends many of its
 annealed-Langevin steps getting the hand there. Here every DFC chain starts from one
 diffusion sample instead (``synthesis.InitialGrasps``), with contacts drawn near the objects
-as usual, and runs a shortened schedule; the filters and the exact measurements are DFC's.
+as usual, and runs DFC's schedule; the filters and the exact measurements are DFC's. On 6
+Gen-Pl scenes x 64 chains it accepted 133 grasps against plain DFC's 88, of the same quality
+(benchmarks/RESULTS.md, "DFC warm-started by diffusion"); with 600 + 150 steps only 33.
 """
 
 from dataclasses import replace
@@ -22,10 +24,6 @@ from mgdrake.hand.hand_model import HandModel
 from mgdrake.scene import TabletopScene
 
 METHOD = "diffusion+dfc"
-# The shortened schedule: on 3 Gen-Pl scenes x 64 chains it accepted 19 grasps against plain
-# DFC's 7 with the same steps (benchmarks/RESULTS.md).
-WARM_LANGEVIN_STEPS = 600
-WARM_REFINE_STEPS = 150
 
 
 def InitialGraspsOf(pregrasps: list[PreGrasp]) -> InitialGrasps:
@@ -42,15 +40,13 @@ class WarmStartedDfcSampler:
 
     Args:
         checkpoint_dir: the diffusion checkpoint.
-        config: DFC settings (its ``batch_size`` is ignored: one chain per sample); None
-            uses ``SynthesisConfig`` with the shortened schedule.
+        config: DFC settings (its ``batch_size`` is ignored: one chain per sample).
     """
 
     def __init__(self, checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR, *,
-                 config: SynthesisConfig | None = None):
+                 config: SynthesisConfig = SynthesisConfig()):
         self.diffusion = DiffusionSampler(checkpoint_dir)
-        self.config = config or SynthesisConfig(langevin_steps=WARM_LANGEVIN_STEPS,
-                                                refine_steps=WARM_REFINE_STEPS)
+        self.config = config
         self.hand = HandModel()
 
     def sample(self, scene: TabletopScene, n: int, palm_direction=None,
