@@ -41,6 +41,8 @@ def main() -> None:
     parser.add_argument("--warm-start", action="store_true",
                         help="start the chains from diffusion samples (--checkpoint)")
     parser.add_argument("--checkpoint", default="checkpoints/diffusion")
+    parser.add_argument("--surface-points", type=int, default=None,
+                        help="object surface points of the box penetration (GraspObjects)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     hand = HandModel()
@@ -56,7 +58,8 @@ def main() -> None:
         names = pair.split("+")
         scene = SampleTabletopScene(names, seed=args.seed)
         specs, X_WO = scene.Specs(), [o.X_WO for o in scene.objects]
-        objects = GraspObjects(specs, X_WO)
+        objects = GraspObjects(specs, X_WO, **({} if args.surface_points is None else
+                                               {"surface_points": args.surface_points}))
         t0, c0 = time.perf_counter(), time.process_time()
         initial = (None if diffusion is None else InitialGraspsOf(
             diffusion.sample(scene, args.batch_size, seed=args.seed)))
@@ -83,7 +86,8 @@ def main() -> None:
         "machine": f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} torch threads",
         "config": {"batch_size": config.batch_size, "langevin_steps": config.langevin_steps,
                    "refine_steps": config.refine_steps,
-                   "warm_start": args.checkpoint if args.warm_start else None},
+                   "warm_start": args.checkpoint if args.warm_start else None,
+                   "surface_points": args.surface_points},
         "per_pair": rows,
         "accepted": int(accepted), "raw": int(raw), "accept_rate": accepted / raw,
         "accepted_per_wall_second": accepted / wall, "accepted_per_cpu_second": accepted / cpu,

@@ -82,12 +82,16 @@ class GraspObjects:
         device: torch device.
         sdf_spacing: lattice spacing of the signed-distance grids [m].
         torque_length: the force-closure energy's torque scale [m] (see the module docstring).
-        surface_points: points sampled on each object's surface for the box penetration.
+        surface_points: points sampled on each object's surface for the box penetration
+            (256, as in the release: 1024 made synthesis 1.4x slower for as many accepted
+            grasps, 60 against 62 on two pairs, with exact PN 0.68 against 0.72 mm;
+            benchmarks/RESULTS.md. A curved surface between samples about 8 mm apart
+            bulges about 0.3 mm into a flat palm).
     """
 
     def __init__(self, specs, X_WO, *, dtype: torch.dtype = torch.float32,
                  device: torch.device | str = "cpu", sdf_spacing: float = 0.002,
-                 torque_length: float = 0.1, surface_points: int = 1024):
+                 torque_length: float = 0.1, surface_points: int = 256):
         self.names = [s.name for s in specs]
         self.sdfs = [TorchSdf(CachedSdfGrid(s.LoadMesh(), spacing=sdf_spacing), dtype=dtype,
                               device=device) for s in specs]
