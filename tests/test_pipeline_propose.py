@@ -60,3 +60,15 @@ def test_a_batch_with_a_lifting_candidate_ends_the_attempts(monkeypatch):
                                     progress=lambda line: None)
     assert info["attempts"] == 2 and len(seeds) == 2 and seeds[0] != seeds[1]
     assert len(ranked) == 4 and ranked[0].metrics["trial_lift_success"] == 1.0
+
+
+def test_the_warm_started_sampler_proposes_through_the_committed_checkpoint():
+    # Too small a budget to accept anything: the proposal stage reaches the diffusion
+    # samples and DFC, and reports that nothing survived, naming the sampler's scene.
+    scene = SampleTabletopScene(["cube", "cylinder"], seed=0)
+    config = ProposalConfig(sampler="diffusion+dfc", attempts=1, synthesis=SynthesisConfig(
+        batch_size=4, langevin_steps=5, refine_steps=5))
+    lines = []
+    with pytest.raises(NoPreGraspError, match="cube"):
+        ProposePreGrasps(scene, config=config, seed=0, progress=lines.append)
+    assert any("diffusion+dfc" in line for line in lines), lines

@@ -231,4 +231,4 @@ def NextTasks(combinations: list[tuple[str, ...]], *, seed: int, target: int, ou
 
 
 __all__ = ["AcceptedBatch", "AcceptedPerCombination", "NextTasks", "RunSynthesisTask", "SynthesisError",
-           "SynthesisTask", "TrainingCombinations"]
+           "SynthesisTask", "SynthesizePreGrasps", "TrainingCombinations"]

@@ -1,8 +1,9 @@
 """Pre-grasp proposal for one scene: sample (DFC or diffusion), refine (the Drake program), rank.
 
 This is the first stage of ``apps/plan_and_lift.py``. Candidates come from the annealed
-Langevin synthesis (``sampler="dfc"``, slow, needs no model) or from the diffusion sampler
-(``sampler="diffusion"``, needs ``checkpoints/diffusion``); the pre-grasp program then
+Langevin synthesis (``sampler="dfc"``, slow, needs no model), from the diffusion sampler
+(``sampler="diffusion"``, needs ``checkpoints/diffusion``) or from the synthesis started at
+diffusion samples (``sampler="diffusion+dfc"``); the pre-grasp program then
 refines each one, and failed solves are dropped. The survivors are ranked by exact quality:
 highest Q1 first, then the smallest penetration, then the most contacts touching; finally
 the best few are lifted once with the floating hand in simulation, and those that hold every
@@ -43,7 +44,8 @@ class ProposalConfig:
     """How many candidates to make and how.
 
     Attributes:
-        sampler: "dfc" (annealed Langevin synthesis) or "diffusion" (the trained sampler).
+        sampler: "dfc" (annealed Langevin synthesis), "diffusion" (the trained sampler) or
+            "diffusion+dfc" (the synthesis, one chain started at each diffusion sample).
         num_samples: diffusion samples drawn.
         diffusion_checkpoint: the diffusion checkpoint directory ("": the committed one).
         synthesis: DFC settings (its batch is the number of chains).
@@ -81,7 +83,7 @@ def ArmProposalConfig(num_objects: int, *, sampler: str = "dfc", optimize: bool 
 
     Args:
         num_objects: objects in the scene; more than two get the larger DFC budget.
-        sampler: "dfc" or "diffusion".
+        sampler: "dfc", "diffusion" or "diffusion+dfc".
         optimize: refine with the pre-grasp program.
         batch_size: DFC chains.
         steps: DFC Langevin steps (None: 600 for up to two objects, 1000 for more).
@@ -109,22 +111,19 @@ def SampleCandidates(scene: TabletopScene, *, config: ProposalConfig, seed: int
     if config.sampler not in SAMPLERS:
         raise NoPreGraspError(f"unknown sampler '{config.sampler}': choose one of "
                               f"{', '.join(SAMPLERS)}")
-    checkpoint = config.diffusion_checkpoint or None
-    if config.sampler == "diffusion":
-        from mgdrake.diffusion.sampler import DEFAULT_CHECKPOINT_DIR, sample
-        return sorted(sample(scene, config.num_samples, seed=seed,
-                             checkpoint_dir=checkpoint or DEFAULT_CHECKPOINT_DIR), key=RankKey)
     names = "+".join(o.name for o in scene.objects)
-    if config.sampler == "diffusion+dfc":
-        from mgdrake.diffusion.sampler import DEFAULT_CHECKPOINT_DIR
-        from mgdrake.diffusion.warm_start import WarmStartedDfcSampler
-        sampler = WarmStartedDfcSampler(checkpoint or DEFAULT_CHECKPOINT_DIR,
-                                        config=config.synthesis)
-        return sorted(sampler.sample(scene, config.synthesis.batch_size, seed=seed),
+    if config.sampler == "dfc":
+        return sorted(SynthesizePreGrasps(HandModel(), scene, seed=seed,
+                                          config=config.synthesis, method="dfc",
+                                          task_key="plan_and_lift:" + names), key=RankKey)
+    from mgdrake.diffusion.sampler import DEFAULT_CHECKPOINT_DIR, sample
+    checkpoint = config.diffusion_checkpoint or DEFAULT_CHECKPOINT_DIR
+    if config.sampler == "diffusion":
+        return sorted(sample(scene, config.num_samples, seed=seed, checkpoint_dir=checkpoint),
                       key=RankKey)
-    return sorted(SynthesizePreGrasps(HandModel(), scene, seed=seed, config=config.synthesis,
-                                      method="dfc", task_key="plan_and_lift:" + names),
-                  key=RankKey)
+    from mgdrake.diffusion.warm_start import WarmStartedDfcSampler
+    sampler = WarmStartedDfcSampler(checkpoint, config=config.synthesis)
+    return sorted(sampler.sample(scene, config.synthesis.batch_size, seed=seed), key=RankKey)
 
 
 def RankBySimulatedLift(pregrasps: list[PreGrasp], *, controller: str = "model_based"
