@@ -11,14 +11,22 @@ import torch
 from mgdrake.hand.urdf import UrdfModel
 
 
+def _Skew(axes: torch.Tensor) -> torch.Tensor:
+    """(..., 3, 3) cross-product matrices of (..., 3) vectors."""
+    x, y, z = axes.unbind(-1)
+    zero = torch.zeros_like(x)
+    return torch.stack([torch.stack([zero, -z, y], -1), torch.stack([z, zero, -x], -1),
+                        torch.stack([-y, x, zero], -1)], -2)
+
+
 def AxisAngleToMatrix(axis: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
-    """Rodrigues' formula for a fixed unit axis (3,) and batched angles (B,) -> (B, 3, 3)."""
-    x, y, z = axis
-    zero = torch.zeros((), dtype=axis.dtype, device=axis.device)
-    K = torch.stack([torch.stack([zero, -z, y]), torch.stack([z, zero, -x]),
-                     torch.stack([-y, x, zero])])
-    s = torch.sin(angle)[:, None, None]
-    c = torch.cos(angle)[:, None, None]
+    """Rodrigues' formula for unit axes (..., 3) and batched angles (B, ...) -> (B, ..., 3, 3).
+
+    One fixed axis (3,) with angles (B,), or J axes (J, 3) with angles (B, J), all at once.
+    """
+    K = _Skew(axis)
+    s = torch.sin(angle)[..., None, None]
+    c = torch.cos(angle)[..., None, None]
     eye = torch.eye(3, dtype=axis.dtype, device=axis.device)
     return eye + s * K + (1 - c) * (K @ K)
 
@@ -42,10 +50,17 @@ class TreeKinematics:
         self.link_index = {name: i for i, name in enumerate(self.link_names)}
         self._plan = []
         coordinate = {name: i for i, name in enumerate(self.joint_names)}
+        revolute = [j for j in model.topological if j.type == "revolute"]
+        # Every revolute joint's rotation comes from one batched Rodrigues evaluation.
+        self._revolute_coordinates = torch.as_tensor(
+            [coordinate[j.name] for j in revolute], dtype=torch.long, device=self.device)
+        self._revolute_axes = torch.as_tensor(np.array([j.axis for j in revolute]).reshape(-1, 3),
+                                              dtype=dtype, device=self.device)
+        slot = {j.name: i for i, j in enumerate(revolute)}
         for j in model.topological:
             self._plan.append((
                 self.link_index[j.parent], self.link_index[j.child], j.type,
-                coordinate.get(j.name),
+                coordinate.get(j.name), slot.get(j.name),
                 torch.as_tensor(j.X_PJ[:3, :3], dtype=dtype, device=self.device),
                 torch.as_tensor(j.X_PJ[:3, 3], dtype=dtype, device=self.device),
                 torch.as_tensor(j.axis, dtype=dtype, device=self.device)))
@@ -64,12 +79,13 @@ class TreeKinematics:
         R = [eye] + [None] * (len(self.link_names) - 1)
         p = [torch.zeros(B, 3, dtype=self.dtype, device=self.device)] + \
             [None] * (len(self.link_names) - 1)
-        for parent, child, kind, k, R_PJ, p_PJ, axis in self._plan:
+        R_joint = AxisAngleToMatrix(self._revolute_axes, q[:, self._revolute_coordinates])
+        for parent, child, kind, k, r, R_PJ, p_PJ, axis in self._plan:
             R_WP, p_WP = R[parent], p[parent]
             R_WJ = R_WP @ R_PJ
             p_child = p_WP + R_WP @ p_PJ
             if kind == "revolute":
-                R_child = R_WJ @ AxisAngleToMatrix(axis, q[:, k])
+                R_child = R_WJ @ R_joint[:, r]
             elif kind == "prismatic":
                 R_child = R_WJ
                 p_child = p_child + (R_WJ @ axis) * q[:, k:k + 1]
