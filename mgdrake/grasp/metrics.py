@@ -773,17 +773,15 @@ def LinkContacts(hand: HandModel, R_WH, p_WH, q, field: MeshDistanceField, *,
     closest = closest.reshape(B, -1, 3)
     link_of = np.array([c.link for c in collisions])[owner]
     links = list(dict.fromkeys(c.link for c in collisions))
+    # (B, links): each link's nearest sample, for all grasps at once.
+    rows = [np.flatnonzero(link_of == link) for link in links]
+    nearest = np.stack([r[np.argmin(d[:, r], axis=1)] for r in rows], axis=1)
+    touching = np.take_along_axis(d, nearest, axis=1) <= threshold
     out = []
     for b in range(B):
-        picked, names = [], []
-        for link in links:
-            rows = np.flatnonzero(link_of == link)
-            k = rows[np.argmin(d[b, rows])]
-            if d[b, k] <= threshold:
-                picked.append(k)
-                names.append(link)
-        x = closest[b, picked].reshape(-1, 3)
-        out.append((x, field.Normals(x) if len(x) else np.zeros((0, 3)), names))
+        x = closest[b, nearest[b, touching[b]]].reshape(-1, 3)
+        out.append((x, field.Normals(x) if len(x) else np.zeros((0, 3)),
+                    [link for link, t in zip(links, touching[b]) if t]))
     return out
 
 
