@@ -314,8 +314,12 @@ def Synthesize(hand: HandModel, objects: GraspObjects, *, seed: int,
         new_contacts = contacts.clone()
         switch = torch.rand(B, O, generator=generator) < config.switch_probability
         if switch.any():
-            # Informed proposals: a candidate among those currently nearest to the object.
-            near = _NearestCandidates(hand, objects, proposal, config.near_candidates)
+            # Informed proposals: a candidate among those currently nearest to the object
+            # (looked up only for the chains that switch; the others keep zeros, unused).
+            switching = switch.any(1)
+            near = torch.zeros(B, O, config.near_candidates, dtype=torch.long)
+            near[switching] = _NearestCandidates(hand, objects, [x[switching] for x in proposal],
+                                                 config.near_candidates)
             slot = torch.randint(0, K, (B, O), generator=generator)
             choice = torch.randint(0, config.near_candidates, (B, O, 1), generator=generator)
             fresh = near.gather(2, choice)[..., 0]
