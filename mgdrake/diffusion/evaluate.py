@@ -46,7 +46,7 @@ from mgdrake.diffusion.sampler import DEFAULT_CHECKPOINT_DIR, DiffusionSampler
 from mgdrake.diffusion.splits import SETTINGS, SettingCombinations
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.metrics import DiversityDeg, GraspMetrics
-from mgdrake.grasp.pregrasp import PreGrasp
+from mgdrake.grasp.pregrasp import HandArrays, PreGrasp
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.scene import SampleTabletopScene, TabletopScene
 
@@ -131,7 +131,7 @@ def MakeSampler(sampler_kind: str, *, checkpoint_dir: Path = DEFAULT_CHECKPOINT_
 def ContactPointsW(hand: HandModel, pregrasps: list[PreGrasp]) -> np.ndarray:
     """(B, O, K, 3) world positions of each record's assigned contacts (same K throughout)."""
     link_index = hand.kinematics.link_index
-    R, p, q = _HandArrays(pregrasps)
+    R, p, q = HandArrays(pregrasps)
     with torch.no_grad():
         R_WL, p_WL = hand.LinkPoses(torch.as_tensor(R, dtype=hand.dtype),
                                     torch.as_tensor(p, dtype=hand.dtype),
@@ -151,13 +151,6 @@ def ContactPointsW(hand: HandModel, pregrasps: list[PreGrasp]) -> np.ndarray:
     return out
 
 
-def _HandArrays(pregrasps: list[PreGrasp]):
-    R = np.stack([g.X_WH.rotation().matrix() for g in pregrasps])
-    p = np.stack([g.X_WH.translation() for g in pregrasps])
-    q = np.stack([g.finger_positions for g in pregrasps])
-    return R, p, q
-
-
 _MEASURED = ("Q1", "Q1_paper", "PN_mm", "contact_ratio")
 
 
@@ -167,7 +160,7 @@ def MeasurePreGrasps(hand: HandModel, pregrasps: list[PreGrasp]) -> dict[str, np
     if not pregrasps:
         return {k: np.zeros(0) for k in _MEASURED}
     scene = pregrasps[0].scene
-    R, p, q = _HandArrays(pregrasps)
+    R, p, q = HandArrays(pregrasps)
     m = GraspMetrics(hand, R, p, q, ContactPointsW(hand, pregrasps), scene.Specs(),
                      [o.X_WO for o in scene.objects])
     return {k: np.asarray(m[k], float) for k in _MEASURED}

@@ -13,11 +13,10 @@ Gen-Pl scenes x 64 chains it accepted 133 grasps against plain DFC's 88, of the 
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from mgdrake.diffusion.sampler import DEFAULT_CHECKPOINT_DIR, DiffusionSampler
-from mgdrake.grasp.pregrasp import PreGrasp
+from mgdrake.grasp.pregrasp import HandArrays, PreGrasp
 from mgdrake.grasp.synthesis import InitialGrasps, SynthesisConfig
 from mgdrake.grasp.tasks import SynthesizePreGrasps
 from mgdrake.hand.hand_model import HandModel
@@ -28,10 +27,7 @@ METHOD = "diffusion+dfc"
 
 def InitialGraspsOf(pregrasps: list[PreGrasp]) -> InitialGrasps:
     """The palm poses and finger joints of pre-grasps as synthesis starting points."""
-    return InitialGrasps(
-        R_WH=torch.as_tensor(np.stack([g.X_WH.rotation().matrix() for g in pregrasps])),
-        p_WH=torch.as_tensor(np.stack([g.X_WH.translation() for g in pregrasps])),
-        q=torch.as_tensor(np.stack([g.q for g in pregrasps]), dtype=torch.float64))
+    return InitialGrasps(*(torch.as_tensor(a) for a in HandArrays(pregrasps)))
 
 
 class WarmStartedDfcSampler:

@@ -111,6 +111,13 @@ class PreGrasp:
         return LoadTypedYaml(PreGrasp, text, error=PreGraspError, what="pre-grasp").Validate()
 
 
+def HandArrays(pregrasps: list[PreGrasp]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(B, 3, 3) palm rotations R_WH, (B, 3) palm positions p_WH and (B, 22) finger joints."""
+    return (np.stack([g.X_WH.rotation().matrix() for g in pregrasps]),
+            np.stack([g.X_WH.translation() for g in pregrasps]),
+            np.stack([g.finger_positions for g in pregrasps]))
+
+
 @dataclass
 class PreGraspList:
     """Several pre-grasps in one YAML file (``SavePreGrasps`` / ``LoadPreGrasps``)."""
