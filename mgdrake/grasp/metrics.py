@@ -814,7 +814,8 @@ def GraspMetrics(hand: HandModel, R_WH, p_WH, q, contact_points_W, specs: Sequen
                  X_WO: Sequence, *, contact_normals_W=None,
                  friction: float | None = Q1_FRICTION, num_edges: int = Q1_NUM_EDGES,
                  table_z: float = 0.0,
-                 contact_threshold: float = CONTACT_THRESHOLD) -> dict[str, np.ndarray]:
+                 contact_threshold: float = CONTACT_THRESHOLD,
+                 paper_q1: bool = True) -> dict[str, np.ndarray]:
     """Q1, PN and contact ratio of a batch of grasps of one scene.
 
     For each object, the assigned contact points are measured against its exact mesh: those
@@ -838,11 +839,13 @@ def GraspMetrics(hand: HandModel, R_WH, p_WH, q, contact_points_W, specs: Sequen
         num_edges: edges per friction cone.
         table_z: height of the table top [m].
         contact_threshold: contact tolerance [m].
+        paper_q1: also compute Q1 in the paper's convention (about 30 ms per grasp and
+            object, most of it the 6-D hull).
 
     Returns:
-        {"Q1": (B,) minimum over objects, "Q1_per_object": (B, O), "Q1_paper": (B,) and
-        "Q1_paper_per_object": (B, O) in the paper's convention (``PaperQ1``), "PN_mm": (B,),
-        "contact_ratio": (B,) over all assigned points}.
+        {"Q1": (B,) minimum over objects, "Q1_per_object": (B, O), "PN_mm": (B,),
+        "contact_ratio": (B,) over all assigned points}, and with ``paper_q1`` "Q1_paper"
+        (B,) and "Q1_paper_per_object" (B, O) in the paper's convention (``PaperQ1``).
     """
     O = len(specs)
     if len(X_WO) != O:
@@ -867,11 +870,12 @@ def GraspMetrics(hand: HandModel, R_WH, p_WH, q, contact_points_W, specs: Sequen
             touching = np.abs(d[b]) <= contact_threshold
             q1[b, o] = Q1(closest[b][touching], n[b][touching], X[o][:3, 3],
                           torque_length=specs[o].extent / 2, friction=mu, num_edges=num_edges)
-    q1_paper, q1_paper_per_object = PaperQ1(hand, R_WH, p_WH, q, fields,
-                                            [x[:3, 3] for x in X])
     pn = BatchPenetrationDepth(hand, R_WH, p_WH, q, fields, table_z=table_z)["max"]
     ratio = ContactRatio([[d[b] for d in distances] for b in range(B)],
                          threshold=contact_threshold)
-    return {"Q1": q1.min(axis=1) if O else np.zeros(B), "Q1_per_object": q1,
-            "Q1_paper": q1_paper, "Q1_paper_per_object": q1_paper_per_object,
-            "PN_mm": 1000.0 * pn, "contact_ratio": ratio}
+    out = {"Q1": q1.min(axis=1) if O else np.zeros(B), "Q1_per_object": q1,
+           "PN_mm": 1000.0 * pn, "contact_ratio": ratio}
+    if paper_q1:
+        out["Q1_paper"], out["Q1_paper_per_object"] = PaperQ1(hand, R_WH, p_WH, q, fields,
+                                                              [x[:3, 3] for x in X])
+    return out

@@ -126,7 +126,9 @@ def AcceptedBatch(hand: HandModel, objects: GraspObjects, scene: TabletopScene,
             rows = torch.arange(N)[:, None, None]
             contact_p_L = torch.einsum("nokji,nokj->noki", R_WL[rows, links],
                                        x - p_WL[rows, links]).double().numpy()
-        metrics = GraspMetrics(hand, R, p, q, x.double().numpy(), specs, X_WO)
+        # The shards keep Q1, PN and the contact ratio (benchmarks/measure_dataset.py
+        # measures Q1 in the paper's convention from the records).
+        metrics = GraspMetrics(hand, R, p, q, x.double().numpy(), specs, X_WO, paper_q1=False)
     else:
         metrics = {"Q1": np.zeros(0), "PN_mm": np.zeros(0), "contact_ratio": np.zeros(0)}
     ok = np.asarray(metrics["PN_mm"], float) <= max_pn_mm
