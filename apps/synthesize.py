@@ -26,8 +26,6 @@ import functools
 import json
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +38,7 @@ from mgdrake.grasp.metrics import DiversityDeg
 from mgdrake.grasp.program import ProgramConfig
 from mgdrake.grasp.synthesis import SynthesisConfig, SynthesisError
 from mgdrake.grasp.tasks import NextTasks, RunSynthesisTask, TrainingCombinations
+from mgdrake.worker_pool import SpawnedPool
 
 
 def Summary(out_dir: Path, seconds: float) -> dict:
@@ -71,9 +70,7 @@ def run(*, combinations, num: int, seed: int, out: Path, config: SynthesisConfig
     start = time.perf_counter()
     progress = tqdm(total=num * len(combinations), unit="grasp", desc="accepted")
     work = functools.partial(RunSynthesisTask, out_dir=out, config=config)
-    # Spawned (not forked) workers: torch's thread pools do not survive a fork.
-    pool = (ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
-            if workers > 1 else None)
+    pool = SpawnedPool(max_workers=workers) if workers > 1 else None
     try:
         while True:
             tasks = NextTasks(combinations, seed=seed, target=num, out_dir=out,

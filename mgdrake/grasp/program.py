@@ -54,9 +54,7 @@ per-object contact assignment, ``PreGraspProgram.Solve`` refines the hand config
 
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 
 import numpy as np
 import torch
@@ -78,6 +76,7 @@ from mgdrake.hand.hand_model import HandModel
 from mgdrake.scene import TabletopScene
 from mgdrake.torch_threads import UseTorchThreads
 from mgdrake.typed_yaml import LoadTypedYaml
+from mgdrake.worker_pool import SpawnedPool
 
 
 class ProgramError(MgdrakeError, ValueError):
@@ -567,8 +566,7 @@ def OptimizePreGrasps(starts: Sequence[PreGrasp], *, config: ProgramConfig = Pro
         return [OptimizePreGrasp(s, config=config) for s in starts]
     order = sorted(range(len(starts)), key=lambda i: starts[i].scene.to_yaml())
     chunk = max(1, len(starts) // (4 * workers))
-    # Spawned workers: torch's thread pools do not survive a fork.
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    with SpawnedPool(max_workers=workers) as pool:
         solved = list(pool.map(_Worker, [starts[i] for i in order],
                                [config] * len(order), chunksize=chunk))
     results: list[ProgramResult | None] = [None] * len(starts)

@@ -34,10 +34,8 @@ Everything is seeded: episode i of iteration k draws its pre-grasp, perturbation
 mixing coin flips from (seed, k, i) alone, so the data do not depend on ``num_workers``.
 """
 
-import concurrent.futures
 import csv
 import json
-import multiprocessing
 import os
 import time
 from collections.abc import Callable
@@ -67,6 +65,7 @@ from mgdrake.lifting.policy import (
 )
 from mgdrake.tensor_files import ReadTensorFile
 from mgdrake.typed_yaml import LoadTypedYaml
+from mgdrake.worker_pool import SpawnedPool
 from systems.lift_policy import AddLiftPolicy, SubsamplePoints
 from systems.lifting_station import (
     LiftingStationConfig,
@@ -456,9 +455,8 @@ class EpisodePool:
         if config.num_workers == 1:
             _StartWorker(config.to_yaml(), expert)
         else:
-            self._executor = concurrent.futures.ProcessPoolExecutor(
-                max_workers=config.num_workers,
-                mp_context=multiprocessing.get_context("spawn"), initializer=_StartWorker,
+            self._executor = SpawnedPool(
+                max_workers=config.num_workers, initializer=_StartWorker,
                 initargs=(config.to_yaml(), expert))
 
     def Run(self, tasks: list[DaggerEpisodeTask], student: LiftPolicy) -> list[EpisodeOutcome]:

@@ -16,9 +16,7 @@ controller's summary, ``protocol`` the settings, and ``episodes_detail`` each ep
 
 import json
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +39,7 @@ from mgdrake.lifting.episode import (
 )
 from mgdrake.lifting.perturbation import PerturbationConfig, SamplePerturbation
 from mgdrake.torch_threads import UseTorchThreads
+from mgdrake.worker_pool import SpawnedPool
 
 HAND_FRICTION = 1.0  # the hand model's collision geometry (shadow_hand_right.urdf)
 TABLE_FRICTION = 0.5
@@ -171,9 +170,7 @@ def RunEpisodes(tasks: list[EpisodeTask], *, workers: int) -> list[EpisodeResult
     """Runs the episodes, in ``workers`` spawned processes when workers > 1 (order kept)."""
     if workers <= 1:
         return [RunLiftEpisode(task) for task in tasks]
-    # Spawned, not forked: torch's and Drake's thread pools do not survive a fork.
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
-                             initializer=UseTorchThreads) as pool:
+    with SpawnedPool(max_workers=workers, initializer=UseTorchThreads) as pool:
         return list(pool.map(RunLiftEpisode, tasks, chunksize=max(1, len(tasks) // (8 * workers))))
 
 

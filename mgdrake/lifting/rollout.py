@@ -11,15 +11,13 @@ wiring: a residual policy (``PolicyConfig.residual``) runs on the model-based
 ``LiftController``, so PPO starts from that controller's lifts rather than from nothing.
 
 ``MakeWorkerPool`` runs ``num_workers`` workers: in this process for one, else in a
-``ProcessPoolExecutor`` (spawned processes, each holding its worker), or, with
+``worker_pool.SpawnedPool`` (spawned processes, each holding its worker), or, with
 ``--ray-address``, as Ray actors (``RayWorkerPool``: "local" starts a Ray instance that
 listens on 127.0.0.1 only; any other address joins a running cluster). Every pool seeds and
 splits the work the same way, so the transitions do not depend on where they ran. Ray is
 an optional dependency (``pip install 'mgdrake[ray]'``).
 """
 
-import concurrent.futures
-import multiprocessing
 import os
 from dataclasses import replace
 from pathlib import Path
@@ -35,6 +33,7 @@ from mgdrake.lifting.evaluate import LoadPreGraspsFrom
 from mgdrake.lifting.perturbation import Perturbation, SamplePerturbation
 from mgdrake.lifting.policy import LiftPolicy, LoadPolicyWeights, PolicyWeights
 from mgdrake.lifting.ppo import LiftReward, RolloutBatch, TrainConfig, TrainingError
+from mgdrake.worker_pool import SpawnedPool
 from systems.lifting_station import LiftingStationPlant
 
 LOCAL_RAY = "local"  # --ray-address: start a Ray instance on this machine
@@ -197,10 +196,9 @@ class WorkerPool:
         if config.num_workers == 1:
             self._local = RolloutWorker(config, seed=_WorkerSeed(config, 0))
         else:
-            context = multiprocessing.get_context("spawn")
             # One single-process executor per worker, so each keeps its own seeded worker.
-            self._executors = [concurrent.futures.ProcessPoolExecutor(
-                max_workers=1, mp_context=context, initializer=_StartWorker,
+            self._executors = [SpawnedPool(
+                max_workers=1, initializer=_StartWorker,
                 initargs=(config, _WorkerSeed(config, i)))
                 for i in range(config.num_workers)]
 

@@ -26,15 +26,14 @@ import hashlib
 import json
 import time
 import traceback
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.lifting.perturbation import PerturbationConfig
+from mgdrake.worker_pool import SpawnedPool
 
 SETTINGS = ("Syn-Pl", "Syn-Com", "Syn-Geo", "Gen-Pl", "Gen-Com", "Gen-Geo")
 SCENE_SEED_OFFSET = 100_000
@@ -330,8 +329,7 @@ def EvaluateEndToEnd(config: EndToEndConfig, progress=print) -> dict:
         for task in tasks:
             Done(_RunSceneInWorker(task))
     else:
-        with ProcessPoolExecutor(max_workers=config.workers,
-                                 mp_context=get_context("spawn")) as pool:
+        with SpawnedPool(max_workers=config.workers) as pool:
             for result in pool.map(_RunSceneInWorker, tasks):
                 Done(result)
     results.sort(key=lambda r: (SETTINGS.index(r["setting"]), r["index"]))
