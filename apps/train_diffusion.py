@@ -10,7 +10,8 @@ background::
 
 The output directory gets ``config.yaml``, ``weights.safetensors`` (EMA weights, what
 ``mgdrake.diffusion.sampler`` loads), ``log.csv``, ``MODEL_CARD.md`` and the resume state
-(``state.json``, ``train_state-<step>/``; not for committing).
+(``state.json``, ``train_state-<step>/``; not for committing). ``--init-from DIR``
+starts a new run from another checkpoint's weights, to fine-tune it on a larger dataset.
 """
 
 import argparse
@@ -60,7 +61,7 @@ def MakeConfig(args: argparse.Namespace) -> DiffusionConfig:
 
 def WriteModelCard(out: Path, *, config: DiffusionConfig, data: Path, records: int,
                    combinations: Counter, summary: dict, parameters: int,
-                   command: str) -> None:
+                   command: str, init_from: str | None = None) -> None:
     """Writes ``MODEL_CARD.md``: data, command, configuration and measured numbers."""
     weights = out / checkpoint.WEIGHTS_NAME
     size_mb = weights.stat().st_size / 1e6 if weights.exists() else float("nan")
@@ -72,6 +73,8 @@ def WriteModelCard(out: Path, *, config: DiffusionConfig, data: Path, records: i
         f"{len(combinations)} combinations; held-out Gen-Com pairs excluded: "
         f"{config.exclude_held_out}.",
         f"- **Command:** `{command}`",
+        *([f"- **Fine-tuned from:** the weights of `{init_from}` (their own card gives how "
+           "they were trained)."] if init_from else []),
         f"- **Model:** {config.representation} representation, object embedding "
         f"{config.denoiser.object_embedding}, {parameters:,} parameters, "
         f"weights {size_mb:.1f} MB (EMA, safetensors).",
@@ -106,6 +109,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="the 'w/o Obj Embd' ablation")
     parser.add_argument("--include-held-out", action="store_true",
                         help="train on the Gen-Com held-out pairs too")
+    parser.add_argument("--init-from", type=Path,
+                        help="a sampler checkpoint to fine-tune (a new --out starts from its "
+                             "weights; its model settings must match)")
     args = parser.parse_args(argv)
     command = " ".join(shlex.quote(a) for a in [".venv/bin/python", "apps/train_diffusion.py",
                                                 *(sys.argv[1:] if argv is None else argv)])
@@ -122,7 +128,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{len(examples)} examples from {len(batches)} shards in "
               f"{time.perf_counter() - start:.1f} s", file=sys.stderr)
         trainer = Trainer(config=config, examples=examples,
-                          token_shape=representation.token_shape, out_dir=args.out)
+                          token_shape=representation.token_shape, out_dir=args.out,
+                          init_from=args.init_from)
         print(f"{trainer.num_parameters:,} parameters; resuming at step {trainer.step}",
               file=sys.stderr)
         summary = trainer.Run(progress=lambda row: print(json.dumps(row), file=sys.stderr,
@@ -130,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
         summary["methods"] = sorted({str(b.provenance.get("method")) for b in batches})
         WriteModelCard(args.out, config=trainer.config, data=args.data, records=len(examples),
                        combinations=Counter(examples.combinations), summary=summary,
-                       parameters=trainer.num_parameters, command=command)
+                       parameters=trainer.num_parameters, command=command,
+                       init_from=trainer.init_from)
     except MgdrakeError as e:
         print(f"train_diffusion: error: {e}", file=sys.stderr)
         return 2

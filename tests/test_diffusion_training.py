@@ -124,6 +124,32 @@ def trained_checkpoint(batches, hand, tmp_path_factory):
     return out
 
 
+def test_fine_tuning_starts_from_the_checkpoint_weights(trained_checkpoint, batches, hand,
+                                                        tmp_path):
+    config = TinyConfig(steps=3, learning_rate=1e-3)  # the train section may differ
+    examples, rep = Examples(config, batches, hand)
+    _, weights = checkpoint.LoadSamplerWeights(trained_checkpoint)
+    tuned = Trainer(config=config, examples=examples, token_shape=rep.token_shape,
+                    out_dir=tmp_path / "tuned", init_from=trained_checkpoint)
+    for module in (tuned.model, tuned.ema):
+        for name, value in module.state_dict().items():
+            assert torch.equal(value, weights[name]), name
+    fresh = Trainer(config=config, examples=examples, token_shape=rep.token_shape,
+                    out_dir=tmp_path / "fresh")
+    generator = lambda: torch.Generator().manual_seed(3)
+    index = torch.arange(len(examples))
+    with torch.no_grad():
+        assert float(tuned.Loss(tuned.ema, index, generator())) < float(
+            fresh.Loss(fresh.ema, index, generator()))
+    tuned.Run()
+    assert checkpoint.ReadState(tmp_path / "tuned")["init_from"] == str(trained_checkpoint)
+    other = TinyConfig(steps=3)
+    other.denoiser.width = 64
+    with pytest.raises(DiffusionError, match="different model"):
+        Trainer(config=other, examples=examples, token_shape=rep.token_shape,
+                out_dir=tmp_path / "other", init_from=trained_checkpoint)
+
+
 def test_checkpoint_files_are_safetensors_and_yaml(trained_checkpoint):
     names = {p.name for p in trained_checkpoint.iterdir()}
     assert {"config.yaml", "weights.safetensors", "state.json", "log.csv"} <= names
@@ -270,3 +296,7 @@ def test_train_app_resumes_and_writes_a_model_card(batches, tmp_path):
     card = (out / "MODEL_CARD.md").read_text()
     assert "6 training records" in card and "bulb+mouse" not in card and "proxy" in card
     assert app.main([*args, "--steps", "6", "--representation", "joints"]) == 2
+    tuned = tmp_path / "tuned"
+    assert app.main([*args[:2], "--out", str(tuned), *args[4:], "--steps", "2",
+                     "--init-from", str(out)]) == 0
+    assert f"Fine-tuned from:** the weights of `{out}`" in (tuned / "MODEL_CARD.md").read_text()

@@ -143,15 +143,16 @@ def LoadTrainingState(out_dir: Path, *, model: torch.nn.Module, ema: torch.nn.Mo
     if state is None:
         raise CheckpointError(f"no training state in {out_dir}; {TrainHint(out_dir)}")
     step, state_dir = int(state["step"]), Path(out_dir) / state["dir"]
-    _LoadStateDict(model, _LoadTensors(state_dir / "model.safetensors", step), state_dir)
-    _LoadStateDict(ema, _LoadTensors(state_dir / "ema.safetensors", step), state_dir)
+    LoadStateDict(model, _LoadTensors(state_dir / "model.safetensors", step), state_dir)
+    LoadStateDict(ema, _LoadTensors(state_dir / "ema.safetensors", step), state_dir)
     LoadOptimizerTensors(optimizer, _LoadTensors(state_dir / "optimizer.safetensors", step),
                          state["optimizer_groups"])
     return state
 
 
-def _LoadStateDict(module: torch.nn.Module, tensors: dict[str, torch.Tensor],
-                   where: Path) -> None:
+def LoadStateDict(module: torch.nn.Module, tensors: dict[str, torch.Tensor],
+                  where: Path) -> None:
+    """Loads weights into ``module``, with a clear error when they do not fit it."""
     try:
         module.load_state_dict(tensors)
     except RuntimeError as e:

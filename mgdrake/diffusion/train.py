@@ -61,13 +61,16 @@ class Trainer:
         examples: the training examples (``data.BuildExamples``).
         token_shape: the representation's token layout.
         out_dir: the checkpoint directory (resumed when it holds one).
+        init_from: optional sampler checkpoint directory whose EMA weights (and normaliser)
+            a new run starts from, to fine-tune it on more data; ignored when resuming.
+            Its model must match ``config``'s (the ``train`` section may differ).
 
     Raises:
-        DiffusionError: the config disagrees with the checkpoint's.
+        DiffusionError: the config disagrees with the checkpoint's or with ``init_from``'s.
     """
 
     def __init__(self, *, config: DiffusionConfig, examples: TrainingExamples,
-                 token_shape: tuple[int, int], out_dir: Path):
+                 token_shape: tuple[int, int], out_dir: Path, init_from: Path | None = None):
         self.out_dir = Path(out_dir)
         state = checkpoint.ReadState(self.out_dir)
         if state is not None:
@@ -97,12 +100,28 @@ class Trainer:
                                            weight_decay=config.train.weight_decay)
         self.step = 0
         self.seconds = 0.0
+        self.init_from: str | None = None
         if state is not None:
             state = checkpoint.LoadTrainingState(self.out_dir, model=self.model, ema=self.ema,
                                                  optimizer=self.optimizer)
             self.step = int(state["step"])
             self.seconds = float(state.get("seconds", 0.0))
+            self.init_from = state.get("init_from")
+        elif init_from is not None:
+            self._StartFrom(Path(init_from))
         self._stop = False
+
+    def _StartFrom(self, init_from: Path) -> None:
+        """Loads ``init_from``'s EMA weights into the model and its EMA copy."""
+        saved, weights = checkpoint.LoadSamplerWeights(init_from)
+        model_of = lambda c: {k: v for k, v in _ArchitectureDict(c).items() if k != "train"}
+        if model_of(saved) != model_of(self.config):
+            raise DiffusionError(f"{init_from} holds a different model than this run's config; "
+                                 "fine-tune it with its own config (--config "
+                                 f"{init_from / checkpoint.CONFIG_NAME})")
+        for module in (self.model, self.ema):
+            checkpoint.LoadStateDict(module, weights, init_from)
+        self.init_from = str(init_from)
 
     @property
     def num_parameters(self) -> int:
@@ -155,7 +174,8 @@ class Trainer:
                                   extra={"seconds": self.seconds,
                                          "examples": len(self.examples),
                                          "train_examples": len(self.train_index),
-                                         "validation_examples": len(self.validation_index)})
+                                         "validation_examples": len(self.validation_index),
+                                         "init_from": self.init_from})
 
     def _Log(self, row: dict) -> None:
         path = self.out_dir / LOG_NAME
