@@ -255,20 +255,28 @@ def test_evaluation_writes_the_settings_table(trained_checkpoint, tmp_path):
 def test_evaluation_after_the_program_and_when_it_fails(trained_checkpoint, tmp_path):
     from types import SimpleNamespace
 
-    from mgdrake.diffusion.evaluate import EvaluatePregrasp
+    from mgdrake.diffusion.evaluate import EvaluatePregrasp, MeasurePreGrasps
 
-    def Identity(pregrasps, workers):
-        return [SimpleNamespace(pregrasp=p, success=True) for p in pregrasps]
+    seen = []
+
+    def FirstSolved(pregrasps, workers):
+        seen.extend(pregrasps)
+        return [SimpleNamespace(pregrasp=p, success=i == 0) for i, p in enumerate(pregrasps)]
 
     def Broken(pregrasps, workers):
         raise RuntimeError("solver exploded")
 
     common = dict(grasps_per_scene=2, timing_batch=0, checkpoint_dir=trained_checkpoint,
                   settings=("Gen-Geo",))
-    report = EvaluatePregrasp("diffusion", 1, 0, tmp_path / "a", refiner=Identity, **common)
+    report = EvaluatePregrasp("diffusion", 1, 0, tmp_path / "a", refiner=FirstSolved,
+                              **common)
     entry = report["Gen-Geo"]
-    assert entry["after"]["success_rate"] == 1.0 and entry["after_reason"] is None
+    assert entry["after"]["success_rate"] == 0.5 and entry["after_reason"] is None
     assert entry["after"]["PN_mm"] == entry["before"]["PN_mm"]
+    # "after_solved" measures the solved result only (the first pre-grasp, unchanged here).
+    first = MeasurePreGrasps(HandModel(dtype=torch.float64), seen[:1])
+    assert entry["after_solved"]["num_grasps"] == 1
+    assert entry["after_solved"]["PN_mm"] == pytest.approx(float(first["PN_mm"][0]))
     report = EvaluatePregrasp("diffusion", 1, 0, tmp_path / "b", refiner=Broken, **common)
     assert report["Gen-Geo"]["after"] is None
     assert "solver exploded" in report["Gen-Geo"]["after_reason"]

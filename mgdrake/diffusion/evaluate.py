@@ -9,7 +9,8 @@ writes ``out_dir/pregrasp.json``::
 
     {"Gen-Pl": {"before": {"Q1", "Q1_paper", "PN_mm", "div_deg", "contact_ratio",
                            "num_grasps"},
-                "after": {... , "success_rate"} or null, "after_reason": str or null,
+                "after": {... , "success_rate"} or null, "after_solved": {...} or null,
+                "after_reason": str or null,
                 "seconds_per_256": float, "seconds_per_256_method": str, "scenes": [...]},
      "Gen-Com": ..., "Gen-Geo": ..., "config": {...}}
 
@@ -27,7 +28,8 @@ calls (total seconds / total grasps x 256), which is said in ``seconds_per_256_m
 "After" uses ``mgdrake.grasp.program.OptimizePreGrasps`` (issue 4) when that module imports
 and provides it; otherwise it is null with the reason. Every program result counts, solved
 or not (its returned pre-grasp is the refined one or the last iterate); ``success_rate`` is
-the fraction the program reports solved.
+the fraction the program reports solved, and ``after_solved`` measures only those (what the
+proposal stage keeps: it drops the unsolved ones).
 
 The ``apps/evaluate.py --pregrasp`` front end belongs to the evaluation app and should call
 this function.
@@ -196,6 +198,7 @@ def _EvaluateSetting(setting: str, s_index: int, *, sampler, hand: HandModel, re
     reason) when it raised, so the remaining settings report "before" only."""
     combinations = SettingCombinations(setting)
     before, after, q_before, q_after, scenes = [], [], [], [], []
+    kept, q_kept = [], []  # the program's solved results: what the pipeline keeps
     successes = attempts = 0
     seconds = 0.0
     timing = None
@@ -227,16 +230,21 @@ def _EvaluateSetting(setting: str, s_index: int, *, sampler, hand: HandModel, re
                 attempts += len(results)
                 after.append(MeasurePreGrasps(hand, refined))
                 q_after.append(np.stack([g.finger_positions for g in refined]))
+                solved = [r.pregrasp for r in results if r.success]
+                kept.append(MeasurePreGrasps(hand, solved))
+                q_kept += [np.stack([g.finger_positions for g in solved])] if solved else []
         say(f"{setting} scene {i + 1}/{num_scenes} {'+'.join(combination)}: "
             f"{len(proposed)} proposed")
     grasps = num_scenes * grasps_per_scene
-    entry = {"before": _Summary(before, q_before), "after": None, "after_reason": reason,
+    entry = {"before": _Summary(before, q_before), "after": None, "after_solved": None,
+             "after_reason": reason,
              "seconds_per_256": timing if timing is not None else 256 * seconds / grasps,
              "seconds_per_256_method": f"one call of {timing_batch}" if timing is not None
              else f"extrapolated from calls of {grasps_per_scene}", "scenes": scenes}
     if refiner is not None:
         entry["after"] = dict(_Summary(after, q_after),
                               success_rate=successes / attempts if attempts else None)
+        entry["after_solved"] = _Summary(kept, q_kept)
         entry["after_reason"] = None
     return entry, refiner, reason
 
@@ -302,6 +310,12 @@ def EvaluatePregrasp(sampler_kind: str, num_scenes: int, seed: int, out_dir: Pat
     return report
 
 
+def _SolvedCell(entry: dict | None) -> str:
+    if not entry or entry.get("PN_mm") is None:
+        return "n/a"
+    return f"{entry['Q1_paper']:.3f} / {entry['PN_mm']:.2f}"
+
+
 def MarkdownTable(report: dict) -> str:
     """The report as a Markdown table (before -> after per metric)."""
 
@@ -316,8 +330,8 @@ def MarkdownTable(report: dict) -> str:
              f"{config['num_scenes']} scenes x {config['grasps_per_scene']} grasps per "
              f"setting, seed {config['seed']}. Cells: before -> after the program.", "",
              "| setting | Q1 | Q1 (paper's convention) | PN (mm) | Div (deg) | contact ratio "
-             "| s / 256 | after |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| s / 256 | after | solved only: Q1 (paper's) / PN (mm) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for setting in SETTINGS:
         if setting not in report:
             continue
@@ -328,7 +342,8 @@ def MarkdownTable(report: dict) -> str:
         lines.append(f"| {setting} | {Cell(e, 'Q1', 3)} | {Cell(e, 'Q1_paper', 3)} | "
                      f"{Cell(e, 'PN_mm', 2)} | "
                      f"{Cell(e, 'div_deg', 2)} | {Cell(e, 'contact_ratio', 2)} | "
-                     f"{'n/a' if t is None else f'{t:.1f}'} | {after} |")
+                     f"{'n/a' if t is None else f'{t:.1f}'} | {after} | "
+                     f"{_SolvedCell(e.get('after_solved'))} |")
     return "\n".join(lines) + "\n"
 
 
