@@ -37,7 +37,12 @@ from mgdrake.grasp.dataset import ReadDataset
 from mgdrake.grasp.metrics import DiversityDeg
 from mgdrake.grasp.program import ProgramConfig
 from mgdrake.grasp.synthesis import SynthesisConfig, SynthesisError
-from mgdrake.grasp.tasks import NextTasks, RunSynthesisTask, TrainingCombinations
+from mgdrake.grasp.tasks import (
+    AcceptedPerCombination,
+    NextTasks,
+    RunSynthesisTask,
+    TrainingCombinations,
+)
 from mgdrake.worker_pool import SpawnedPool
 
 
@@ -68,7 +73,11 @@ def run(*, combinations, num: int, seed: int, out: Path, config: SynthesisConfig
         raise SynthesisError(f"--num must be at least 1, got {num}")
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    progress = tqdm(total=num * len(combinations), unit="grasp", desc="accepted")
+    # The bar starts at what the directory already holds, so a resumed run shows what is left.
+    counts = AcceptedPerCombination(out) if (out / "manifest.json").exists() else {}
+    held = sum(min(num, counts.get(tuple(c), (0, 0))[0]) for c in combinations)
+    progress = tqdm(total=num * len(combinations), initial=held, unit="grasp",
+                    desc="accepted")
     work = functools.partial(RunSynthesisTask, out_dir=out, config=config)
     pool = SpawnedPool(max_workers=workers) if workers > 1 else None
     try:

@@ -98,9 +98,12 @@ def test_app_writes_a_resumable_dataset_and_summary(tmp_path, capsys):
         assert key in summary
     assert summary["raw"] > 0 and VerifyDataset(out)["tasks"] >= 1
     tasks_before = VerifyDataset(out)["tasks"]
-    # Running the same command again repeats no task.
+    # Running the same command again repeats no task, and its progress bar starts at what
+    # the directory holds.
+    capsys.readouterr()
     assert synthesize_app.main(args) == 0
     assert VerifyDataset(out)["tasks"] == tasks_before
+    assert f"{min(1, summary['accepted'])}/1 " in capsys.readouterr().err
     for batch in ReadDataset(out):
         assert batch.object_names == ["duck", "cube"]
         assert np.isfinite(batch.q).all()
