@@ -1,8 +1,9 @@
 """DDPM noise schedule, forward process and sampler properties; keypoint IK accuracy."""
 
+import pytest
 import torch
 
-from mgdrake.diffusion.config import ScheduleConfig
+from mgdrake.diffusion.config import DiffusionError, ScheduleConfig
 from mgdrake.diffusion.ddpm import NoiseSchedule, Sample, TrainingTimesteps
 from mgdrake.diffusion.keypoint_ik import KabschPalmPose, SolveKeypointIk
 from mgdrake.hand.hand_model import HandModel
@@ -52,6 +53,14 @@ def test_sampler_with_the_exact_noise_returns_the_data():
 
         out = Sample(Oracle, schedule, x0.shape, torch.Generator().manual_seed(1))
         assert torch.allclose(out, x0, atol=1e-4)
+        # Partial denoising from x0 noised at step k - 1 ends at x0 too.
+        k = schedule.num_steps // 2
+        x_k = schedule.AddNoise(x0, torch.full((2,), k - 1), torch.randn(x0.shape))
+        out = Sample(Oracle, schedule, x0.shape, torch.Generator().manual_seed(1),
+                     start=(k, x_k))
+        assert torch.allclose(out, x0, atol=1e-4)
+    with pytest.raises(DiffusionError, match="start needs"):
+        Sample(Oracle, schedule, x0.shape, torch.Generator(), start=(0, x0))
 
 
 def test_keypoint_ik_recovers_known_configurations():

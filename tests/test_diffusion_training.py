@@ -81,15 +81,41 @@ def test_examples_are_canonical_and_padded(batches, hand):
 
 def test_tiny_model_overfits_a_tiny_dataset(batches, hand, tmp_path):
     torch.manual_seed(0)
-    for representation in ("keypoints", "joints"):
+    for representation in ("keypoints", "joints", "keypoints+surface"):
         config = TinyConfig(steps=250)
-        config.representation = representation
+        config.representation = representation.split("+")[0]
+        config.denoiser.surface_features = representation.endswith("surface")
         examples, rep = Examples(config, batches, hand)
         trainer = Trainer(config=config, examples=examples, token_shape=rep.token_shape,
                           out_dir=tmp_path / representation)
         losses = [trainer.TrainStep() for _ in range(250)]
         first, last = np.mean(losses[:20]), np.mean(losses[-20:])
         assert last < 0.5 * first, (representation, first, last)
+
+
+def test_surface_features_locate_the_nearest_surface():
+    from mgdrake.diffusion.model import SURFACE_FEATURE_SCALE_M, SurfaceFeatures
+
+    g = torch.Generator().manual_seed(0)
+    sphere = torch.nn.functional.normalize(torch.randn(4000, 3, generator=g), dim=1) * 0.03
+    surface = torch.stack([sphere, sphere + torch.tensor([0.5, 0.0, 0.0])])[None]  # (1, 2, S, 3)
+    keypoints = torch.tensor([[[0.0, 0.0, 0.04], [0.0, 0.0, 0.02], [0.5, 0.0, -0.035]]])
+    f = SurfaceFeatures(keypoints, surface, torch.tensor([[True, True]])) * SURFACE_FEATURE_SCALE_M
+    # Outside 1 cm above the first sphere, inside it by 1 cm, 5 mm below the second.
+    torch.testing.assert_close(f[0, :, 3], torch.tensor([0.01, 0.01, 0.005]), atol=2e-3, rtol=0)
+    torch.testing.assert_close(f[0, :, 4], torch.tensor([0.01, -0.01, 0.005]), atol=2e-3, rtol=0)
+    torch.testing.assert_close(f[0, 0, :3], torch.tensor([0.0, 0.0, -0.01]), atol=2e-3, rtol=0)
+    # A padded object slot is ignored.
+    f = SurfaceFeatures(keypoints, surface, torch.tensor([[True, False]])) * SURFACE_FEATURE_SCALE_M
+    assert f[0, 2, 3] > 0.09  # the third keypoint is now far from every real object
+
+
+def test_surface_features_need_keypoints():
+    config = TinyConfig()
+    config.denoiser.surface_features = True
+    config.representation = "joints"
+    with pytest.raises(DiffusionError, match="surface_features"):
+        config.Validate()
 
 
 def test_resume_gives_identical_next_step_loss(batches, hand, tmp_path):
@@ -180,6 +206,19 @@ def test_sampler_is_deterministic_by_seed(batches, hand, trained_checkpoint):
     assert len(directed) == 2
     with pytest.raises(DiffusionError, match="vertical"):
         sampler.sample(scene, 1, palm_direction=[0.0, 0.0, -1.0])
+
+
+def test_sampler_with_surface_features(batches, hand, tmp_path):
+    config = TinyConfig(steps=3)
+    config.denoiser.surface_features = True
+    examples, rep = Examples(config, batches, hand)
+    Trainer(config=config, examples=examples, token_shape=rep.token_shape,
+            out_dir=tmp_path / "surface").Run()
+    sampler = DiffusionSampler(tmp_path / "surface")
+    assert sampler.model.surface_in is not None
+    scene = ToyScene(batches[0], hand)
+    a, b = sampler.sample(scene, 2, seed=1), sampler.sample(scene, 2, seed=1)
+    assert [p.q for p in a] == [p.q for p in b] and len(a) == 2
 
 
 def test_warm_started_dfc_starts_one_chain_at_each_diffusion_sample(

@@ -69,6 +69,9 @@ class DenoiserConfig:
             (the paper's "object embedding"; False is the "w/o Obj Embd" ablation).
         object_embedding_width: width of that embedding (the reference: 32).
         max_objects: object slots (and embeddings) the model supports.
+        surface_features: give each hand keypoint token its offset to the nearest point of
+            the objects' dense surface clouds (keypoints representation only; see
+            ``model.SurfaceFeatures``). Off in the checkpoints trained before it existed.
     """
 
     width: int = 128
@@ -78,6 +81,7 @@ class DenoiserConfig:
     object_embedding: bool = True
     object_embedding_width: int = 32
     max_objects: int = 3
+    surface_features: bool = False
 
 
 @dataclass
@@ -202,6 +206,8 @@ class DiffusionConfig:
                                  f"heads {self.denoiser.heads}")
         if len(self.palm_direction_axis_H) != 3:
             raise DiffusionError("palm_direction_axis_H must be a 3-vector")
+        if self.denoiser.surface_features and self.representation != "keypoints":
+            raise DiffusionError("denoiser.surface_features needs the keypoints representation")
         if self.schedule.num_steps < 2:
             raise DiffusionError("schedule.num_steps must be at least 2")
         return self

@@ -11,6 +11,7 @@ slots of each example.
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -19,6 +20,7 @@ from mgdrake.diffusion.canonical import Canonicalise, PoseMatrices
 from mgdrake.diffusion.config import DiffusionConfig, DiffusionError
 from mgdrake.diffusion.pointcloud import (
     CloudsInFrame,
+    DenseClouds,
     Groups,
     ObjectKey,
     ObjectPointBank,
@@ -143,9 +145,27 @@ def ShuffleSlots(mask: torch.Tensor, generator: torch.Generator) -> torch.Tensor
     return keys.argsort(dim=1)
 
 
+class TrainingBatch(NamedTuple):
+    """One batch (``MakeBatch``).
+
+    Attributes:
+        x0: (B, D) float64 un-normalised targets.
+        points: (B, O, P, 3) float32 object clouds in the canonical frame [m].
+        mask: (B, O) bool, True for real objects.
+        groups: the clouds' encoder groups.
+        surface: (B, O, S, 3) dense clouds (``pointcloud.DenseClouds``) or None.
+    """
+
+    x0: torch.Tensor
+    points: torch.Tensor
+    mask: torch.Tensor
+    groups: Groups
+    surface: torch.Tensor | None
+
+
 def MakeBatch(examples: TrainingExamples, indices: torch.Tensor, *,
-              generator: torch.Generator, shuffle_slots: bool = True
-              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, Groups]:
+              generator: torch.Generator, shuffle_slots: bool = True,
+              surface: bool = False) -> TrainingBatch:
     """One batch: targets, object clouds in the canonical frame, object mask, grouping.
 
     Args:
@@ -153,10 +173,10 @@ def MakeBatch(examples: TrainingExamples, indices: torch.Tensor, *,
         indices: (B,) which examples.
         generator: seeds the view choice and the slot shuffles.
         shuffle_slots: permute the objects of each example.
+        surface: also the dense clouds, for a model with surface features.
 
     Returns:
-        ``(x0, points, mask, groups)``: (B, D) float64 un-normalised targets, (B, O, P, 3)
-        float32 points [m], (B, O) bool, and the clouds' encoder groups.
+        The batch.
     """
     mask = examples.mask[indices]
     bank_index, X_CO = examples.bank_index[indices], examples.X_CO[indices]
@@ -168,4 +188,5 @@ def MakeBatch(examples: TrainingExamples, indices: torch.Tensor, *,
     view = torch.randint(0, examples.views.num_views, mask.shape, generator=generator)
     subset, groups = SelectViews(examples.views, bank_index, view)
     points = CloudsInFrame(examples.bank, bank_index, X_CO, subset)
-    return examples.x0[indices], points, mask, groups
+    dense = DenseClouds(examples.bank, bank_index, X_CO) if surface else None
+    return TrainingBatch(examples.x0[indices], points, mask, groups, dense)

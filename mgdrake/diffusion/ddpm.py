@@ -134,7 +134,8 @@ def EpsilonLoss(predict: NoisePredictor, schedule: NoiseSchedule, x0: torch.Tens
 
 @torch.no_grad()
 def Sample(predict: NoisePredictor, schedule: NoiseSchedule, shape: tuple[int, ...],
-           generator: torch.Generator, *, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+           generator: torch.Generator, *, dtype: torch.dtype = torch.float32,
+           start: tuple[int, torch.Tensor] | None = None) -> torch.Tensor:
     """Ancestral DDPM sampling from x_T ~ N(0, I) down to x_0.
 
     Args:
@@ -143,12 +144,25 @@ def Sample(predict: NoisePredictor, schedule: NoiseSchedule, shape: tuple[int, .
         shape: (B, ...) of the samples.
         generator: the only random source (same seed, same samples).
         dtype: the sample dtype.
+        start: optional ``(k, x)``: run only the last k steps, from ``x`` taken as the sample
+            at step k - 1 (partial denoising, e.g. of ``AddNoise(x0, k - 1, noise)``: how
+            well the model removes a known amount of noise).
 
     Returns:
         x_0, normalised like the training data.
+
+    Raises:
+        DiffusionError: ``start``'s k is not in [1, T] or its x does not have ``shape``.
     """
-    x = torch.randn(shape, generator=generator, dtype=dtype)
-    for step in reversed(range(schedule.num_steps)):
+    first = schedule.num_steps
+    if start is None:
+        x = torch.randn(shape, generator=generator, dtype=dtype)
+    else:
+        first, x = int(start[0]), start[1].to(dtype)
+        if not 1 <= first <= schedule.num_steps or tuple(x.shape) != tuple(shape):
+            raise DiffusionError(f"start needs 1 <= k <= {schedule.num_steps} and x of shape "
+                                 f"{tuple(shape)}; got k={first}, x {tuple(x.shape)}")
+    for step in reversed(range(first)):
         t = torch.full((shape[0],), step, dtype=torch.long)
         model_t = torch.full((shape[0],), int(schedule.timesteps[step]), dtype=torch.long)
         x0 = schedule.PredictX0(x, t, predict(x, model_t))

@@ -42,6 +42,7 @@ from mgdrake.diffusion.keypoint_ik import KeypointIkConfig
 from mgdrake.diffusion.model import GraspDiffusionModel
 from mgdrake.diffusion.pointcloud import (
     CloudsInFrame,
+    DenseClouds,
     MakeObjectViews,
     ObjectKey,
     ObjectPointBank,
@@ -158,9 +159,11 @@ class DiffusionSampler:
             subset, groups = SelectViews(views, slots.expand(B, O), view_index[chunk])
             points = CloudsInFrame(bank, slots.expand(B, O), X_CO[chunk], subset)
             mask = torch.ones(B, O, dtype=torch.bool)
+            surface = (DenseClouds(bank, slots.expand(B, O), X_CO[chunk])
+                       if self.config.denoiser.surface_features else None)
             with torch.no_grad():
-                objects, padding = self.model.EncodeObjects(points, mask, groups)
-                z = Sample(lambda x, t: self.model(x, t, objects, padding), self.schedule,
+                condition = self.model.EncodeObjects(points, mask, groups, surface)
+                z = Sample(lambda x, t: self.model(x, t, condition), self.schedule,
                            (B, self.representation.dim), generator)
             hands.append(self.representation.Decode(self.model.normaliser.Denormalise(z),
                                                     ik=self.ik))

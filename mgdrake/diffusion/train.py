@@ -130,10 +130,11 @@ class Trainer:
     def Loss(self, model: GraspDiffusionModel, indices: torch.Tensor,
              generator: torch.Generator) -> torch.Tensor:
         """The epsilon loss of ``model`` on examples ``indices`` with a given random source."""
-        x0, points, mask, groups = MakeBatch(self.examples, indices, generator=generator)
-        objects, padding = model.EncodeObjects(points, mask, groups)
-        return EpsilonLoss(lambda x, t: model(x, t, objects, padding), self.schedule,
-                           model.normaliser.Normalise(x0), generator)
+        batch = MakeBatch(self.examples, indices, generator=generator,
+                          surface=self.config.denoiser.surface_features)
+        condition = model.EncodeObjects(batch.points, batch.mask, batch.groups, batch.surface)
+        return EpsilonLoss(lambda x, t: model(x, t, condition), self.schedule,
+                           model.normaliser.Normalise(batch.x0), generator)
 
     def TrainStep(self) -> float:
         """One optimiser step (and EMA update); returns the batch loss."""
