@@ -6,7 +6,8 @@
 
 Work is split into independent (combination, seed, batch) tasks, each writing one shard;
 re-running the same command after an interruption resumes without repeating or losing a
-task. ``DIR/summary.json`` describes everything the directory holds.
+task. ``DIR/summary.json`` describes everything the directory holds, also after Ctrl-C or
+SIGTERM (then with ``"interrupted": true`` and exit status 130).
 
 With ``--optimize``, the pre-grasp program (``mgdrake.grasp.program``) then refines every
 accepted grasp: the solved ones go to ``DIR/optimized``, a Grasp'Em dataset of its own in
@@ -24,8 +25,10 @@ non-default Q1-aligned energy of ``benchmarks/RESULTS.md``.
 import argparse
 import functools
 import json
+import signal
 import sys
 import time
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +36,7 @@ from pydrake.common.yaml import yaml_load_typed
 from tqdm import tqdm
 
 from mgdrake.errors import MgdrakeError
-from mgdrake.grasp.dataset import ReadDataset
+from mgdrake.grasp.dataset import ReadDataset, ReadManifest, ReadShard
 from mgdrake.grasp.metrics import DiversityDeg
 from mgdrake.grasp.program import ProgramConfig
 from mgdrake.grasp.synthesis import SynthesisConfig, SynthesisError
@@ -50,7 +53,9 @@ def Summary(out_dir: Path, seconds: float) -> dict:
     """The directory's totals and quality figures (what summary.json holds)."""
     batches = ReadDataset(out_dir) if (out_dir / "manifest.json").exists() else []
     accepted = sum(len(b) for b in batches)
-    raw = sum(int(b.provenance.get("raw", 0)) for b in batches)
+    # Per shard: a combination's merged batch keeps only one shard's provenance.
+    raw = sum(int(ReadShard(out_dir / entry["file"]).provenance.get("raw", 0))
+              for entry in ReadManifest(out_dir)["shards"].values()) if batches else 0
     q1 = np.concatenate([b.metrics["Q1"] for b in batches]) if batches else np.zeros(0)
     pn = np.concatenate([b.metrics["PN_mm"] for b in batches]) if batches else np.zeros(0)
     joints = np.concatenate([b.q for b in batches]) if batches else np.zeros((0, 22))
@@ -80,6 +85,7 @@ def run(*, combinations, num: int, seed: int, out: Path, config: SynthesisConfig
                     desc="accepted")
     work = functools.partial(RunSynthesisTask, out_dir=out, config=config)
     pool = SpawnedPool(max_workers=workers) if workers > 1 else None
+    interrupted = False
     try:
         while True:
             tasks = NextTasks(combinations, seed=seed, target=num, out_dir=out,
@@ -89,11 +95,17 @@ def run(*, combinations, num: int, seed: int, out: Path, config: SynthesisConfig
             for result in (pool.map(work, tasks) if pool else map(work, tasks)):
                 progress.update(result["accepted"])
                 progress.set_postfix(last=f"{result['accepted']}/{result['raw']}")
+    except (KeyboardInterrupt, BrokenProcessPool):
+        # Ctrl-C or SIGTERM (to this process, or to its group: then the workers end first and
+        # the pool breaks): the finished shards are kept; the running tasks are lost and are
+        # redone by the next run. A repeated SIGTERM must not stop the summary.
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        interrupted = True
     finally:
         if pool:
-            pool.shutdown(cancel_futures=True)
+            pool.shutdown(wait=not interrupted, cancel_futures=True)
         progress.close()
-    if program is not None:
+    if program is not None and not interrupted:
         # Imported here: synthesis alone does not need the program's Drake plant.
         from mgdrake.grasp.program_tasks import OptimizeDataset, ProgramSummary
 
@@ -101,10 +113,15 @@ def run(*, combinations, num: int, seed: int, out: Path, config: SynthesisConfig
                         progress=lambda key, n, solved: print(
                             f"program: {key}: {solved}/{n} solved", file=sys.stderr))
     summary = Summary(out, time.perf_counter() - start)
-    if program is not None:
+    summary["interrupted"] = interrupted
+    if program is not None and not interrupted:
         summary["program"] = ProgramSummary(out)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary
+
+
+def _Interrupt(signum, frame):
+    raise KeyboardInterrupt
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -157,9 +174,15 @@ def main(argv: list[str] | None = None) -> int:
     except MgdrakeError as e:
         print(f"synthesize: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # before the first task started: nothing to summarise
+        print("synthesize: interrupted before any task ran", file=sys.stderr)
+        return 130
     print(json.dumps({k: v for k, v in summary.items() if k != "combinations"}))
-    return 0
+    return 130 if summary["interrupted"] else 0
 
 
 if __name__ == "__main__":
+    # SIGTERM (kill, a job scheduler) stops like Ctrl-C: summary.json still describes the
+    # directory, so a background run can be stopped at any time.
+    signal.signal(signal.SIGTERM, _Interrupt)
     sys.exit(main())

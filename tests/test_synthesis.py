@@ -150,3 +150,33 @@ def test_initial_fingers_point_the_requested_way(hand, objects):
                           torch.Generator().manual_seed(0))[1]
     fingers = MatrixFromRot6d(free)[:, :, 2]
     assert torch.rad2deg(torch.atan2(fingers[:, 1], fingers[:, 0])).abs().max() > 90
+
+
+def test_app_stopped_by_sigterm_keeps_its_shards_and_summary(tmp_path):
+    """The way a background run is stopped: finished shards stay, summary.json describes
+    them and the exit status says it was interrupted (resuming is tested above)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "graspem"
+    command = [sys.executable, str(mgdrake.REPO_ROOT / "apps" / "synthesize.py"),
+               "--objects", "cube", "--num", "100000", "--out", str(out), "--batch-size", "4",
+               "--steps", "5", "--refine-steps", "2"]
+    app = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and not (
+                (out / "manifest.json").exists() and VerifyDataset(out)["tasks"] >= 2):
+            time.sleep(0.2)
+        app.send_signal(signal.SIGTERM)
+        stdout, _ = app.communicate(timeout=60)
+    finally:
+        app.kill()
+    assert app.returncode == 130
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] is True
+    assert summary["accepted"] == sum(len(b) for b in ReadDataset(out))
+    assert summary["raw"] == 4 * VerifyDataset(out)["tasks"]  # 4 chains per task
+    assert json.loads(stdout.strip().splitlines()[-1])["interrupted"] is True
