@@ -20,6 +20,7 @@ denoiser:
   object_embedding: true
   object_embedding_width: 32
   max_objects: 3
+  surface_features: true
 schedule:
   num_steps: 100
   beta_schedule: cosine
@@ -28,7 +29,7 @@ schedule:
   clip_x0: 4.0
   sampling_steps: 50
 train:
-  steps: 12000
+  steps: 8000
   batch_size: 64
   learning_rate: 0.0005
   warmup_steps: 200

@@ -83,12 +83,17 @@ def SurfaceFeatures(keypoints: torch.Tensor, surface: torch.Tensor,
         ``SURFACE_FEATURE_SCALE_M`` and clipped to +-5.
     """
     B, O, S, _ = surface.shape
+    # Object by object: the (B, K, S) distances of one object at a time bound the memory
+    # (all objects at once took half of a 256-sample batch's time).
+    per_object = [torch.cdist(keypoints, surface[:, o]).min(dim=-1) for o in range(O)]
+    distance = torch.stack([d.values for d in per_object], dim=-1)  # (B, K, O)
+    distance = distance.masked_fill(~mask[:, None], float("inf"))
+    nearest_distance, which = distance.min(dim=-1)  # (B, K)
+    index = torch.stack([d.indices for d in per_object], dim=-1).gather(
+        2, which[..., None])[..., 0]
     flat = surface.reshape(B, O * S, 3)
-    distance = torch.cdist(keypoints, flat)  # (B, K, O * S)
-    distance = distance.masked_fill(~mask.repeat_interleave(S, dim=1)[:, None], float("inf"))
-    nearest_distance, index = distance.min(dim=-1)
-    nearest = flat.gather(1, index[..., None].expand(-1, -1, 3))
-    centroid = surface.mean(dim=2).gather(1, (index // S)[..., None].expand(-1, -1, 3))
+    nearest = flat.gather(1, (which * S + index)[..., None].expand(-1, -1, 3))
+    centroid = surface.mean(dim=2).gather(1, which[..., None].expand(-1, -1, 3))
     outward = nn.functional.normalize(nearest - centroid, dim=-1)
     offset = nearest - keypoints
     signed = -(offset * outward).sum(-1)

@@ -1,0 +1,2 @@
+denoiser:
+  surface_features: true
