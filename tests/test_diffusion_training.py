@@ -95,10 +95,12 @@ def test_tiny_model_overfits_a_tiny_dataset(batches, hand, tmp_path):
 
 def test_surface_features_locate_the_nearest_surface():
     from mgdrake.diffusion.model import SURFACE_FEATURE_SCALE_M, SurfaceFeatures
+    from mgdrake.diffusion.surface import ObjectSurfaces
 
     g = torch.Generator().manual_seed(0)
     sphere = torch.nn.functional.normalize(torch.randn(4000, 3, generator=g), dim=1) * 0.03
-    surface = torch.stack([sphere, sphere + torch.tensor([0.5, 0.0, 0.0])])[None]  # (1, 2, S, 3)
+    surface = ObjectSurfaces.FromClouds(
+        torch.stack([sphere, sphere + torch.tensor([0.5, 0.0, 0.0])])[None])  # (1, 2, S, 3)
     keypoints = torch.tensor([[[0.0, 0.0, 0.04], [0.0, 0.0, 0.02], [0.5, 0.0, -0.035]]])
     f = SurfaceFeatures(keypoints, surface, torch.tensor([[True, True]])) * SURFACE_FEATURE_SCALE_M
     # Outside 1 cm above the first sphere, inside it by 1 cm, 5 mm below the second.
@@ -108,6 +110,27 @@ def test_surface_features_locate_the_nearest_surface():
     # A padded object slot is ignored.
     f = SurfaceFeatures(keypoints, surface, torch.tensor([[True, False]])) * SURFACE_FEATURE_SCALE_M
     assert f[0, 2, 3] > 0.09  # the third keypoint is now far from every real object
+
+
+def test_object_frame_trees_find_the_brute_force_nearest_points():
+    """The sampler's k-d trees (keypoints moved into each object's frame) and training's
+    brute force over the posed clouds give the same nearest points and centroids."""
+    from mgdrake.diffusion.surface import ObjectSurfaces
+    from mgdrake.hand.rotation import MatrixFromRot6d
+
+    g = torch.Generator().manual_seed(1)
+    bank = torch.randn(3, 500, 3, generator=g) * 0.03  # 3 bank objects
+    bank_index = torch.tensor([[0, 2], [1, 1], [2, 0], [0, 0]])  # (B=4, O=2)
+    X_CO = torch.eye(4).repeat(4, 2, 1, 1)
+    X_CO[..., :3, :3] = MatrixFromRot6d(torch.randn(8, 6, generator=g)).reshape(4, 2, 3, 3)
+    X_CO[..., :3, 3] = torch.randn(4, 2, 3, generator=g) * 0.05
+    keypoints = torch.randn(4, 31, 3, generator=g) * 0.06
+    brute = ObjectSurfaces.FromBank(bank, bank_index, X_CO, trees=False)
+    trees = ObjectSurfaces.FromBank(bank, bank_index, X_CO, trees=True)
+    (d_b, p_b), (d_t, p_t) = brute.Nearest(keypoints), trees.Nearest(keypoints)
+    torch.testing.assert_close(d_t, d_b, atol=1e-6, rtol=0)
+    torch.testing.assert_close(p_t, p_b, atol=1e-6, rtol=0)
+    torch.testing.assert_close(trees.Centroids(), brute.Centroids(), atol=1e-6, rtol=0)
 
 
 def test_surface_features_need_keypoints():

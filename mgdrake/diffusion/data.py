@@ -20,7 +20,6 @@ from mgdrake.diffusion.canonical import Canonicalise, PoseMatrices
 from mgdrake.diffusion.config import DiffusionConfig, DiffusionError
 from mgdrake.diffusion.pointcloud import (
     CloudsInFrame,
-    DenseClouds,
     Groups,
     ObjectKey,
     ObjectPointBank,
@@ -31,6 +30,7 @@ from mgdrake.diffusion.pointcloud import (
 )
 from mgdrake.diffusion.representation import HandRepresentation
 from mgdrake.diffusion.splits import IsTrainingCombination
+from mgdrake.diffusion.surface import ObjectSurfaces
 from mgdrake.grasp.dataset import GraspBatch, ReadDataset
 
 
@@ -153,14 +153,14 @@ class TrainingBatch(NamedTuple):
         points: (B, O, P, 3) float32 object clouds in the canonical frame [m].
         mask: (B, O) bool, True for real objects.
         groups: the clouds' encoder groups.
-        surface: (B, O, S, 3) dense clouds (``pointcloud.DenseClouds``) or None.
+        surface: the slots' surfaces (every bank point, brute-force search) or None.
     """
 
     x0: torch.Tensor
     points: torch.Tensor
     mask: torch.Tensor
     groups: Groups
-    surface: torch.Tensor | None
+    surface: ObjectSurfaces | None
 
 
 def MakeBatch(examples: TrainingExamples, indices: torch.Tensor, *,
@@ -173,7 +173,7 @@ def MakeBatch(examples: TrainingExamples, indices: torch.Tensor, *,
         indices: (B,) which examples.
         generator: seeds the view choice and the slot shuffles.
         shuffle_slots: permute the objects of each example.
-        surface: also the dense clouds, for a model with surface features.
+        surface: also the slots' surfaces, for a model with surface features.
 
     Returns:
         The batch.
@@ -188,5 +188,6 @@ def MakeBatch(examples: TrainingExamples, indices: torch.Tensor, *,
     view = torch.randint(0, examples.views.num_views, mask.shape, generator=generator)
     subset, groups = SelectViews(examples.views, bank_index, view)
     points = CloudsInFrame(examples.bank, bank_index, X_CO, subset)
-    dense = DenseClouds(examples.bank, bank_index, X_CO) if surface else None
-    return TrainingBatch(examples.x0[indices], points, mask, groups, dense)
+    surfaces = (ObjectSurfaces.FromBank(examples.bank, bank_index, X_CO, trees=False)
+                if surface else None)
+    return TrainingBatch(examples.x0[indices], points, mask, groups, surfaces)

@@ -27,6 +27,7 @@ from torch import nn
 
 from mgdrake.diffusion.config import DiffusionConfig
 from mgdrake.diffusion.ddpm import NoiseSchedule
+from mgdrake.diffusion.surface import ObjectSurfaces
 from mgdrake.diffusion.pointnet2 import PointNet2Encoder
 from mgdrake.diffusion.representation import Normaliser
 
@@ -53,28 +54,27 @@ class ObjectCondition:
     Attributes:
         tokens: (B, O * M, width) object tokens.
         padding: (B, O * M) key padding mask (True where padded).
-        surface: (B, O, S, 3) dense object surface clouds in the canonical frame [m], or None
-            (needed only with ``surface_features``).
+        surface: the object slots' surfaces (used only with ``surface_features``).
         mask: (B, O) True for real objects.
     """
 
     tokens: torch.Tensor
     padding: torch.Tensor
-    surface: torch.Tensor | None
+    surface: ObjectSurfaces
     mask: torch.Tensor
 
 
 @torch.no_grad()
-def SurfaceFeatures(keypoints: torch.Tensor, surface: torch.Tensor,
+def SurfaceFeatures(keypoints: torch.Tensor, surfaces: ObjectSurfaces,
                     mask: torch.Tensor) -> torch.Tensor:
     """Where the nearest object surface is, for each keypoint.
 
-    The nearest point of all real objects' clouds; its outward direction is estimated from
+    The nearest point of all real objects' surfaces; its outward direction is estimated from
     that object's centroid (the training objects are mostly convex), which signs the distance.
 
     Args:
         keypoints: (B, K, 3) keypoints [m].
-        surface: (B, O, S, 3) surface clouds [m].
+        surfaces: the (B, O) object slots' surfaces.
         mask: (B, O) real objects.
 
     Returns:
@@ -82,18 +82,11 @@ def SurfaceFeatures(keypoints: torch.Tensor, surface: torch.Tensor,
         signed distance along the estimated outward direction (positive outside), each over
         ``SURFACE_FEATURE_SCALE_M`` and clipped to +-5.
     """
-    B, O, S, _ = surface.shape
-    # Object by object: the (B, K, S) distances of one object at a time bound the memory
-    # (all objects at once took half of a 256-sample batch's time).
-    per_object = [torch.cdist(keypoints, surface[:, o]).min(dim=-1) for o in range(O)]
-    distance = torch.stack([d.values for d in per_object], dim=-1)  # (B, K, O)
+    distance, point = surfaces.Nearest(keypoints)  # (B, K, O), (B, K, O, 3)
     distance = distance.masked_fill(~mask[:, None], float("inf"))
     nearest_distance, which = distance.min(dim=-1)  # (B, K)
-    index = torch.stack([d.indices for d in per_object], dim=-1).gather(
-        2, which[..., None])[..., 0]
-    flat = surface.reshape(B, O * S, 3)
-    nearest = flat.gather(1, (which * S + index)[..., None].expand(-1, -1, 3))
-    centroid = surface.mean(dim=2).gather(1, which[..., None].expand(-1, -1, 3))
+    nearest = point.gather(2, which[..., None, None].expand(-1, -1, 1, 3))[:, :, 0]
+    centroid = surfaces.Centroids().gather(1, which[..., None].expand(-1, -1, 3))
     outward = nn.functional.normalize(nearest - centroid, dim=-1)
     offset = nearest - keypoints
     signed = -(offset * outward).sum(-1)
@@ -162,7 +155,7 @@ class GraspDiffusionModel(nn.Module):
         nn.init.zeros_(self.hand_out.bias)
 
     def EncodeObjects(self, points: torch.Tensor, mask: torch.Tensor, groups=None,
-                      surface: torch.Tensor | None = None) -> ObjectCondition:
+                      surface: ObjectSurfaces | None = None) -> ObjectCondition:
         """The conditioning, computed once per batch (sampling reuses it for every step).
 
         Args:
@@ -170,8 +163,8 @@ class GraspDiffusionModel(nn.Module):
             mask: (B, O) bool, True for real objects.
             groups: the clouds' (B * O, ...) ``pointnet2.EncoderGroups``, e.g. from
                 ``pointcloud.SelectViews``; computed when None.
-            surface: (B, O, S, 3) dense clouds for the surface features
-                (``pointcloud.DenseClouds``); ``points`` when None.
+            surface: the slots' surfaces for the surface features
+                (``ObjectSurfaces.FromBank``); the clouds ``points`` when None.
 
         Returns:
             The tokens, their padding mask, and the surface clouds.
@@ -185,7 +178,9 @@ class GraspDiffusionModel(nn.Module):
             tokens = torch.cat([tokens, slots[None, :, None].expand(B, O, M, -1)], dim=-1)
         padding = (~mask)[:, :, None].expand(B, O, M).reshape(B, O * M)
         return ObjectCondition(tokens=tokens.reshape(B, O * M, -1), padding=padding,
-                               surface=points if surface is None else surface, mask=mask)
+                               surface=(ObjectSurfaces.FromClouds(points) if surface is None
+                                        else surface),
+                               mask=mask)
 
     def forward(self, x_t: torch.Tensor, t: torch.Tensor,
                 condition: ObjectCondition) -> torch.Tensor:

@@ -118,14 +118,3 @@ def CloudsInFrame(bank: torch.Tensor, bank_index: torch.Tensor, X_CO: torch.Tens
     p_O = bank[bank_index[..., None], subset]  # (B, O, P, 3)
     R, t = X_CO[..., :3, :3], X_CO[..., :3, 3]
     return torch.einsum("boij,bopj->bopi", R, p_O) + t[:, :, None]
-
-
-def DenseClouds(bank: torch.Tensor, bank_index: torch.Tensor, X_CO: torch.Tensor) -> torch.Tensor:
-    """Every bank point of (B, O) object slots in the canonical frame: (B, O, S, 3) [m].
-
-    The model's surface features use these (``model.SurfaceFeatures``): the encoder's
-    ``num_points`` subsets are a few millimetres apart, the banks a few times closer.
-    """
-    B, O = bank_index.shape
-    every = torch.arange(bank.shape[1]).expand(B, O, -1)
-    return CloudsInFrame(bank, bank_index, X_CO, every)

@@ -42,7 +42,6 @@ from mgdrake.diffusion.keypoint_ik import KeypointIkConfig
 from mgdrake.diffusion.model import GraspDiffusionModel
 from mgdrake.diffusion.pointcloud import (
     CloudsInFrame,
-    DenseClouds,
     MakeObjectViews,
     ObjectKey,
     ObjectPointBank,
@@ -50,6 +49,7 @@ from mgdrake.diffusion.pointcloud import (
     SelectViews,
 )
 from mgdrake.diffusion.representation import HandRepresentation
+from mgdrake.diffusion.surface import ObjectSurfaces
 from mgdrake.grasp.dataset import CodeVersion, ModelFileHash
 from mgdrake.grasp.metrics import MeshDistanceField
 from mgdrake.grasp.pregrasp import ObjectContacts, PreGrasp
@@ -159,7 +159,8 @@ class DiffusionSampler:
             subset, groups = SelectViews(views, slots.expand(B, O), view_index[chunk])
             points = CloudsInFrame(bank, slots.expand(B, O), X_CO[chunk], subset)
             mask = torch.ones(B, O, dtype=torch.bool)
-            surface = (DenseClouds(bank, slots.expand(B, O), X_CO[chunk])
+            surface = (ObjectSurfaces.FromBank(bank, slots.expand(B, O), X_CO[chunk],
+                                               trees=True)
                        if self.config.denoiser.surface_features else None)
             with torch.no_grad():
                 condition = self.model.EncodeObjects(points, mask, groups, surface)
