@@ -59,10 +59,6 @@ class ObjectSurfaces:
         return ObjectSurfaces(bank=bank, bank_index=bank_index, X_CO=X_CO,
                               trees={i: cKDTree(bank[i].double().numpy()) for i in used})
 
-    @property
-    def num_objects(self) -> int:
-        return int((self.clouds if self.clouds is not None else self.bank_index).shape[1])
-
     def Centroids(self) -> torch.Tensor:
         """(B, O, 3) the centroid of each slot's points [m]."""
         if self.clouds is not None:
