@@ -102,8 +102,10 @@ def run(*, combinations, num: int, seed: int, out: Path, config: SynthesisConfig
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         interrupted = True
     finally:
-        if pool:
-            pool.shutdown(wait=not interrupted, cancel_futures=True)
+        if pool and interrupted:
+            pool.Terminate()
+        elif pool:
+            pool.shutdown(cancel_futures=True)
         progress.close()
     if program is not None and not interrupted:
         # Imported here: synthesis alone does not need the program's Drake plant.

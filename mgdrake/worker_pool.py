@@ -30,8 +30,22 @@ def _EndWithParent(parent_pid: int, initializer: Callable | None, initargs: tupl
         initializer(*initargs)
 
 
+class WorkerPool(ProcessPoolExecutor):
+    """A ``ProcessPoolExecutor`` that can also stop its workers at once (``Terminate``)."""
+
+    def Terminate(self) -> None:
+        """Ends every worker now (their running tasks are lost) and shuts the pool down.
+
+        ``shutdown(wait=False)`` alone still makes this process wait, when it exits, for the
+        tasks that are running.
+        """
+        for process in list((self._processes or {}).values()):
+            process.terminate()
+        self.shutdown(wait=True, cancel_futures=True)
+
+
 def SpawnedPool(*, max_workers: int, initializer: Callable | None = None,
-                initargs: tuple = ()) -> ProcessPoolExecutor:
+                initargs: tuple = ()) -> WorkerPool:
     """A process pool of spawned workers that end when this process ends.
 
     Args:
@@ -42,6 +56,5 @@ def SpawnedPool(*, max_workers: int, initializer: Callable | None = None,
     Returns:
         The executor (use it as a context manager, or call ``shutdown``).
     """
-    return ProcessPoolExecutor(max_workers=max_workers, mp_context=get_context("spawn"),
-                               initializer=_EndWithParent,
-                               initargs=(os.getpid(), initializer, initargs))
+    return WorkerPool(max_workers=max_workers, mp_context=get_context("spawn"),
+                      initializer=_EndWithParent, initargs=(os.getpid(), initializer, initargs))

@@ -68,3 +68,17 @@ def test_workers_end_when_the_parent_is_killed(tmp_path):
         assert not _Alive(worker)
     finally:
         parent.kill()
+
+
+def _Sleep(seconds: float) -> int:
+    time.sleep(seconds)
+    return os.getpid()
+
+
+def test_terminate_ends_running_tasks_at_once():
+    pool = SpawnedPool(max_workers=1)
+    worker = pool.submit(_Pid, 0).result()
+    pool.submit(_Sleep, 600)
+    start = time.time()
+    pool.Terminate()
+    assert time.time() - start < 30 and not _Alive(worker)
