@@ -77,7 +77,7 @@ class ObjectSurfaces:
             ``(distance, point)``: (B, K, O) distances [m] and (B, K, O, 3) the points.
         """
         if self.clouds is not None:
-            B, O = self.clouds.shape[:2]
+            O = self.clouds.shape[1]
             distance, point = [], []
             for o in range(O):  # one object at a time bounds the (B, K, S) memory
                 d, index = torch.cdist(keypoints, self.clouds[:, o]).min(dim=-1)
