@@ -3,7 +3,8 @@
 The policy runs in a periodic discrete update at ``PolicyConfig.rate_hz`` (50 Hz by
 default); every output is read from the discrete state, so no output has direct
 feedthrough and the simulator calls the network 50 times per simulated second (see
-``DESIGN.md``).
+``DESIGN.md``). With ``PolicyConfig.action_hold_s`` the network acts only every that many
+seconds and its action is held in between; the commands are still written every period.
 
 Ports:
 
@@ -52,7 +53,7 @@ Action mapping (a = the network's 24 outputs, clipped to [-1, 1]):
 the arm's reach); until then the outputs hold the initial command.
 
 For PPO, pass ``seed`` (sampled, reproducible actions instead of the mean) and a
-``step_hook`` that receives every update's plant context, observation, action, log-prob
+``step_hook`` that receives each action's plant context, observation, action, log-prob
 and value. For DAgger, ``action_override`` may replace the network's action at any update
 with an expert's (``mgdrake.lifting.dagger``).
 
@@ -128,11 +129,12 @@ class LiftPolicySystem(LeafSystem):
         hand_variant: "floating" or "arm".
         seed: None: deterministic (mean) actions; an int: sampled actions from a torch
             generator seeded with it (PPO rollouts).
-        step_hook: called after every update as ``step_hook(plant_context, observation,
+        step_hook: called after every network action (every update unless
+            ``action_hold_s``) as ``step_hook(plant_context, observation,
             action, log_prob, value)``; ``plant_context`` is the policy's private plant
             context at the update's time and state; ``observation`` is ``ObservationBuilder.Compute``'s
             dict and ``action`` the unclipped network output.
-        action_override: called at every update before the network as
+        action_override: called whenever the network would act, before it, as
             ``action_override(plant_context, observation)``; when it returns an action (24,)
             that action is applied instead (the network is not run; the hook then gets NaN
             log-prob and value); None lets the network act.
@@ -214,6 +216,8 @@ class LiftPolicySystem(LeafSystem):
         self._offset = None
         if config.residual:  # the integrated base rates, added to the reference's targets
             self._offset = self.DeclareDiscreteState(NUM_DRIVEN)
+        # The network's last action and the number of updates so far (``action_hold_s``).
+        self._held = self.DeclareDiscreteState(ACTION_SIZE + 1)
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, start_time_s, self._Update)
         self.DeclareVectorOutputPort("hand.desired_state", 2 * NUM_HAND, self._CalcHand,
                                      prerequisites_of_calc={self.xd_ticket()})
@@ -224,6 +228,23 @@ class LiftPolicySystem(LeafSystem):
 
     def _Update(self, context: Context, discrete_state: DiscreteValues) -> EventStatus:
         command = context.get_discrete_state(self._command).value()
+        held = context.get_discrete_state(self._held).value()
+        count = int(round(held[-1]))
+        decides = count % self._config.hold_updates == 0
+        if decides:
+            observation, action, log_prob, value = self._Decide(context, command)
+        else:
+            action = held[:-1]
+        discrete_state.get_mutable_vector(self._held).SetFromVector(
+            np.concatenate([action, [count + 1]]))
+        self._Command(context, discrete_state, command, np.clip(action, -1.0, 1.0))
+        if decides and self._hook is not None:
+            self._hook(self._context, observation, action, log_prob, value)
+        return EventStatus.Succeeded()
+
+    def _Decide(self, context: Context, command: np.ndarray
+                ) -> tuple[dict, np.ndarray, float, float]:
+        """(observation, action, log-prob, value) of the network (or the override) now."""
         if not self._contact_port.HasValue(context):
             raise PolicyInputError("LiftPolicySystem: connect the station's 'contact_results' "
                                    "output to the policy's 'contact_results' input")
@@ -252,7 +273,11 @@ class LiftPolicySystem(LeafSystem):
                                                        generator=self._generator)
         else:
             action, log_prob, value = np.asarray(action, float), float("nan"), float("nan")
-        a = np.clip(action, -1.0, 1.0)
+        return observation, action, log_prob, value
+
+    def _Command(self, context: Context, discrete_state: DiscreteValues, command: np.ndarray,
+                 a: np.ndarray) -> None:
+        """Writes the commands (and the base states) for the clipped action ``a``."""
         rates = self._speed * a[len(self._fingers):]
         q_command = command[2 * NUM_HAND:2 * NUM_HAND + NUM_DRIVEN]
         if self._reference_ports is None:
@@ -284,9 +309,6 @@ class LiftPolicySystem(LeafSystem):
         discrete_state.get_mutable_vector(self._command).SetFromVector(
             np.concatenate([q_hand, np.zeros(NUM_HAND), q_driven, v_driven]))
         discrete_state.get_mutable_vector(self._base).SetFromVector(base)
-        if self._hook is not None:
-            self._hook(self._context, observation, action, log_prob, value)
-        return EventStatus.Succeeded()
 
     def _Driven(self, q_from: np.ndarray, base: np.ndarray, rates: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:

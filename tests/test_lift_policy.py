@@ -148,3 +148,28 @@ def test_student_variant_takes_a_point_cloud_and_says_when_it_is_missing(pregras
         "state", "contact_results", "point_cloud"]
     with pytest.raises(PolicyInputError, match="point_cloud"):
         Simulator(diagram).AdvanceTo(0.01)  # the station has no cameras here
+
+
+def test_held_actions_are_chosen_every_hold_period_and_kept_in_between(pregrasp):
+    policy = _Policy(action_hold_s=0.06)  # three 20 ms periods per action
+    assert policy.config.hold_updates == 3
+    calls = []
+    diagram, system = _Compose(pregrasp, policy, seed=4, step_hook=lambda c, o, a, lp, v:
+                               calls.append((c.get_time(), a)))
+    simulator = Simulator(diagram)
+    context = system.GetMyContextFromRoot(simulator.get_context())
+
+    def HandCommand(t):
+        simulator.AdvanceTo(t)
+        return system.GetOutputPort("hand.desired_state").Eval(context).copy()
+
+    first = HandCommand(0.001)  # after the update at 0 (an action)
+    np.testing.assert_array_equal(HandCommand(0.05), first)  # 0.02, 0.04 hold it
+    assert np.abs(HandCommand(0.07) - first).max() > 1e-4  # 0.06 draws a new one
+    simulator.AdvanceTo(0.2)
+    times = np.array([t for t, _ in calls])
+    np.testing.assert_allclose(times, [0.0, 0.06, 0.12, 0.18], atol=1e-9)
+    actions = np.array([a for _, a in calls])
+    assert np.abs(np.diff(actions, axis=0)).min(axis=1).min() > 0  # sampled anew each time
+    with pytest.raises(PolicyCheckpointError, match="action_hold_s"):
+        PolicyConfig(action_hold_s=-0.1).Validate()

@@ -119,6 +119,21 @@ def test_rollout_worker_collects_real_transitions_in_the_floating_station():
     np.testing.assert_array_equal(batch.actions, again.actions)  # seeded end to end
 
 
+def test_rollouts_with_held_actions_record_one_transition_per_action():
+    config = _TinyConfig()
+    config.policy.action_hold_s = 0.06
+    config.rollout.episode_s = 0.12
+    torch.manual_seed(0)
+    policy = LiftPolicy(config.policy)
+    batch = RolloutWorker(config, seed=1).Collect(PolicyWeights(policy), steps=1, seed=5)
+    # Actions at 0, 0.06 and 0.12 (the last one only rewards the one before it).
+    assert len(batch) == 2 and list(batch.episode_ends) == [False, True]
+    assert np.abs(batch.actions[1] - batch.actions[0]).min() > 0
+    config.rollout.episode_s = 0.1  # not a whole number of holds
+    with pytest.raises(TrainingError, match="action_hold_s"):
+        RolloutWorker(config, seed=1)
+
+
 def test_residual_rollouts_start_from_the_model_based_lift():
     pregrasp = LoadPreGrasps(FIXTURE)[CUBE_AND_CYLINDER]  # the model-based controller lifts it
     heights = {}

@@ -61,6 +61,11 @@ class PolicyConfig:
         base_angular_speed_radps: base (or arm) rotation targets move by this * action per
             second [rad/s].
         rate_hz: control rate of ``LiftPolicySystem`` (a periodic discrete update) [Hz].
+        action_hold_s: the network acts every ``action_hold_s`` (rounded to whole control
+            periods) and its action is held in between; the commands still follow the
+            reference and the base rates every period. 0: a new action every period. A held
+            action explores in time: a fresh Gaussian action every 20 ms is mostly filtered
+            away by the fingers' PD loops (``benchmarks/RESULTS.md``, "held actions") [s].
         episode_s: how long a lift-evaluation episode runs this policy (``BuildEpisode``) [s];
             None: the controller config's squeeze_s + lift_s + hold_s (1.8 s by default, the
             PPO episode length).
@@ -83,6 +88,7 @@ class PolicyConfig:
     base_linear_speed_mps: float = 0.2
     base_angular_speed_radps: float = 0.5
     rate_hz: float = 50.0
+    action_hold_s: float = 0.0
     episode_s: float | None = None
     residual: bool = False
 
@@ -90,6 +96,11 @@ class PolicyConfig:
     def sees_point_cloud(self) -> bool:
         """Whether the policy takes the cameras' point cloud (so needs a rendering station)."""
         return self.variant == "student"
+
+    @property
+    def hold_updates(self) -> int:
+        """Control periods per network action (``action_hold_s``; at least 1)."""
+        return max(1, round(self.action_hold_s * self.rate_hz))
 
     @property
     def observation_size(self) -> int:
@@ -111,6 +122,8 @@ class PolicyConfig:
                 self.num_points < 1 or self.point_feature_size < 1)):
             raise PolicyCheckpointError("rate_hz, num_points and point_feature_size must be "
                                         "positive")
+        if not self.action_hold_s >= 0:
+            raise PolicyCheckpointError(f"action_hold_s must be >= 0, got {self.action_hold_s}")
         if self.episode_s is not None and self.episode_s <= 0:
             raise PolicyCheckpointError(f"episode_s must be positive or None, got "
                                         f"{self.episode_s}")

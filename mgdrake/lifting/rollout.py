@@ -62,6 +62,12 @@ class RolloutWorker:
         if config.rollout.hand != "floating":
             raise TrainingError("rollouts support the floating hand only (the paper's "
                                 "protocol); the arm needs an IK start per pre-grasp")
+        updates = round(config.rollout.episode_s * config.policy.rate_hz)
+        if updates % config.policy.hold_updates:
+            # Else the episode's last held action would end unrewarded.
+            raise TrainingError(f"rollout.episode_s ({config.rollout.episode_s} s) must be a "
+                                f"whole number of policy.action_hold_s "
+                                f"({config.policy.action_hold_s} s)")
         self._pregrasps = pregrasps
         self._rng = np.random.default_rng(seed)
         self._policy = LiftPolicy(config.policy)
