@@ -22,7 +22,9 @@ model-based ``LiftController``, which lifts most refined pre-grasps on its own, 
 starts from its success rate instead of from nothing. ``--curriculum P2 P3`` turns on the
 paper's curriculum (``mgdrake.lifting.curriculum``): synthetic pre-grasps, then from
 iteration P2 a mix with imprecise ones (objects moved by up to 10 mm), from P3 mostly
-imprecise ones; ``log.csv`` records each iteration's phase. ``--ray-address local`` runs the
+imprecise ones; ``log.csv`` records each iteration's phase. ``--action-hold-s S`` (a new
+run) makes the policy act every S seconds and hold its action in between, so exploration
+lasts long enough for the fingers to feel it (keep the episode a whole number of holds). ``--ray-address local`` runs the
 ``--workers`` rollout workers as Ray actors on a Ray instance started here (listening on
 127.0.0.1 only); ``--ray-address ADDRESS`` (e.g. ``auto``) joins a running cluster; both
 need ``pip install 'mgdrake[ray]'``. ``--evaluate`` then runs the mean policy once from
@@ -62,7 +64,8 @@ def MakeConfig(args: argparse.Namespace) -> TrainConfig:
                 (args.pregrasps, config.rollout, "pregrasps"),
                 (args.episode_s, config.rollout, "episode_s"),
                 (args.hidden, config.policy, "hidden_sizes"),
-                (args.minibatch_size, config.ppo, "minibatch_size")):
+                (args.minibatch_size, config.ppo, "minibatch_size"),
+                (args.action_hold_s, config.policy, "action_hold_s")):
             if value is not None:
                 setattr(section, name, value)
         if args.residual:
@@ -78,6 +81,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", required=True, help="checkpoint directory (resumed if present)")
     parser.add_argument("--config", help="TrainConfig YAML for a new run")
     parser.add_argument("--iterations", type=int, help="total PPO iterations")
+    parser.add_argument("--action-hold-s", type=float,
+                        help="new run: the policy acts every this many seconds and holds its "
+                             "action in between (PolicyConfig.action_hold_s; 0: every period)")
     parser.add_argument("--steps-per-iteration", type=int, help="control steps per iteration")
     parser.add_argument("--workers", type=int, help="rollout worker processes")
     parser.add_argument("--seed", type=int)

@@ -199,3 +199,16 @@ def test_train_writes_a_loadable_checkpoint_and_resumes(tmp_path):
     assert evaluation["success_rate"] == 0.0 and len(evaluation["min_heights_m"]) == 8
     with pytest.raises(TrainingError, match="another configuration"):
         Train(config=_TinyConfig(iterations=3, seed=9), out_dir=out, log=lambda line: None)
+
+
+def test_train_app_sets_the_action_hold_of_a_new_run(tmp_path, capsys):
+    from apps.train_policy import main
+    common = ["--iterations", "1", "--steps-per-iteration", "2", "--workers", "1",
+              "--pregrasps", FIXTURE, "--hidden", "8", "--minibatch-size", "2",
+              "--action-hold-s", "0.06"]
+    assert main(["--out", str(tmp_path / "run"), "--episode-s", "0.12", *common]) == 0
+    saved = TrainConfig.from_yaml((tmp_path / "run" / "train_config.yaml").read_text())
+    assert saved.policy.action_hold_s == 0.06
+    assert LoadPolicyCheckpoint(tmp_path / "run").config.hold_updates == 3
+    assert main(["--out", str(tmp_path / "bad"), "--episode-s", "0.1", *common]) == 1
+    assert "whole number of policy.action_hold_s" in capsys.readouterr().err
