@@ -1,0 +1,151 @@
+#!/usr/bin/env python3
+"""Benchmark: how much could a residual on the model-based controller gain at most?
+
+    .venv/bin/python benchmarks/constant_residual_oracle.py \
+        --pregrasps benchmarks/data/synpl_unseen_pregrasps --friction 0.7,0.7 --out OUT
+
+Each candidate is a constant residual finger action, held for the whole episode on top of
+the model-based ``LiftController`` (a residual teacher checkpoint whose network ignores its
+observation: last layer zero, bias = the action): zero (the controller itself), every
+finger's flexion joints closed by the full and by half the residual range, and
+``--num-random`` actions drawn uniformly from [-1, 1]^18 (seeded). Every candidate lifts
+every pre-grasp under the same perturbations. The oracle picks, per episode, the best
+candidate after the fact: an upper bound of what choosing one constant correction per
+pre-grasp could reach, not a controller (a policy must infer the correction from what it
+observes). Prints one JSON object (``OUT/oracle.json`` adds every episode's outcome): each
+candidate's success rate, the model-based controller's on the same episodes, the oracle's
+rate and how many episodes no candidate lifts. ``--select-from A/oracle.json`` also scores a choice made
+on another run: per pre-grasp, the first candidate (in the order above, zero first) that
+lifted its first trial in run A, applied to this run's episodes (``selected_success_rate``):
+does a correction chosen under one perturbation still work under another?
+"""
+
+import argparse
+import json
+import tempfile
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from pydrake.all import MultibodyPlant
+
+from mgdrake.lifting.contacts import HandActuation
+from mgdrake.lifting.controller_config import TEACHER
+from mgdrake.lifting.evaluate import EvaluationConfig, Evaluate, LoadPreGraspsFrom
+from mgdrake.lifting.perturbation import PerturbationConfig
+from mgdrake.lifting.policy import ACTION_SIZE, LiftPolicy, PolicyConfig, SavePolicyCheckpoint
+from mgdrake.station import AddRobot
+from mgdrake.torch_threads import UseTorchThreads
+from systems.lift_controller import WRIST
+
+FLEXION = ("J1", "J2", "J3")  # the Shadow Hand's finger flexion joints (not the thumb's)
+
+
+def FingerJointNames() -> list[str]:
+    """The 18 actuated finger joints, in the policy's action order."""
+    plant = MultibodyPlant(0.001)
+    AddRobot(plant, hand="floating")
+    plant.Finalize()
+    return [n for n in HandActuation(plant).joint_names if n not in WRIST]
+
+
+def Candidates(num_random: int, seed: int) -> dict[str, np.ndarray]:
+    """Name -> constant 24-D action (18 finger residuals, then 6 zero base rates)."""
+    names = FingerJointNames()
+    flex = np.array([float(n[-2:] in FLEXION and not n.startswith("TH")) for n in names])
+    rng = np.random.default_rng(seed)
+    fingers = {"zero": np.zeros(len(names)), "flex": flex, "flex_half": 0.5 * flex,
+               **{f"random_{i}": rng.uniform(-1.0, 1.0, len(names)) for i in range(num_random)}}
+    return {k: np.concatenate([v, np.zeros(ACTION_SIZE - len(v))]) for k, v in fingers.items()}
+
+
+def SaveConstantPolicy(directory: Path, action: np.ndarray, num_objects: int) -> None:
+    """A residual teacher checkpoint whose mean action is always ``action``."""
+    policy = LiftPolicy(PolicyConfig(variant="teacher", num_objects=num_objects, residual=True))
+    with torch.no_grad():
+        policy.actor[-1].weight.zero_()
+        policy.actor[-1].bias.copy_(torch.as_tensor(action, dtype=torch.float32))
+    SavePolicyCheckpoint(directory, policy=policy)
+
+
+def SelectedRate(chosen_on: dict, successes: dict, *, trials: int) -> float:
+    """This run's success rate when each pre-grasp uses the candidate picked on another run.
+
+    Args:
+        chosen_on: the other run's ``episode_successes`` (its first trial per pre-grasp
+            decides: episodes are ordered pre-grasp by pre-grasp, trial by trial).
+        successes: this run's per-candidate episode successes.
+        trials: this run's trials per pre-grasp.
+    """
+    names = [k for k in successes if k != "model_based"]
+    other = np.array([chosen_on[k] for k in names], bool)
+    other_trials = other.shape[1] // (len(successes[names[0]]) // trials)
+    first = other[:, ::other_trials]  # (candidates, pre-grasps)
+    pick = np.where(first.any(axis=0), first.argmax(axis=0), 0)
+    mine = np.stack([successes[k] for k in names]).reshape(len(names), -1, trials)
+    return float(mine[pick, np.arange(mine.shape[1])].mean())
+
+
+def Range(text: str) -> list[float]:
+    low, high = (float(x) for x in text.split(","))
+    return [low, high]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--pregrasps", type=Path, required=True)
+    parser.add_argument("--friction", type=Range, default=[0.7, 1.2])
+    parser.add_argument("--mass-scale", type=Range, default=[1.0, 1.0])
+    parser.add_argument("--pose-noise-mm", type=float, default=0.0)
+    parser.add_argument("--trials", type=int, default=1)
+    parser.add_argument("--num-random", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=0, help="seed of the perturbations")
+    parser.add_argument("--candidate-seed", type=int, default=0,
+                        help="seed of the random candidates (keep it to compare runs)")
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--select-from", type=Path,
+                        help="an oracle.json of another run (same pre-grasps and candidates)")
+    args = parser.parse_args()
+    UseTorchThreads()
+    pregrasps = LoadPreGraspsFrom(args.pregrasps)
+    num_objects = len(pregrasps[0].scene.objects)
+    perturbation = PerturbationConfig(position_noise_m=args.pose_noise_mm / 1000.0,
+                                      friction_range=args.friction,
+                                      mass_scale_range=args.mass_scale)
+    base = EvaluationConfig(trials=args.trials, seed=args.seed, perturbation=perturbation,
+                            workers=args.workers)
+    successes, rates = {}, {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for k, (name, action) in enumerate(Candidates(args.num_random, args.candidate_seed).items()):
+            directory = Path(tmp) / name
+            SaveConstantPolicy(directory, action, num_objects)
+            controllers = ["model_based", TEACHER] if k == 0 else [TEACHER]
+            config = replace(base, controllers=controllers, teacher_checkpoint=str(directory))
+            report = Evaluate(pregrasps, config)
+            for label in controllers:
+                key = "model_based" if label == "model_based" else name
+                episodes = [e for e in report["episodes_detail"] if e["controller"] == label]
+                successes[key] = np.array([e["success"] for e in episodes], bool)
+                rates[key] = float(successes[key].mean())
+            print(json.dumps({name: rates[name]}), flush=True)
+    candidates = np.stack([v for k, v in successes.items() if k != "model_based"])
+    out = {"pregrasps": len(pregrasps), "trials": args.trials, "seed": args.seed,
+           "candidate_seed": args.candidate_seed,
+           "perturbation": asdict(perturbation), "success_rate": rates,
+           "oracle_success_rate": float(candidates.any(axis=0).mean()),
+           "episodes_no_candidate_lifts": int((~candidates.any(axis=0)).sum()),
+           "episodes": int(candidates.shape[1]),
+           "episode_successes": {k: v.tolist() for k, v in successes.items()}}
+    if args.select_from:
+        out["selected_success_rate"] = SelectedRate(
+            json.loads(args.select_from.read_text())["episode_successes"], successes,
+            trials=args.trials)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "oracle.json").write_text(json.dumps(out, indent=1))
+    print(json.dumps({k: v for k, v in out.items() if k != "episode_successes"}))
+
+
+if __name__ == "__main__":
+    main()
