@@ -14,10 +14,11 @@ candidate after the fact: an upper bound of what choosing one constant correctio
 pre-grasp could reach, not a controller (a policy must infer the correction from what it
 observes). Prints one JSON object (``OUT/oracle.json`` adds every episode's outcome): each
 candidate's success rate, the model-based controller's on the same episodes, the oracle's
-rate and how many episodes no candidate lifts. ``--select-from A/oracle.json`` also scores a choice made
-on another run: per pre-grasp, the first candidate (in the order above, zero first) that
-lifted its first trial in run A, applied to this run's episodes (``selected_success_rate``):
-does a correction chosen under one perturbation still work under another?
+rate and how many episodes no candidate lifts. ``--select-from A/oracle.json`` also scores
+a choice made on another run: per pre-grasp, the first candidate (in the order above, zero
+first) that lifted its first trial in run A, applied to this run's episodes
+(``selected_success_rate``): does a correction chosen under one perturbation still work
+under another?
 """
 
 import argparse
@@ -69,6 +70,27 @@ def SaveConstantPolicy(directory: Path, action: np.ndarray, num_objects: int) ->
     SavePolicyCheckpoint(directory, policy=policy)
 
 
+def CandidateSuccesses(pregrasps: list, action: np.ndarray, config: EvaluationConfig,
+                       directory: Path, *, with_model_based: bool = False
+                       ) -> dict[str, np.ndarray]:
+    """Episode successes of one constant candidate (key ``TEACHER``), saved in ``directory``.
+
+    Args:
+        pregrasps: the pre-grasps to lift.
+        action: the candidate's constant 24-D action.
+        config: the evaluation (trials, seed, perturbations, workers).
+        directory: where the candidate's checkpoint is written.
+        with_model_based: also run the model-based controller (key "model_based") on the
+            same episodes.
+    """
+    SaveConstantPolicy(directory, action, len(pregrasps[0].scene.objects))
+    controllers = ["model_based", TEACHER] if with_model_based else [TEACHER]
+    report = Evaluate(pregrasps, replace(config, controllers=controllers,
+                                         teacher_checkpoint=str(directory)))
+    return {label: np.array([e["success"] for e in report["episodes_detail"]
+                             if e["controller"] == label], bool) for label in controllers}
+
+
 def SelectedRate(chosen_on: dict, successes: dict, *, trials: int) -> float:
     """This run's success rate when each pre-grasp uses the candidate picked on another run.
 
@@ -98,6 +120,9 @@ def main() -> None:
     parser.add_argument("--friction", type=Range, default=[0.7, 1.2])
     parser.add_argument("--mass-scale", type=Range, default=[1.0, 1.0])
     parser.add_argument("--pose-noise-mm", type=float, default=0.0)
+    parser.add_argument("--num-objects", type=int, default=2,
+                        help="use the pre-grasps with this many objects (the candidates' "
+                             "teacher is built for one object count)")
     parser.add_argument("--trials", type=int, default=1)
     parser.add_argument("--num-random", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0, help="seed of the perturbations")
@@ -109,27 +134,25 @@ def main() -> None:
                         help="an oracle.json of another run (same pre-grasps and candidates)")
     args = parser.parse_args()
     UseTorchThreads()
-    pregrasps = LoadPreGraspsFrom(args.pregrasps)
-    num_objects = len(pregrasps[0].scene.objects)
+    pregrasps = [p for p in LoadPreGraspsFrom(args.pregrasps)
+                 if len(p.scene.objects) == args.num_objects]
+    if not pregrasps:
+        raise SystemExit(f"no pre-grasp with {args.num_objects} objects in {args.pregrasps}")
     perturbation = PerturbationConfig(position_noise_m=args.pose_noise_mm / 1000.0,
                                       friction_range=args.friction,
                                       mass_scale_range=args.mass_scale)
     base = EvaluationConfig(trials=args.trials, seed=args.seed, perturbation=perturbation,
                             workers=args.workers)
-    successes, rates = {}, {}
+    successes = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for k, (name, action) in enumerate(Candidates(args.num_random, args.candidate_seed).items()):
-            directory = Path(tmp) / name
-            SaveConstantPolicy(directory, action, num_objects)
-            controllers = ["model_based", TEACHER] if k == 0 else [TEACHER]
-            config = replace(base, controllers=controllers, teacher_checkpoint=str(directory))
-            report = Evaluate(pregrasps, config)
-            for label in controllers:
-                key = "model_based" if label == "model_based" else name
-                episodes = [e for e in report["episodes_detail"] if e["controller"] == label]
-                successes[key] = np.array([e["success"] for e in episodes], bool)
-                rates[key] = float(successes[key].mean())
-            print(json.dumps({name: rates[name]}), flush=True)
+        candidates = Candidates(args.num_random, args.candidate_seed)
+        for k, (name, action) in enumerate(candidates.items()):
+            result = CandidateSuccesses(pregrasps, action, base, Path(tmp) / name,
+                                        with_model_based=k == 0)
+            successes.update({"model_based": result["model_based"]} if k == 0 else {})
+            successes[name] = result[TEACHER]
+            print(json.dumps({name: float(successes[name].mean())}), flush=True)
+    rates = {k: float(v.mean()) for k, v in successes.items()}
     candidates = np.stack([v for k, v in successes.items() if k != "model_based"])
     out = {"pregrasps": len(pregrasps), "trials": args.trials, "seed": args.seed,
            "candidate_seed": args.candidate_seed,

@@ -25,14 +25,13 @@ Prints one JSON object (also ``OUT/predict.json``).
 
 import argparse
 import json
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from mgdrake.lifting.controller_config import TEACHER
-from mgdrake.lifting.evaluate import EvaluationConfig, Evaluate, LoadPreGraspsFrom
+from mgdrake.lifting.evaluate import EvaluationConfig, LoadPreGraspsFrom
 from mgdrake.lifting.perturbation import PerturbationConfig
 from mgdrake.lifting.policy import PolicyConfig
 from mgdrake.lifting.ppo import RolloutConfig, TrainConfig
@@ -40,7 +39,7 @@ from mgdrake.lifting.rollout import RolloutWorker
 from mgdrake.torch_threads import UseTorchThreads
 
 # The sibling script (run from the repository root: benchmarks/ is on sys.path).
-from constant_residual_oracle import Candidates, SaveConstantPolicy
+from constant_residual_oracle import Candidates, CandidateSuccesses
 
 MODELS = ((64, 1e-2), (32, 1e-1), (128, 1e-3))  # (hidden width, weight decay)
 MARGINS = (0.0, 0.1, 0.2)
@@ -54,11 +53,9 @@ def Label(pregrasps: list, out: Path, *, workers: int) -> np.ndarray:
     for name, action in Candidates(10, 0).items():
         path = out / "labels" / f"{name}.json"
         if not path.exists():
-            checkpoint = out / "labels" / "checkpoints" / name
-            SaveConstantPolicy(checkpoint, action, 2)
-            report = Evaluate(pregrasps, replace(base, controllers=[TEACHER],
-                                                 teacher_checkpoint=str(checkpoint)))
-            path.write_text(json.dumps([bool(e["success"]) for e in report["episodes_detail"]]))
+            success = CandidateSuccesses(pregrasps, action, base,
+                                         out / "labels" / "checkpoints" / name)[TEACHER]
+            path.write_text(json.dumps(success.tolist()))
         rows.append(json.loads(path.read_text()))
     return np.array(rows, bool)
 

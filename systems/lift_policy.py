@@ -54,8 +54,8 @@ the arm's reach); until then the outputs hold the initial command.
 
 For PPO, pass ``seed`` (sampled, reproducible actions instead of the mean) and a
 ``step_hook`` that receives each action's plant context, observation, action, log-prob
-and value. For DAgger, ``action_override`` may replace the network's action at any update
-with an expert's (``mgdrake.lifting.dagger``).
+and value. For DAgger, ``action_override`` may replace any of the network's actions with
+an expert's (``mgdrake.lifting.dagger``).
 
 Threads: the network is evaluated on one observation at a time, which torch's intra-op
 thread pool slows down, badly on a loaded CPU (``mgdrake.torch_threads``: 0.03 ms with one

@@ -65,7 +65,7 @@ class PolicyConfig:
             periods) and its action is held in between; the commands still follow the
             reference and the base rates every period. 0: a new action every period. A held
             action explores in time: a fresh Gaussian action every 20 ms is mostly filtered
-            away by the fingers' PD loops (``benchmarks/RESULTS.md``, "held actions") [s].
+            away by the fingers' PD loops (``benchmarks/RESULTS.md``, "PPO with held actions") [s].
         episode_s: how long a lift-evaluation episode runs this policy (``BuildEpisode``) [s];
             None: the controller config's squeeze_s + lift_s + hold_s (1.8 s by default, the
             PPO episode length).
