@@ -149,7 +149,8 @@ def main() -> None:
         for k, (name, action) in enumerate(candidates.items()):
             result = CandidateSuccesses(pregrasps, action, base, Path(tmp) / name,
                                         with_model_based=k == 0)
-            successes.update({"model_based": result["model_based"]} if k == 0 else {})
+            if k == 0:
+                successes["model_based"] = result["model_based"]
             successes[name] = result[TEACHER]
             print(json.dumps({name: float(successes[name].mean())}), flush=True)
     rates = {k: float(v.mean()) for k, v in successes.items()}

@@ -27,9 +27,9 @@ from torch import nn
 
 from mgdrake.diffusion.config import DiffusionConfig
 from mgdrake.diffusion.ddpm import NoiseSchedule
-from mgdrake.diffusion.surface import ObjectSurfaces
 from mgdrake.diffusion.pointnet2 import PointNet2Encoder
 from mgdrake.diffusion.representation import Normaliser
+from mgdrake.diffusion.surface import ObjectSurfaces
 
 
 def TimestepEmbedding(t: torch.Tensor, width: int) -> torch.Tensor:
