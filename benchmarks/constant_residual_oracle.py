@@ -8,7 +8,8 @@ Each candidate is a constant residual finger action, held for the whole episode 
 the model-based ``LiftController`` (a residual teacher checkpoint whose network ignores its
 observation: last layer zero, bias = the action): zero (the controller itself), every
 finger's flexion joints closed by the full and by half the residual range, and
-``--num-random`` actions drawn uniformly from [-1, 1]^18 (seeded). Every candidate lifts
+``--num-random`` actions drawn uniformly from [-1, 1]^18 (seeded); with ``--family base``,
+zero and constant base rotations instead (``Candidates``). Every candidate lifts
 every pre-grasp under the same perturbations. The oracle picks, per episode, the best
 candidate after the fact: an upper bound of what choosing one constant correction per
 pre-grasp could reach, not a controller (a policy must infer the correction from what it
@@ -51,8 +52,29 @@ def FingerJointNames() -> list[str]:
     return [n for n in HandActuation(plant).joint_names if n not in WRIST]
 
 
-def Candidates(num_random: int, seed: int) -> dict[str, np.ndarray]:
-    """Name -> constant 24-D action (18 finger residuals, then 6 zero base rates)."""
+BASE_ROTATIONS = ("yaw", "pitch", "roll")  # the base's revolute joints, actions 21-23
+BASE_RATES = (0.3, 0.6)  # of the policy's base angular speed (0.5 rad/s by default)
+
+
+def Candidates(num_random: int, seed: int, family: str = "fingers") -> dict[str, np.ndarray]:
+    """Name -> constant 24-D action (18 finger residuals, then 6 base rates).
+
+    Args:
+        num_random: random finger candidates ("fingers" only).
+        seed: their seed.
+        family: "fingers": zero, flex, flex_half and the random finger corrections, base
+            rates zero; "base": zero and each base rotation turning at each of
+            ``BASE_RATES`` either way for the whole episode, fingers uncorrected.
+    """
+    if family == "base":
+        base = {"zero": np.zeros(ACTION_SIZE)}
+        for k, axis in enumerate(BASE_ROTATIONS):
+            for rate in BASE_RATES:
+                for sign, label in ((1.0, "+"), (-1.0, "-")):
+                    action = np.zeros(ACTION_SIZE)
+                    action[ACTION_SIZE - 3 + k] = sign * rate
+                    base[f"{axis}{label}{rate}"] = action
+        return base
     names = FingerJointNames()
     flex = np.array([float(n[-2:] in FLEXION and not n.startswith("TH")) for n in names])
     rng = np.random.default_rng(seed)
@@ -128,6 +150,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the perturbations")
     parser.add_argument("--candidate-seed", type=int, default=0,
                         help="seed of the random candidates (keep it to compare runs)")
+    parser.add_argument("--family", choices=("fingers", "base"), default="fingers",
+                        help="the candidates: finger corrections or base rotations")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--select-from", type=Path,
@@ -145,7 +169,7 @@ def main() -> None:
                             workers=args.workers)
     successes = {}
     with tempfile.TemporaryDirectory() as tmp:
-        candidates = Candidates(args.num_random, args.candidate_seed)
+        candidates = Candidates(args.num_random, args.candidate_seed, args.family)
         for k, (name, action) in enumerate(candidates.items()):
             result = CandidateSuccesses(pregrasps, action, base, Path(tmp) / name,
                                         with_model_based=k == 0)
@@ -156,7 +180,7 @@ def main() -> None:
     rates = {k: float(v.mean()) for k, v in successes.items()}
     candidates = np.stack([v for k, v in successes.items() if k != "model_based"])
     out = {"pregrasps": len(pregrasps), "trials": args.trials, "seed": args.seed,
-           "candidate_seed": args.candidate_seed,
+           "candidate_seed": args.candidate_seed, "family": args.family,
            "perturbation": asdict(perturbation), "success_rate": rates,
            "oracle_success_rate": float(candidates.any(axis=0).mean()),
            "episodes_no_candidate_lifts": int((~candidates.any(axis=0)).sum()),
