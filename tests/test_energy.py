@@ -137,7 +137,7 @@ def test_rolled_contacts_touch_where_their_capsules_do(setup):
     its distance is the capsule's gap, and the rolled point lies on the object's surface when
     that gap is zero (here checked against the exact mesh for points within 1 mm)."""
     from mgdrake.grasp.energy import RolledContacts
-    from mgdrake.grasp.metrics import MeshDistanceField
+    from mgdrake.grasp.penetration import MeshDistanceField
     hand, objects = setup
     generator = torch.Generator().manual_seed(1)
     B = 64

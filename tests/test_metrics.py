@@ -10,18 +10,20 @@ import trimesh
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
 from mgdrake.grasp.metrics import (
-    BatchPenetrationDepth,
     ContactRatio,
     DiversityDeg,
     GraspMetrics,
     GraspQ1,
     LinkContacts,
-    MeshDistanceField,
     ObjectsInContact,
-    PenetrationDepth,
     PaperQ1,
-    PN_mm,
     Q1,
+)
+from mgdrake.grasp.penetration import (
+    BatchPenetrationDepth,
+    MeshDistanceField,
+    PenetrationDepth,
+    PN_mm,
 )
 from mgdrake.hand.hand_model import HandModel
 

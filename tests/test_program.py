@@ -13,7 +13,7 @@ from pydrake.all import ExtractGradient, ExtractValue, InitializeAutoDiff, Rigid
 
 from mgdrake.grasp.dataset import GraspBatch, MakeProvenance, ReadDataset, VerifyDataset, WriteShard
 from mgdrake.grasp.energy import EnergyWeights, GraspEnergy, RolledContacts
-from mgdrake.grasp.metrics import MeshDistanceField
+from mgdrake.grasp.penetration import MeshDistanceField
 from mgdrake.grasp.pregrasp import LoadPreGrasps, PreGrasp
 from mgdrake.grasp.program import (
     OptimizePreGrasps,

@@ -3,7 +3,7 @@
 The diffusion model proposes a hand configuration, not contacts. For the PreGrasp record (and
 for Q1) each object gets the ``num_contacts`` hand contact candidates
 (``HandModel.contact_candidates_L``) nearest its surface (exact signed distance,
-``metrics.MeshDistanceField``), each candidate going to at most one object: candidates are
+``penetration.MeshDistanceField``), each candidate going to at most one object: candidates are
 taken greedily in order of increasing distance to their object. These are a starting point:
 the pre-grasp program (``mgdrake.grasp.program``) refines hand and contacts together.
 """
@@ -11,7 +11,7 @@ the pre-grasp program (``mgdrake.grasp.program``) refines hand and contacts toge
 import numpy as np
 import torch
 
-from mgdrake.grasp.metrics import MeshDistanceField
+from mgdrake.grasp.penetration import MeshDistanceField
 from mgdrake.hand.hand_model import HandModel
 
 

@@ -51,7 +51,7 @@ from mgdrake.diffusion.pointcloud import (
 from mgdrake.diffusion.representation import HandRepresentation
 from mgdrake.diffusion.surface import ObjectSurfaces
 from mgdrake.grasp.dataset import CodeVersion, ModelFileHash
-from mgdrake.grasp.metrics import MeshDistanceField
+from mgdrake.grasp.penetration import MeshDistanceField
 from mgdrake.grasp.pregrasp import ObjectContacts, PreGrasp
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.scene import SceneObject, TabletopScene

@@ -95,7 +95,7 @@ def AcceptedBatch(hand: HandModel, objects: GraspObjects, scene: TabletopScene,
 
     Contacts are stored where they touch (rolled on their capsules, ``RolledContacts``), in
     the frames of their links. Grasps that pass the energy filters but whose exact
-    penetration (``metrics.PN_mm``) exceeds ``max_pn_mm`` are dropped: the energies sample
+    penetration (``penetration.PN_mm``) exceeds ``max_pn_mm`` are dropped: the energies sample
     the hand's surface, and thin parts of an object can slip between the samples (a bulb
     grasp with an exact PN of 14 mm passed them). The provenance counts them under
     ``"rejected_exact_pn"``.
