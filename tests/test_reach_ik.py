@@ -54,5 +54,9 @@ def test_unreachable_targets_raise_before_any_solve(arm, target, reason, monkeyp
 def test_a_target_inside_an_object_has_no_collision_free_solution(arm):
     plant, context, scene = arm
     inside = RigidTransform(PALM_DOWN, scene.objects[0].translation)
-    with pytest.raises(UnreachableError, match="no collision-free"):
+    with pytest.raises(UnreachableError, match="no collision-free") as error:
         SolveArmIk(plant, context, inside, np.zeros(22))
+    # The reason names what was violated in words, not Drake's constraint names and bounds.
+    violated = str(error.value).split("violated: ")[1].rstrip(")").split(", ")
+    assert "collision clearance" in violated
+    assert not any("drake::" in v or "<=" in v for v in violated)

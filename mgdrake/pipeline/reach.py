@@ -102,7 +102,7 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, arm_positions: list[float]
             except UnreachableError as e:
                 reasons.append(str(e))
                 progress(f"reach: candidate {attempt}, fingers {opening:.0%} open: "
-                         f"unreachable ({str(e)[:120]})")
+                         f"unreachable ({str(e)[:200]})")
                 continue
             progress(f"reach: candidate {attempt}, fingers {opening:.0%} open: planned in "
                      f"{plan.plan_time_s:.2f} s")

@@ -135,9 +135,28 @@ def SolveArmIk(plant: MultibodyPlant, context, X_WH: RigidTransform,
             if cost < best_cost:
                 best, best_cost = result.GetSolution(q), cost
         else:
-            failures.append(", ".join(result.GetInfeasibleConstraintNames(prog)[:3]) or
-                            str(result.get_solution_result()))
+            failures += _ViolatedKinds(result.GetInfeasibleConstraintNames(prog)) or [
+                str(result.get_solution_result())]
     if best is None:
+        violated = ", ".join(dict.fromkeys(failures))  # in order of first appearance, once
         raise UnreachableError(f"no collision-free arm configuration reaches the palm target "
-                               f"from {config.seeds} seeds (e.g. {failures[0]})")
+                               f"from {config.seeds} seeds (violated: {violated})")
     return best
+
+
+# What each of the IK's constraint types means to a user, by the evaluator's class name.
+_CONSTRAINT_KINDS = {"PositionConstraint": "palm position",
+                     "OrientationConstraint": "palm orientation",
+                     "MinimumDistance": "collision clearance",
+                     "BoundingBox": "joint limits"}
+
+
+def _ViolatedKinds(names: list[str]) -> list[str]:
+    """Readable kinds of the violated constraints (Drake's names carry every bound)."""
+    kinds = []
+    for name in names:
+        kind = next((label for key, label in _CONSTRAINT_KINDS.items() if key in name),
+                    name.split(":")[0])
+        if kind not in kinds:
+            kinds.append(kind)
+    return kinds
