@@ -4,22 +4,33 @@ failures reported as failures, parallel candidates, the dataset pass and the app
 --optimize."""
 
 import json
+import logging
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-from pydrake.all import ExtractGradient, ExtractValue, InitializeAutoDiff, RigidTransform
+from pydrake.all import (
+    ExtractGradient,
+    ExtractValue,
+    InitializeAutoDiff,
+    IpoptSolver,
+    MathematicalProgram,
+    RigidTransform,
+    SolverOptions,
+)
 
 from mgdrake.grasp.dataset import GraspBatch, MakeProvenance, ReadDataset, VerifyDataset, WriteShard
 from mgdrake.grasp.energy import EnergyWeights, GraspEnergy, RolledContacts
 from mgdrake.grasp.penetration import MeshDistanceField
 from mgdrake.grasp.pregrasp import LoadPreGrasps, PreGrasp
 from mgdrake.grasp.program import (
+    IPOPT_ITERATION_LIMIT_WARNING,
     OptimizePreGrasps,
     PreGraspProgram,
     ProgramConfig,
     ProgramError,
+    QuietIpoptIterationLimit,
 )
 from mgdrake.grasp.program_tasks import OptimizeDataset, ProgramSummary
 from mgdrake.grasp.program_plant import PointKinematics
@@ -259,3 +270,25 @@ def test_synthesize_app_optimize_adds_the_program_summary(tmp_path):
         assert key in summary["program"]
     assert summary["program"]["attempted"] == summary["accepted"]
     assert "accept_rate" in summary and (out / "optimized" / "manifest.json").exists()
+
+
+def test_the_ipopt_fallback_hides_only_the_iteration_limit_warning(caplog):
+    prog = MathematicalProgram()
+    x = prog.NewContinuousVariables(2)
+    prog.AddCost((x[0] - 3) ** 4 + (x[1] + 1) ** 2)
+    options = SolverOptions()
+    options.SetOption(IpoptSolver().solver_id(), "max_iter", 1)
+
+    def Warnings():
+        return [r for r in caplog.records
+                if r.getMessage().startswith(IPOPT_ITERATION_LIMIT_WARNING)]
+
+    with caplog.at_level(logging.WARNING, logger="drake"):
+        IpoptSolver().Solve(prog, [0.0, 0.0], options)
+        assert Warnings(), "Drake no longer warns: the filter has nothing to drop"
+        caplog.clear()
+        with QuietIpoptIterationLimit():
+            IpoptSolver().Solve(prog, [0.0, 0.0], options)
+            logging.getLogger("drake").warning("another warning")
+        assert not Warnings()
+        assert [r.getMessage() for r in caplog.records] == ["another warning"]

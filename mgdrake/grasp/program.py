@@ -52,8 +52,10 @@ per-object contact assignment, ``PreGraspProgram.Solve`` refines the hand config
 ``OptimizePreGrasps`` runs many candidates, in parallel processes when asked.
 """
 
+import contextlib
+import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -81,6 +83,28 @@ from mgdrake.worker_pool import SpawnedPool
 
 class ProgramError(MgdrakeError, ValueError):
     """A pre-grasp program cannot be set up (malformed warm start or configuration)."""
+
+
+IPOPT_ITERATION_LIMIT_WARNING = "IPOPT terminated after exceeding the maximum iteration limit"
+
+
+@contextlib.contextmanager
+def QuietIpoptIterationLimit() -> Iterator[None]:
+    """Drops Drake's warning that IPOPT hit ``max_iter`` while the block runs.
+
+    The fallback caps IPOPT on purpose and checks its last iterate itself (``_Infeasible``),
+    so the warning says nothing the stage report does not; every other Drake message passes.
+    """
+    class Drop(logging.Filter):
+        def filter(self, record: logging.LogRecord) -> bool:
+            return not record.getMessage().startswith(IPOPT_ITERATION_LIMIT_WARNING)
+
+    logger, drop = logging.getLogger("drake"), Drop()
+    logger.addFilter(drop)
+    try:
+        yield
+    finally:
+        logger.removeFilter(drop)
 
 
 @dataclass
@@ -442,7 +466,8 @@ class PreGraspProgram:
                     solver_name = "SNOPT (feasibility)"
         if infeasible and config.ipopt_fallback:
             t = time.perf_counter()
-            fallback = IpoptSolver().Solve(prog, guess, self._IpoptOptions())
+            with QuietIpoptIterationLimit():
+                fallback = IpoptSolver().Solve(prog, guess, self._IpoptOptions())
             stages.append(StageReport(tau=self.tau, solver="IPOPT",
                                       status=str(fallback.get_solution_result()),
                                       cost=float(fallback.get_optimal_cost()),
