@@ -153,10 +153,5 @@ _CONSTRAINT_KINDS = {"PositionConstraint": "palm position",
 
 def _ViolatedKinds(names: list[str]) -> list[str]:
     """Readable kinds of the violated constraints (Drake's names carry every bound)."""
-    kinds = []
-    for name in names:
-        kind = next((label for key, label in _CONSTRAINT_KINDS.items() if key in name),
-                    name.split(":")[0])
-        if kind not in kinds:
-            kinds.append(kind)
-    return kinds
+    return [next((label for key, label in _CONSTRAINT_KINDS.items() if key in name),
+                 name.split(":")[0]) for name in names]
