@@ -27,9 +27,10 @@ run) makes the policy act every S seconds and hold its action in between, so exp
 lasts long enough for the fingers to feel it (keep the episode a whole number of holds).
 ``--ray-address local`` runs the ``--workers`` rollout workers as Ray actors on a Ray
 instance started here (listening on 127.0.0.1 only); ``--ray-address ADDRESS`` (e.g.
-``auto``) joins a running cluster; both need ``pip install 'mgdrake[ray]'``. ``--evaluate`` then runs the mean policy once from
-every pre-grasp and prints its success rate as JSON; rerunning a finished run's command
-with ``--evaluate`` evaluates its last checkpoint without training further.
+``auto``) joins a running cluster; both need ``pip install 'mgdrake[ray]'``.
+``--evaluate`` then runs the mean policy once from every pre-grasp and prints its success
+rate as JSON; rerunning a finished run's command with ``--evaluate`` evaluates its last
+checkpoint without training further.
 """
 
 import argparse

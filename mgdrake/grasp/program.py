@@ -88,6 +88,10 @@ class ProgramError(MgdrakeError, ValueError):
 IPOPT_ITERATION_LIMIT_WARNING = "IPOPT terminated after exceeding the maximum iteration limit"
 
 
+def _NotIpoptIterationLimit(record: logging.LogRecord) -> bool:
+    return not record.getMessage().startswith(IPOPT_ITERATION_LIMIT_WARNING)
+
+
 @contextlib.contextmanager
 def QuietIpoptIterationLimit() -> Iterator[None]:
     """Drops Drake's warning that IPOPT hit ``max_iter`` while the block runs.
@@ -95,11 +99,7 @@ def QuietIpoptIterationLimit() -> Iterator[None]:
     The fallback caps IPOPT on purpose and checks its last iterate itself (``_Infeasible``),
     so the warning says nothing the stage report does not; every other Drake message passes.
     """
-    class Drop(logging.Filter):
-        def filter(self, record: logging.LogRecord) -> bool:
-            return not record.getMessage().startswith(IPOPT_ITERATION_LIMIT_WARNING)
-
-    logger, drop = logging.getLogger("drake"), Drop()
+    logger, drop = logging.getLogger("drake"), _NotIpoptIterationLimit
     logger.addFilter(drop)
     try:
         yield
