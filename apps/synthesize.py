@@ -36,7 +36,7 @@ from pydrake.common.yaml import yaml_load_typed
 from tqdm import tqdm
 
 from mgdrake.errors import MgdrakeError
-from mgdrake.grasp.dataset import ReadDataset, ReadManifest, ReadShard
+from mgdrake.grasp.dataset import CompletedTasks, ReadDataset, ReadManifest, ReadShard
 from mgdrake.grasp.metrics import DiversityDeg
 from mgdrake.grasp.program import ProgramConfig
 from mgdrake.grasp.synthesis import SynthesisConfig, SynthesisError
@@ -107,6 +107,11 @@ def run(*, combinations, num: int, seed: int, out: Path, config: SynthesisConfig
         elif pool:
             pool.shutdown(cancel_futures=True)
         progress.close()
+    if interrupted:
+        # The signal may have landed inside a shard write (with one worker it runs here):
+        # adopt a shard renamed before its manifest entry, so the summary and the directory
+        # agree, as a resumed run would.
+        CompletedTasks(out)
     if program is not None and not interrupted:
         # Imported here: synthesis alone does not need the program's Drake plant.
         from mgdrake.grasp.program_tasks import OptimizeDataset, ProgramSummary

@@ -152,6 +152,32 @@ def test_initial_fingers_point_the_requested_way(hand, objects):
     assert torch.rad2deg(torch.atan2(fingers[:, 1], fingers[:, 0])).abs().max() > 90
 
 
+def test_an_interrupt_inside_a_shard_write_leaves_a_consistent_directory(tmp_path,
+                                                                          monkeypatch):
+    """The signal can land between a shard's rename and its manifest entry (with one
+    worker the write runs in the app's process): the app adopts that shard before its
+    summary, so the directory verifies and the summary counts what it holds."""
+    import mgdrake.grasp.dataset as dataset
+
+    write_manifest, calls = dataset._WriteManifest, []
+
+    def InterruptedSecondWrite(out_dir, manifest):
+        calls.append(1)
+        if len(calls) == 2:  # the second task's shard is on disk, its entry is not
+            raise KeyboardInterrupt
+        write_manifest(out_dir, manifest)
+
+    monkeypatch.setattr(dataset, "_WriteManifest", InterruptedSecondWrite)
+    out = tmp_path / "graspem"
+    assert synthesize_app.main(["--objects", "cube", "--num", "100000", "--out", str(out),
+                                "--batch-size", "4", "--steps", "5", "--refine-steps",
+                                "2"]) == 130
+    assert VerifyDataset(out)["tasks"] == 2
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] is True and summary["raw"] == 4 * 2
+    assert summary["accepted"] == sum(len(b) for b in ReadDataset(out))
+
+
 def test_app_stopped_by_sigterm_keeps_its_shards_and_summary(tmp_path):
     """The way a background run is stopped: finished shards stay, summary.json describes
     them and the exit status says it was interrupted (resuming is tested above)."""
