@@ -85,7 +85,7 @@ def run(*, combinations, num: int, seed: int, out: Path, config: SynthesisConfig
                     desc="accepted")
     work = functools.partial(RunSynthesisTask, out_dir=out, config=config)
     pool = SpawnedPool(max_workers=workers) if workers > 1 else None
-    interrupted = False
+    interrupted, sigterm = False, None
     try:
         while True:
             tasks = NextTasks(combinations, seed=seed, target=num, out_dir=out,
@@ -98,8 +98,9 @@ def run(*, combinations, num: int, seed: int, out: Path, config: SynthesisConfig
     except (KeyboardInterrupt, BrokenProcessPool):
         # Ctrl-C or SIGTERM (to this process, or to its group: then the workers end first and
         # the pool breaks): the finished shards are kept; the running tasks are lost and are
-        # redone by the next run. A repeated SIGTERM must not stop the summary.
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        # redone by the next run. A repeated SIGTERM must not stop the summary (the caller's
+        # handler comes back once it is written).
+        sigterm = signal.signal(signal.SIGTERM, signal.SIG_IGN)
         interrupted = True
     finally:
         if pool and interrupted:
@@ -107,6 +108,16 @@ def run(*, combinations, num: int, seed: int, out: Path, config: SynthesisConfig
         elif pool:
             pool.shutdown(cancel_futures=True)
         progress.close()
+    try:
+        return _Finish(out, start, interrupted=interrupted, program=program, workers=workers)
+    finally:
+        if sigterm is not None:
+            signal.signal(signal.SIGTERM, sigterm)
+
+
+def _Finish(out: Path, start: float, *, interrupted: bool, program: ProgramConfig | None,
+            workers: int) -> dict:
+    """The pre-grasp program (unless interrupted), then ``summary.json``; returns it."""
     if interrupted:
         # The signal may have landed inside a shard write (with one worker it runs here):
         # adopt a shard renamed before its manifest entry, so the summary and the directory

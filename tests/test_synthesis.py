@@ -2,6 +2,7 @@
 
 import importlib.util
 import json
+import signal
 from dataclasses import replace
 
 import numpy as np
@@ -169,9 +170,13 @@ def test_an_interrupt_inside_a_shard_write_leaves_a_consistent_directory(tmp_pat
 
     monkeypatch.setattr(dataset, "_WriteManifest", InterruptedSecondWrite)
     out = tmp_path / "graspem"
+    handler = signal.getsignal(signal.SIGTERM)
     assert synthesize_app.main(["--objects", "cube", "--num", "100000", "--out", str(out),
                                 "--batch-size", "4", "--steps", "5", "--refine-steps",
                                 "2"]) == 130
+    # SIGTERM is ignored only while the summary is written: a caller (or a child it starts
+    # later, which would inherit SIG_IGN) gets its own handler back.
+    assert signal.getsignal(signal.SIGTERM) is handler
     assert VerifyDataset(out)["tasks"] == 2
     summary = json.loads((out / "summary.json").read_text())
     assert summary["interrupted"] is True and summary["raw"] == 4 * 2
@@ -181,7 +186,6 @@ def test_an_interrupt_inside_a_shard_write_leaves_a_consistent_directory(tmp_pat
 def test_app_stopped_by_sigterm_keeps_its_shards_and_summary(tmp_path):
     """The way a background run is stopped: finished shards stay, summary.json describes
     them and the exit status says it was interrupted (resuming is tested above)."""
-    import signal
     import subprocess
     import sys
     import time
