@@ -10,7 +10,7 @@ takes some 12 s. Re-running the same command on the same ``--out`` continues fro
 completed iteration (the saved ``dagger_config.yaml`` is used; only ``--iterations`` and
 ``--workers`` may change on resume). ``--out`` gets the student checkpoint in
 ``student/`` (``LoadPolicyCheckpoint``; also ``iterations/NNNN/`` per iteration), the
-aggregated samples in ``data/`` and ``log.csv``; see ``mgdrake/lifting/dagger.py``.
+aggregated samples in ``data/`` and ``log.csv``; see ``mgdrake/learning/dagger.py``.
 A new run's student copies the teacher's action mapping; ``--config`` gives a full
 ``DaggerConfig`` YAML instead (e.g. fewer or smaller cameras).
 """
@@ -22,7 +22,7 @@ from pathlib import Path
 import torch
 
 from mgdrake.errors import MgdrakeError
-from mgdrake.lifting.dagger import (
+from mgdrake.learning.dagger import (
     CONFIG_NAME,
     DaggerConfig,
     RunDagger,

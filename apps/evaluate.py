@@ -14,7 +14,7 @@
 ``--pregrasp`` samples pre-grasps on unseen placements of training pairs (Gen-Pl), held-out
 pairs (Gen-Com) and out-of-domain objects (Gen-Geo) and writes ``DIR/pregrasp.json`` and
 ``DIR/pregrasp.md`` (Q1, PN, Div before and after the Drake program, seconds per 256; see
-``mgdrake.diffusion.evaluate``).
+``mgdrake.evaluation.pregrasp``).
 
     .venv/bin/python apps/evaluate.py --end-to-end --rows Syn-Pl,Syn-Com,Syn-Geo \\
         --num-scenes 8 --trials 5 --seed 0 --out out/end_to_end --workers 2
@@ -25,7 +25,7 @@ then the reach and the lift simulated ``--trials`` times under the perturbation 
 ``Gen-`` rows with the diffusion sampler (``--checkpoint``); ``-Pl`` are training pairs,
 ``-Com`` the held-out pairs, ``-Geo`` the out-of-domain objects. A scene whose pipeline fails
 counts as failed trials. It writes ``DIR/end_to_end.json``, ``.md`` and ``.png`` (see
-``mgdrake.pipeline.evaluate``).
+``mgdrake.evaluation.end_to_end``).
 
 ``--pregrasps`` takes a PreGrasp YAML file or a Grasp'Em dataset directory. Each pre-grasp
 is lifted ``--trials`` times under the perturbation protocol (object pose noise, friction and
@@ -45,7 +45,7 @@ import json
 import sys
 from pathlib import Path
 
-from mgdrake.diffusion.evaluate import AddPregraspArguments, RunPregraspEvaluation
+from mgdrake.evaluation.pregrasp import AddPregraspArguments, RunPregraspEvaluation
 from mgdrake.errors import MgdrakeError
 from mgdrake.torch_threads import UseTorchThreads
 
@@ -59,12 +59,13 @@ def _Range(text: str) -> list[float]:
 
 def _AddLiftArguments(parser: argparse.ArgumentParser) -> None:
     from mgdrake.lifting.controller_config import CONTROLLERS, POLICY, TEACHER, TEACHER_CHECKPOINT
-    from mgdrake.lifting.evaluate import DEFAULT_POLICY_CHECKPOINT
+    from mgdrake.evaluation.lift import DEFAULT_POLICY_CHECKPOINT
     lift = parser.add_argument_group("lift evaluation (--lift)")
-    lift.add_argument("--controller", default="model_based",
+    lift.add_argument("--controller", default=None,
                       help=f"one or more of {', '.join((*CONTROLLERS, TEACHER, POLICY))} "
                            f"(comma-separated), or all (the first three); teacher runs "
-                           f"--teacher-checkpoint, policy --policy-checkpoint")
+                           f"--teacher-checkpoint, policy --policy-checkpoint (default: "
+                           f"model_based; --end-to-end: the scenario's)")
     lift.add_argument("--teacher-checkpoint", default=str(TEACHER_CHECKPOINT),
                       help="the teacher controller's checkpoint directory (--lift)")
     lift.add_argument("--policy-checkpoint", default=None,
@@ -79,31 +80,42 @@ def _AddLiftArguments(parser: argparse.ArgumentParser) -> None:
     lift.add_argument("--hand", choices=("floating", "arm"), default="floating")
     lift.add_argument("--controller-config", type=Path,
                       help="LiftControllerConfig YAML (the controller field is overridden)")
-    lift.add_argument("--pose-noise-mm", type=float, default=5.0,
-                      help="largest horizontal object displacement [mm]")
-    lift.add_argument("--friction", type=_Range, default=[0.7, 1.2],
-                      help="object friction range LOW,HIGH")
-    lift.add_argument("--mass-scale", type=_Range, default=[0.7, 1.3],
-                      help="object mass factor range LOW,HIGH")
+    lift.add_argument("--pose-noise-mm", type=float, default=None,
+                      help="largest horizontal object displacement [mm] (default: "
+                           "PerturbationConfig's)")
+    lift.add_argument("--friction", type=_Range, default=None,
+                      help="object friction range LOW,HIGH (default: PerturbationConfig's)")
+    lift.add_argument("--mass-scale", type=_Range, default=None,
+                      help="object mass factor range LOW,HIGH (default: PerturbationConfig's)")
+
+
+def _Perturbation(args: argparse.Namespace, base):
+    """``base`` (a ``PerturbationConfig``) with the ranges given on the command line."""
+    from dataclasses import replace
+    given = {"position_noise_m": None if args.pose_noise_mm is None
+             else args.pose_noise_mm / 1000, "friction_range": args.friction,
+             "mass_scale_range": args.mass_scale}
+    return replace(base, **{k: v for k, v in given.items() if v is not None})
 
 
 def RunLift(args: argparse.Namespace) -> dict:
     """The --lift mode: evaluates the pre-grasps and writes DIR/lift.json and DIR/lift.png."""
     from mgdrake.lifting.controller_config import CONTROLLERS, LiftControllerConfig
-    from mgdrake.lifting.evaluate import (
+    from mgdrake.evaluation.lift import (
         DEFAULT_POLICY_CHECKPOINT,
         EvaluationConfig,
         Evaluate,
         EvaluationError,
-        LoadPreGraspsFrom,
         WriteReport,
     )
+    from mgdrake.grasp.pregrasp import LoadPreGraspsFrom
     from mgdrake.lifting.perturbation import PerturbationConfig
 
     if args.pregrasps is None:
         raise EvaluationError("--lift needs --pregrasps FILE_OR_DIR")
-    controllers = (list(CONTROLLERS) if args.controller == "all"
-                   else [c for c in args.controller.split(",") if c])
+    named = args.controller or LiftControllerConfig().controller
+    controllers = (list(CONTROLLERS) if named == "all"
+                   else [c for c in named.split(",") if c])
     controller = (LiftControllerConfig.from_yaml(args.controller_config.read_text())
                   if args.controller_config else LiftControllerConfig())
     config = EvaluationConfig(
@@ -111,9 +123,7 @@ def RunLift(args: argparse.Namespace) -> dict:
         workers=args.workers, controller=controller, cameras=args.cameras,
         policy_checkpoint=args.policy_checkpoint or DEFAULT_POLICY_CHECKPOINT,
         teacher_checkpoint=args.teacher_checkpoint,
-        perturbation=PerturbationConfig(position_noise_m=args.pose_noise_mm / 1000,
-                                        friction_range=args.friction,
-                                        mass_scale_range=args.mass_scale))
+        perturbation=_Perturbation(args, PerturbationConfig()))
     pregrasps = LoadPreGraspsFrom(args.pregrasps, limit=args.limit)
     report = Evaluate(pregrasps, config)
     path = WriteReport(args.out, report)
@@ -124,20 +134,28 @@ def RunLift(args: argparse.Namespace) -> dict:
 
 def RunEndToEnd(args: argparse.Namespace) -> dict:
     """The --end-to-end mode: writes DIR/end_to_end.json, .md and .png; returns the summaries."""
-    from mgdrake.lifting.perturbation import PerturbationConfig
-    from mgdrake.pipeline.evaluate import EndToEndConfig, EvaluateEndToEnd, WriteEndToEndReport
+    from mgdrake.evaluation.end_to_end import EndToEndConfig, EvaluateEndToEnd, WriteEndToEndReport
+    from mgdrake.pipeline.run import LoadPipelineScenario
+    pipeline = LoadPipelineScenario(args.scenario_name, text=args.scenario_text)
+    shorthands = [
+        (args.controller, pipeline.lift, "controller"),
+        (args.policy_checkpoint, pipeline.lift, "policy_checkpoint"),
+        (True if args.cameras else None, pipeline.lift, "cameras"),
+        (None if args.checkpoint is None else str(args.checkpoint), pipeline.proposal,
+         "diffusion_checkpoint"),
+        (args.arm_trials, pipeline.selection, "arm_trials"),
+        (args.rounds, pipeline.selection, "rounds"),
+        (args.finger_opening, pipeline.selection, "finger_opening"),
+        (args.robust_trials, pipeline.selection, "robust_trials"),
+    ]
+    for value, owner, name in shorthands:
+        if value is not None:
+            setattr(owner, name, value)
+    pipeline.perturbation = _Perturbation(args, pipeline.perturbation)
     config = EndToEndConfig(
         settings=[r for r in args.rows.split(",") if r], num_scenes=args.num_scenes,
-        num_objects=args.num_objects,
-        trials=args.trials, seed=args.seed, controller=args.controller, cameras=args.cameras,
-        diffusion_checkpoint=str(args.checkpoint), workers=args.workers,
-        policy_checkpoint=args.policy_checkpoint or "", arm_trials=args.arm_trials,
-        proposal_rounds=args.rounds, robust_trials=args.robust_trials,
-        finger_opening=args.finger_opening,
-        pregrasp_cache=str(args.pregrasp_cache or ""),
-        perturbation=PerturbationConfig(position_noise_m=args.pose_noise_mm / 1000,
-                                        friction_range=args.friction,
-                                        mass_scale_range=args.mass_scale)).Validate()
+        num_objects=args.num_objects, trials=args.trials, seed=args.seed, workers=args.workers,
+        pipeline=pipeline, pregrasp_cache=str(args.pregrasp_cache or "")).Validate()
     report = EvaluateEndToEnd(config, progress=lambda line: print(line, file=sys.stderr))
     path = WriteEndToEndReport(args.out, report)
     print(f"wrote {path}", file=sys.stderr)
@@ -168,24 +186,22 @@ def main(argv: list[str] | None = None) -> int:
         help="comma-separated Table II rows: Syn-Pl, Syn-Com, Syn-Geo (DFC), Gen-Pl, Gen-Com, "
              "Gen-Geo (diffusion)")
     end_to_end.add_argument(
-        "--arm-trials", type=int, default=3,
-        help="reachable candidates tried unperturbed (reach and lift) to choose the executed "
-             "one, as apps/plan_and_lift.py (0: the first reachable)")
+        "--scenario_name", default="EndToEnd",
+        help="the pipeline scenario run on every scene (mgdrake/pipeline/scenarios.yaml)")
     end_to_end.add_argument(
-        "--rounds", type=int, default=3,
-        help="with arm trials: proposal batches drawn at most until a candidate lifts every "
-             "object in all its arm trials")
-    end_to_end.add_argument(
-        "--finger-opening", type=float, default=0.2,
-        help="how far open the fingers arrive at the end of the reach (0: the pre-grasp's "
-             "own, 1: the flat open hand), as apps/plan_and_lift.py")
+        "--scenario_text", default="",
+        help="YAML overrides of that scenario, e.g. '{selection: {arm_trials: 0}}'")
+    end_to_end.add_argument("--arm-trials", type=int, default=None,
+                            help="shorthand for the scenario's selection.arm_trials")
+    end_to_end.add_argument("--rounds", type=int, default=None,
+                            help="shorthand for the scenario's selection.rounds")
+    end_to_end.add_argument("--finger-opening", type=float, default=None,
+                            help="shorthand for the scenario's selection.finger_opening")
     end_to_end.add_argument(
         "--num-objects", type=int, default=2,
         help="objects per scene (1-5; other than 2 only for the Syn-Pl and Gen-Pl rows)")
-    end_to_end.add_argument(
-        "--robust-trials", type=int, default=0,
-        help="with arm trials: perturbed trials (own seeds) of each candidate that lifts "
-             "unperturbed; candidates are ranked by the share that lift every object")
+    end_to_end.add_argument("--robust-trials", type=int, default=None,
+                            help="shorthand for the scenario's selection.robust_trials")
     end_to_end.add_argument(
         "--pregrasp-cache", type=Path, default=None,
         help="save each scene's proposals here and reuse them in later runs (compare "

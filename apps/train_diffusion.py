@@ -87,7 +87,7 @@ def WriteModelCard(out: Path, *, config: DiffusionConfig, data: Path, records: i
         f"validation (EMA) {summary['validation_loss']}. Full curve: `log.csv`.",
         "", "| combination | records |", "|---|---|", rows, "",
         "Pre-grasp quality (Q1, PN, Div before/after the program) is measured by "
-        "`mgdrake.diffusion.evaluate.EvaluatePregrasp`, not here.", "",
+        "`mgdrake.evaluation.pregrasp.EvaluatePregrasp`, not here.", "",
     ]
     (out / "MODEL_CARD.md").write_text("\n".join(lines))
 

@@ -20,7 +20,7 @@ The output directory gets ``config.yaml`` + ``policy.safetensors`` (what
 ``optimizer.safetensors``). ``--residual`` (a new run) trains a residual policy on the
 model-based ``LiftController``, which lifts most refined pre-grasps on its own, so PPO
 starts from its success rate instead of from nothing. ``--curriculum P2 P3`` turns on the
-paper's curriculum (``mgdrake.lifting.curriculum``): synthetic pre-grasps, then from
+paper's curriculum (``mgdrake.learning.curriculum``): synthetic pre-grasps, then from
 iteration P2 a mix with imprecise ones (objects moved by up to 10 mm), from P3 mostly
 imprecise ones; ``log.csv`` records each iteration's phase. ``--action-hold-s S`` (a new
 run) makes the policy act every S seconds and hold its action in between, so exploration
@@ -42,8 +42,8 @@ import torch
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.lifting.policy import LoadPolicyCheckpoint
-from mgdrake.lifting.ppo import TRAIN_CONFIG_NAME, Train, TrainConfig
-from mgdrake.lifting.rollout import EvaluatePolicy
+from mgdrake.learning.ppo import TRAIN_CONFIG_NAME, Train, TrainConfig
+from mgdrake.learning.rollout import EvaluatePolicy
 
 
 def MakeConfig(args: argparse.Namespace) -> TrainConfig:

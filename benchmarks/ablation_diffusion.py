@@ -4,7 +4,7 @@
 Train the three rows alike first (same data and steps) into ROOT/ours, ROOT/joints
 (``--representation joints``) and ROOT/no_embedding (``--no-object-embedding``) with
 ``apps/train_diffusion.py``; this script samples each on the same scenes, refines with the
-Drake program (``mgdrake.diffusion.evaluate.EvaluateAblation``) and writes
+Drake program (``mgdrake.evaluation.pregrasp.EvaluateAblation``) and writes
 ``OUT/ablation.json`` and ``OUT/ablation.md``.
 
     .venv/bin/python benchmarks/ablation_diffusion.py --root /work/ablation --num-scenes 4 \\
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import torch
 
-from mgdrake.diffusion.evaluate import EvaluateAblation
+from mgdrake.evaluation.pregrasp import EvaluateAblation
 
 ROWS = {"Ours": "ours", "Joint Angles": "joints", "w/o Obj Embd": "no_embedding"}
 

@@ -4,7 +4,7 @@
     .venv/bin/python benchmarks/bench_lift.py --pregrasps tests/data/pregrasps_small.yaml \\
         --trials 5 --seed 0 --workers 2
 
-Runs ``mgdrake.lifting.evaluate.Evaluate`` (direct, squeeze, model_based; floating hand placed
+Runs ``mgdrake.evaluation.lift.Evaluate`` (direct, squeeze, model_based; floating hand placed
 at each pre-grasp; object pose noise 5 mm, friction [0.7, 1.2], mass x[0.7, 1.3] unless told
 otherwise) and prints JSON: per controller the success rate, the any-object rate, the mean
 lowest lift height and the seconds per episode, plus the machine and the protocol. With
@@ -18,7 +18,8 @@ import platform
 import time
 from pathlib import Path
 
-from mgdrake.lifting.evaluate import EvaluationConfig, Evaluate, LoadPreGraspsFrom
+from mgdrake.evaluation.lift import EvaluationConfig, Evaluate
+from mgdrake.grasp.pregrasp import LoadPreGraspsFrom
 from mgdrake.lifting.perturbation import PerturbationConfig
 
 
@@ -61,7 +62,7 @@ def main() -> None:
               "protocol": report["protocol"], "perturbed": _Brief(report),
               "perturbed_by_objects": ByObjectCount(report, pregrasps)}
     if args.out:
-        from mgdrake.lifting.evaluate import WriteReport
+        from mgdrake.evaluation.lift import WriteReport
         WriteReport(args.out, report)
     if args.unperturbed:
         config = EvaluationConfig(trials=1, seed=args.seed, workers=args.workers,

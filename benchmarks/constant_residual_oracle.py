@@ -34,7 +34,8 @@ from pydrake.all import MultibodyPlant
 
 from mgdrake.lifting.contacts import HandActuation
 from mgdrake.lifting.controller_config import TEACHER
-from mgdrake.lifting.evaluate import EvaluationConfig, Evaluate, LoadPreGraspsFrom
+from mgdrake.evaluation.lift import EvaluationConfig, Evaluate
+from mgdrake.grasp.pregrasp import LoadPreGraspsFrom
 from mgdrake.lifting.perturbation import PerturbationConfig
 from mgdrake.lifting.policy import ACTION_SIZE, LiftPolicy, PolicyConfig, SavePolicyCheckpoint
 from mgdrake.station import AddRobot

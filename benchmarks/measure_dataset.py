@@ -18,7 +18,7 @@ import platform
 import numpy as np
 import torch
 
-from mgdrake.diffusion.evaluate import MeasurePreGrasps
+from mgdrake.evaluation.pregrasp import MeasurePreGrasps
 from mgdrake.grasp.dataset import ReadDataset
 from mgdrake.grasp.metrics import DiversityDeg
 from mgdrake.grasp.pregrasp import PreGraspsFromBatch

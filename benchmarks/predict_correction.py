@@ -31,11 +31,12 @@ import numpy as np
 import torch
 
 from mgdrake.lifting.controller_config import TEACHER
-from mgdrake.lifting.evaluate import EvaluationConfig, LoadPreGraspsFrom
+from mgdrake.evaluation.lift import EvaluationConfig
+from mgdrake.grasp.pregrasp import LoadPreGraspsFrom
 from mgdrake.lifting.perturbation import PerturbationConfig
 from mgdrake.lifting.policy import PolicyConfig
-from mgdrake.lifting.ppo import RolloutConfig, TrainConfig
-from mgdrake.lifting.rollout import RolloutWorker
+from mgdrake.learning.ppo import RolloutConfig, TrainConfig
+from mgdrake.learning.rollout import RolloutWorker
 from mgdrake.torch_threads import UseTorchThreads
 
 # The sibling script (run from the repository root: benchmarks/ is on sys.path).

@@ -19,9 +19,9 @@ import numpy as np
 import torch
 from scipy.stats import spearmanr
 
-from mgdrake.diffusion.evaluate import MeasurePreGrasps
+from mgdrake.evaluation.pregrasp import MeasurePreGrasps
 from mgdrake.hand.hand_model import HandModel
-from mgdrake.lifting.evaluate import LoadPreGraspsFrom
+from mgdrake.grasp.pregrasp import LoadPreGraspsFrom
 
 _METRICS = ("Q1", "Q1_paper", "PN_mm")
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
-from pydrake.all import Quaternion, RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.all import Quaternion, RigidTransform, RotationMatrix
 from pydrake.common.yaml import yaml_dump_typed
 
 from mgdrake.errors import PlacementError, ScenarioError

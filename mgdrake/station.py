@@ -24,35 +24,31 @@ from pydrake.all import (
     Diagram,
     DiagramBuilder,
     LeafSystem,
-    LoadModelDirectives,
     Meshcat,
     MeshcatVisualizer,
     MultibodyPlant,
     MultibodyPlantConfig,
-    Parser,
     PdControllerGains,
-    ProcessModelDirectives,
     RigidTransform,
     RollPitchYaw,
 )
 
-from mgdrake import MODELS_DIR
 from mgdrake.errors import ScenarioError
 from mgdrake.objects import AddObject
+from mgdrake.robot import (  # noqa: F401 - the station's robot names, re-exported
+    ARM_INSTANCE,
+    BASE_INSTANCE,
+    BASE_JOINTS,
+    HAND_INSTANCE,
+    PALM_LINK,
+    WRIST_JOINTS,
+    AddRobot,
+    AddTable,
+    FingerJointNames,
+    MakeParser,
+)
 from mgdrake.scene import TabletopScene
 from mgdrake.typed_yaml import LoadTypedYaml
-
-PACKAGE_NAME = "shadow_hand_ur10e"
-PACKAGE_DIR = MODELS_DIR / PACKAGE_NAME
-HAND_INSTANCE = "shadow_hand"
-BASE_INSTANCE = "floating_base"
-ARM_INSTANCE = "ur10e"
-BASE_JOINTS = ("base_x", "base_y", "base_z", "base_roll", "base_pitch", "base_yaw")
-TABLE_DIRECTIVE = "table.dmd.yaml"
-DIRECTIVES = {
-    "floating": [TABLE_DIRECTIVE, "floating_hand.dmd.yaml"],
-    "arm": [TABLE_DIRECTIVE, "ur10e_hand.dmd.yaml"],
-}
 
 
 def _DefaultPlantConfig() -> MultibodyPlantConfig:
@@ -107,42 +103,6 @@ class Scenario:
         return LoadTypedYaml(Scenario, text, error=ScenarioError, what="scenario")
 
 
-def MakeParser(plant: MultibodyPlant) -> Parser:
-    """A parser that resolves ``package://shadow_hand_ur10e/...`` offline."""
-    parser = Parser(plant)
-    parser.package_map().Add(PACKAGE_NAME, str(PACKAGE_DIR))
-    return parser
-
-
-def AddRobot(plant: MultibodyPlant, *, hand: str) -> dict[str, object]:
-    """Adds the table and the robot variant to an unfinalized plant.
-
-    Args:
-        plant: the plant.
-        hand: "floating" or "arm".
-
-    Returns:
-        The model instances added, by name.
-    """
-    if hand not in DIRECTIVES:
-        raise ScenarioError(f"unknown hand variant '{hand}': choose one of {sorted(DIRECTIVES)}")
-    return _AddDirectives(plant, DIRECTIVES[hand])
-
-
-def AddTable(plant: MultibodyPlant):
-    """Adds the table (top at z = 0) to an unfinalized plant; returns its model instance."""
-    return _AddDirectives(plant, [TABLE_DIRECTIVE])["table"]
-
-
-def _AddDirectives(plant: MultibodyPlant, names: list[str]) -> dict[str, object]:
-    parser = MakeParser(plant)
-    added = {}
-    for name in names:
-        for info in ProcessModelDirectives(LoadModelDirectives(str(PACKAGE_DIR / name)), parser):
-            added[info.model_name] = info.model_instance
-    return added
-
-
 def AddSceneObjects(plant: MultibodyPlant, *, scene: TabletopScene) -> list:
     """Adds each scene object as a free body with its default pose X_WO; returns the bodies."""
     bodies = []
@@ -161,10 +121,10 @@ def PalmPoseToBasePositions(plant: MultibodyPlant, X_WH: RigidTransform) -> np.n
     """
     context = plant.CreateDefaultContext()
     hand = plant.GetModelInstanceByName(HAND_INSTANCE)
-    for name in ("WRJ1", "WRJ0"):
+    for name in WRIST_JOINTS:
         plant.GetJointByName(name, hand).set_angle(context, 0.0)
     X_BH = plant.CalcRelativeTransform(context, plant.GetFrameByName("base_link"),
-                                       plant.GetFrameByName("palm", hand))
+                                       plant.GetFrameByName(PALM_LINK, hand))
     X_WB = X_WH @ X_BH.inverse()
     rpy = RollPitchYaw(X_WB.rotation())
     return np.concatenate([X_WB.translation(), rpy.vector()])
@@ -202,9 +162,8 @@ class GravityFeedforward(LeafSystem):
 
 
 def _SetDefaults(plant: MultibodyPlant, scenario: Scenario, hand_model_instance) -> None:
-    from mgdrake.hand.hand_model import HandModel  # torch import only where needed
     if scenario.finger_positions is not None:
-        fingers = HandModel().finger_joints
+        fingers = FingerJointNames()
         if len(scenario.finger_positions) != len(fingers):
             raise ScenarioError(f"finger_positions needs {len(fingers)} values "
                                 f"({', '.join(fingers)}), got {len(scenario.finger_positions)}")
@@ -243,7 +202,7 @@ def MakeStation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Diagra
     AddSceneObjects(plant, scene=scenario.scene)
     hand = plant.GetModelInstanceByName(HAND_INSTANCE)
     if scenario.hand == "floating":
-        for name in ("WRJ1", "WRJ0"):
+        for name in WRIST_JOINTS:
             # Actuators carry their joint's name (the URDF transmissions say so).
             plant.GetJointActuatorByName(name, hand).set_controller_gains(
                 PdControllerGains(p=scenario.wrist_kp, d=scenario.wrist_kd))

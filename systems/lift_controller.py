@@ -43,11 +43,10 @@ from mgdrake.lifting.base_lift import ArmPalmLift, FloatingBaseLift, MinimumJerk
 from mgdrake.lifting.contacts import HandActuation, LinkFinger, PreGraspContactGeometry
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.grasp_forces import GraspForceQp
-from mgdrake.station import BASE_INSTANCE, HAND_INSTANCE
+from mgdrake.robot import BASE_INSTANCE, HAND_INSTANCE, WRIST_JOINTS
 
 NUM_HAND = 20
 NUM_DRIVEN = 6
-WRIST = ("WRJ1", "WRJ0")
 
 
 class LiftController(LeafSystem):
@@ -73,10 +72,10 @@ class LiftController(LeafSystem):
         self._q_index = np.array([a.joint().position_start() for a in self._act.actuators])
         self._q_pre = np.asarray(q_start)[self._q_index]
         for k, name in enumerate(self._act.joint_names):
-            if name in WRIST:
+            if name in WRIST_JOINTS:
                 self._q_pre[k] = 0.0
         self._actuated_fingers = [k for k, name in enumerate(self._act.joint_names)
-                                  if name not in WRIST]
+                                  if name not in WRIST_JOINTS]
         if hand_variant == "floating":
             self._lift = FloatingBaseLift(
                 plant, self._DrivenStart(plant, q_start, BASE_INSTANCE),
@@ -204,7 +203,7 @@ class LiftController(LeafSystem):
         if not rows:
             return np.zeros(NUM_HAND)
         A, b = np.array(rows), np.array(gaps)
-        A[:, [k for k, name in enumerate(self._act.joint_names) if name in WRIST]] = 0.0
+        A[:, [k for k, name in enumerate(self._act.joint_names) if name in WRIST_JOINTS]] = 0.0
         return A.T @ np.linalg.solve(A @ A.T + damping * np.eye(len(b)), b)
 
     # ---------------------------------------------------------------------------- outputs

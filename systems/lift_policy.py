@@ -55,7 +55,7 @@ the arm's reach); until then the outputs hold the initial command.
 For PPO, pass ``seed`` (sampled, reproducible actions instead of the mean) and a
 ``step_hook`` that receives each action's plant context, observation, action, log-prob
 and value. For DAgger, ``action_override`` may replace any of the network's actions with
-an expert's (``mgdrake.lifting.dagger``).
+an expert's (``mgdrake.learning.dagger``).
 
 Threads: the network is evaluated on one observation at a time, which torch's intra-op
 thread pool slows down, badly on a loaded CPU (``mgdrake.torch_threads``: 0.03 ms with one
@@ -95,8 +95,8 @@ from mgdrake.lifting.contacts import HandActuation
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.observations import ObservationBuilder, ObservationGoals
 from mgdrake.lifting.policy import ACTION_SIZE, LiftPolicy
-from mgdrake.station import ARM_INSTANCE, BASE_INSTANCE
-from systems.lift_controller import NUM_DRIVEN, NUM_HAND, WRIST, LiftController
+from mgdrake.robot import ARM_INSTANCE, BASE_INSTANCE, WRIST_JOINTS
+from systems.lift_controller import NUM_DRIVEN, NUM_HAND, LiftController
 from systems.lifting_station import LiftingStationPlant
 
 
@@ -165,10 +165,10 @@ class LiftPolicySystem(LeafSystem):
         q_start = np.asarray(q_start, float)
         self._q_pre = q_start[[a.joint().position_start() for a in act.actuators]]
         for k, name in enumerate(act.joint_names):
-            if name in WRIST:
+            if name in WRIST_JOINTS:
                 self._q_pre[k] = 0.0
         self._fingers = np.array([k for k, name in enumerate(act.joint_names)
-                                  if name not in WRIST])
+                                  if name not in WRIST_JOINTS])
         if len(self._fingers) + NUM_DRIVEN != ACTION_SIZE:
             raise MgdrakeError(f"the hand has {len(self._fingers)} actuated finger joints; "
                                f"the policy's action expects {ACTION_SIZE - NUM_DRIVEN}")

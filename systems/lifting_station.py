@@ -7,7 +7,10 @@ variant: the floating hand of the paper's protocol, its base commanded through t
 
 - optional RGB-D cameras (``config.cameras``; none by default, for fast evaluation; the
   three of ``systems/lifting_scenarios.yaml``'s ``WithCameras`` for vision), each exporting
-  ``{name}.rgb_image`` and ``{name}.depth_image``;
+  ``{name}.rgb_image``, ``{name}.depth_image`` and ``{name}.label_image`` (the renderer's
+  per-pixel ``RenderLabel``: MultibodyPlant labels each visual geometry with its body's
+  index, so every object has its own label; ``systems/object_pose_estimator.py`` segments
+  the objects with it);
 - with cameras, ``PointCloudFusion`` exporting ``point_cloud`` (a fixed-size PointCloud);
 - ``SuccessMonitor`` exporting ``lift_heights`` and ``success``.
 
@@ -92,6 +95,7 @@ def MakeLiftingStation(config: LiftingStationConfig, *,
     for camera, sensor in zip(config.cameras, sensors):
         builder.ExportOutput(sensor.color_image_output_port(), f"{camera.name}.rgb_image")
         builder.ExportOutput(sensor.depth_image_32F_output_port(), f"{camera.name}.depth_image")
+        builder.ExportOutput(sensor.label_image_output_port(), f"{camera.name}.label_image")
     if sensors:
         fusion = builder.AddNamedSystem("point_cloud_fusion",
                                         PointCloudFusion(config.cameras, config.point_cloud))

@@ -1,6 +1,8 @@
 """Shared fixtures: plants built from the package's model files, and a fixture pre-grasp."""
 
+import runpy
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 from pydrake.all import AddMultibodyPlant, DiagramBuilder, MultibodyPlantConfig
@@ -9,6 +11,12 @@ from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.station import AddRobot
 
 PREGRASPS_SMALL = Path(__file__).parent / "data" / "pregrasps_small.yaml"
+APPS_DIR = Path(__file__).resolve().parents[1] / "apps"
+
+
+def LoadApp(name: str) -> SimpleNamespace:
+    """The functions of ``apps/{name}.py`` (apps are scripts, not a package: no sys.path)."""
+    return SimpleNamespace(**runpy.run_path(str(APPS_DIR / f"{name}.py"), run_name=name))
 CUBE_AND_CYLINDER = 4  # its index in PREGRASPS_SMALL
 
 

@@ -2,13 +2,13 @@
 
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "apps"))
-import plan_and_lift  # noqa: E402
+from conftest import LoadApp
+
+plan_and_lift = LoadApp("plan_and_lift")
 
 FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")

@@ -7,7 +7,6 @@ three 160x120 cameras over 1.8 s); everything else is the real path.
 import csv
 import json
 import shutil
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +15,7 @@ import torch
 from pydrake.all import DiagramBuilder, Simulator
 
 from mgdrake.grasp.pregrasp import LoadPreGrasps
-from mgdrake.lifting.dagger import (
+from mgdrake.learning.dagger import (
     ActionError,
     DaggerConfig,
     DaggerError,
@@ -27,7 +26,7 @@ from mgdrake.lifting.dagger import (
     StudentConfigFor,
     TeacherExpert,
 )
-from mgdrake.lifting.episode import EpisodeScenario
+from systems.lift_episode import EpisodeScenario
 from mgdrake.lifting.observations import ObservationLayout
 from mgdrake.lifting.perturbation import Perturbation
 from mgdrake.lifting.policy import (
@@ -38,9 +37,9 @@ from mgdrake.lifting.policy import (
 )
 from systems.lift_policy import LiftPolicySystem
 from systems.lifting_station import LiftingStationConfig, LiftingStationPlant, MakeLiftingStation
+from conftest import LoadApp
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "apps"))
-from distill_policy import main as distill_main  # noqa: E402
+distill_main = LoadApp("distill_policy").main
 
 FIXTURE = Path(__file__).parent / "data" / "pregrasps_small.yaml"
 CUBE_AND_CYLINDER = 4

@@ -299,7 +299,7 @@ def test_held_out_pairs_cover_every_training_object():
 
 
 def test_evaluation_writes_the_settings_table(trained_checkpoint, tmp_path):
-    from mgdrake.diffusion.evaluate import EvaluatePregrasp
+    from mgdrake.evaluation.pregrasp import EvaluatePregrasp
 
     report = EvaluatePregrasp("diffusion", 1, 0, tmp_path, grasps_per_scene=2,
                               timing_batch=0, refine=False, checkpoint_dir=trained_checkpoint,
@@ -317,7 +317,7 @@ def test_evaluation_writes_the_settings_table(trained_checkpoint, tmp_path):
 def test_evaluation_after_the_program_and_when_it_fails(trained_checkpoint, tmp_path):
     from types import SimpleNamespace
 
-    from mgdrake.diffusion.evaluate import EvaluatePregrasp, MeasurePreGrasps
+    from mgdrake.evaluation.pregrasp import EvaluatePregrasp, MeasurePreGrasps
 
     seen = []
 

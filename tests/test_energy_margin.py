@@ -2,7 +2,6 @@
 gradients; off by default, so the default energy is unchanged."""
 
 import numpy as np
-import pytest
 import torch
 
 from mgdrake.grasp.energy import (

@@ -1,11 +1,11 @@
 """apps/evaluate.py --pregrasp: the Table II pre-grasp rows from the command line."""
 
 import json
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "apps"))
-import evaluate  # noqa: E402
+from conftest import LoadApp
+
+evaluate = LoadApp("evaluate")
 
 DEMO = Path(__file__).resolve().parents[1] / "checkpoints" / "diffusion" / "demo-proxy"
 

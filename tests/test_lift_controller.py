@@ -8,7 +8,7 @@ from pydrake.all import Simulator
 
 from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.lifting.controller_config import ControllerConfigError, LiftControllerConfig
-from mgdrake.lifting.episode import BuildEpisode, EpisodeTask, RunLiftEpisode
+from systems.lift_episode import BuildEpisode, EpisodeTask, RunLiftEpisode
 from mgdrake.lifting.observations import ObservationBuilder, ObservationGoals, ObservationLayout
 from mgdrake.lifting.perturbation import Perturbation
 from systems.lifting_station import LiftingStationPlant
@@ -53,7 +53,8 @@ def test_arm_mounted_hand_lifts_by_differential_ik_and_reports_unreachable_grasp
 
 def test_controller_is_a_50_hz_discrete_update_and_observations_follow_table_one(pregrasps):
     pregrasp = pregrasps[CUBE_AND_CYLINDER]
-    diagram, context, duration = BuildEpisode(_Task(pregrasp, "model_based"))
+    episode = BuildEpisode(_Task(pregrasp, "model_based"))
+    diagram, context, duration = episode.diagram, episode.context, episode.end_s
     assert duration == pytest.approx(1.8)
     controller = diagram.GetSubsystemByName("controller")
     for i in range(controller.num_output_ports()):

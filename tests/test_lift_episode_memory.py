@@ -12,12 +12,12 @@ from pathlib import Path
 import pytest
 import torch
 
-import mgdrake.lifting.rollout as rollout
+import mgdrake.learning.rollout as rollout
 from mgdrake.lifting.controller_config import LiftControllerConfig
-from mgdrake.lifting.episode import BuildEpisode, EpisodeTask
+from systems.lift_episode import BuildEpisode, EpisodeTask
 from mgdrake.lifting.perturbation import Perturbation
 from mgdrake.lifting.policy import LiftPolicy, PolicyConfig, PolicyWeights
-from mgdrake.lifting.ppo import RolloutConfig, TrainConfig
+from mgdrake.learning.ppo import RolloutConfig, TrainConfig
 
 FIXTURE = Path(__file__).parent / "data" / "pregrasps_small.yaml"
 torch.set_num_threads(1)
@@ -32,9 +32,9 @@ def _Freed(ref) -> bool:
 def test_a_controller_episode_is_freed(pregrasp, controller):
     task = EpisodeTask(pregrasp=pregrasp, controller=LiftControllerConfig(controller=controller),
                        perturbation=Perturbation.Identity(len(pregrasp.scene.objects)))
-    diagram, context, _ = BuildEpisode(task)
-    ref = weakref.ref(diagram)
-    del diagram, context
+    episode = BuildEpisode(task)
+    ref = weakref.ref(episode.diagram)
+    del episode
     assert _Freed(ref)
 
 
@@ -42,9 +42,9 @@ def test_a_residual_policy_rollout_episode_is_freed(pregrasp, monkeypatch):
     built = []
 
     def Build(*args, **kwargs):
-        diagram, context, duration = BuildEpisode(*args, **kwargs)
-        built.append(weakref.ref(diagram))
-        return diagram, context, duration
+        episode = BuildEpisode(*args, **kwargs)
+        built.append(weakref.ref(episode.diagram))
+        return episode
 
     monkeypatch.setattr(rollout, "BuildEpisode", Build)
     config = TrainConfig(policy=PolicyConfig(hidden_sizes=[16], residual=True),

@@ -9,7 +9,7 @@ from pydrake.all import Simulator
 
 from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.lifting.controller_config import LiftControllerConfig
-from mgdrake.lifting.episode import (
+from systems.lift_episode import (
     BuildEpisode,
     EpisodeConfigError,
     EpisodeTask,
@@ -44,7 +44,8 @@ def _Subsystems(diagram) -> list[str]:
 
 def test_smoke_checkpoint_runs_a_full_floating_episode(pregrasp):
     task = _Task(pregrasp, SMOKE_CHECKPOINT)
-    diagram, context, duration = BuildEpisode(task)
+    episode = BuildEpisode(task)
+    diagram, context, duration = episode.diagram, episode.context, episode.end_s
     names = _Subsystems(diagram)
     assert "lift_policy" in names and "controller" not in names
     assert duration == pytest.approx(LiftControllerConfig().duration_s)  # 1.8 s, no override
@@ -69,7 +70,8 @@ def test_policy_config_sets_the_episode_length(pregrasp, tmp_path):
     torch.manual_seed(0)
     SavePolicyCheckpoint(tmp_path / "short", policy=LiftPolicy(
         PolicyConfig(hidden_sizes=[16], episode_s=0.1)))
-    diagram, context, duration = BuildEpisode(_Task(pregrasp, tmp_path / "short"))
+    episode = BuildEpisode(_Task(pregrasp, tmp_path / "short"))
+    diagram, context, duration = episode.diagram, episode.context, episode.end_s
     assert duration == 0.1
     with pytest.raises(PolicyCheckpointError, match="episode_s"):
         PolicyConfig(episode_s=0.0).Validate()
@@ -97,7 +99,8 @@ def test_zero_residual_on_the_model_based_controller_reproduces_its_lift(pregras
         policy.actor[-1].weight.zero_()  # the mean action is exactly 0
     SavePolicyCheckpoint(tmp_path / "residual", policy=policy)
     task = _Task(pregrasp, tmp_path / "residual")
-    diagram, context, duration = BuildEpisode(task)
+    episode = BuildEpisode(task)
+    diagram, context, duration = episode.diagram, episode.context, episode.end_s
     names = _Subsystems(diagram)
     assert "lift_policy" in names and "lift_policy.reference" in names
     system = diagram.GetSubsystemByName("lift_policy")
@@ -122,7 +125,7 @@ def test_zero_residual_on_the_model_based_controller_reproduces_its_lift(pregras
 def test_residual_policy_says_when_its_reference_is_not_connected(pregrasp):
     from pydrake.all import DiagramBuilder
 
-    from mgdrake.lifting.episode import EpisodeScenario
+    from systems.lift_episode import EpisodeScenario
     from systems.lift_policy import LiftPolicySystem, PolicyInputError
     from systems.lifting_station import (
         LiftingStationConfig,
@@ -146,7 +149,8 @@ def test_residual_policy_says_when_its_reference_is_not_connected(pregrasp):
 def test_student_policy_takes_the_station_point_cloud_with_cameras(pregrasp, tmp_path):
     SavePolicyCheckpoint(tmp_path / "student", policy=LiftPolicy(
         PolicyConfig(variant="student", hidden_sizes=[16], num_points=32)))
-    diagram, context, _ = BuildEpisode(_Task(pregrasp, tmp_path / "student", cameras=True))
+    episode = BuildEpisode(_Task(pregrasp, tmp_path / "student", cameras=True))
+    diagram, context = episode.diagram, episode.context
     system = diagram.GetSubsystemByName("lift_policy")
     Simulator(diagram, context).AdvanceTo(0.02)  # two updates (t = 0, 0.02), no error
     cloud = system.GetInputPort("point_cloud").Eval(system.GetMyContextFromRoot(context))

@@ -1,20 +1,19 @@
 """The lift evaluation: paired perturbations, the process pool, lift.json and the CLI."""
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from mgdrake.grasp.pregrasp import LoadPreGrasps
-from mgdrake.lifting.evaluate import EvaluationConfig, EvaluationError, MakeEpisodeTasks
+from mgdrake.evaluation.lift import EvaluationConfig, EvaluationError, MakeEpisodeTasks
 from mgdrake.lifting.perturbation import PerturbationConfig, SamplePerturbation
+from conftest import LoadApp
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURE = ROOT / "tests" / "data" / "pregrasps_small.yaml"
-sys.path.insert(0, str(ROOT / "apps"))
-import evaluate as evaluate_app  # noqa: E402
+evaluate_app = LoadApp("evaluate")
 
 
 def test_perturbations_are_seeded_within_range_and_shared_by_controllers():
@@ -127,8 +126,7 @@ def test_the_teacher_and_a_policy_run_side_by_side_from_their_own_checkpoints(tm
 
 
 def test_a_directory_of_pregrasp_files_is_read_in_name_order(tmp_path):
-    from mgdrake.grasp.pregrasp import SavePreGrasps
-    from mgdrake.lifting.evaluate import LoadPreGraspsFrom
+    from mgdrake.grasp.pregrasp import LoadPreGraspsFrom, PreGraspError, SavePreGrasps
     fixture = LoadPreGrasps(FIXTURE)
     SavePreGrasps(tmp_path / "b.yaml", fixture[2:4])
     SavePreGrasps(tmp_path / "a.yaml", fixture[:2])
@@ -138,5 +136,5 @@ def test_a_directory_of_pregrasp_files_is_read_in_name_order(tmp_path):
         p.X_WH.translation().tolist() for p in fixture[:4]]
     empty = tmp_path / "empty"
     empty.mkdir()
-    with pytest.raises(EvaluationError, match="manifest.json"):
+    with pytest.raises(PreGraspError, match="manifest.json"):
         LoadPreGraspsFrom(empty)

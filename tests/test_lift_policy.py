@@ -8,7 +8,7 @@ import torch
 from pydrake.all import DiagramBuilder, Simulator
 
 from mgdrake.errors import MgdrakeError
-from mgdrake.lifting.episode import EpisodeScenario
+from systems.lift_episode import EpisodeScenario
 from mgdrake.lifting.perturbation import Perturbation
 from mgdrake.lifting.policy import (
     LiftPolicy,

@@ -1,4 +1,4 @@
-"""The end-to-end evaluation (``mgdrake.pipeline.evaluate``): scenes, failures, report."""
+"""The end-to-end evaluation (``mgdrake.evaluation.end_to_end``): scenes, failures, report."""
 
 import json
 from pathlib import Path
@@ -11,7 +11,7 @@ from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.perturbation import Perturbation
 from mgdrake.objects import ObjectNames
-from mgdrake.pipeline.evaluate import (
+from mgdrake.evaluation.end_to_end import (
     EndToEndConfig,
     EndToEndError,
     MakeSceneTasks,
@@ -20,6 +20,7 @@ from mgdrake.pipeline.evaluate import (
     WriteEndToEndReport,
 )
 from mgdrake.pipeline.reach import PlanFirstReachable
+from mgdrake.pipeline.run import LoadPipelineScenario
 from mgdrake.pipeline.simulate import SimulateReachAndLift
 
 FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"
@@ -65,8 +66,9 @@ def test_bad_requests_are_clear_errors():
 
 def test_a_failed_pipeline_counts_its_trials_as_failures_and_is_reported(tmp_path):
     # Ten Langevin steps accept nothing: the proposal fails, the scene's trials count as lost.
-    config = EndToEndConfig(settings=["Syn-Pl"], num_scenes=1, trials=3, batch_size=4,
-                            steps=10, refine_steps=2)
+    pipeline = LoadPipelineScenario(
+        "EndToEnd", text="{proposal: {batch_size: 4, steps: 10, refine_steps: 2}}")
+    config = EndToEndConfig(settings=["Syn-Pl"], num_scenes=1, trials=3, pipeline=pipeline)
     result = RunScene(MakeSceneTasks(config)[0])
     assert result["stage"] == "propose" and "no feasible pre-grasp" in result["error"]
     done = dict(result, stage="done", trials=[{"success": True, "object_heights_m": [0.2, 0.2],
@@ -77,7 +79,8 @@ def test_a_failed_pipeline_counts_its_trials_as_failures_and_is_reported(tmp_pat
     assert summary["success_rate"] == pytest.approx(0.5)
     assert summary["success_rate_of_reached"] == pytest.approx(1.0)
     assert summary["stages"] == {"propose": 1, "done": 1}
-    report = {"config": {"controller": "model_based", "seed": 0, "trials": 3},
+    report = {"config": {"pipeline": {"lift": {"controller": "model_based"}}, "seed": 0,
+                         "trials": 3},
               "settings": {"Syn-Pl": summary}, "seconds": 1.0, "scenes": [result, done]}
     path = WriteEndToEndReport(tmp_path, report)
     assert json.loads(path.read_text())["settings"]["Syn-Pl"]["successes"] == 3

@@ -14,7 +14,7 @@ from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.policy import LiftPolicy, PolicyConfig, SavePolicyCheckpoint
 from mgdrake.pipeline import lift_controllers, select
-from mgdrake.pipeline.evaluate import EndToEndConfig, SceneTask, _CachePath, _Propose
+from mgdrake.evaluation.end_to_end import EndToEndConfig, SceneTask, _CachePath, _Propose
 from mgdrake.pipeline.lift_controllers import LiftControllerError, ResolveLiftController
 from mgdrake.pipeline.reach import PlanFirstReachable
 from mgdrake.pipeline.propose import NoPreGraspError

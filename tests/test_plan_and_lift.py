@@ -1,13 +1,15 @@
 """apps/plan_and_lift.py end to end on fixture pre-grasps: report, picture, exit status."""
 
 import json
-import sys
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "apps"))
-import plan_and_lift  # noqa: E402
+from conftest import LoadApp
+
+from mgdrake.pipeline.run import AUTO_SIZE, MakePipelineScene, SceneRequest
+
+plan_and_lift = LoadApp("plan_and_lift")
 
 FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"
 
@@ -21,10 +23,10 @@ def test_plan_and_lift_from_saved_pregrasps_writes_report_and_picture(tmp_path):
     data = json.loads(report.read_text())
     assert set(data) >= {"success", "object_heights_m", "pregrasp", "reach", "timings_s", "seed"}
     assert data["reach"]["planned"] and data["reach"]["plan_time_s"] > 0
-    assert set(data["timings_s"]) == {"sample", "optimize", "plan", "simulate"}
+    assert set(data["timings_s"]) == {"sample", "optimize", "plan", "simulate", "total"}
     heights = list(data["object_heights_m"].values())
-    # Success is exactly "every object rose at least 10 cm", whatever the outcome.
-    assert data["success"] == all(h >= 0.10 for h in heights)
+    # The fixture's cube grasp lifts on the arm (exit 0 means it did): a guard on the lift.
+    assert data["success"] and all(h >= 0.10 for h in heights)
     assert data["reach"]["max_object_displacement_mm"] < 10.0
     assert png.stat().st_size > 10_000
     page = html.read_text()
@@ -39,19 +41,18 @@ def test_plan_and_lift_rejects_unknown_objects_with_exit_status_2(tmp_path, caps
     assert json.loads(report.read_text())["success"] is False
 
 
-def test_a_user_mesh_too_large_for_the_hand_is_rescaled_with_a_warning(tmp_path, capsys):
-    import argparse
-
+def test_a_user_mesh_too_large_for_the_hand_is_rescaled_with_a_warning(tmp_path):
     import trimesh
     path = tmp_path / "crate.stl"
     trimesh.creation.box([0.2, 0.1, 0.08]).export(path)
-    args = argparse.Namespace(num_objects=None, objects=f"{path},cube", scale=None, seed=0)
-    scene = plan_and_lift._Scene(args)
-    assert "rescaling it to 7 cm" in capsys.readouterr().out
-    assert scene.Specs()[0].extent == pytest.approx(plan_and_lift.AUTO_SIZE)
-    # An explicit --scale is used as given (0.4 x 20 cm = 8 cm).
-    args.scale = 0.4
-    assert plan_and_lift._Scene(args).Specs()[0].extent == pytest.approx(0.08)
+    warnings = []
+    request = SceneRequest(objects=[str(path), "cube"])
+    scene = MakePipelineScene(request, seed=0, warn=warnings.append)
+    assert any("rescaling it to 7 cm" in w for w in warnings)
+    assert scene.Specs()[0].extent == pytest.approx(AUTO_SIZE)
+    # An explicit scale is used as given (0.4 x 20 cm = 8 cm).
+    request.scale = 0.4
+    assert MakePipelineScene(request, seed=0).Specs()[0].extent == pytest.approx(0.08)
 
 
 def test_an_object_30_cm_across_is_a_clear_error(tmp_path, capsys):

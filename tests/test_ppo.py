@@ -9,14 +9,14 @@ import pytest
 import torch
 
 from mgdrake.grasp.pregrasp import LoadPreGrasps
-from mgdrake.lifting.curriculum import (
+from mgdrake.learning.curriculum import (
     CurriculumConfig,
     CurriculumError,
     CurriculumPhase,
     ImpreciseFraction,
 )
 from mgdrake.lifting.policy import LiftPolicy, LoadPolicyCheckpoint, PolicyConfig, PolicyWeights
-from mgdrake.lifting.ppo import (
+from mgdrake.learning.ppo import (
     Gae,
     LiftReward,
     PpoConfig,
@@ -27,7 +27,7 @@ from mgdrake.lifting.ppo import (
     TrainConfig,
     TrainingError,
 )
-from mgdrake.lifting.rollout import EvaluatePolicy, RolloutWorker
+from mgdrake.learning.rollout import EvaluatePolicy, RolloutWorker
 
 FIXTURE = str(Path(__file__).parent / "data" / "pregrasps_small.yaml")
 CUBE_AND_CYLINDER = 4

@@ -13,8 +13,8 @@ import torch
 from safetensors.torch import load_file
 
 from mgdrake.lifting.policy import PolicyConfig
-from mgdrake.lifting.ppo import PpoConfig, RolloutConfig, Train, TrainConfig, TrainingError
-from mgdrake.lifting.rollout import LOCAL_RAY, ImportRay, MakeWorkerPool, RayWorkerPool
+from mgdrake.learning.ppo import PpoConfig, RolloutConfig, Train, TrainConfig, TrainingError
+from mgdrake.learning.rollout import LOCAL_RAY, ImportRay, MakeWorkerPool, RayWorkerPool
 
 FIXTURE = str(Path(__file__).parent / "data" / "pregrasps_small.yaml")
 torch.set_num_threads(1)

@@ -10,7 +10,6 @@ import pytest
 import torch
 
 import mgdrake
-from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.dataset import ReadDataset, VerifyDataset
 from mgdrake.grasp.energy import GraspObjects
 from mgdrake.grasp.synthesis import (

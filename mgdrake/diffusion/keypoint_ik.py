@@ -20,7 +20,8 @@ from dataclasses import dataclass
 
 import torch
 
-from mgdrake.hand.hand_model import PALM_LINK, HandModel
+from mgdrake.hand.hand_model import HandModel
+from mgdrake.robot import PALM_LINK
 
 _POSE_DOF = 6  # translation, rotation increment
 

@@ -30,7 +30,7 @@ from pydrake.all import (
 )
 
 from mgdrake.grasp.torch_drake import EvaluateWithJacobian
-from mgdrake.hand.hand_model import PALM_LINK, WRIST_JOINTS
+from mgdrake.robot import PALM_LINK, WRIST_JOINTS
 from mgdrake.objects import AddObject
 from mgdrake.scene import TabletopScene
 from mgdrake.station import (

@@ -13,17 +13,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mgdrake import MODELS_DIR
 from mgdrake.errors import ModelError
 from mgdrake.hand.kinematics import AsTensor, TreeKinematics
 from mgdrake.hand.points import CollisionSpheres, LinkPoints, LoadPointsFile, SurfacePoints
 from mgdrake.hand.urdf import LoadUrdf
-
-HAND_PACKAGE = MODELS_DIR / "shadow_hand_ur10e"
-HAND_URDF = HAND_PACKAGE / "urdf" / "shadow_hand_right.urdf"
-HAND_POINTS = HAND_PACKAGE / "hand_points.yaml"
-PALM_LINK = "palm"
-WRIST_JOINTS = ("WRJ1", "WRJ0")
+from mgdrake.robot import HAND_POINTS, HAND_URDF, PALM_LINK, WRIST_JOINTS
 
 
 class HandModel:

@@ -75,7 +75,7 @@ def ResolveLiftController(name: str, *, num_objects: int, cameras: bool,
     if name not in (TEACHER, STUDENT):
         raise LiftControllerError(f"unknown lifting controller '{name}': choose one of "
                                   f"{', '.join(PIPELINE_CONTROLLERS)}")
-    from mgdrake.lifting.episode import EpisodeConfigError, LoadEpisodePolicy
+    from systems.lift_episode import EpisodeConfigError, LoadEpisodePolicy
     default = TEACHER_CHECKPOINT if name == TEACHER else STUDENT_CHECKPOINT
     directory = Path(checkpoint) if checkpoint is not None else default
     if checkpoint is None and not directory.is_dir():

@@ -135,7 +135,7 @@ def RankBySimulatedLift(pregrasps: list[PreGrasp], *, controller: str = "model_b
     lowest rise, then ``RankKey``.
     """
     from mgdrake.lifting.controller_config import LiftControllerConfig
-    from mgdrake.lifting.episode import EpisodeTask, RunLiftEpisode
+    from systems.lift_episode import EpisodeTask, RunLiftEpisode
     from mgdrake.lifting.perturbation import Perturbation
     for pregrasp in pregrasps:
         result = RunLiftEpisode(EpisodeTask(

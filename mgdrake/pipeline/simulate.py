@@ -1,6 +1,7 @@
 """Reach and lift in one Drake simulation of the UR10e-mounted hand.
 
-The lifting station (arm variant, optionally with its three RGB-D cameras) is driven by the
+The episode is ``systems.lift_episode.BuildLiftEpisode``'s, with the reach as its prefix:
+the lifting station (arm variant, optionally with its three RGB-D cameras) is driven by the
 played reach trajectory until the reach has settled, and by the lifting controller after
 that (``systems.phase_switch.PhaseSwitch`` on the ``arm.desired_state`` and
 ``hand.desired_state`` ports). The controller's timeline (squeeze, lift, hold) starts at the
@@ -10,29 +11,17 @@ Object heights are logged at the control rate; with a Meshcat, the whole episode
 for an offline HTML page.
 """
 
-import dataclasses
 import time
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.all import DiagramBuilder, LogVectorOutput, Meshcat, Simulator
+from pydrake.all import Meshcat, Simulator
 
-from mgdrake.errors import MgdrakeError
 from mgdrake.lifting.controller_config import LiftControllerConfig
-from mgdrake.lifting.perturbation import ApplyPerturbation, Perturbation, PerturbScene
+from mgdrake.lifting.perturbation import Perturbation
 from mgdrake.pipeline.reach import Reach
-from mgdrake.planning.execute import AddReachCommands, StationPositions
-from mgdrake.hand.hand_model import HandModel
-from mgdrake.station import HAND_INSTANCE, Scenario
-from systems.lift_controller import LiftController
-from systems.lift_policy import AddLiftPolicy
-from systems.lifting_station import (
-    LiftingStationConfig,
-    LiftingStationPlant,
-    LoadLiftingStationConfig,
-    MakeLiftingStation,
-)
-from systems.phase_switch import PhaseSwitch
+from systems.lift_episode import BuildLiftEpisode, ReachPrefix
+from systems.lifting_station import LiftingStationConfig, LoadLiftingStationConfig
 
 
 @dataclass
@@ -79,80 +68,38 @@ def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
             instead of the controller (``controller`` then sets the episode length and the
             residual reference); a student policy needs ``cameras``.
     """
-    pregrasp = reach.pregrasp
-    scene = pregrasp.scene if perturbation is None else PerturbScene(pregrasp.scene,
-                                                                     perturbation)
     config = LoadLiftingStationConfig("WithCameras") if cameras else LiftingStationConfig()
-    config.station = Scenario(hand="arm", scene=scene)
-    builder = DiagramBuilder()
-    lifting = builder.AddNamedSystem("lifting_station", MakeLiftingStation(config,
-                                                                           meshcat=meshcat))
-    plant = LiftingStationPlant(lifting)
-    q_default = plant.GetPositions(plant.CreateDefaultContext())
-    q_start = StationPositions(reach.planning, plant, reach.timed.Position(0.0), q_default)
-    q_goal = StationPositions(reach.planning, plant, reach.timed.Position(reach.timed.duration),
-                              q_default)
-    # The controller starts from the pre-grasp's own fingers (the reach may stop short of them).
-    hand = plant.GetModelInstanceByName(HAND_INSTANCE)
-    for name, value in zip(HandModel().finger_joints, pregrasp.finger_positions):
-        q_goal[plant.GetJointByName(name, hand).position_start()] = value
-    switch_time = reach.timed.duration + settle_s
-    duration = controller.duration_s
-    if policy is None:
-        lift = builder.AddNamedSystem("controller", LiftController(
-            plant, pregrasp=pregrasp, config=dataclasses.replace(controller,
-                                                                 start_time_s=switch_time),
-            q_start=q_goal, hand_variant="arm"))
-        builder.Connect(lifting.GetOutputPort("state"), lift.GetInputPort("state"))
-    else:
-        if policy.config.sees_point_cloud and not cameras:
-            raise MgdrakeError("the vision policy needs the cameras' point cloud: simulate "
-                               "with cameras")
-        lift = AddLiftPolicy(builder, station=lifting, policy=policy, pregrasp=pregrasp,
-                             q_start=q_goal, hand_variant="arm", reference=controller,
-                             start_time_s=switch_time)
-        duration = policy.config.episode_s or duration
-    reach_ports = AddReachCommands(builder, station_plant=plant, planning=reach.planning,
-                                   timed=reach.timed)
-    for name, source in reach_ports.items():
-        switch = builder.AddNamedSystem(f"{name}.switch", PhaseSwitch(
-            source.size(), switch_time=switch_time))
-        builder.Connect(source, switch.GetInputPort("before"))
-        builder.Connect(lift.GetOutputPort(name), switch.GetInputPort("after"))
-        builder.Connect(switch.GetOutputPort("output"), lifting.GetInputPort(name))
-    logger = LogVectorOutput(lifting.GetOutputPort("lift_heights"), builder,
-                             publish_period=1.0 / controller.rate_hz)
-    diagram = builder.Build()
-    context = diagram.CreateDefaultContext()
-    plant_context = plant.GetMyMutableContextFromRoot(context)
-    plant.SetPositions(plant_context, q_start)
-    bodies = [plant.GetBodyByName(n) for n in scene.InstanceNames()]
-    if perturbation is not None:
-        ApplyPerturbation(plant, lifting.GetSubsystemByName("station").GetSubsystemByName(
-            "scene_graph"), context, bodies, perturbation)
-
-    simulator = Simulator(diagram, context)
+    episode = BuildLiftEpisode(
+        pregrasp=reach.pregrasp, hand="arm", controller=controller, perturbation=perturbation,
+        station_config=config, policy=policy, meshcat=meshcat,
+        reach=ReachPrefix(planning=reach.planning, timed=reach.timed, settle_s=settle_s),
+        log_period_s=1.0 / controller.rate_hz)
+    context, station, plant = episode.context, episode.station, episode.plant
+    plant_context = plant.GetMyContextFromRoot(context)
+    scene = reach.pregrasp.scene
+    simulator = Simulator(episode.diagram, context)
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=False)
     start = time.perf_counter()
-    simulator.AdvanceTo(switch_time)
+    simulator.AdvanceTo(episode.start_s)
     moved = [np.linalg.norm(plant.EvalBodyPoseInWorld(plant_context, b).translation()
-                            - o.X_WO.translation()) for b, o in zip(bodies, scene.objects)]
-    simulator.AdvanceTo(switch_time + duration)
+                            - o.X_WO.translation())
+             for b, o in zip(episode.object_bodies, scene.objects)]
+    simulator.AdvanceTo(episode.end_s)
     seconds = time.perf_counter() - start
     if meshcat is not None:
         meshcat.StopRecording()
         meshcat.PublishRecording()
-    log = logger.FindLog(context)
-    lifting_context = lifting.GetMyContextFromRoot(context)
-    heights = lifting.GetOutputPort("lift_heights").Eval(lifting_context)
+    log = episode.heights_logger.FindLog(context)
+    station_context = station.GetMyContextFromRoot(context)
+    heights = station.GetOutputPort("lift_heights").Eval(station_context)
     image = None
     if cameras:
-        rgb = lifting.GetOutputPort(f"{config.cameras[0].name}.rgb_image").Eval(lifting_context)
+        rgb = station.GetOutputPort(f"{config.cameras[0].name}.rgb_image").Eval(station_context)
         image = np.array(rgb.data, copy=True)[..., :3]
     return EpisodeOutcome(
-        success=bool(lifting.GetOutputPort("success").Eval(lifting_context)[0]),
+        success=bool(station.GetOutputPort("success").Eval(station_context)[0]),
         object_heights_m=[float(h) for h in heights], times_s=log.sample_times(),
-        heights_m=log.data().T, reach_end_s=switch_time,
+        heights_m=log.data().T, reach_end_s=episode.start_s,
         max_object_displacement_mm=1000.0 * float(max(moved)), camera_image=image,
         seconds=seconds)

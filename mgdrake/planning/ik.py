@@ -20,7 +20,8 @@ from pydrake.all import (
 )
 
 from mgdrake.errors import MgdrakeError
-from mgdrake.hand.hand_model import WRIST_JOINTS, HandModel
+from mgdrake.hand.hand_model import HandModel
+from mgdrake.robot import WRIST_JOINTS
 from mgdrake.station import ARM_INSTANCE, HAND_INSTANCE
 
 # The UR10e's published reach (1.3 m) plus the forearm and palm of the hand (0.29 m).

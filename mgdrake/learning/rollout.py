@@ -6,7 +6,7 @@ station for a pre-grasp drawn from its set, runs ``LiftPolicySystem`` with sampl
 (seeded) and a step hook that records each update's observation, action, log-prob and value
 and the Eq. (5) reward of the previous action, and simulates whole episodes until it has
 ``steps`` transitions (the last episode is finished, so a batch can hold a little more).
-Episodes are built by ``mgdrake.lifting.episode.BuildEpisode``, the evaluation's own
+Episodes are built by ``systems.lift_episode.BuildEpisode``, the evaluation's own
 wiring: a residual policy (``PolicyConfig.residual``) runs on the model-based
 ``LiftController``, so PPO starts from that controller's lifts rather than from nothing.
 
@@ -28,13 +28,12 @@ from pydrake.all import Simulator
 
 from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.lifting.controller_config import POLICY
-from mgdrake.lifting.episode import BuildEpisode, EpisodeTask
-from mgdrake.lifting.evaluate import LoadPreGraspsFrom
+from systems.lift_episode import BuildEpisode, EpisodeTask
+from mgdrake.grasp.pregrasp import LoadPreGraspsFrom
 from mgdrake.lifting.perturbation import Perturbation, SamplePerturbation
 from mgdrake.lifting.policy import LiftPolicy, LoadPolicyWeights, PolicyWeights
-from mgdrake.lifting.ppo import LiftReward, RolloutBatch, TrainConfig, TrainingError
+from mgdrake.learning.ppo import LiftReward, RolloutBatch, TrainConfig, TrainingError
 from mgdrake.worker_pool import SpawnedPool
-from systems.lifting_station import LiftingStationPlant
 
 LOCAL_RAY = "local"  # --ray-address: start a Ray instance on this machine
 
@@ -140,16 +139,15 @@ class RolloutWorker:
                                    config=config.reward)
             records.append((observation["vector"], action, log_prob, value, reward, heights))
 
-        diagram, context, _ = BuildEpisode(task, policy=self._policy, policy_seed=seed,
-                                           step_hook=Record)
-        plant = LiftingStationPlant(diagram.GetSubsystemByName("lifting_station"))
+        episode = BuildEpisode(task, policy=self._policy, policy_seed=seed, step_hook=Record)
+        plant, context = episode.plant, episode.context
         plant_context = plant.GetMyContextFromRoot(context)
         # Body indices, not bodies: the policy system holds this hook (see
         # ``mgdrake.lifting.contacts.HandActuation.actuators``).
         bodies = [plant.GetBodyByName(name).index() for name in pregrasp.scene.InstanceNames()]
         z_start = np.array([plant.EvalBodyPoseInWorld(plant_context, plant.get_body(i))
                             .translation()[2] for i in bodies])
-        simulator = Simulator(diagram, context)
+        simulator = Simulator(episode.diagram, context)
         # Updates at 0, dt, ..., episode_s: the one at episode_s rewards the last action.
         simulator.AdvanceTo(config.rollout.episode_s)
         simulator.AdvancePendingEvents()

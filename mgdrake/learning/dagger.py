@@ -44,16 +44,15 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from pydrake.all import CameraConfig, Context, DiagramBuilder, MultibodyPlant, Simulator
+from pydrake.all import CameraConfig, Context, MultibodyPlant, Simulator
 from pydrake.common.yaml import yaml_dump_typed
 from safetensors.numpy import save_file
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.lifting.controller_config import LiftControllerConfig
-from mgdrake.lifting.episode import EpisodeScenario
 from mgdrake.lifting.observations import ObservationBuilder, ObservationGoals, ObservationLayout
-from mgdrake.lifting.perturbation import ApplyPerturbation, PerturbationConfig, SamplePerturbation
+from mgdrake.lifting.perturbation import PerturbationConfig, SamplePerturbation
 from mgdrake.lifting.point_cloud import PointCloudConfig
 from mgdrake.lifting.policy import (
     LiftPolicy,
@@ -66,13 +65,9 @@ from mgdrake.lifting.policy import (
 from mgdrake.tensor_files import ReadTensorFile
 from mgdrake.typed_yaml import LoadTypedYaml
 from mgdrake.worker_pool import SpawnedPool
-from systems.lift_policy import AddLiftPolicy, SubsamplePoints
-from systems.lifting_station import (
-    LiftingStationConfig,
-    LiftingStationPlant,
-    LoadLiftingStationConfig,
-    MakeLiftingStation,
-)
+from systems.lift_episode import BuildLiftEpisode
+from systems.lift_policy import SubsamplePoints
+from systems.lifting_station import LiftingStationConfig, LoadLiftingStationConfig
 from systems.success_monitor import SUCCESS_HEIGHT
 
 CONFIG_NAME = "dagger_config.yaml"
@@ -317,19 +312,13 @@ def RunEpisode(task: DaggerEpisodeTask, *, student: LiftPolicy, expert: Expert,
     pregrasp = task.pregrasp
     perturbation = SamplePerturbation(config.perturbation, len(pregrasp.scene.objects),
                                       seed=task.perturbation_seed)
-    builder = DiagramBuilder()
-    station = builder.AddNamedSystem("lifting_station", MakeLiftingStation(LiftingStationConfig(
-        station=EpisodeScenario(pregrasp, perturbation, hand="floating"),
-        cameras=config.cameras, point_cloud=config.point_cloud,
-        success_height=config.success_height_m)))
-    plant = LiftingStationPlant(station)
-    step = expert(plant, pregrasp)
     coins = np.random.default_rng(task.seed)
     current = {}
     records = []
+    expert_step = []  # set once the episode's plant exists
 
     def Override(plant_context: Context, observation: dict) -> np.ndarray | None:
-        current["label"] = np.asarray(step(plant_context, observation), float)
+        current["label"] = np.asarray(expert_step[0](plant_context, observation), float)
         current["expert"] = task.beta >= 1.0 or (task.beta > 0.0
                                                  and coins.random() < task.beta)
         return current["label"] if current["expert"] else None
@@ -340,19 +329,15 @@ def RunEpisode(task: DaggerEpisodeTask, *, student: LiftPolicy, expert: Expert,
                         current["label"], not current["expert"]))
 
     # A residual student gets the model-based reference controller, as its teacher had.
-    system = AddLiftPolicy(builder, station=station, policy=student, pregrasp=pregrasp,
-                           q_start=plant.GetPositions(plant.CreateDefaultContext()),
-                           hand_variant="floating", step_hook=Record, action_override=Override)
-    for name in ("hand.desired_state", "base.desired_state"):
-        builder.Connect(system.GetOutputPort(name), station.GetInputPort(name))
-    diagram = builder.Build()
-    context = diagram.CreateDefaultContext()
-    ApplyPerturbation(plant, station.GetSubsystemByName("station").GetSubsystemByName(
-        "scene_graph"), context, [plant.GetBodyByName(n) for n in pregrasp.scene.InstanceNames()],
-        perturbation)
-    Simulator(diagram, context).AdvanceTo(config.duration_s)
-    success = bool(station.GetOutputPort("success").Eval(
-        station.GetMyContextFromRoot(context))[0])
+    episode = BuildLiftEpisode(
+        pregrasp=pregrasp, hand="floating", controller=LiftControllerConfig(),
+        perturbation=perturbation, policy=student, step_hook=Record, action_override=Override,
+        station_config=LiftingStationConfig(cameras=config.cameras,
+                                            point_cloud=config.point_cloud,
+                                            success_height=config.success_height_m))
+    expert_step.append(expert(episode.plant, pregrasp))
+    Simulator(episode.diagram, episode.context).AdvanceTo(config.duration_s)
+    success = bool(episode.diagram.GetOutputPort("success").Eval(episode.context)[0])
     obs, points, labels, acted = zip(*records)
     samples = Samples(observations=np.array(obs, np.float64),
                       points=np.array(points, np.float32),
@@ -535,7 +520,7 @@ def RunDagger(*, config: DaggerConfig, expert: Expert, out_dir: Path,
     config, completed = _StartOrResume(config.Validate(), out_dir)
     if isinstance(expert, TeacherExpert):
         expert.CheckStudent(config.student)
-    from mgdrake.lifting.evaluate import LoadPreGraspsFrom  # a YAML file or a dataset
+    from mgdrake.grasp.pregrasp import LoadPreGraspsFrom
     pregrasps = [p for p in LoadPreGraspsFrom(Path(config.pregrasps))
                  if len(p.scene.objects) == config.student.num_objects]
     if not pregrasps:

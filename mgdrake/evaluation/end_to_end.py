@@ -22,6 +22,7 @@ Grasp'Em dataset was synthesised with (unseen placements).
 ``WriteEndToEndReport`` writes ``end_to_end.json``, ``end_to_end.md`` and ``end_to_end.png``.
 """
 
+import copy
 import hashlib
 import json
 import time
@@ -31,8 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mgdrake.errors import MgdrakeError
-from mgdrake.lifting.perturbation import PerturbationConfig
+from mgdrake.errors import MgdrakeError, ScenarioError
+from mgdrake.pipeline.run import MAX_OBJECTS, PipelineScenario
 from mgdrake.worker_pool import SpawnedPool
 
 SETTINGS = ("Syn-Pl", "Syn-Com", "Syn-Geo", "Gen-Pl", "Gen-Com", "Gen-Geo")
@@ -46,6 +47,11 @@ class EndToEndError(MgdrakeError, ValueError):
     """An end-to-end evaluation request is invalid."""
 
 
+def _EndToEndPipeline():
+    from mgdrake.pipeline.run import LoadPipelineScenario
+    return LoadPipelineScenario("EndToEnd")
+
+
 @dataclass
 class EndToEndConfig:
     """What to evaluate.
@@ -55,28 +61,14 @@ class EndToEndConfig:
         num_scenes: scenes per setting.
         num_objects: objects per scene; other than 2 only for the placement rows (Syn-Pl,
             Gen-Pl), whose scenes then draw distinct training objects (paper Sec. IV-E).
-        trials: perturbed reach-and-lift simulations per scene.
+        trials: perturbed reach-and-lift simulations per scene (perturbation ranges:
+            ``pipeline.perturbation``).
         seed: seed of the combinations, placements, samplers and perturbations.
-        controller: lifting controller (``PIPELINE_CONTROLLERS``: the model-based family,
-            "teacher" or "policy").
-        policy_checkpoint: the learned controller's checkpoint ("": its default).
-        arm_trials: reachable candidates tried unperturbed, reach and lift, before the
-            trials (0: the first reachable one).
-        proposal_rounds: with arm trials, proposal batches drawn at most until a candidate
-            lifts every object in all its trials (``select.ProposeAndChoose``).
-        finger_opening: how far open the fingers arrive at the end of the reach (fraction
-            of the way from the pre-grasp's fingers to the open hand).
-        robust_trials: with arm trials, perturbed trials of each candidate that lifts
-            unperturbed, to rank candidates by robustness (seeds apart from the trials').
+        pipeline: the pipeline run on every scene (its scene, sampler and seed are set per
+            scene: DFC for the ``Syn-`` rows, the diffusion sampler for the ``Gen-`` rows);
+            default: ``mgdrake/pipeline/scenarios.yaml``'s ``EndToEnd``.
         pregrasp_cache: directory of saved proposals ("": none).
-        lift_height_m: commanded palm rise [m] (the app's default).
-        perturbation: the per-trial perturbation ranges.
-        cameras: simulate the three RGB-D cameras (slower; needed by a vision policy).
-        diffusion_checkpoint: the ``Gen-`` rows' checkpoint ("": the committed one).
         workers: parallel scene processes.
-        batch_size: DFC chains.
-        steps: DFC Langevin steps (None: the app's default for the object count).
-        refine_steps: DFC refinement steps (None: the app's default).
     """
 
     settings: list[str] = field(default_factory=lambda: ["Syn-Pl"])
@@ -84,41 +76,28 @@ class EndToEndConfig:
     num_objects: int = 2
     trials: int = 5
     seed: int = 0
-    controller: str = "model_based"
-    policy_checkpoint: str = ""
-    arm_trials: int = 3
-    proposal_rounds: int = 3
-    robust_trials: int = 0
-    finger_opening: float = 0.2
+    pipeline: PipelineScenario = field(default_factory=_EndToEndPipeline)
     pregrasp_cache: str = ""
-    lift_height_m: float = 0.20
-    perturbation: PerturbationConfig = field(default_factory=PerturbationConfig)
-    cameras: bool = False
-    diffusion_checkpoint: str = ""
     workers: int = 1
-    batch_size: int = 64
-    steps: int | None = None
-    refine_steps: int | None = None
 
     def Validate(self) -> "EndToEndConfig":
         unknown = [s for s in self.settings if s not in SETTINGS]
         if unknown or not self.settings:
             raise EndToEndError(f"unknown setting(s) {unknown or self.settings}: use "
                                 f"{', '.join(SETTINGS)}")
-        from mgdrake.pipeline.lift_controllers import PIPELINE_CONTROLLERS
-        if self.controller not in PIPELINE_CONTROLLERS:
-            raise EndToEndError(f"unknown controller '{self.controller}': use "
-                                f"{', '.join(PIPELINE_CONTROLLERS)}")
-        if not 0.0 <= self.finger_opening <= 1.0:
-            raise EndToEndError(f"finger_opening must be in [0, 1], got {self.finger_opening}")
-        if not 1 <= self.num_objects <= 5:
-            raise EndToEndError(f"num_objects must be 1 to 5, got {self.num_objects}")
+        if not 1 <= self.num_objects <= MAX_OBJECTS:
+            raise EndToEndError(f"num_objects must be 1 to {MAX_OBJECTS}, got "
+                                f"{self.num_objects}")
         if self.num_objects != 2 and any(not s.endswith("-Pl") for s in self.settings):
             raise EndToEndError(f"{self.num_objects} objects per scene: only the placement "
                                 f"rows (Syn-Pl, Gen-Pl) are defined for other than pairs")
         if self.num_scenes < 1 or self.trials < 1:
             raise EndToEndError(f"need at least one scene and one trial, got "
                                 f"{self.num_scenes} scenes x {self.trials} trials")
+        try:
+            self.pipeline.Validate()
+        except ScenarioError as e:
+            raise EndToEndError(f"pipeline: {e}") from e
         return self
 
 
@@ -156,64 +135,65 @@ def MakeSceneTasks(config: EndToEndConfig) -> list[SceneTask]:
     return tasks
 
 
-def _CachePath(task: SceneTask, sampler: str, round_: int = 0) -> Path:
+def _CachePath(task: SceneTask, scenario: PipelineScenario, round_: int = 0) -> Path:
     """The scene's proposal file, keyed by everything that changes the proposals."""
-    config = task.config
-    key = json.dumps([task.objects, task.scene_seed, sampler, config.batch_size, config.steps,
-                      config.refine_steps, config.diffusion_checkpoint]
+    proposal = scenario.proposal
+    key = json.dumps([task.objects, task.scene_seed, proposal.sampler, proposal.batch_size,
+                      proposal.steps, proposal.refine_steps, proposal.diffusion_checkpoint]
                      + ([round_] if round_ else []))
     digest = hashlib.sha1(key.encode()).hexdigest()[:12]
-    return Path(config.pregrasp_cache) / f"{task.setting}_{task.index:03d}_{digest}.yaml"
+    return (Path(task.config.pregrasp_cache)
+            / f"{task.setting}_{task.index:03d}_{digest}.yaml")
 
 
-def _Propose(task: SceneTask, scene, progress, round_: int = 0) -> tuple[list, dict]:
-    """A round's proposals for the scene, from the cache when it has them (failures too)."""
+def _CachedProposer(task: SceneTask, scenario: PipelineScenario, propose, progress):
+    """``propose`` with each round's proposals saved to, and read from, the cache (failures
+    too)."""
     from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
-    from mgdrake.pipeline.propose import ArmProposalConfig, NoPreGraspError, ProposePreGrasps
-    from mgdrake.pipeline.select import RoundSeed
-    config = task.config
-    sampler = "dfc" if task.setting.startswith("Syn") else "diffusion"
-    cache = _CachePath(task, sampler, round_) if config.pregrasp_cache else None
-    if cache is not None and cache.with_suffix(".json").exists():
-        info = json.loads(cache.with_suffix(".json").read_text())
-        if "error" in info:
-            raise NoPreGraspError(info["error"])
-        progress(f"proposals from {cache}")
-        return LoadPreGrasps(cache), info
-    proposal = ArmProposalConfig(
-        len(task.objects), sampler=sampler, diffusion_checkpoint=config.diffusion_checkpoint,
-        batch_size=config.batch_size, steps=config.steps, refine_steps=config.refine_steps)
-    try:
-        candidates, info = ProposePreGrasps(scene, config=proposal,
-                                            seed=RoundSeed(task.scene_seed, round_),
-                                            progress=progress)
-    except NoPreGraspError as e:
-        if cache is not None:
-            cache.parent.mkdir(parents=True, exist_ok=True)
-            cache.with_suffix(".json").write_text(json.dumps({"error": str(e)}))
-        raise
-    if cache is not None:
+    from mgdrake.pipeline.propose import NoPreGraspError
+
+    def Propose(round_: int) -> tuple[list, dict]:
+        cache = _CachePath(task, scenario, round_)
+        if cache.with_suffix(".json").exists():
+            info = json.loads(cache.with_suffix(".json").read_text())
+            if "error" in info:
+                raise NoPreGraspError(info["error"])
+            progress(f"proposals from {cache}")
+            return LoadPreGrasps(cache), info
         cache.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            candidates, info = propose(round_)
+        except NoPreGraspError as e:
+            cache.with_suffix(".json").write_text(json.dumps({"error": str(e)}))
+            raise
         SavePreGrasps(cache, candidates)
         cache.with_suffix(".json").write_text(json.dumps(info))  # written last: complete
-    return candidates, info
+        return candidates, info
+
+    return Propose
+
+
+def SceneScenario(task: SceneTask) -> PipelineScenario:
+    """The pipeline scenario of one scene: the config's, with this scene's objects, seed and
+    sampler."""
+    scenario = copy.deepcopy(task.config.pipeline)
+    scenario.scene.objects, scenario.scene.num_objects = list(task.objects), None
+    scenario.seed = task.scene_seed
+    scenario.proposal.sampler = "dfc" if task.setting.startswith("Syn") else "diffusion"
+    return scenario
 
 
 def RunScene(task: SceneTask, progress=None) -> dict:
-    """Proposes, reaches and lifts one scene ``task.config.trials`` times.
+    """Runs the pipeline on one scene with ``task.config.trials`` perturbed trials.
 
     Returns:
         {"setting", "index", "objects", "scene_seed", "stage" ("done", "scene", "propose"
         or "reach"), "error", "trials": [{"success", "object_heights_m",
-        "max_object_displacement_mm"}], "pregrasp": {...metrics}, "timings_s"}.
+        "max_object_displacement_mm"}], "pregrasp": {...metrics}, "timings_s", "rounds",
+        "controller"}.
     """
-    from mgdrake.lifting.controller_config import LiftControllerConfig
     from mgdrake.lifting.perturbation import SamplePerturbation
-    from mgdrake.pipeline.lift_controllers import ResolveLiftController
-    from mgdrake.pipeline.reach import NoReachError, PlanFirstReachable
-    from mgdrake.pipeline.select import REPORTED_METRICS, ProposalClock, ProposeAndChoose
-    from mgdrake.pipeline.simulate import SimulateReachAndLift
-    from mgdrake.scene import SampleTabletopScene
+    from mgdrake.pipeline.run import MakePipelineScene, RunPipeline, ScenarioProposer
     from mgdrake.torch_threads import UseTorchThreads
 
     UseTorchThreads()
@@ -222,54 +202,24 @@ def RunScene(task: SceneTask, progress=None) -> dict:
     out = {"setting": task.setting, "index": task.index, "objects": task.objects,
            "scene_seed": task.scene_seed, "stage": "scene", "error": "", "trials": [],
            "pregrasp": {}, "timings_s": {}}
-    start = time.perf_counter()
+    scenario = SceneScenario(task)
     try:
-        scene = SampleTabletopScene(task.objects, seed=task.scene_seed)
-        lifter = ResolveLiftController(
-            config.controller, num_objects=len(task.objects), cameras=config.cameras,
-            checkpoint=config.policy_checkpoint or None, warn=quiet)
-        out["controller"] = lifter.name
-        controller = LiftControllerConfig(controller=lifter.controller,
-                                          lift_height_m=config.lift_height_m)
-        clock = ProposalClock(lambda round_: _Propose(task, scene, quiet, round_))
-        out["stage"] = "propose"
-        chosen = time.perf_counter()
-        try:
-            if config.arm_trials > 0:
-                reach = ProposeAndChoose(clock, rounds=config.proposal_rounds,
-                                         controller=controller, policy=lifter.policy,
-                                         max_trials=config.arm_trials, seed=task.scene_seed,
-                                         progress=quiet, robust_trials=config.robust_trials,
-                                         perturbation=config.perturbation,
-                                         finger_opening=config.finger_opening)
-            else:
-                reach = PlanFirstReachable(clock(0), seed=task.scene_seed, progress=quiet,
-                                           finger_opening=config.finger_opening)
-        finally:
-            out["rounds"] = clock.rounds
-            # Planning and arm trials: the selection's time less the proposals' own.
-            out["timings_s"].update(sample=clock.sample_s, optimize=clock.optimize_s,
-                                    plan=time.perf_counter() - chosen - clock.wall_s)
-        out["stage"] = "done"
+        scene = MakePipelineScene(scenario.scene, seed=scenario.seed, warn=quiet)
     except (MgdrakeError, ValueError) as e:
-        if isinstance(e, NoReachError):
-            out["stage"] = "reach"
         out["error"] = str(e)
-        out["timings_s"]["total"] = time.perf_counter() - start
         return out
-    out["pregrasp"] = {k: reach.pregrasp.metrics.get(k) for k in REPORTED_METRICS}
-    out["pregrasp"]["finger_positions"] = [float(q) for q in reach.pregrasp.finger_positions]
-    simulate = time.perf_counter()
-    for k in range(config.trials):
-        perturbation = SamplePerturbation(config.perturbation, len(task.objects),
-                                          seed=[config.seed, task.scene_seed, k])
-        outcome = SimulateReachAndLift(reach, controller=controller, cameras=config.cameras,
-                                       perturbation=perturbation, policy=lifter.policy)
-        out["trials"].append({"success": outcome.success,
-                              "object_heights_m": outcome.object_heights_m,
-                              "max_object_displacement_mm": outcome.max_object_displacement_mm})
-    out["timings_s"]["simulate"] = time.perf_counter() - simulate
-    out["timings_s"]["total"] = time.perf_counter() - start
+    propose = None
+    if config.pregrasp_cache:
+        propose = _CachedProposer(task, scenario, ScenarioProposer(scenario, scene,
+                                                                   progress=quiet), quiet)
+    perturbations = [SamplePerturbation(scenario.perturbation, len(task.objects),
+                                        seed=[config.seed, task.scene_seed, k])
+                     for k in range(config.trials)]
+    report = RunPipeline(scenario, scene=scene, propose=propose, perturbations=perturbations,
+                         progress=quiet)
+    out.update(stage=report.stage, error=report.error, rounds=report.rounds,
+               controller=report.controller, pregrasp=report.pregrasp,
+               timings_s=report.timings_s, trials=[vars(t) for t in report.trials])
     return out
 
 
@@ -368,7 +318,7 @@ def WriteEndToEndReport(out_dir: Path, report: dict) -> Path:
                     f"{PAPER_SUCCESS[setting] if objects == 2 else '—'} |")
     (out_dir / "end_to_end.md").write_text(
         f"End-to-end (reach + lift, UR10e arm), {objects} objects per scene, controller "
-        f"{config['controller']}, seed {config['seed']}, {report['seconds'] / 60:.1f} min\n\n"
+        f"{_Controller(config)}, seed {config['seed']}, {report['seconds'] / 60:.1f} min\n\n"
         + "\n".join(rows) + "\n")
     import matplotlib
     matplotlib.use("Agg")
@@ -378,8 +328,13 @@ def WriteEndToEndReport(out_dir: Path, report: dict) -> Path:
     ax.bar(names, [100 * report["settings"][n]["success_rate"] for n in names])
     ax.set_ylabel("end-to-end success [%]")
     ax.set_ylim(0, 100)
-    ax.set_title(f"reach + lift, {config['controller']}")
+    ax.set_title(f"reach + lift, {_Controller(config)}")
     fig.tight_layout()
     fig.savefig(out_dir / "end_to_end.png", dpi=100)
     plt.close(fig)
     return path
+
+
+def _Controller(config: dict) -> str:
+    """The lifting controller named by a report's config."""
+    return config["pipeline"]["lift"]["controller"]

@@ -415,7 +415,7 @@ def RunPregraspEvaluation(args) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m mgdrake.diffusion.evaluate``: the same as ``apps/evaluate.py --pregrasp``.
+    """``python -m mgdrake.evaluation.pregrasp``: the same as ``apps/evaluate.py --pregrasp``.
 
     Args:
         argv: the arguments (default ``sys.argv[1:]``).
@@ -426,7 +426,7 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
     import sys
 
-    parser = argparse.ArgumentParser(prog="python -m mgdrake.diffusion.evaluate",
+    parser = argparse.ArgumentParser(prog="python -m mgdrake.evaluation.pregrasp",
                                      description="Pre-grasp evaluation (paper Table II).")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, required=True)

@@ -30,7 +30,7 @@ from mgdrake.lifting.controller_config import (
     TEACHER_CHECKPOINT,
     LiftControllerConfig,
 )
-from mgdrake.lifting.episode import (
+from systems.lift_episode import (
     EpisodeConfigError,
     EpisodeResult,
     EpisodeTask,
@@ -82,43 +82,6 @@ class EvaluationConfig:
     policy_checkpoint: str = DEFAULT_POLICY_CHECKPOINT
     teacher_checkpoint: str = str(TEACHER_CHECKPOINT)
     cameras: bool = False
-
-
-def LoadPreGraspsFrom(path: Path, *, limit: int | None = None) -> list[PreGrasp]:
-    """Pre-grasps from a PreGrasp YAML file or a Grasp'Em dataset directory.
-
-    Args:
-        path: a file written by ``SavePreGrasps`` (or one PreGrasp YAML), a dataset
-            directory (``manifest.json`` + shards, from ``apps/synthesize.py``), or a
-            directory of such YAML files (e.g. an end-to-end ``pregrasp_cache``), read in
-            name order.
-        limit: keep at most this many (the first ones); None keeps all.
-
-    Raises:
-        EvaluationError: the path does not exist or holds no pre-grasps.
-    """
-    path = Path(path)
-    if path.is_dir() and not (path / "manifest.json").exists() and any(path.glob("*.yaml")):
-        from mgdrake.grasp.pregrasp import LoadPreGrasps
-        pregrasps = [p for f in sorted(path.glob("*.yaml")) for p in LoadPreGrasps(f)]
-    elif path.is_dir():
-        from mgdrake.grasp.dataset import ReadDataset
-        from mgdrake.grasp.pregrasp import PreGraspsFromBatch
-        from mgdrake.lifting.contacts import CachedHandModel
-        if not (path / "manifest.json").exists():
-            raise EvaluationError(f"{path} is a directory without manifest.json; pass a "
-                                  f"Grasp'Em dataset directory or a PreGrasp YAML file")
-        link_names = CachedHandModel().link_names
-        pregrasps = [p for batch in ReadDataset(path)
-                     for p in PreGraspsFromBatch(batch, link_names)]
-    elif path.is_file():
-        from mgdrake.grasp.pregrasp import LoadPreGrasps
-        pregrasps = LoadPreGrasps(path)
-    else:
-        raise EvaluationError(f"{path} does not exist")
-    if not pregrasps:
-        raise EvaluationError(f"{path} holds no pre-grasps")
-    return pregrasps[:limit] if limit else pregrasps
 
 
 def MakeEpisodeTasks(pregrasps: list[PreGrasp], config: EvaluationConfig) -> list[EpisodeTask]:

@@ -20,10 +20,10 @@ Episodes end only at the time limit, so the last state is bootstrapped with its 
 (``RolloutBatch.next_values``); GAE stops at episode ends. The loss is PPO's clipped
 surrogate plus a value loss minus an entropy bonus.
 
-``Train`` runs iterations of collect (``mgdrake.lifting.rollout`` workers) / update, and
+``Train`` runs iterations of collect (``mgdrake.learning.rollout`` workers) / update, and
 after each one writes the checkpoint (``policy.safetensors`` + ``config.yaml``, what
 ``LiftPolicySystem`` loads), the optimiser state, ``state.json`` and a row of ``log.csv``
-(including the iteration's curriculum phase, ``mgdrake.lifting.curriculum``). Calling it
+(including the iteration's curriculum phase, ``mgdrake.learning.curriculum``). Calling it
 again on the same directory resumes from the last completed iteration.
 """
 
@@ -42,7 +42,7 @@ from safetensors.torch import save_file
 from mgdrake.diffusion.checkpoint import LoadOptimizerTensors, OptimizerTensors
 from mgdrake.errors import MgdrakeError
 from mgdrake.lifting.controller_config import LiftControllerConfig
-from mgdrake.lifting.curriculum import CurriculumConfig, CurriculumPhase, ImpreciseFraction
+from mgdrake.learning.curriculum import CurriculumConfig, CurriculumPhase, ImpreciseFraction
 from mgdrake.lifting.policy import (
     LiftPolicy,
     LoadPolicyWeights,
@@ -152,7 +152,7 @@ class RolloutBatch:
         episode_successes: whether each episode ended with every object lifted.
         episode_min_heights: the lowest object's final rise in each episode [m].
         episode_imprecise: whether each episode started from an imprecise pre-grasp (its
-            objects moved; ``mgdrake.lifting.curriculum``).
+            objects moved; ``mgdrake.learning.curriculum``).
     """
 
     observations: np.ndarray
@@ -379,7 +379,7 @@ def Train(*, config: TrainConfig, out_dir: Path, ray_address: str | None = None,
     Raises:
         TrainingError: the directory holds another run's config or an inconsistent state.
     """
-    from mgdrake.lifting.rollout import MakeWorkerPool  # rollout imports this module
+    from mgdrake.learning.rollout import MakeWorkerPool  # rollout imports this module
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

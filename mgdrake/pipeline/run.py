@@ -1,0 +1,448 @@
+"""The pipeline in one function: ``RunPipeline(scenario) -> PipelineReport``.
+
+``PipelineScenario`` (typed YAML) holds everything a run needs: the scene (registry names
+or mesh paths, or a random draw), the proposal (sampler, DFC budget, the pre-grasp program,
+or saved pre-grasps), the selection (arm trials and proposal rounds), the reach, the lift
+(controller, cameras, lift height) and the seed. Named scenarios live in
+``mgdrake/pipeline/scenarios.yaml`` (``LoadPipelineScenario("Default")``).
+
+``RunPipeline`` reads like the pipeline::
+
+    scene      = MakePipelineScene(scenario)             # place the objects
+    candidates = propose(round)                          # sample, refine, rank, trial lift
+    reach      = choose(candidates)                      # reach planning (+ arm trials)
+    outcomes   = [simulate(reach, perturbation), ...]    # reach and lift, once per trial
+
+``apps/plan_and_lift.py`` runs it once, unperturbed; the end-to-end evaluation
+(``mgdrake.evaluation.end_to_end``) runs it per scene with the lifting protocol's
+perturbed trials. A failure that the user can fix or that the scene causes (bad input, no
+pre-grasp, no reachable one) is not raised: the report says at which stage it stopped and
+why.
+"""
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pydrake.all import Meshcat
+
+from mgdrake.errors import MgdrakeError, ScenarioError
+from mgdrake.lifting.controller_config import LiftControllerConfig
+from mgdrake.lifting.perturbation import Perturbation, PerturbationConfig
+from mgdrake.pipeline.propose import SAMPLERS
+from mgdrake.scene import TabletopScene
+
+SCENARIOS_FILE = Path(__file__).with_name("scenarios.yaml")
+# Report stages, in pipeline order: where a run stopped ("done": it simulated).
+STAGES = ("scene", "propose", "reach", "done")
+MAX_OBJECTS = 5
+AUTO_SIZE = 0.07  # m: a user mesh too large for the hand is rescaled to this
+AUTO_RESCALE_MAX = 0.20  # m: ... unless it is larger than this (then a scale is required)
+
+
+@dataclass
+class SceneRequest:
+    """Which objects, and how they are placed (seeded by ``PipelineScenario.seed``).
+
+    Attributes:
+        objects: registry names or mesh paths (``.obj``, ``.stl``, ``.ply``).
+        num_objects: instead of ``objects``: this many distinct random training objects.
+        scale: the mesh-path objects' scale (None: a mesh too large for the hand is rescaled
+            to ``AUTO_SIZE`` with a warning).
+    """
+
+    objects: list[str] = field(default_factory=lambda: ["cube", "cylinder"])
+    num_objects: int | None = None
+    scale: float | None = None
+
+
+@dataclass
+class ProposalRequest:
+    """Where the candidate pre-grasps come from.
+
+    Attributes:
+        sampler: one of ``SAMPLERS`` ("dfc", "diffusion", "diffusion+dfc").
+        diffusion_checkpoint: the diffusion checkpoint directory ("": the committed one).
+        batch_size: DFC chains.
+        steps: DFC Langevin steps (None: the budget for the object count).
+        refine_steps: DFC refinement steps (None: the budget for the object count).
+        optimize: refine the candidates with the Drake pre-grasp program.
+        pregrasps: a saved pre-grasp YAML file to use instead of sampling ("": sample); its
+            first scene is the run's scene.
+    """
+
+    sampler: str = "dfc"
+    diffusion_checkpoint: str = ""
+    batch_size: int = 64
+    steps: int | None = None
+    refine_steps: int | None = None
+    optimize: bool = True
+    pregrasps: str = ""
+
+
+@dataclass
+class SelectionRequest:
+    """How the executed candidate is chosen (``mgdrake.pipeline.select``).
+
+    Attributes:
+        arm_trials: reachable candidates tried in simulation (reach and lift, unperturbed);
+            the first that lifts every object is executed (0: the first reachable, untried).
+        rounds: with arm trials, proposal batches drawn at most until a candidate lifts
+            every object in all its arm trials.
+        robust_trials: with arm trials, perturbed trials of each candidate that lifts
+            unperturbed; candidates are ranked by the share that lift every object.
+        finger_opening: how far open the fingers arrive at the end of the reach (0: the
+            pre-grasp's own, 1: the flat open hand); the lifting controller closes them.
+    """
+
+    arm_trials: int = 3
+    rounds: int = 2
+    robust_trials: int = 0
+    finger_opening: float = 0.2
+
+
+@dataclass
+class LiftRequest:
+    """How the objects are lifted.
+
+    Attributes:
+        controller: ``PIPELINE_CONTROLLERS`` (the model-based family, "teacher", "policy").
+        policy_checkpoint: a learned controller's checkpoint directory ("": its default).
+        lift_height_m: commanded palm rise [m]. On the default scene the objects rose
+            11.1 / 10.0 cm for 0.15 m and 16.2 / 15.0 cm for 0.20 m: the arm's PD tracking
+            falls short.
+        cameras: simulate the three RGB-D cameras (needed by the vision policy).
+    """
+
+    controller: str = "model_based"
+    policy_checkpoint: str = ""
+    lift_height_m: float = 0.20
+    cameras: bool = True
+
+
+@dataclass
+class PipelineScenario:
+    """One run of the pipeline; loads from YAML (``LoadPipelineScenario``).
+
+    Attributes:
+        scene: the objects and their placement.
+        proposal: the candidate pre-grasps.
+        selection: arm trials, proposal rounds and the reach's finger opening.
+        lift: the lifting controller and the simulation's cameras.
+        perturbation: the ranges of the robustness trials' perturbations.
+        seed: seeds the placement, the samplers, the planner and the trials.
+    """
+
+    scene: SceneRequest = field(default_factory=SceneRequest)
+    proposal: ProposalRequest = field(default_factory=ProposalRequest)
+    selection: SelectionRequest = field(default_factory=SelectionRequest)
+    lift: LiftRequest = field(default_factory=LiftRequest)
+    perturbation: PerturbationConfig = field(default_factory=PerturbationConfig)
+    seed: int = 0
+
+    def Validate(self) -> "PipelineScenario":
+        """Checks the values; returns self.
+
+        Raises:
+            ScenarioError: a value out of its range (the message names the field).
+        """
+        from mgdrake.pipeline.lift_controllers import PIPELINE_CONTROLLERS
+        count = (self.scene.num_objects if self.scene.num_objects is not None
+                 else len(self.scene.objects))
+        checks = [
+            (1 <= count <= MAX_OBJECTS or bool(self.proposal.pregrasps),
+             f"scene: 1 to {MAX_OBJECTS} objects, got {count}"),
+            (self.proposal.sampler in SAMPLERS,
+             f"proposal.sampler must be one of {', '.join(SAMPLERS)}, got "
+             f"'{self.proposal.sampler}'"),
+            (self.lift.controller in PIPELINE_CONTROLLERS,
+             f"lift.controller must be one of {', '.join(PIPELINE_CONTROLLERS)}, got "
+             f"'{self.lift.controller}'"),
+            (0.0 <= self.selection.finger_opening <= 1.0,
+             f"selection.finger_opening must be in [0, 1], got "
+             f"{self.selection.finger_opening}"),
+            (self.selection.arm_trials >= 0 and self.selection.robust_trials >= 0
+             and self.selection.rounds >= 1,
+             f"selection: arm_trials and robust_trials must be >= 0 and rounds >= 1, got "
+             f"{self.selection.arm_trials}, {self.selection.robust_trials} and "
+             f"{self.selection.rounds}"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ScenarioError(message)
+        return self
+
+
+def LoadPipelineScenario(name: str = "Default", *, filename: Path = SCENARIOS_FILE,
+                         text: str = "") -> PipelineScenario:
+    """The named scenario of a scenarios file, with ``text`` (YAML) applied over it.
+
+    Args:
+        name: the scenario's key in the file.
+        filename: the scenarios file.
+        text: YAML overrides, e.g. ``"{selection: {arm_trials: 0}, seed: 3}"``.
+
+    Raises:
+        ScenarioError: no such file or scenario, or a field that does not match the schema.
+    """
+    from pydrake.common.yaml import yaml_load_typed
+
+    from mgdrake.typed_yaml import YAML_ERRORS
+    try:
+        scenario = yaml_load_typed(schema=PipelineScenario, filename=str(filename),
+                                   child_name=name)
+        if text:
+            scenario = yaml_load_typed(schema=PipelineScenario, data=text, defaults=scenario)
+    except (*YAML_ERRORS, KeyError) as e:
+        raise ScenarioError(f"pipeline scenario '{name}' of {filename}: {e}") from e
+    return scenario.Validate()
+
+
+@dataclass
+class TrialOutcome:
+    """One simulated reach and lift.
+
+    Attributes:
+        success: every object rose at least the success height.
+        object_heights_m: each object's final rise [m].
+        max_object_displacement_mm: how far the reach moved the objects [mm].
+    """
+
+    success: bool
+    object_heights_m: list[float]
+    max_object_displacement_mm: float
+
+
+@dataclass
+class PipelineReport:
+    """What a run did; ``ToJson()`` is the ``--report`` file.
+
+    Attributes:
+        stage: where the run stopped (``STAGES``; "done": it simulated).
+        error: why it stopped early ("" when done).
+        objects: the scene's object names.
+        seed: the scenario's seed.
+        sampler: the proposals' sampler (or ``file:PATH``).
+        controller: the controller that lifted (after any fallback).
+        policy_checkpoint: its checkpoint ("" for the model-based family).
+        pregrasp: the executed candidate's metrics.
+        reach: the executed reach (planning time, attempts, duration).
+        rounds: proposal rounds drawn.
+        timings_s: sample, optimize, plan (reach planning and arm trials) and simulate [s].
+        trials: the simulations of the executed reach, in order.
+        scene: the scene (not serialised).
+        candidates: every proposed candidate, ranked per round (not serialised).
+        outcome: the first trial's ``EpisodeOutcome`` (time series, camera image).
+    """
+
+    stage: str = "scene"
+    error: str = ""
+    objects: list[str] = field(default_factory=list)
+    seed: int = 0
+    sampler: str = ""
+    controller: str = ""
+    policy_checkpoint: str = ""
+    pregrasp: dict = field(default_factory=dict)
+    reach: dict = field(default_factory=dict)
+    rounds: int = 0
+    timings_s: dict = field(default_factory=dict)
+    trials: list[TrialOutcome] = field(default_factory=list)
+    scene: TabletopScene | None = None
+    candidates: list = field(default_factory=list)
+    outcome: object = None
+
+    @property
+    def success(self) -> bool:
+        """The first trial lifted every object."""
+        return bool(self.trials) and self.trials[0].success
+
+    def ToJson(self) -> dict:
+        """The report as JSON-able data."""
+        if self.stage != "done":
+            return {"success": False, "stage": self.stage, "error": self.error,
+                    "seed": self.seed, "objects": self.objects, "rounds": self.rounds,
+                    "timings_s": self.timings_s}
+        names = self.scene.InstanceNames()
+        first = self.trials[0]
+        return {
+            "success": self.success,
+            "object_heights_m": dict(zip(names, first.object_heights_m)),
+            "pregrasp": self.pregrasp,
+            "reach": {**self.reach,
+                      "max_object_displacement_mm": first.max_object_displacement_mm},
+            "timings_s": self.timings_s,
+            "seed": self.seed,
+            "sampler": self.sampler,
+            "controller": self.controller,
+            "policy_checkpoint": self.policy_checkpoint,
+            "objects": self.objects,
+            "rounds": self.rounds,
+            "trials": [vars(t) for t in self.trials],
+        }
+
+
+def MakePipelineScene(request: SceneRequest, *, seed: int, warn=print) -> TabletopScene:
+    """Places the requested objects (see ``SceneRequest``).
+
+    Raises:
+        MgdrakeError: an unknown object, or a mesh too large to rescale without a scale.
+    """
+    from mgdrake.errors import ObjectTooLargeError
+    from mgdrake.objects import GetObjectSpec, ObjectNames
+    from mgdrake.scene import SampleTabletopScene
+    if request.num_objects is not None:
+        rng = np.random.default_rng(seed)
+        names = [str(n) for n in rng.choice(ObjectNames(split="train"),
+                                            size=request.num_objects, replace=False)]
+    else:
+        names = list(request.objects)
+    scales, sizes = [], []
+    for name in names:
+        scale, size = None, None
+        if Path(name).suffix.lower() in (".obj", ".stl", ".ply"):
+            scale = request.scale
+            if scale is None:
+                try:
+                    GetObjectSpec(name)
+                except ObjectTooLargeError as e:
+                    extent = GetObjectSpec(name, max_extent=float("inf")).extent
+                    if extent > AUTO_RESCALE_MAX:
+                        raise ObjectTooLargeError(
+                            f"{e}; at {extent * 100:.0f} cm it is too far from hand size to "
+                            f"rescale silently: pass --scale (e.g. --scale "
+                            f"{AUTO_SIZE / extent:.2f} for {AUTO_SIZE * 100:.0f} cm)") from e
+                    size = AUTO_SIZE
+                    warn(f"warning: {e}; rescaling it to {AUTO_SIZE * 100:.0f} cm across "
+                         f"(use --scale to choose)")
+        scales.append(scale)
+        sizes.append(size)
+    return SampleTabletopScene(names, seed=seed, scales=scales, target_sizes=sizes)
+
+
+def ScenarioProposer(scenario: PipelineScenario, scene: TabletopScene, *, progress=print):
+    """``propose(round) -> (ranked candidates, timings)`` for the scenario's sampler."""
+    from mgdrake.pipeline.propose import ArmProposalConfig, ProposePreGrasps
+    from mgdrake.pipeline.select import RoundSeed
+    request = scenario.proposal
+    config = ArmProposalConfig(
+        len(scene.objects), sampler=request.sampler, optimize=request.optimize,
+        batch_size=request.batch_size, steps=request.steps, refine_steps=request.refine_steps,
+        diffusion_checkpoint=request.diffusion_checkpoint)
+
+    def Propose(round_: int) -> tuple[list, dict]:
+        return ProposePreGrasps(scene, config=config, seed=RoundSeed(scenario.seed, round_),
+                                progress=progress)
+
+    return Propose
+
+
+def _SavedProposals(path: str, progress) -> tuple[TabletopScene, object]:
+    """The first scene of a saved pre-grasp file and a proposer that returns its pre-grasps."""
+    from mgdrake.grasp.pregrasp import LoadPreGrasps
+    loaded = LoadPreGrasps(Path(path))
+    scene = loaded[0].scene
+    loaded = [c for c in loaded if c.scene.to_yaml() == scene.to_yaml()]
+    progress(f"loaded {len(loaded)} pre-grasps of one scene from {path}")
+    return scene, lambda round_: (loaded, {"sample": 0.0, "optimize": 0.0})
+
+
+def RunPipeline(scenario: PipelineScenario, *, scene: TabletopScene | None = None,
+                propose=None, perturbations: list[Perturbation | None] | None = None,
+                meshcat: Meshcat | None = None, progress=print) -> PipelineReport:
+    """Runs the pipeline (see the module docstring).
+
+    Args:
+        scenario: the run.
+        scene: the scene to use instead of ``scenario.scene``'s draw.
+        propose: ``propose(round) -> (candidates, timings)`` instead of the scenario's
+            sampler (the end-to-end evaluation's proposal cache).
+        perturbations: one simulated trial of the executed reach per entry (None: the
+            planned scene); default: one unperturbed trial.
+        meshcat: record the first trial into it.
+        progress: called with one line of text per step.
+
+    Returns:
+        The report; ``stage`` says where a run that could not finish stopped.
+    """
+    from mgdrake.pipeline.lift_controllers import ResolveLiftController
+    from mgdrake.pipeline.reach import NoReachError
+    from mgdrake.pipeline.select import REPORTED_METRICS, ProposalClock
+    from mgdrake.pipeline.simulate import SimulateReachAndLift
+
+    request = scenario.proposal
+    report = PipelineReport(seed=scenario.seed, sampler=(
+        f"file:{request.pregrasps}" if request.pregrasps else request.sampler))
+    start = time.perf_counter()
+    try:
+        scenario.Validate()
+        rounds = scenario.selection.rounds
+        if request.pregrasps:
+            scene, propose = _SavedProposals(request.pregrasps, progress)
+            rounds = 1
+        elif scene is None:
+            scene = MakePipelineScene(scenario.scene, seed=scenario.seed, warn=progress)
+        report.scene, report.objects = scene, [o.name for o in scene.objects]
+        progress("scene: " + ", ".join(
+            f"{n} at ({o.translation[0]:.3f}, {o.translation[1]:.3f})"
+            for n, o in zip(scene.InstanceNames(), scene.objects)))
+        lifter = ResolveLiftController(
+            scenario.lift.controller, num_objects=len(scene.objects),
+            cameras=scenario.lift.cameras,
+            checkpoint=scenario.lift.policy_checkpoint or None, warn=progress)
+        report.controller, report.policy_checkpoint = lifter.name, lifter.checkpoint
+        controller = LiftControllerConfig(controller=lifter.controller,
+                                          lift_height_m=scenario.lift.lift_height_m)
+        clock = ProposalClock(propose or ScenarioProposer(scenario, scene, progress=progress))
+        report.stage = "propose"
+        chosen = time.perf_counter()
+        try:
+            reach = _Choose(scenario, clock, rounds=rounds, controller=controller,
+                            policy=lifter.policy, progress=progress)
+        finally:
+            report.rounds, report.candidates = clock.rounds, clock.candidates
+            # Planning and arm trials: the selection's time less the proposals' own.
+            report.timings_s.update(sample=clock.sample_s, optimize=clock.optimize_s,
+                                    plan=time.perf_counter() - chosen - clock.wall_s)
+    except (MgdrakeError, ValueError) as e:
+        if isinstance(e, NoReachError):
+            report.stage = "reach"
+        report.error = str(e)
+        report.timings_s["total"] = time.perf_counter() - start
+        return report
+    report.stage = "done"
+    report.pregrasp = {k: reach.pregrasp.metrics[k] for k in REPORTED_METRICS
+                       if k in reach.pregrasp.metrics}
+    report.pregrasp["finger_positions"] = [float(q) for q in reach.pregrasp.finger_positions]
+    report.reach = {"planned": True, "plan_time_s": reach.plan_time_s,
+                    "attempts": reach.attempts, "duration_s": reach.timed.duration}
+    progress(f"simulating the reach ({reach.timed.duration:.2f} s) and the {lifter.name} lift")
+    simulate = time.perf_counter()
+    for k, perturbation in enumerate(perturbations or [None]):
+        outcome = SimulateReachAndLift(reach, controller=controller,
+                                       cameras=scenario.lift.cameras,
+                                       meshcat=meshcat if k == 0 else None,
+                                       perturbation=perturbation, policy=lifter.policy)
+        report.outcome = report.outcome or outcome
+        report.trials.append(TrialOutcome(
+            success=outcome.success, object_heights_m=outcome.object_heights_m,
+            max_object_displacement_mm=outcome.max_object_displacement_mm))
+    report.timings_s["simulate"] = time.perf_counter() - simulate
+    report.timings_s["total"] = time.perf_counter() - start
+    return report
+
+
+def _Choose(scenario: PipelineScenario, clock, *, rounds: int,
+            controller: LiftControllerConfig, policy, progress):
+    """The reach to execute: by arm trials over proposal rounds, or the first reachable."""
+    from mgdrake.pipeline.reach import PlanFirstReachable
+    from mgdrake.pipeline.select import ProposeAndChoose
+    selection = scenario.selection
+    if selection.arm_trials > 0:
+        return ProposeAndChoose(clock, rounds=rounds, controller=controller, policy=policy,
+                                max_trials=selection.arm_trials, seed=scenario.seed,
+                                progress=progress, robust_trials=selection.robust_trials,
+                                perturbation=scenario.perturbation,
+                                finger_opening=selection.finger_opening)
+    return PlanFirstReachable(clock(0), seed=scenario.seed, progress=progress,
+                              finger_opening=selection.finger_opening)

@@ -1,0 +1,27 @@
+# Named pipeline scenarios (schema: mgdrake.pipeline.run.PipelineScenario). Load one with
+# LoadPipelineScenario("Default"), or `apps/plan_and_lift.py --scenario_name NAME`; override
+# fields with --scenario_text '{selection: {arm_trials: 0}}'. Omitted fields take the
+# dataclasses' defaults, which are the only place a default is defined.
+
+# The main job: a cube and a cylinder, DFC proposals, arm trials, the model-based lift with
+# the three RGB-D cameras.
+Default: {}
+
+# Three random training objects (DFC gets the larger budget for more than two objects).
+ThreeObjects:
+  scene:
+    num_objects: 3
+
+# The vision student lifts, from the cameras' fused point cloud.
+Vision:
+  lift:
+    controller: policy
+    cameras: true
+
+# The end-to-end evaluation's pipeline (apps/evaluate.py --end-to-end): no cameras (the
+# model-based controller does not need them; 10x faster) and up to three proposal rounds.
+EndToEnd:
+  selection:
+    rounds: 3
+  lift:
+    cameras: false

@@ -1,0 +1,419 @@
+"""One lift episode: a pre-grasp, a controller and a perturbation in, heights and success out.
+
+``RunLiftEpisode(task) -> EpisodeResult`` is a pure function of picklable dataclasses, so a
+process pool (or Ray, later) can run episodes anywhere. It builds the lifting station for
+the pre-grasp's (perturbed) scene with the hand at its palm pose and joints, connects a
+``LiftController``, writes the perturbed friction and mass into the context, simulates the
+controller's squeeze-lift-hold timeline and reads the success monitor.
+
+The floating hand is the paper's protocol (the hand is placed at the pre-grasp; no reach).
+The arm variant first solves the UR10e's IK for the palm pose (``mgdrake.planning.ik``) and
+starts the arm there.
+
+The ``policy`` controller runs the learned policy instead: ``LiftPolicySystem`` (named
+"lift_policy") built from ``LoadPolicyCheckpoint(task.policy_checkpoint)`` and wired like the
+``LiftController`` (``state`` and ``contact_results`` in, the hand and base/arm targets out;
+a student policy also takes the station's ``point_cloud``, so its task needs ``cameras``).
+Its episode lasts ``PolicyConfig.episode_s`` or, when that is None, the controller config's
+``duration_s`` (squeeze + lift + hold), so the success monitor reads the same instant as for
+the model-based controllers. A residual policy (``PolicyConfig.residual``) also gets the
+model-based ``LiftController`` (named "controller", the task's controller config with
+``controller="model_based"``) as its reference: the controller's commands feed the policy's
+``reference.*`` inputs and the policy's corrected commands drive the station.
+
+PPO rollouts (``mgdrake.learning.rollout``) build their episodes here too, passing the
+network in memory (``BuildEpisode(task, policy=..., policy_seed=..., step_hook=...)``)
+instead of a checkpoint directory, so a residual policy is trained on exactly the wiring it
+is evaluated with.
+"""
+
+import copy
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from pydrake.all import (
+    Context,
+    Diagram,
+    DiagramBuilder,
+    LeafSystem,
+    LogVectorOutput,
+    Meshcat,
+    MultibodyPlant,
+    RollPitchYaw,
+    Simulator,
+    VectorLogSink,
+)
+
+from mgdrake.errors import MgdrakeError
+from mgdrake.grasp.pregrasp import PreGrasp
+from mgdrake.lifting.controller_config import POLICY, LiftControllerConfig
+from mgdrake.lifting.perturbation import ApplyPerturbation, Perturbation, PerturbScene
+from mgdrake.planning.execute import AddReachCommands, StationPositions
+from mgdrake.planning.timing import TimedPath
+from mgdrake.robot import HAND_INSTANCE, FingerJointNames
+from mgdrake.station import Scenario
+from systems.lift_controller import LiftController
+from systems.lift_policy import AddLiftPolicy
+from systems.lifting_station import (
+    LiftingStationConfig,
+    LiftingStationPlant,
+    LoadLiftingStationConfig,
+    MakeLiftingStation,
+)
+from systems.phase_switch import PhaseSwitch
+
+# The station's command inputs; a variant has the hand's and either the base's or the arm's.
+DESIRED_STATE_PORTS = ("hand.desired_state", "base.desired_state", "arm.desired_state")
+
+
+class EpisodeConfigError(MgdrakeError, ValueError):
+    """An episode cannot be built as asked (e.g. a student policy without cameras).
+
+    Unlike a per-episode failure (an unreachable arm pre-grasp), it is raised, not recorded.
+    """
+
+
+@dataclass
+class EpisodeTask:
+    """Everything one episode needs.
+
+    Attributes:
+        pregrasp: the pre-grasp (its scene, palm pose, joints and contacts).
+        controller: the controller and its parameters.
+        perturbation: this trial's object pose noise, friction and mass.
+        hand: "floating" (the paper's protocol) or "arm".
+        pregrasp_index: the pre-grasp's index in its set (bookkeeping).
+        trial: the trial number (bookkeeping).
+        policy_checkpoint: the ``policy`` controller's checkpoint directory (a string, so the
+            task stays picklable); unused by the other controllers.
+        cameras: build the station with ``systems/lifting_scenarios.yaml``'s ``WithCameras``
+            (needed by a student policy's point cloud); False: no rendering.
+        label: the name the result is reported under ("": ``controller.controller``; e.g.
+            "teacher" for a ``policy`` episode run from the teacher's checkpoint).
+    """
+
+    pregrasp: PreGrasp
+    controller: LiftControllerConfig
+    perturbation: Perturbation
+    hand: str = "floating"
+    pregrasp_index: int = 0
+    trial: int = 0
+    policy_checkpoint: str | None = None
+    cameras: bool = False
+    label: str = ""
+
+
+@dataclass
+class EpisodeResult:
+    """What happened.
+
+    Attributes:
+        controller: the controller's name.
+        pregrasp_index: as in the task.
+        trial: as in the task.
+        success: every object rose at least the success height.
+        lift_heights_m: each object's final height above its start [m].
+        min_height_m: the lowest of them [m].
+        objects_lifted: how many objects reached the success height.
+        seconds: wall time of the simulation [s].
+        build_seconds: wall time to build the diagram [s].
+        friction: the objects' friction coefficients used (None: registry values).
+        mass_scale: the objects' mass factors used.
+        error: why the episode could not run (e.g. the arm cannot reach the pre-grasp), or
+            None; such an episode counts as a failure.
+    """
+
+    controller: str
+    pregrasp_index: int
+    trial: int
+    success: bool
+    lift_heights_m: list[float]
+    min_height_m: float
+    objects_lifted: int
+    seconds: float
+    build_seconds: float
+    friction: list[float] | None = None
+    mass_scale: list[float] = field(default_factory=list)
+    error: str | None = None
+
+
+def EpisodeScenario(pregrasp: PreGrasp, perturbation: Perturbation | None = None, *,
+                    hand: str) -> Scenario:
+    """The station scenario of an episode: the moved scene, the hand at the pre-grasp.
+
+    Args:
+        pregrasp: the pre-grasp (its scene, palm pose and finger joints).
+        perturbation: moves the objects from where the pre-grasp was planned (None: not).
+        hand: "floating" or "arm" (the arm variant ignores the palm pose: its start comes
+            from IK or from a reach).
+    """
+    X_WH = pregrasp.X_WH
+    scene = pregrasp.scene if perturbation is None else PerturbScene(pregrasp.scene,
+                                                                     perturbation)
+    return Scenario(hand=hand, scene=scene,
+                    palm_translation=X_WH.translation().tolist(),
+                    palm_rpy_deg=np.degrees(RollPitchYaw(X_WH.rotation()).vector()).tolist(),
+                    finger_positions=pregrasp.finger_positions.tolist())
+
+
+@dataclass
+class ReachPrefix:
+    """A played UR10e reach that comes before the lift in the same simulation.
+
+    Attributes:
+        planning: the planning plant the path was planned with (joint names are matched).
+        timed: the jerk-limited timed joint path (``mgdrake.planning.timing``).
+        settle_s: time between the end of the reach and the lift's start [s].
+    """
+
+    planning: MultibodyPlant
+    timed: TimedPath
+    settle_s: float = 0.3
+
+    @property
+    def end_s(self) -> float:
+        """When the lift takes over [s]."""
+        return self.timed.duration + self.settle_s
+
+
+@dataclass
+class LiftEpisode:
+    """A built episode, ready to simulate.
+
+    Attributes:
+        diagram: the whole Diagram (the lifting station is its subsystem "lifting_station").
+        context: the diagram's context, at the start state (perturbation applied).
+        station: the lifting station.
+        plant: the station's plant.
+        lifter: the system that lifts (a ``LiftController`` or a ``LiftPolicySystem``).
+        object_bodies: the objects' bodies, in scene order.
+        start_s: when the lift starts (0, or the end of the reach and its settle) [s].
+        end_s: when the episode ends: ``start_s`` plus the controller's timeline (or the
+            policy's own episode length) [s].
+        heights_logger: the ``lift_heights`` logger (with ``log_period_s``), or None.
+    """
+
+    diagram: Diagram
+    context: Context
+    station: Diagram
+    plant: MultibodyPlant
+    lifter: LeafSystem
+    object_bodies: list
+    start_s: float
+    end_s: float
+    heights_logger: VectorLogSink | None = None
+
+
+def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControllerConfig,
+                     perturbation: Perturbation | None = None,
+                     station_config: LiftingStationConfig | None = None,
+                     policy=None, policy_seed: int | None = None,
+                     step_hook: Callable | None = None,
+                     action_override: Callable | None = None,
+                     reach: ReachPrefix | None = None, meshcat: Meshcat | None = None,
+                     log_period_s: float | None = None) -> LiftEpisode:
+    """Builds a lift episode: the one builder of every episode Diagram in the project.
+
+    The lifting station holds the pre-grasp's scene (moved by ``perturbation``). Without a
+    reach the hand starts at the pre-grasp: the floating hand at its palm pose, the arm at
+    the UR10e's IK solution for it. With a reach, the arm and hand start at the path's
+    first configuration and follow it (``PhaseSwitch`` on ``arm.desired_state`` and
+    ``hand.desired_state``) until ``reach.end_s``; the lifter then starts from the reach's
+    end with the pre-grasp's own fingers (the reach may stop short of them).
+
+    Args:
+        pregrasp: the pre-grasp.
+        hand: "floating" (the paper's protocol) or "arm".
+        controller: the model-based controller's settings (and the episode's timeline); with
+            a ``policy``, its reference's settings.
+        perturbation: the trial's object moves, friction and mass (None: the planned scene).
+        station_config: cameras, point cloud and success height (its ``station`` is replaced
+            by the episode's scenario); default: no cameras.
+        policy: a ``LiftPolicy`` that lifts instead of the controller.
+        policy_seed, step_hook, action_override: ``LiftPolicySystem``'s (DAgger, PPO).
+        reach: a reach to play first (arm only).
+        meshcat: the station draws into it.
+        log_period_s: log ``lift_heights`` at this period (None: no log).
+
+    Raises:
+        EpisodeConfigError: a reach for the floating hand, or a student policy in a station
+            without cameras.
+        MgdrakeError: the arm cannot reach the pre-grasp (``UnreachableError``).
+    """
+    if reach is not None and hand != "arm":
+        raise EpisodeConfigError("a reach needs the arm (hand='arm')")
+    config = copy.copy(station_config) if station_config is not None else LiftingStationConfig()
+    config.station = EpisodeScenario(pregrasp, perturbation, hand=hand)
+    if policy is not None and policy.config.sees_point_cloud and not config.cameras:
+        raise EpisodeConfigError("the vision policy needs the cameras' point cloud: build "
+                                 "the episode with cameras")
+    builder = DiagramBuilder()
+    station = builder.AddNamedSystem("lifting_station",
+                                     MakeLiftingStation(config, meshcat=meshcat))
+    plant = LiftingStationPlant(station)
+    q_default = plant.GetPositions(plant.CreateDefaultContext())
+    if reach is not None:
+        q_start = StationPositions(reach.planning, plant, reach.timed.Position(0.0), q_default)
+        q_lift = StationPositions(reach.planning, plant,
+                                  reach.timed.Position(reach.timed.duration), q_default)
+        hand_instance = plant.GetModelInstanceByName(HAND_INSTANCE)
+        for name, value in zip(FingerJointNames(), pregrasp.finger_positions):
+            q_lift[plant.GetJointByName(name, hand_instance).position_start()] = value
+        start_s = reach.end_s
+    else:
+        q_start = _ArmStart(station, pregrasp) if hand == "arm" else q_default
+        q_lift = q_start
+        start_s = controller.start_time_s
+    duration = controller.duration_s
+    if policy is not None:
+        lifter = AddLiftPolicy(builder, station=station, policy=policy, pregrasp=pregrasp,
+                               q_start=q_lift, hand_variant=hand, reference=controller,
+                               start_time_s=start_s, seed=policy_seed, step_hook=step_hook,
+                               action_override=action_override)
+        duration = policy.config.episode_s or duration
+    else:
+        lifter = builder.AddNamedSystem("controller", LiftController(
+            plant, pregrasp=pregrasp, config=replace(controller, start_time_s=start_s),
+            q_start=q_lift, hand_variant=hand))
+        builder.Connect(station.GetOutputPort("state"), lifter.GetInputPort("state"))
+    commands = {name: lifter.GetOutputPort(name) for name in DESIRED_STATE_PORTS
+                if station.HasInputPort(name)}
+    if reach is not None:
+        played = AddReachCommands(builder, station_plant=plant, planning=reach.planning,
+                                  timed=reach.timed)
+        for name, source in played.items():
+            switch = builder.AddNamedSystem(f"{name}.switch", PhaseSwitch(
+                source.size(), switch_time=start_s))
+            builder.Connect(source, switch.GetInputPort("before"))
+            builder.Connect(commands[name], switch.GetInputPort("after"))
+            commands[name] = switch.GetOutputPort("output")
+    for name, source in commands.items():
+        builder.Connect(source, station.GetInputPort(name))
+    for name in ("lift_heights", "success", "point_cloud", "contact_results", "state"):
+        if station.HasOutputPort(name):
+            builder.ExportOutput(station.GetOutputPort(name), name)
+    builder.ExportOutput(lifter.GetOutputPort("action"), "action")
+    logger = None
+    if log_period_s is not None:
+        logger = LogVectorOutput(station.GetOutputPort("lift_heights"), builder,
+                                 publish_period=log_period_s)
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    plant.SetPositions(plant.GetMyMutableContextFromRoot(context), q_start)
+    bodies = [plant.GetBodyByName(n) for n in config.station.scene.InstanceNames()]
+    if perturbation is not None:
+        ApplyPerturbation(plant, station.GetSubsystemByName("station").GetSubsystemByName(
+            "scene_graph"), context, bodies, perturbation)
+    return LiftEpisode(diagram=diagram, context=context, station=station, plant=plant,
+                       lifter=lifter, object_bodies=bodies, start_s=start_s,
+                       end_s=start_s + duration, heights_logger=logger)
+
+
+def BuildEpisode(task: EpisodeTask, *, meshcat: Meshcat | None = None,
+                 station_config: LiftingStationConfig | None = None, policy=None,
+                 policy_seed: int | None = None, step_hook: Callable | None = None
+                 ) -> LiftEpisode:
+    """``BuildLiftEpisode`` for an ``EpisodeTask`` (its ``policy`` controller loaded).
+
+    Args:
+        task: the episode.
+        meshcat: optional visualisation.
+        station_config: cameras and point cloud settings; default: ``WithCameras`` if
+            ``task.cameras``, else none.
+        policy: the ``policy`` controller's ``LiftPolicy`` (PPO rollouts); None: loaded from
+            ``task.policy_checkpoint``.
+        policy_seed: ``LiftPolicySystem``'s ``seed`` (None: mean actions).
+        step_hook: ``LiftPolicySystem``'s ``step_hook``.
+
+    Raises:
+        EpisodeConfigError: the ``policy`` controller without a (valid) checkpoint (the
+            ``PolicyCheckpointError`` is its cause), or a student policy in a station without
+            cameras.
+        MgdrakeError: this episode cannot run (e.g. ``UnreachableError``, or a teacher built
+            for another number of objects); ``RunLiftEpisode`` records it as a failure.
+    """
+    config = station_config or (LoadLiftingStationConfig("WithCameras") if task.cameras
+                                else LiftingStationConfig())
+    if task.controller.controller == POLICY and policy is None:
+        policy = LoadEpisodePolicy(task.policy_checkpoint, cameras=bool(config.cameras))
+    elif task.controller.controller != POLICY:
+        policy = None
+    return BuildLiftEpisode(pregrasp=task.pregrasp, hand=task.hand, controller=task.controller,
+                            perturbation=task.perturbation, station_config=config,
+                            policy=policy, policy_seed=policy_seed, step_hook=step_hook,
+                            meshcat=meshcat)
+
+
+def LoadEpisodePolicy(checkpoint: str | None, *, cameras: bool):
+    """The ``policy`` controller's ``LiftPolicy``, checked for the station it will run in.
+
+    Args:
+        checkpoint: the checkpoint directory (``EpisodeTask.policy_checkpoint``).
+        cameras: whether the station renders (and so has a ``point_cloud`` output).
+
+    Raises:
+        EpisodeConfigError: no checkpoint, a missing or corrupt one (the
+            ``PolicyCheckpointError`` is its cause), or a student policy without cameras.
+    """
+    # torch only where it is used
+    from mgdrake.lifting.policy import LoadPolicyCheckpoint, PolicyCheckpointError
+    if not checkpoint:
+        raise EpisodeConfigError("the 'policy' controller needs a checkpoint directory "
+                                 "(EpisodeTask.policy_checkpoint, --policy-checkpoint DIR)")
+    try:
+        policy = LoadPolicyCheckpoint(checkpoint)
+    except PolicyCheckpointError as e:
+        raise EpisodeConfigError(f"the 'policy' controller: {e}") from e
+    if policy.config.sees_point_cloud and not cameras:
+        raise EpisodeConfigError(f"the student policy in {checkpoint} needs the scene point "
+                                 f"cloud: run with --cameras (EpisodeTask.cameras)")
+    return policy
+
+
+def _ArmStart(lifting, pregrasp: PreGrasp) -> np.ndarray:
+    from mgdrake.planning.ik import SolveArmIk  # SNOPT only where the arm is used
+    plant = LiftingStationPlant(lifting)
+    diagram_context = lifting.CreateDefaultContext()
+    plant_context = plant.GetMyContextFromRoot(diagram_context)
+    return SolveArmIk(plant, plant_context, pregrasp.X_WH, pregrasp.finger_positions)
+
+
+def RunLiftEpisode(task: EpisodeTask) -> EpisodeResult:
+    """Builds and simulates one episode; see the module docstring.
+
+    An episode that cannot run (``MgdrakeError`` while building) is returned as a failure
+    with its ``error``.
+
+    Raises:
+        EpisodeConfigError: the task itself is wrong (see ``BuildEpisode``).
+    """
+    start = time.perf_counter()
+    try:
+        episode = BuildEpisode(task)
+    except EpisodeConfigError:
+        raise
+    except MgdrakeError as e:  # e.g. UnreachableError: the arm cannot reach the pre-grasp
+        n = len(task.pregrasp.scene.objects)
+        return EpisodeResult(
+            controller=task.label or task.controller.controller,
+            pregrasp_index=task.pregrasp_index, trial=task.trial, success=False,
+            lift_heights_m=[0.0] * n, min_height_m=0.0, objects_lifted=0, seconds=0.0,
+            build_seconds=time.perf_counter() - start,
+            friction=task.perturbation.friction, mass_scale=task.perturbation.mass_scale,
+            error=f"{type(e).__name__}: {e}")
+    built = time.perf_counter()
+    diagram, context = episode.diagram, episode.context
+    Simulator(diagram, context).AdvanceTo(episode.end_s)
+    seconds = time.perf_counter() - built
+    heights = diagram.GetOutputPort("lift_heights").Eval(context)
+    threshold = episode.station.GetSubsystemByName("success_monitor").threshold()
+    return EpisodeResult(
+        controller=task.label or task.controller.controller,
+        pregrasp_index=task.pregrasp_index, trial=task.trial,
+        success=bool(diagram.GetOutputPort("success").Eval(context)[0]),
+        lift_heights_m=heights.tolist(), min_height_m=float(heights.min()),
+        objects_lifted=int(np.sum(heights >= threshold)), seconds=seconds,
+        build_seconds=built - start, friction=task.perturbation.friction,
+        mass_scale=task.perturbation.mass_scale)
