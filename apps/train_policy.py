@@ -42,7 +42,8 @@ import torch
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.lifting.policy import LoadPolicyCheckpoint
-from mgdrake.learning.ppo import TRAIN_CONFIG_NAME, Train, TrainConfig
+from mgdrake.learning.ppo import TrainConfig
+from mgdrake.learning.train_ppo import TRAIN_CONFIG_NAME, Train
 from mgdrake.learning.rollout import EvaluatePolicy
 
 

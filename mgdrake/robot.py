@@ -6,13 +6,13 @@ joints, the palm link, and the finger joints (read from the hand's URDF without 
 so a Drake-only program never builds the torch ``HandModel`` just for names).
 """
 
+import xml.etree.ElementTree as ET
 from functools import cache
 
 from pydrake.all import LoadModelDirectives, MultibodyPlant, Parser, ProcessModelDirectives
 
 from mgdrake import MODELS_DIR
 from mgdrake.errors import ScenarioError
-from mgdrake.hand.urdf import LoadUrdf
 
 PACKAGE_NAME = "shadow_hand_ur10e"
 PACKAGE_DIR = MODELS_DIR / PACKAGE_NAME
@@ -34,8 +34,10 @@ DIRECTIVES = {
 @cache
 def FingerJointNames() -> tuple[str, ...]:
     """The hand's 22 finger joints in URDF order (the order of every finger vector ``q``)."""
-    return tuple(j.name for j in LoadUrdf(HAND_URDF).joints
-                 if j.type in ("revolute", "prismatic") and j.name not in WRIST_JOINTS)
+    # The joints' own elements, not mgdrake.hand's parser: the hand package builds on this one.
+    return tuple(j.get("name") for j in ET.parse(HAND_URDF).getroot().findall("joint")
+                 if j.get("type") in ("revolute", "prismatic")
+                 and j.get("name") not in WRIST_JOINTS)
 
 
 def MakeParser(plant: MultibodyPlant) -> Parser:

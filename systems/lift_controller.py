@@ -10,7 +10,7 @@ not once per step). Three behaviours, chosen by ``LiftControllerConfig.controlle
 - ``squeeze``: the finger targets move, over ``squeeze_s``, by a constant offset along the
   joint-space direction that closes each finger's assigned contacts onto their object
   (sum of J_c^T n_c per finger, scaled so its largest joint offset is
-  ``squeeze_offset_rad``); then the palm rises (the prototype of ``DESIGN.md``).
+  ``squeeze_offset_rad``); then the palm rises (the first prototype's strategy, docs/ARCHITECTURE.md).
 - ``model_based``: every period, a grasp-force QP per object (OSQP; friction pyramids with
   ``design_friction``, gravity and the lift's acceleration, minimum normal force) gives the
   contact forces f_c; the finger torques tau = sum J_c^T f_c (contact Jacobians at the

@@ -3,7 +3,7 @@
 The policy runs in a periodic discrete update at ``PolicyConfig.rate_hz`` (50 Hz by
 default); every output is read from the discrete state, so no output has direct
 feedthrough and the simulator calls the network 50 times per simulated second (see
-``DESIGN.md``). With ``PolicyConfig.action_hold_s`` the network acts only every that many
+``docs/ARCHITECTURE.md``). With ``PolicyConfig.action_hold_s`` the network acts only every that many
 seconds and its action is held in between; the commands are still written every period.
 
 Ports:

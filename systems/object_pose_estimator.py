@@ -34,9 +34,10 @@ estimate; nothing is rendered or fitted unless something evaluates them. With
 ``update_period_s > 0`` a periodic update estimates, stores the result and seeds the next
 update with it (tracking); the outputs then report the last update's estimate.
 
-Cost at 160x120 with three cameras: rendering the depth and label images is a few
-milliseconds per camera after the first render, ICP a few milliseconds per object
-(``benchmarks/bench_pose_estimation.py`` measures it).
+Cost at 160x120 with three cameras (``benchmarks/bench_pose_estimation.py``, 2-core CPU):
+0.06 s per estimate of two objects without the hand in view, 0.23 s with the hand at a
+pre-grasp, almost all of it rendering the six images (the hand's meshes); the fit itself takes
+11-15 ms for both objects.
 """
 
 import warnings
@@ -258,7 +259,7 @@ def FitObjectPose(p_W: np.ndarray, model: ObjectModel, X_WO_seed: RigidTransform
     source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p_W))
     registration = o3d.pipelines.registration
     X_OW = X_WO_seed.inverse().GetAsMatrix4()
-    for distance in []:
+    for distance in config.correspondence_distances_m:
         # Tukey's loss, scaled to the stage, down-weights the few points matched to the wrong
         # face while the seed is still off, instead of letting them drag the fit.
         estimation = registration.TransformationEstimationPointToPlane(
@@ -370,11 +371,20 @@ class ObjectPoseEstimator(LeafSystem):
 
         Returns:
             One estimate per object, in scene order.
+
+        Raises:
+            PoseEstimationError: not one image pair per camera, images of the wrong size, or
+                not one seed per object.
         """
         self._CheckSeeds(seed_poses)
         if len(images) != len(self._cameras):
             raise PoseEstimationError(f"expected {len(self._cameras)} image pairs (one per "
                                       f"camera), got {len(images)}")
+        for camera, (depth, labels) in zip(self._cameras, images):
+            if not np.shape(depth) == np.shape(labels) == camera.rays_W.shape[:2]:
+                raise PoseEstimationError(
+                    f"camera '{camera.name}': the depth {np.shape(depth)} and label "
+                    f"{np.shape(labels)} images must both be {camera.rays_W.shape[:2]}")
         estimates = []
         for k, X_WO_seed in enumerate(seed_poses):
             p_W = np.concatenate([
@@ -410,8 +420,9 @@ class ObjectPoseEstimator(LeafSystem):
                                   estimable=False, num_points=0, reason=reason)
 
     def _ReadImages(self, context: Context) -> list[tuple[np.ndarray, np.ndarray]]:
-        return [(np.asarray(d.Eval(context).data)[..., 0], np.asarray(l.Eval(context).data)[..., 0])
-                for d, l in zip(self._depth_ports, self._label_ports)]
+        return [(np.asarray(depth.Eval(context).data)[..., 0],
+                 np.asarray(label.Eval(context).data)[..., 0])
+                for depth, label in zip(self._depth_ports, self._label_ports)]
 
     def _CalcEstimates(self, context: Context, output: AbstractValue) -> None:
         seeds = context.get_abstract_state(self._seeds).get_value()

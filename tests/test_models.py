@@ -15,7 +15,7 @@ from pydrake.all import (
 
 from mgdrake.station import PACKAGE_DIR, AddRobot, MakeParser
 
-# Joint limits [rad] and effort limits [N m] from shared/reference/shadow_hand.md
+# Joint limits [rad] and effort limits [N m] from the Shadow Hand's published tables (read off the OpenAI MJCF)
 # (None: the coupled distal joints have no actuator).
 HAND_JOINTS = {
     "WRJ1": (-0.489, 0.14, 4.785), "WRJ0": (-0.698, 0.489, 2.175),

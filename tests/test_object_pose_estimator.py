@@ -131,9 +131,14 @@ def test_periodic_update_tracks_from_the_last_estimate(pregrasp):
 
 
 def test_bad_input_raises_a_clear_error(setup, pregrasp):
-    diagram, station, estimator = setup
+    _, station, estimator = setup
     with pytest.raises(PoseEstimationError, match="one pose per object"):
         estimator.SetSeedPoses(estimator.CreateDefaultContext(), [RigidTransform()])
+    seeds = [o.X_WO for o in pregrasp.scene.objects]
+    with pytest.raises(PoseEstimationError, match="must both be"):
+        estimator.Estimate([(np.ones((48, 64)), np.zeros((48, 64), np.int16))] * 3, seeds)
+    with pytest.raises(PoseEstimationError, match="one per camera"):
+        estimator.Estimate([], seeds)
     no_cameras = LiftingStationConfig(station=EpisodeScenario(pregrasp, PERTURBATION,
                                                               hand="floating"))
     builder = DiagramBuilder()

@@ -14,9 +14,16 @@ from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.policy import LiftPolicy, PolicyConfig, SavePolicyCheckpoint
 from mgdrake.pipeline import lift_controllers, select
-from mgdrake.evaluation.end_to_end import EndToEndConfig, SceneTask, _CachePath, _Propose
+from mgdrake.evaluation.end_to_end import (
+    EndToEndConfig,
+    SceneScenario,
+    SceneTask,
+    _CachedProposer,
+    _CachePath,
+)
 from mgdrake.pipeline.lift_controllers import LiftControllerError, ResolveLiftController
 from mgdrake.pipeline.reach import PlanFirstReachable
+from mgdrake.pipeline.run import LoadPipelineScenario
 from mgdrake.pipeline.propose import NoPreGraspError
 from mgdrake.pipeline.select import PlanByArmTrial, ProposalClock, ProposeAndChoose
 from mgdrake.pipeline.simulate import SimulateReachAndLift
@@ -169,15 +176,23 @@ def test_learned_controllers_fall_back_or_fail_clearly(tmp_path, monkeypatch):
 
 
 def test_the_proposal_cache_is_reused_and_keyed_by_the_proposal_settings(pairs, tmp_path):
-    config = EndToEndConfig(pregrasp_cache=str(tmp_path), steps=10, refine_steps=2)
+    def Config(steps: int) -> EndToEndConfig:
+        return EndToEndConfig(pregrasp_cache=str(tmp_path), pipeline=LoadPipelineScenario(
+            "EndToEnd", text=f"{{proposal: {{steps: {steps}, refine_steps: 2}}}}"))
+
     objects = [o.name for o in pairs[0].scene.objects]
-    task = SceneTask(setting="Syn-Pl", index=0, objects=objects, scene_seed=5, config=config)
-    path = _CachePath(task, "dfc")
+    task = SceneTask(setting="Syn-Pl", index=0, objects=objects, scene_seed=5, config=Config(10))
+    scenario = SceneScenario(task)
+    path = _CachePath(task, scenario)
     SavePreGrasps(path, pairs[:2])
     path.with_suffix(".json").write_text(json.dumps({"sample": 12.0, "optimize": 3.0}))
-    candidates, info = _Propose(task, pairs[0].scene, progress=lambda line: None)
+
+    def NeverCalled(round_):
+        raise AssertionError("the cached proposals must be used")
+
+    candidates, info = _CachedProposer(task, scenario, NeverCalled, lambda line: None)(0)
     assert info["sample"] == 12.0 and len(candidates) == 2
     assert candidates[0].X_WH.IsExactlyEqualTo(pairs[0].X_WH)
     other = SceneTask(setting="Syn-Pl", index=0, objects=objects, scene_seed=5,
-                      config=EndToEndConfig(pregrasp_cache=str(tmp_path), steps=20))
-    assert _CachePath(other, "dfc") != path
+                      config=Config(20))
+    assert _CachePath(other, SceneScenario(other)) != path

@@ -23,11 +23,11 @@ from mgdrake.learning.ppo import (
     PpoLoss,
     RewardConfig,
     RolloutConfig,
-    Train,
     TrainConfig,
     TrainingError,
 )
 from mgdrake.learning.rollout import EvaluatePolicy, RolloutWorker
+from mgdrake.learning.train_ppo import Train
 
 FIXTURE = str(Path(__file__).parent / "data" / "pregrasps_small.yaml")
 CUBE_AND_CYLINDER = 4

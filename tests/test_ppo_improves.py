@@ -17,7 +17,8 @@ import torch
 from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.policy import LiftPolicy, LoadPolicyCheckpoint, PolicyConfig
-from mgdrake.learning.ppo import PpoConfig, RewardConfig, RolloutConfig, Train, TrainConfig
+from mgdrake.learning.ppo import PpoConfig, RewardConfig, RolloutConfig, TrainConfig
+from mgdrake.learning.train_ppo import Train
 from mgdrake.learning.rollout import EvaluatePolicy
 FIXTURE = Path(__file__).parent / "data" / "pregrasps_small.yaml"
 CUBE_AND_CYLINDER = 4  # lifted by the model-based controller (tests/test_lift_episode_policy.py)

@@ -13,7 +13,8 @@ import torch
 from safetensors.torch import load_file
 
 from mgdrake.lifting.policy import PolicyConfig
-from mgdrake.learning.ppo import PpoConfig, RolloutConfig, Train, TrainConfig, TrainingError
+from mgdrake.learning.ppo import PpoConfig, RolloutConfig, TrainConfig, TrainingError
+from mgdrake.learning.train_ppo import Train
 from mgdrake.learning.rollout import LOCAL_RAY, ImportRay, MakeWorkerPool, RayWorkerPool
 
 FIXTURE = str(Path(__file__).parent / "data" / "pregrasps_small.yaml")

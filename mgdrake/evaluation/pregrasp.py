@@ -25,7 +25,7 @@ paper's convention (``metrics.PaperQ1``: every link within 1 cm, friction 1, tor
 scene (``timing_batch``); with ``timing_batch=0`` it is extrapolated from the evaluation
 calls (total seconds / total grasps x 256), which is said in ``seconds_per_256_method``.
 
-"After" uses ``mgdrake.grasp.program.OptimizePreGrasps`` (issue 4) when that module imports
+"After" uses ``mgdrake.grasp.program.OptimizePreGrasps`` when that module imports
 and provides it; otherwise it is null with the reason. Every program result counts, solved
 or not (its returned pre-grasp is the refined one or the last iterate); ``success_rate`` is
 the fraction the program reports solved, and ``after_solved`` measures only those (what the

@@ -6,7 +6,7 @@ among the hand's contact candidates (``contact_index``: (B, O, K) candidate indi
 term returns a (B,) tensor; ``GraspEnergy`` weights and sums them. Synthesis (annealed
 Langevin) and the Drake pre-grasp program both call these functions.
 
-Choices, against the released code (``shared/reference/multigrasp-release.md``):
+Choices, against the paper's released DFC code:
 - Force closure: the release's frictionless proxy ``||G n||^2`` (unit normal forces must
   balance), but with torques about each object's centre of mass, divided by a torque length
   ``rho`` (0.1 m), instead of about the world origin, which mixes the object's distance from
@@ -21,7 +21,7 @@ Choices, against the released code (``shared/reference/multigrasp-release.md``):
   with zero energy on the cone boundary, where Q1 is 0; the margin term cannot.
 - Contacts roll on their capsules (``RolledContacts``): a candidate names a point on a
   capsule's axis, and its contact point is the capsule surface point nearest the object.
-- Penetration, exact for the hand's primitives instead of 1974 surface points (DESIGN.md):
+- Penetration, exact for the hand's primitives instead of 1974 surface points:
   each capsule is the union of spheres along its axis, so ``relu(r - sdf(c))`` over those
   ~100 spheres against each object's distance grid is its penetration depth; the three
   boxes (palm, little-finger metacarpal) are tested the other way round, the object's

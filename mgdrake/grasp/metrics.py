@@ -12,7 +12,7 @@ inside; only the reported names ``PN_mm`` and ``DiversityDeg`` carry mm and degr
   the force-closure energy (``mgdrake/grasp/energy.py``), so the two agree on units.
   Friction defaults to 0.5 (``Q1_FRICTION``), below the simulated 0.9 hand-object: a grasp
   that closes with 0.5 still closes when evaluation randomises friction down to 0.7
-  (DESIGN.md), so Q1 measures a margin rather than the best case; 0.5 is also the Dex-Net
+  (docs/ARCHITECTURE.md), so Q1 measures a margin rather than the best case; 0.5 is also the Dex-Net
   convention (8 edges, like ``Q1_NUM_EDGES``), so values compare with the literature.
 - PN: ``GraspMetrics`` reports ``penetration.BatchPenetrationDepth`` in mm (the exact
   penetration search lives in ``mgdrake/grasp/penetration.py``).

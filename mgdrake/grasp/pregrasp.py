@@ -200,11 +200,11 @@ def LoadPreGraspsFrom(path: Path, *, limit: int | None = None) -> list[PreGrasp]
         pregrasps = [p for f in sorted(path.glob("*.yaml")) for p in LoadPreGrasps(f)]
     elif path.is_dir():
         from mgdrake.grasp.dataset import ReadDataset  # the dataset store imports this module
-        from mgdrake.lifting.contacts import CachedHandModel  # torch only for a dataset
+        from mgdrake.hand.hand_model import HandModel  # torch only for a dataset
         if not (path / "manifest.json").exists():
             raise PreGraspError(f"{path} is a directory without manifest.json; pass a "
                                 f"Grasp'Em dataset directory or a PreGrasp YAML file")
-        link_names = CachedHandModel().link_names
+        link_names = HandModel().link_names
         pregrasps = [p for batch in ReadDataset(path)
                      for p in PreGraspsFromBatch(batch, link_names)]
     elif path.is_file():

@@ -1,6 +1,6 @@
 """Episode perturbations: object pose noise, randomised friction and mass (seeded).
 
-The evaluation protocol of issue 7: every trial moves each object by up to
+The lifting evaluation protocol: every trial moves each object by up to
 ``position_noise_m`` in the table plane (uniform in a disc) and turns it by up to
 ``yaw_noise_deg`` about the vertical, draws each object's friction coefficient uniformly from
 ``friction_range`` and scales its mass (and rotational inertia) uniformly within

@@ -21,13 +21,12 @@ from pydrake.all import (
 from mgdrake.errors import PlacementError
 from mgdrake.objects.drake_object import AddObject
 from mgdrake.objects.registry import ObjectSpec
+from mgdrake.robot import AddTable
 
 
 def _Drift(spec: ObjectSpec, X_TO: np.ndarray, config: MultibodyPlantConfig,
            drop_time: float) -> tuple[float, float]:
     """(translation [m], rotation [rad]) the object moves in ``drop_time`` from X_TO."""
-    from mgdrake.station import AddTable  # the station imports this package
-
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlant(config, builder)
     AddTable(plant)

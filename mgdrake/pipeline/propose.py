@@ -55,7 +55,7 @@ class ProposalConfig:
         workers: processes for the program.
         simulate_top_k: lift this many of the best candidates with the floating hand (no
             reach, unperturbed, ``lift_controller``) and rank the ones that lift first: the
-            energies barely predict which grasps hold (DESIGN.md); 0 skips it.
+            energies barely predict which grasps hold (docs/ARCHITECTURE.md); 0 skips it.
         lift_controller: the controller of those trial lifts.
         attempts: batches drawn (each with a new seed) until one yields a candidate that
             survives the program and, with ``simulate_top_k``, lifts every object in its

@@ -124,7 +124,7 @@ def _Leg(plant: MultibodyPlant, context, q_start: np.ndarray, q_end: np.ndarray,
         if names:
             raise UnreachableError(f"no collision-free path within the joint limits "
                                    f"({result.get_solution_result()}: {', '.join(names[:3])})")
-        # SNOPT often reports failure on a feasible point (DESIGN.md); it was checked above.
+        # SNOPT often reports failure on a feasible point (docs/ARCHITECTURE.md); it was checked above.
     trajectory = trajopt.ReconstructTrajectory(result)
     # Collisions are constrained at samples only: check the whole path densely.
     worst = _MinimumDistanceAlong(plant, context, trajectory, 5 * config.collision_samples)

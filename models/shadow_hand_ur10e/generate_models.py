@@ -1,7 +1,7 @@
 """Writes the Drake model files of the ``shadow_hand_ur10e`` package.
 
-The tables below transcribe the Shadow Dexterous Hand (``shared/reference/shadow_hand.md``,
-read off the OpenAI MJCF) and the UR10e (``shared/reference/ur10e.md``, standard DH). This
+The tables below transcribe the Shadow Dexterous Hand (the published tables,
+read off the OpenAI MJCF) and the UR10e (its published standard DH parameters). This
 script is the authoring tool: it writes the URDF files next to it, and from then on the
 URDF files are the single source of truth. Drake parses them, and so does the torch
 kinematics in ``mgdrake.hand`` — nothing at run time reads these tables.
@@ -27,7 +27,7 @@ URDF_DIR = HERE / "urdf"
 # their common [0, pi/2] range over the whole J1 range.
 COUPLING_RATIO = 1.0
 
-# Hand contact material: MJCF friction 1.0. Point-contact parameters as measured in DESIGN.md.
+# Hand contact material: MJCF friction 1.0. Point-contact parameters as measured here (docs/ARCHITECTURE.md).
 HAND_FRICTION = 1.0
 POINT_STIFFNESS = 2.0e4
 HUNT_CROSSLEY = 5.0
@@ -116,7 +116,7 @@ HAND_LINKS: list[HandLink] = [
              (-1.571, 0.0), 0.1, 0.001, 1.0, 0.81, 0.016, _I_FINGER,
              [Geom("capsule", (0.00918, 0.013), (0, 0, 0.013))]),
 ]
-# The 4 kg forearm's centre of mass sits 0.29 m behind the wrist (DESIGN.md), on its axis.
+# The 4 kg forearm's centre of mass sits 0.29 m behind the wrist (docs/ARCHITECTURE.md), on its axis.
 FOREARM_COM_Z = 0.256 - 0.29
 
 # Fingertip frames: the far end of each distal capsule's axis plus its radius.
@@ -162,7 +162,7 @@ UR10E_RADIUS = [0.075, 0.075, 0.06, 0.045, 0.045, 0.045]
 UR10E_KP = [4000.0, 4000.0, 2000.0, 500.0, 500.0, 500.0]
 UR10E_KD = [400.0, 400.0, 200.0, 30.0, 30.0, 30.0]
 
-# Floating base: 3 prismatic + 3 revolute joints, PD actuated (gains from DESIGN.md, critically
+# Floating base: 3 prismatic + 3 revolute joints, PD actuated (gains measured here, critically
 # damped for the 4.92 kg hand and its ~0.36 kg m^2 inertia about the palm).
 BASE_JOINTS = [
     ("base_x", "prismatic", (1, 0, 0), 2.0e4, 627.0, 500.0),
@@ -263,7 +263,7 @@ def WriteShadowHandUrdf() -> str:
         com = (0, 0, FOREARM_COM_Z) if link.name == "forearm" else (0, 0, 0)
         out.append(_inertial(link.mass, link.inertia, com))
         if link.name == "forearm":
-            # Visual only: the forearm's collision is disabled (DESIGN.md) because in a
+            # Visual only: the forearm's collision is disabled because in a
             # palm-down tabletop pose its hull would hit the table.
             out.append(_geometry(Geom("capsule", (0.045, 0.1), (0, 0, 0.13)), "forearm",
                                  "0.25 0.25 0.25 1", HAND_FRICTION, collide=False))
