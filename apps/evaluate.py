@@ -108,7 +108,7 @@ def RunLift(args: argparse.Namespace) -> dict:
         EvaluationError,
         WriteReport,
     )
-    from mgdrake.grasp.pregrasp import LoadPreGraspsFrom
+    from mgdrake.dataset.sources import LoadPreGraspsFrom
     from mgdrake.lifting.perturbation import PerturbationConfig
 
     if args.pregrasps is None:

@@ -11,7 +11,7 @@ SIGTERM (then with ``"interrupted": true`` and exit status 130).
 
 With ``--optimize``, the pre-grasp program (``mgdrake.grasp.program``) then refines every
 accepted grasp: the solved ones go to ``DIR/optimized``, a Grasp'Em dataset of its own in
-the same shard format (``mgdrake.grasp.program_tasks``), so ``DIR``'s shards are untouched,
+the same shard format (``mgdrake.dataset.program_tasks``), so ``DIR``'s shards are untouched,
 and ``summary.json`` gains a "program" entry (solved fraction, PN and Q1 before and after,
 median seconds per grasp).
 
@@ -35,17 +35,17 @@ import numpy as np
 from pydrake.common.yaml import yaml_load_typed
 from tqdm import tqdm
 
-from mgdrake.errors import MgdrakeError
-from mgdrake.grasp.dataset import CompletedTasks, ReadDataset, ReadManifest, ReadShard
-from mgdrake.grasp.metrics import DiversityDeg
-from mgdrake.grasp.program import ProgramConfig
-from mgdrake.grasp.synthesis import SynthesisConfig, SynthesisError
-from mgdrake.grasp.tasks import (
+from mgdrake.dataset.store import CompletedTasks, ReadDataset, ReadManifest, ReadShard
+from mgdrake.dataset.synthesis_tasks import (
     AcceptedPerCombination,
     NextTasks,
     RunSynthesisTask,
     TrainingCombinations,
 )
+from mgdrake.errors import MgdrakeError
+from mgdrake.grasp.metrics import DiversityDeg
+from mgdrake.grasp.program import ProgramConfig
+from mgdrake.grasp.synthesis import SynthesisConfig, SynthesisError
 from mgdrake.worker_pool import SpawnedPool
 
 
@@ -125,7 +125,7 @@ def _Finish(out: Path, start: float, *, interrupted: bool, program: ProgramConfi
         CompletedTasks(out)
     if program is not None and not interrupted:
         # Imported here: synthesis alone does not need the program's Drake plant.
-        from mgdrake.grasp.program_tasks import OptimizeDataset, ProgramSummary
+        from mgdrake.dataset.program_tasks import OptimizeDataset, ProgramSummary
 
         OptimizeDataset(out, config=program, workers=workers,
                         progress=lambda key, n, solved: print(

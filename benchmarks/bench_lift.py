@@ -18,8 +18,8 @@ import platform
 import time
 from pathlib import Path
 
+from mgdrake.dataset.sources import LoadPreGraspsFrom
 from mgdrake.evaluation.lift import EvaluationConfig, Evaluate
-from mgdrake.grasp.pregrasp import LoadPreGraspsFrom
 from mgdrake.lifting.perturbation import PerturbationConfig
 
 

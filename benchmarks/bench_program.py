@@ -20,7 +20,7 @@ import time
 import numpy as np
 import torch
 
-from mgdrake.grasp.dataset import ReadDataset
+from mgdrake.dataset.store import ReadDataset
 from mgdrake.grasp.pregrasp import PreGraspsFromBatch
 from mgdrake.grasp.program import PreGraspProgram, ProgramConfig
 from mgdrake.hand.hand_model import HandModel

@@ -35,12 +35,12 @@ from pydrake.all import MultibodyPlant
 from mgdrake.lifting.contacts import HandActuation
 from mgdrake.lifting.controller_config import TEACHER
 from mgdrake.evaluation.lift import EvaluationConfig, Evaluate
-from mgdrake.grasp.pregrasp import LoadPreGraspsFrom
+from mgdrake.dataset.sources import LoadPreGraspsFrom
 from mgdrake.lifting.perturbation import PerturbationConfig
 from mgdrake.lifting.policy import ACTION_SIZE, LiftPolicy, PolicyConfig, SavePolicyCheckpoint
 from mgdrake.station import AddRobot
 from mgdrake.torch_threads import UseTorchThreads
-from systems.lift_controller import WRIST
+from mgdrake.robot import WRIST_JOINTS
 
 FLEXION = ("J1", "J2", "J3")  # the Shadow Hand's finger flexion joints (not the thumb's)
 
@@ -50,7 +50,7 @@ def FingerJointNames() -> list[str]:
     plant = MultibodyPlant(0.001)
     AddRobot(plant, hand="floating")
     plant.Finalize()
-    return [n for n in HandActuation(plant).joint_names if n not in WRIST]
+    return [n for n in HandActuation(plant).joint_names if n not in WRIST_JOINTS]
 
 
 BASE_ROTATIONS = ("yaw", "pitch", "roll")  # the base's revolute joints, actions 21-23

@@ -24,13 +24,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from mgdrake.dataset.store import ReadDataset
 from mgdrake.diffusion.canonical import Canonicalise, PoseMatrices
 from mgdrake.diffusion.data import BuildExamples, MakeBatch
 from mgdrake.diffusion.ddpm import Sample
 from mgdrake.diffusion.pointcloud import ObjectPointBank
 from mgdrake.diffusion.sampler import DiffusionSampler
 from mgdrake.diffusion.splits import IsTrainingCombination
-from mgdrake.grasp.dataset import ReadDataset
 from mgdrake.grasp.metrics import GraspMetrics
 from mgdrake.grasp.pregrasp import PreGraspsFromBatch
 from mgdrake.hand.hand_model import HandModel

@@ -18,8 +18,8 @@ import platform
 import numpy as np
 import torch
 
+from mgdrake.dataset.store import ReadDataset
 from mgdrake.evaluation.pregrasp import MeasurePreGrasps
-from mgdrake.grasp.dataset import ReadDataset
 from mgdrake.grasp.metrics import DiversityDeg
 from mgdrake.grasp.pregrasp import PreGraspsFromBatch
 from mgdrake.hand.hand_model import HandModel

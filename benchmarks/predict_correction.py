@@ -32,7 +32,7 @@ import torch
 
 from mgdrake.lifting.controller_config import TEACHER
 from mgdrake.evaluation.lift import EvaluationConfig
-from mgdrake.grasp.pregrasp import LoadPreGraspsFrom
+from mgdrake.dataset.sources import LoadPreGraspsFrom
 from mgdrake.lifting.perturbation import PerturbationConfig
 from mgdrake.lifting.policy import PolicyConfig
 from mgdrake.learning.ppo import RolloutConfig, TrainConfig

@@ -21,7 +21,7 @@ from scipy.stats import spearmanr
 
 from mgdrake.evaluation.pregrasp import MeasurePreGrasps
 from mgdrake.hand.hand_model import HandModel
-from mgdrake.grasp.pregrasp import LoadPreGraspsFrom
+from mgdrake.dataset.sources import LoadPreGraspsFrom
 
 _METRICS = ("Q1", "Q1_paper", "PN_mm")
 

@@ -35,9 +35,9 @@ estimate; nothing is rendered or fitted unless something evaluates them. With
 update with it (tracking); the outputs then report the last update's estimate.
 
 Cost at 160x120 with three cameras (``benchmarks/bench_pose_estimation.py``, 2-core CPU):
-0.06 s per estimate of two objects without the hand in view, 0.23 s with the hand at a
-pre-grasp, almost all of it rendering the six images (the hand's meshes); the fit itself takes
-11-15 ms for both objects.
+a median 0.05 s per estimate of two objects without the hand in view, 0.22 s with the hand at
+a pre-grasp, almost all of it rendering the six images (the hand's meshes); the fit itself
+takes 10-13 ms for both objects.
 """
 
 import warnings

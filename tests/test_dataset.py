@@ -21,19 +21,21 @@ import torch
 
 import mgdrake
 from mgdrake.errors import MgdrakeError
-from mgdrake.grasp import dataset as ds
-from mgdrake.grasp.dataset import (
+from mgdrake.dataset import cli
+from mgdrake.dataset import store as ds
+from mgdrake.dataset.stats import PlotDatasetStatistics
+from mgdrake.dataset.store import (
     CompletedTasks,
     DatasetError,
     GraspBatch,
-    GraspDataset,
-    PlotDatasetStatistics,
     ReadDataset,
     ReadManifest,
     ReadShard,
     VerifyDataset,
     WriteShard,
 )
+from mgdrake.dataset.torch_dataset import GraspDataset
+from mgdrake.grasp.provenance import CodeVersion, MakeProvenance, ModelFileHash, ProcessStamp
 
 ENERGIES = ("force_closure", "contact_distance", "penetration", "self_penetration", "table",
             "joint_limits", "total")
@@ -267,32 +269,44 @@ def test_statistics_plot(tmp_path):
 
 def test_cli_verify_and_stats(tmp_path):
     WriteShard(tmp_path, "one", RandomBatch(5, ["mug"], seed=1))
-    assert ds.main(["verify", str(tmp_path)]) == 0
-    assert ds.main(["stats", str(tmp_path), "--png", str(tmp_path / "s.png")]) == 0
+    assert cli.main(["verify", str(tmp_path)]) == 0
+    assert cli.main(["stats", str(tmp_path), "--png", str(tmp_path / "s.png")]) == 0
     assert (tmp_path / "s.png").exists()
     _Corrupt(tmp_path / "shards" / "one.npz")
-    assert ds.main(["verify", str(tmp_path)]) == 1
+    assert cli.main(["verify", str(tmp_path)]) == 1
 
 
 def test_provenance_helpers():
-    digest = ds.ModelFileHash()
-    assert len(digest) == 64 and digest == ds.ModelFileHash()
-    assert isinstance(ds.CodeVersion(), str) and ds.CodeVersion()
-    provenance = ds.MakeProvenance("dfc", np.int64(3), "k", batch=1)
+    digest = ModelFileHash()
+    assert len(digest) == 64 and digest == ModelFileHash()
+    assert isinstance(CodeVersion(), str) and CodeVersion()
+    provenance = MakeProvenance("dfc", np.int64(3), "k", batch=np.int64(1))
     assert provenance["seed"] == 3 and type(provenance["seed"]) is int
-    assert provenance["model_hash"] == digest and provenance["batch"] == 1
+    assert provenance["model_hash"] == digest and type(provenance["batch"]) is int
+
+
+def test_the_provenance_stamp_runs_git_once_per_process(monkeypatch):
+    model_hash, _ = ProcessStamp()
+    assert model_hash == ModelFileHash()
+
+    def NoMoreGit(*args, **kwargs):
+        raise AssertionError(f"git ran again: {args}")
+
+    # Every later batch (a main-job proposal, a dataset task) reuses the stamp.
+    monkeypatch.setattr(subprocess, "run", NoMoreGit)
+    assert MakeProvenance("dfc", 0, "k")["code_version"] == ProcessStamp()[1]
 
 
 def test_code_version_never_fails(monkeypatch):
     monkeypatch.setattr(mgdrake, "REPO_ROOT", Path("/nonexistent/repo"))
-    assert ds.CodeVersion() == mgdrake.__version__
+    assert CodeVersion() == mgdrake.__version__
 
 
 WORKER = textwrap.dedent("""
     import sys, time
     from pathlib import Path
     import numpy as np
-    from mgdrake.grasp.dataset import CompletedTasks, GraspBatch, WriteShard
+    from mgdrake.dataset.store import CompletedTasks, GraspBatch, WriteShard
 
     out = Path(sys.argv[1])
     done = CompletedTasks(out)
@@ -364,7 +378,7 @@ def test_parallel_writers_share_one_manifest(tmp_path):
         import sys
         from pathlib import Path
         import numpy as np
-        from mgdrake.grasp.dataset import GraspBatch, WriteShard
+        from mgdrake.dataset.store import GraspBatch, WriteShard
         out, worker = Path(sys.argv[1]), int(sys.argv[2])
         for i in range(15):
             WriteShard(out, f"w{worker}_t{i}", GraspBatch.Empty(["cube"], [1.0], 4))

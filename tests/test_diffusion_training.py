@@ -348,7 +348,7 @@ def test_train_app_resumes_and_writes_a_model_card(batches, tmp_path):
     import importlib.util
 
     import mgdrake
-    from mgdrake.grasp.dataset import WriteShard
+    from mgdrake.dataset.store import WriteShard
 
     spec = importlib.util.spec_from_file_location(
         "train_diffusion", mgdrake.REPO_ROOT / "apps" / "train_diffusion.py")

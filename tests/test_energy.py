@@ -5,7 +5,7 @@ import pytest
 import torch
 from pydrake.all import RigidTransform, RollPitchYaw
 
-from mgdrake.grasp.energy import EnergyWeights, ForceClosureError, GraspEnergy, GraspObjects
+from mgdrake.grasp.energy import EnergyWeights, ForceClosureEnergy, GraspEnergy, GraspObjects
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.hand.rotation import MatrixFromRot6d, Rot6dFromMatrix
 from mgdrake.objects import GetObjectSpec
@@ -21,17 +21,17 @@ def _equator(n: int, radius: float = 0.03) -> tuple[torch.Tensor, torch.Tensor]:
 def test_symmetric_contacts_on_a_sphere_have_zero_force_closure_error(n):
     x, normals = _equator(n)
     com = torch.zeros(3, dtype=torch.float64)
-    assert ForceClosureError(x, normals, com, 0.1).item() == pytest.approx(0.0, abs=1e-24)
+    assert ForceClosureEnergy(x, normals, com, 0.1).item() == pytest.approx(0.0, abs=1e-24)
     # Shifting the object does not change it (torques are about the centre of mass).
     offset = torch.tensor([0.3, -0.2, 0.1], dtype=torch.float64)
-    assert ForceClosureError(x + offset, normals, com + offset, 0.1).item() == pytest.approx(
+    assert ForceClosureEnergy(x + offset, normals, com + offset, 0.1).item() == pytest.approx(
         0.0, abs=1e-24)
 
 
 def test_one_sided_contacts_have_a_net_force():
     x, normals = _equator(3)
     x, normals = x[:, :2], normals[:, :2]  # two contacts 120 degrees apart: unbalanced
-    assert ForceClosureError(x, normals, torch.zeros(3, dtype=torch.float64), 0.1).item() == \
+    assert ForceClosureEnergy(x, normals, torch.zeros(3, dtype=torch.float64), 0.1).item() == \
         pytest.approx(1.0)
 
 
@@ -103,14 +103,14 @@ def test_friction_relaxes_force_closure_monotonically():
                                                          dtype=torch.float64), dim=-1)
     n = x / 0.03
     com = torch.zeros(3, dtype=torch.float64)
-    errors = [ForceClosureError(x, n, com, 0.1, friction=mu) for mu in (0.0, 0.3, 0.6, 1.0)]
+    errors = [ForceClosureEnergy(x, n, com, 0.1, friction=mu) for mu in (0.0, 0.3, 0.6, 1.0)]
     # The tangential forces come from a few unrolled descent steps, not an exact QP.
     for less, more in zip(errors[1:], errors[:-1]):
         assert (less <= more + 1e-3).all()
     assert (errors[-1] < errors[0]).any()
     # Frictionless balance stays balanced with friction.
     x, n = _equator(3)
-    assert ForceClosureError(x, n, com, 0.1, friction=0.5).item() == pytest.approx(0, abs=1e-20)
+    assert ForceClosureEnergy(x, n, com, 0.1, friction=0.5).item() == pytest.approx(0, abs=1e-20)
 
 
 def test_box_penetration_and_lowest_corners_are_exact(setup):

@@ -9,7 +9,7 @@ from mgdrake.grasp.energy import (
     EnergyWeights,
     GraspEnergy,
     MarginDirections,
-    WrenchMarginError,
+    WrenchMarginEnergy,
 )
 from mgdrake.grasp.metrics import Q1, ContactWrenches
 from mgdrake.hand.rotation import MatrixFromRot6d
@@ -27,8 +27,8 @@ def _equator(angles) -> tuple[torch.Tensor, torch.Tensor]:
 
 def _Margin(angles, margin):
     x, n = _equator(angles)
-    return WrenchMarginError(x, n, torch.zeros(3, dtype=torch.float64), RHO,
-                             margin=margin).item()
+    return WrenchMarginEnergy(x, n, torch.zeros(3, dtype=torch.float64), RHO,
+                              margin=margin).item()
 
 
 def test_cone_wrenches_are_q1s():
@@ -59,7 +59,7 @@ def test_margin_search_finds_the_weak_direction():
     q1 = Q1(x[0].numpy(), n[0].numpy(), np.zeros(3), torque_length=RHO)
     w = ConeWrenches(x, n, torch.zeros(3, dtype=torch.float64), RHO)
     starts = (MarginDirections() @ w[0].T).amax(-1).min().item()
-    found = WrenchMarginError(x, n, torch.zeros(3, dtype=torch.float64), RHO, margin=1.0)
+    found = WrenchMarginEnergy(x, n, torch.zeros(3, dtype=torch.float64), RHO, margin=1.0)
     # mean (1 - h)^2 <= (1 - min h)^2: some direction's support is near Q1.
     assert starts > q1 + 0.05
     assert 1 - found.sqrt().item() < starts
@@ -75,7 +75,7 @@ def test_margin_gradient_matches_finite_differences():
 
     def E(x, n):
         # Fixed directions (no search): a piecewise-smooth function of the wrenches.
-        return WrenchMarginError(x, n, com, RHO, margin=0.5, search_steps=0, polish_steps=0)
+        return WrenchMarginEnergy(x, n, com, RHO, margin=0.5, search_steps=0, polish_steps=0)
 
     x.requires_grad_(True)
     gx = torch.autograd.grad(E(x, n).sum(), x)[0]

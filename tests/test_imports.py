@@ -7,8 +7,8 @@ import pytest
 
 MODULES = ["mgdrake.objects", "mgdrake.scene", "mgdrake.station", "mgdrake.hand.hand_model",
            "mgdrake.planning.ik", "mgdrake.planning.reach", "mgdrake.planning.execute",
-           "mgdrake.grasp.energy", "mgdrake.grasp.metrics", "mgdrake.grasp.tasks",
-           "mgdrake.objects.resting"]
+           "mgdrake.grasp.energy", "mgdrake.grasp.metrics", "mgdrake.grasp.proposals",
+           "mgdrake.dataset.synthesis_tasks", "mgdrake.objects.resting"]
 
 
 @pytest.mark.parametrize("module", MODULES)

@@ -71,8 +71,7 @@ def test_policy_config_sets_the_episode_length(pregrasp, tmp_path):
     SavePolicyCheckpoint(tmp_path / "short", policy=LiftPolicy(
         PolicyConfig(hidden_sizes=[16], episode_s=0.1)))
     episode = BuildEpisode(_Task(pregrasp, tmp_path / "short"))
-    diagram, context, duration = episode.diagram, episode.context, episode.end_s
-    assert duration == 0.1
+    assert episode.end_s == 0.1
     with pytest.raises(PolicyCheckpointError, match="episode_s"):
         PolicyConfig(episode_s=0.0).Validate()
 

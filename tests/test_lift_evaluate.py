@@ -126,7 +126,8 @@ def test_the_teacher_and_a_policy_run_side_by_side_from_their_own_checkpoints(tm
 
 
 def test_a_directory_of_pregrasp_files_is_read_in_name_order(tmp_path):
-    from mgdrake.grasp.pregrasp import LoadPreGraspsFrom, PreGraspError, SavePreGrasps
+    from mgdrake.dataset.sources import LoadPreGraspsFrom
+    from mgdrake.grasp.pregrasp import PreGraspError, SavePreGrasps
     fixture = LoadPreGrasps(FIXTURE)
     SavePreGrasps(tmp_path / "b.yaml", fixture[2:4])
     SavePreGrasps(tmp_path / "a.yaml", fixture[:2])

@@ -61,9 +61,8 @@ def setup(pregrasp):
 def _SimulatedContext(diagram, station, duration_s: float = 0.03):
     """A context after a short simulation with the hand held at its pre-grasp."""
     context = diagram.CreateDefaultContext()
-    FixDesiredStatesToDefaults(station.GetSubsystemByName("station"),
-                               station.GetSubsystemByName("station").GetMyMutableContextFromRoot(
-                                   context))
+    inner = station.GetSubsystemByName("station")
+    FixDesiredStatesToDefaults(inner, inner.GetMyMutableContextFromRoot(context))
     simulator = Simulator(diagram, context)
     simulator.AdvanceTo(duration_s)
     return simulator.get_mutable_context()

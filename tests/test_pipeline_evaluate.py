@@ -20,10 +20,11 @@ from mgdrake.evaluation.end_to_end import (
     WriteEndToEndReport,
 )
 from mgdrake.pipeline.reach import PlanFirstReachable
-from mgdrake.pipeline.run import LoadPipelineScenario
+from mgdrake.pipeline.run import LoadPipelineScenario, SelectionRequest
 from mgdrake.pipeline.simulate import SimulateReachAndLift
 
 FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"
+OPENING = SelectionRequest().finger_opening  # the pipeline's default
 
 
 def test_scene_tasks_follow_the_settings_and_the_seed():
@@ -91,7 +92,7 @@ def test_a_failed_pipeline_counts_its_trials_as_failures_and_is_reported(tmp_pat
 
 def test_a_perturbed_trial_starts_from_the_moved_objects():
     pregrasps = [p for p in LoadPreGrasps(FIXTURE) if len(p.scene.objects) == 2]
-    reach = PlanFirstReachable(pregrasps, progress=lambda line: None)
+    reach = PlanFirstReachable(pregrasps, finger_opening=OPENING, progress=lambda line: None)
     controller = LiftControllerConfig(lift_s=0.2, hold_s=0.0)
     nominal = SimulateReachAndLift(reach, controller=controller, cameras=False)
     shifted = Perturbation(offsets_m=[[0.0, 0.03], [0.0, 0.03]], yaws_deg=[0.0, 0.0],

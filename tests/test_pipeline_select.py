@@ -18,17 +18,17 @@ from mgdrake.evaluation.end_to_end import (
     EndToEndConfig,
     SceneScenario,
     SceneTask,
-    _CachedProposer,
     _CachePath,
 )
 from mgdrake.pipeline.lift_controllers import LiftControllerError, ResolveLiftController
 from mgdrake.pipeline.reach import PlanFirstReachable
-from mgdrake.pipeline.run import LoadPipelineScenario
+from mgdrake.pipeline.run import CachedProposer, LoadPipelineScenario, SelectionRequest
 from mgdrake.pipeline.propose import NoPreGraspError
 from mgdrake.pipeline.select import PlanByArmTrial, ProposalClock, ProposeAndChoose
 from mgdrake.pipeline.simulate import SimulateReachAndLift
 
 FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"
+OPENING = SelectionRequest().finger_opening  # the pipeline's default
 SHORT = LiftControllerConfig(lift_s=0.4, hold_s=0.1, lift_height_m=0.1)
 
 
@@ -39,7 +39,7 @@ def pairs():
 
 @pytest.fixture(scope="module")
 def reach(pairs):
-    return PlanFirstReachable(pairs, progress=lambda line: None)
+    return PlanFirstReachable(pairs, finger_opening=OPENING, progress=lambda line: None)
 
 
 def _ZeroResidual(tmp_path: Path) -> Path:
@@ -77,7 +77,7 @@ def test_arm_trials_record_their_outcome_and_an_empty_round_is_followed_by_anoth
 
     clock = ProposalClock(Propose)
     chosen = ProposeAndChoose(clock, rounds=3, controller=SHORT, max_trials=1,
-                              progress=lines.append)
+                              finger_opening=OPENING, progress=lines.append)
     # One trial: the first reachable candidate of round 1, simulated for its metrics.
     assert chosen.pregrasp.X_WH.IsExactlyEqualTo(reach.pregrasp.X_WH)
     lifted = chosen.pregrasp.metrics["arm_trial_success"]
@@ -87,12 +87,14 @@ def test_arm_trials_record_their_outcome_and_an_empty_round_is_followed_by_anoth
     assert clock.rounds == len(rounds) and len(clock.candidates) == len(pairs) * (len(rounds) - 1)
     assert clock.sample_s == 1.5 * (len(rounds) - 1) and clock.wall_s > 0
     with pytest.raises(NoPreGraspError, match="round 0"):
-        ProposeAndChoose(ProposalClock(lambda r: Propose(0)), rounds=2, controller=SHORT)
+        ProposeAndChoose(ProposalClock(lambda r: Propose(0)), rounds=2, controller=SHORT,
+                         max_trials=3, finger_opening=OPENING)
 
 
 def test_robust_trials_perturb_a_lifting_candidate_and_record_the_share_that_lifts(pairs):
     lines = []
-    chosen = PlanByArmTrial(pairs, controller=SHORT, max_trials=1, robust_trials=1,
+    chosen = PlanByArmTrial(pairs, controller=SHORT, finger_opening=OPENING,
+                            max_trials=1, robust_trials=1,
                             progress=lines.append)
     m = chosen.pregrasp.metrics
     log = "\n".join(lines)
@@ -123,13 +125,15 @@ def test_the_most_robust_candidate_is_chosen_and_one_that_always_lifts_ends_the_
     monkeypatch.setattr(select, "ReachableCandidates", Candidates)
     monkeypatch.setattr(select, "SimulateReachAndLift", Simulate)
     four = [pairs[0]] * 4
-    chosen = PlanByArmTrial(four, controller=SHORT, max_trials=4, robust_trials=2,
+    chosen = PlanByArmTrial(four, controller=SHORT, finger_opening=OPENING,
+                            max_trials=4, robust_trials=2,
                             progress=lambda line: None)
     assert chosen.attempts == 2 and chosen.pregrasp.metrics["arm_trial_rate"] == 1.0
     assert [k for k, _ in simulated] == [0] * 3 + [1] * 3 + [2] * 3  # 3 is never tried
     assert [perturbed for _, perturbed in simulated[:3]] == [False, True, True]
     simulated.clear()
-    chosen = PlanByArmTrial(four, controller=SHORT, max_trials=2, robust_trials=2,
+    chosen = PlanByArmTrial(four, controller=SHORT, finger_opening=OPENING,
+                            max_trials=2, robust_trials=2,
                             progress=lambda line: None)
     assert chosen.attempts == 1 and chosen.pregrasp.metrics["arm_trial_rate"] == 2 / 3
 
@@ -141,7 +145,8 @@ def test_arm_trials_of_a_vision_student_render_its_cameras(pairs, tmp_path):
     SavePolicyCheckpoint(tmp_path / "student", policy=student)
     lifter = ResolveLiftController("policy", num_objects=2, cameras=True,
                                    checkpoint=tmp_path / "student")
-    chosen = PlanByArmTrial(pairs, controller=SHORT, max_trials=1, policy=lifter.policy,
+    chosen = PlanByArmTrial(pairs, controller=SHORT, finger_opening=OPENING,
+                            max_trials=1, policy=lifter.policy,
                             progress=lambda line: None)
     assert chosen.pregrasp.metrics["arm_trial_success"] in (0.0, 1.0)
 
@@ -190,7 +195,8 @@ def test_the_proposal_cache_is_reused_and_keyed_by_the_proposal_settings(pairs, 
     def NeverCalled(round_):
         raise AssertionError("the cached proposals must be used")
 
-    candidates, info = _CachedProposer(task, scenario, NeverCalled, lambda line: None)(0)
+    candidates, info = CachedProposer(NeverCalled, cache=lambda round_: path,
+                                      progress=lambda line: None)(0)
     assert info["sample"] == 12.0 and len(candidates) == 2
     assert candidates[0].X_WH.IsExactlyEqualTo(pairs[0].X_WH)
     other = SceneTask(setting="Syn-Pl", index=0, objects=objects, scene_seed=5,

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from mgdrake.grasp.dataset import GraspBatch
+from mgdrake.dataset.store import GraspBatch
 from mgdrake.grasp.pregrasp import (LoadPreGrasps, PreGrasp, PreGraspError, PreGraspsFromBatch,
                                     SavePreGrasps)
 from mgdrake.hand.hand_model import HandModel

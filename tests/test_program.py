@@ -20,7 +20,8 @@ from pydrake.all import (
     SolverOptions,
 )
 
-from mgdrake.grasp.dataset import GraspBatch, MakeProvenance, ReadDataset, VerifyDataset, WriteShard
+from mgdrake.dataset.program_tasks import OptimizeDataset, ProgramSummary
+from mgdrake.dataset.store import GraspBatch, ReadDataset, VerifyDataset, WriteShard
 from mgdrake.grasp.energy import EnergyWeights, GraspEnergy, RolledContacts
 from mgdrake.grasp.penetration import MeshDistanceField
 from mgdrake.grasp.pregrasp import LoadPreGrasps, PreGrasp
@@ -32,8 +33,8 @@ from mgdrake.grasp.program import (
     ProgramError,
     QuietIpoptIterationLimit,
 )
-from mgdrake.grasp.program_tasks import OptimizeDataset, ProgramSummary
 from mgdrake.grasp.program_plant import PointKinematics
+from mgdrake.grasp.provenance import MakeProvenance
 from mgdrake.grasp.torch_drake import TorchFunction
 
 # A DFC grasp of duck + cube (apps/synthesize.py, seed 0), its contacts where they touch.

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 import mgdrake
-from mgdrake.grasp.dataset import ReadDataset, VerifyDataset
+from mgdrake.dataset.store import ReadDataset, VerifyDataset
 from mgdrake.grasp.energy import GraspObjects
 from mgdrake.grasp.synthesis import (
     InitialGrasps,
@@ -157,7 +157,7 @@ def test_an_interrupt_inside_a_shard_write_leaves_a_consistent_directory(tmp_pat
     """The signal can land between a shard's rename and its manifest entry (with one
     worker the write runs in the app's process): the app adopts that shard before its
     summary, so the directory verifies and the summary counts what it holds."""
-    import mgdrake.grasp.dataset as dataset
+    import mgdrake.dataset.store as dataset
 
     write_manifest, calls = dataset._WriteManifest, []
 

@@ -1,13 +1,14 @@
-"""``tasks.AcceptedBatch`` drops accepted grasps whose exact penetration is too deep."""
+"""``synthesis_tasks.AcceptedBatch`` drops accepted grasps whose exact penetration is too deep."""
 
 import math
 
 import torch
 
-from mgdrake.grasp.dataset import MakeProvenance
+from mgdrake.dataset.synthesis_tasks import AcceptedBatch
 from mgdrake.grasp.energy import GraspObjects
+from mgdrake.grasp.proposals import MAX_EXACT_PN_MM
+from mgdrake.grasp.provenance import MakeProvenance
 from mgdrake.grasp.synthesis import SynthesisResult
-from mgdrake.grasp.tasks import MAX_EXACT_PN_MM, AcceptedBatch
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.scene import SampleTabletopScene
 

@@ -16,6 +16,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
+from mgdrake.dataset.store import GraspBatch, ReadDataset
 from mgdrake.diffusion.canonical import Canonicalise, PoseMatrices
 from mgdrake.diffusion.config import DiffusionConfig, DiffusionError
 from mgdrake.diffusion.pointcloud import (
@@ -31,7 +32,6 @@ from mgdrake.diffusion.pointcloud import (
 from mgdrake.diffusion.representation import HandRepresentation
 from mgdrake.diffusion.splits import IsTrainingCombination
 from mgdrake.diffusion.surface import ObjectSurfaces
-from mgdrake.grasp.dataset import GraspBatch, ReadDataset
 
 
 @dataclass

@@ -50,9 +50,9 @@ from mgdrake.diffusion.pointcloud import (
 )
 from mgdrake.diffusion.representation import HandRepresentation
 from mgdrake.diffusion.surface import ObjectSurfaces
-from mgdrake.grasp.dataset import CodeVersion, ModelFileHash
 from mgdrake.grasp.penetration import MeshDistanceField
 from mgdrake.grasp.pregrasp import ObjectContacts, PreGrasp
+from mgdrake.grasp.provenance import ProcessStamp
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.scene import SceneObject, TabletopScene
 
@@ -187,11 +187,12 @@ class DiffusionSampler:
     def _Records(self, scene, X_WH7, q, index, distance, keypoint_error, *, seed: int,
                  seconds: float) -> list[PreGrasp]:
         candidates = self.hand.contact_candidates_L
+        model_hash, code_version = ProcessStamp()
         provenance = {"method": METHOD, "seed": str(seed),
                       "checkpoint": str(self.checkpoint_dir),
                       "weights_sha256": self.weights_sha256,
                       "representation": self.config.representation,
-                      "model_hash": ModelFileHash(), "code_version": CodeVersion(),
+                      "model_hash": model_hash, "code_version": code_version,
                       "batch_seconds": f"{seconds:.3f}", "batch_size": str(len(q))}
         out = []
         for i in range(len(q)):

@@ -10,7 +10,7 @@
 
 import itertools
 
-from mgdrake.grasp.tasks import TrainingCombinations
+from mgdrake.dataset.synthesis_tasks import TrainingCombinations
 from mgdrake.objects import ObjectNames
 
 # Each of bulb camera cube cylinder duck knob mouse pear appears exactly twice.

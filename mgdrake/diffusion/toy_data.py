@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from mgdrake.dataset.store import GraspBatch, TaskKey, WriteShard
 from mgdrake.diffusion.canonical import PoseVectors, YawRotation
-from mgdrake.grasp.dataset import GraspBatch, TaskKey, WriteShard
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.objects import GetObjectSpec
 

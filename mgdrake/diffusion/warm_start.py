@@ -17,8 +17,8 @@ import torch
 
 from mgdrake.diffusion.sampler import DEFAULT_CHECKPOINT_DIR, DiffusionSampler
 from mgdrake.grasp.pregrasp import HandArrays, PreGrasp
+from mgdrake.grasp.proposals import SynthesizePreGrasps
 from mgdrake.grasp.synthesis import InitialGrasps, SynthesisConfig
-from mgdrake.grasp.tasks import SynthesizePreGrasps
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.scene import TabletopScene
 

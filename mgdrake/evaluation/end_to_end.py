@@ -146,33 +146,6 @@ def _CachePath(task: SceneTask, scenario: PipelineScenario, round_: int = 0) -> 
             / f"{task.setting}_{task.index:03d}_{digest}.yaml")
 
 
-def _CachedProposer(task: SceneTask, scenario: PipelineScenario, propose, progress):
-    """``propose`` with each round's proposals saved to, and read from, the cache (failures
-    too)."""
-    from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
-    from mgdrake.pipeline.propose import NoPreGraspError
-
-    def Propose(round_: int) -> tuple[list, dict]:
-        cache = _CachePath(task, scenario, round_)
-        if cache.with_suffix(".json").exists():
-            info = json.loads(cache.with_suffix(".json").read_text())
-            if "error" in info:
-                raise NoPreGraspError(info["error"])
-            progress(f"proposals from {cache}")
-            return LoadPreGrasps(cache), info
-        cache.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            candidates, info = propose(round_)
-        except NoPreGraspError as e:
-            cache.with_suffix(".json").write_text(json.dumps({"error": str(e)}))
-            raise
-        SavePreGrasps(cache, candidates)
-        cache.with_suffix(".json").write_text(json.dumps(info))  # written last: complete
-        return candidates, info
-
-    return Propose
-
-
 def SceneScenario(task: SceneTask) -> PipelineScenario:
     """The pipeline scenario of one scene: the config's, with this scene's objects, seed and
     sampler."""
@@ -193,7 +166,12 @@ def RunScene(task: SceneTask, progress=None) -> dict:
         "controller"}.
     """
     from mgdrake.lifting.perturbation import SamplePerturbation
-    from mgdrake.pipeline.run import MakePipelineScene, RunPipeline, ScenarioProposer
+    from mgdrake.pipeline.run import (
+        CachedProposer,
+        MakePipelineScene,
+        RunPipeline,
+        ScenarioProposer,
+    )
     from mgdrake.torch_threads import UseTorchThreads
 
     UseTorchThreads()
@@ -210,8 +188,9 @@ def RunScene(task: SceneTask, progress=None) -> dict:
         return out
     propose = None
     if config.pregrasp_cache:
-        propose = _CachedProposer(task, scenario, ScenarioProposer(scenario, scene,
-                                                                   progress=quiet), quiet)
+        propose = CachedProposer(ScenarioProposer(scenario, scene, progress=quiet),
+                                 cache=lambda round_: _CachePath(task, scenario, round_),
+                                 progress=quiet)
     perturbations = [SamplePerturbation(scenario.perturbation, len(task.objects),
                                         seed=[config.seed, task.scene_seed, k])
                      for k in range(config.trials)]

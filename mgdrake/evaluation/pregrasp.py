@@ -106,7 +106,7 @@ class DfcSampler:
         """The accepted grasps of one DFC batch of ``n`` chains."""
         from dataclasses import replace
 
-        from mgdrake.grasp.tasks import SynthesizePreGrasps
+        from mgdrake.grasp.proposals import SynthesizePreGrasps
 
         return SynthesizePreGrasps(self.hand, scene, seed=seed,
                                    config=replace(self.config, batch_size=n), method="dfc",

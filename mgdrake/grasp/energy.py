@@ -15,7 +15,7 @@ Choices, against the paper's released DFC code:
   about as in the release, where objects lie within 4 cm of the origin. Grasp quality with
   friction is measured separately (``metrics.Q1``).
 - Optional, off by default (``EnergyWeights``): Q1's own torque length (half each object's
-  extent) in the force-closure term, and a wrench-margin term (``WrenchMarginError``) that
+  extent) in the force-closure term, and a wrench-margin term (``WrenchMarginEnergy``) that
   asks the hull of Q1's friction-cone wrenches to reach a margin along fixed 6-D
   directions, a differentiable upper bound of Q1 >= margin. The unit balance above can sit
   with zero energy on the cone boundary, where Q1 is 0; the margin term cannot.
@@ -63,7 +63,7 @@ class EnergyWeights:
     # Torques of the force-closure term over half each object's extent (Q1's torque
     # length) instead of ``GraspObjects.torque_length`` (0.1 m). Off: the current dataset.
     q1_torque_length: bool = False
-    # Weight of the wrench-margin term (``WrenchMarginError``); 0 leaves it out (and out of
+    # Weight of the wrench-margin term (``WrenchMarginEnergy``); 0 leaves it out (and out of
     # the returned terms), as the current dataset was made.
     wrench_margin: float = 0.0
     # The margin it asks for, in Q1's units (an ideal three-finger sphere grasp has 0.28).
@@ -123,9 +123,9 @@ class GraspObjects:
         return self.sdfs[o](p_O), self.sdfs[o].Normal(p_O) @ self.R_WO[o].T
 
 
-def ForceClosureError(x_W: torch.Tensor, n_W: torch.Tensor, com_W: torch.Tensor,
-                      torque_length: torch.Tensor | float, friction: float = 0.0,
-                      iterations: int = 20) -> torch.Tensor:
+def ForceClosureEnergy(x_W: torch.Tensor, n_W: torch.Tensor, com_W: torch.Tensor,
+                       torque_length: torch.Tensor | float, friction: float = 0.0,
+                       iterations: int = 20) -> torch.Tensor:
     """Squared net wrench of unit inward contact forces, with friction if asked.
 
     Each contact pushes with ``f_j = -n_j + t_j``: a unit normal force plus a tangential
@@ -170,7 +170,7 @@ def ForceClosureError(x_W: torch.Tensor, n_W: torch.Tensor, com_W: torch.Tensor,
 
 def MarginDirections(dtype: torch.dtype = torch.float64,
                      device: torch.device | str = "cpu") -> torch.Tensor:
-    """(28, 6) unit starting directions of ``WrenchMarginError``'s search: the 12 axis
+    """(28, 6) unit starting directions of ``WrenchMarginEnergy``'s search: the 12 axis
     directions and 16 of the 64 diagonal ones (sign patterns over sqrt(6))."""
     axes = torch.cat([torch.eye(6), -torch.eye(6)])
     signs = torch.tensor([[1.0 if (i >> k) & 1 else -1.0 for k in range(6)]
@@ -236,11 +236,11 @@ def _WeakDirections(w: torch.Tensor, u: torch.Tensor, *, steps: int,
     return u
 
 
-def WrenchMarginError(x_W: torch.Tensor, n_W: torch.Tensor, com_W: torch.Tensor,
-                      torque_length: torch.Tensor | float, *, margin: float,
-                      friction: float = 0.5, num_edges: int = 8, search_steps: int = 8,
-                      polish_steps: int = 2,
-                      directions: torch.Tensor | None = None) -> torch.Tensor:
+def WrenchMarginEnergy(x_W: torch.Tensor, n_W: torch.Tensor, com_W: torch.Tensor,
+                       torque_length: torch.Tensor | float, *, margin: float,
+                       friction: float = 0.5, num_edges: int = 8, search_steps: int = 8,
+                       polish_steps: int = 2,
+                       directions: torch.Tensor | None = None) -> torch.Tensor:
     """How far the grasp's wrench hull falls short of a margin in its weakest directions.
 
     The wrenches are Q1's (``ConeWrenches``). Q1 is ``min_u h(u)`` over unit 6-D directions
@@ -349,9 +349,9 @@ def GraspEnergy(hand: HandModel, objects: GraspObjects, R_WH: torch.Tensor, p_WH
     for o in range(len(objects)):
         rho = (objects.extent[o] / 2 if weights.q1_torque_length
                else objects.torque_length[o])
-        fc.append(ForceClosureError(x[:, o], n[:, o], objects.com_W[o], rho, weights.friction))
+        fc.append(ForceClosureEnergy(x[:, o], n[:, o], objects.com_W[o], rho, weights.friction))
         if weights.wrench_margin:
-            margin.append(WrenchMarginError(
+            margin.append(WrenchMarginEnergy(
                 x[:, o], n[:, o], objects.com_W[o], objects.extent[o] / 2,
                 margin=weights.wrench_margin_target, friction=weights.wrench_margin_friction))
         dist.append(d[:, o].abs())

@@ -4,7 +4,9 @@ A ``PreGrasp`` is plain data with a YAML round trip (``pydrake.common.yaml``): t
 made for, the palm pose ``X_WH`` with the 22 finger joints ``q`` (``HandModel.finger_joints``
 order), and per object the assigned contacts (hand link name + point in that link's frame),
 its energies, metrics and provenance. Dataset shards hold the same fields as arrays
-(``GraspBatch``); ``PreGraspsFromBatch`` converts at that boundary.
+(``GraspBatch``), as does a synthesis batch (``proposals.AcceptedGrasps``);
+``PreGraspsFromBatch`` converts at that boundary. ``mgdrake.dataset.sources.LoadPreGraspsFrom``
+reads pre-grasps from a YAML file, a directory of them or a dataset directory.
 """
 
 from dataclasses import dataclass, field
@@ -155,7 +157,8 @@ def PreGraspsFromBatch(batch, link_names: list[str]) -> list[PreGrasp]:
     """Converts a dataset ``GraspBatch`` into PreGrasp records.
 
     Args:
-        batch: a ``mgdrake.grasp.dataset.GraspBatch``.
+        batch: a ``mgdrake.dataset.store.GraspBatch``, or anything with its fields (the
+            ``proposals.AcceptedGrasps`` of a synthesis batch).
         link_names: ``HandModel.link_names`` (the batch stores link indices into it).
 
     Returns:
@@ -181,36 +184,3 @@ def PreGraspsFromBatch(batch, link_names: list[str]) -> list[PreGrasp]:
             provenance={k: str(v) for k, v in batch.provenance.items()}).Validate())
     return out
 
-
-def LoadPreGraspsFrom(path: Path, *, limit: int | None = None) -> list[PreGrasp]:
-    """Pre-grasps from a PreGrasp YAML file or a Grasp'Em dataset directory.
-
-    Args:
-        path: a file written by ``SavePreGrasps`` (or one PreGrasp YAML), a dataset
-            directory (``manifest.json`` + shards, from ``apps/synthesize.py``), or a
-            directory of such YAML files (e.g. an end-to-end ``pregrasp_cache``), read in
-            name order.
-        limit: keep at most this many (the first ones); None keeps all.
-
-    Raises:
-        PreGraspError: the path does not exist or holds no pre-grasps.
-    """
-    path = Path(path)
-    if path.is_dir() and not (path / "manifest.json").exists() and any(path.glob("*.yaml")):
-        pregrasps = [p for f in sorted(path.glob("*.yaml")) for p in LoadPreGrasps(f)]
-    elif path.is_dir():
-        from mgdrake.grasp.dataset import ReadDataset  # the dataset store imports this module
-        from mgdrake.hand.hand_model import HandModel  # torch only for a dataset
-        if not (path / "manifest.json").exists():
-            raise PreGraspError(f"{path} is a directory without manifest.json; pass a "
-                                f"Grasp'Em dataset directory or a PreGrasp YAML file")
-        link_names = HandModel().link_names
-        pregrasps = [p for batch in ReadDataset(path)
-                     for p in PreGraspsFromBatch(batch, link_names)]
-    elif path.is_file():
-        pregrasps = LoadPreGrasps(path)
-    else:
-        raise PreGraspError(f"{path} does not exist")
-    if not pregrasps:
-        raise PreGraspError(f"{path} holds no pre-grasps")
-    return pregrasps[:limit] if limit else pregrasps

@@ -10,7 +10,7 @@ per-object contact assignment, ``PreGraspProgram.Solve`` refines the hand config
   then simply moves in the remaining directions), the two wrist joints (fixed at zero) and
   the 22 finger joints.
 - **Costs:**
-  - force closure of each object: ``energy.ForceClosureError`` at the rolled contacts of
+  - force closure of each object: ``energy.ForceClosureEnergy`` at the rolled contacts of
     ``energy.RolledContacts`` (the capsule point nearest the object, with the SDF-grid
     normal), i.e. the synthesis energy's term itself, computed by torch on Drake's link
     poses (``program_plant.LinkPoseKinematics``) and reached through the one torch-to-Drake
@@ -68,7 +68,7 @@ from pydrake.all import (
 )
 
 from mgdrake.errors import MgdrakeError
-from mgdrake.grasp.energy import EnergyWeights, ForceClosureError, GraspObjects, RolledContacts
+from mgdrake.grasp.energy import EnergyWeights, ForceClosureEnergy, GraspObjects, RolledContacts
 from mgdrake.grasp.metrics import GraspMetrics
 from mgdrake.grasp.pregrasp import ObjectContacts, PreGrasp
 from mgdrake.grasp.hand_distance import HandDistances
@@ -250,9 +250,9 @@ class PreGraspProgram:
     def CostTerms(self, poses: torch.Tensor, contact_index: torch.Tensor) -> torch.Tensor:
         """[force closure, contact attraction] of the hand's link poses.
 
-        Force closure: ``energy.ForceClosureError`` of each object at its rolled contacts
+        Force closure: ``energy.ForceClosureEnergy`` of each object at its rolled contacts
         (``energy.RolledContacts``), the synthesis energy's term, weighted. All objects go
-        through ``ForceClosureError`` as one batch (its batch dimension is free), which
+        through ``ForceClosureEnergy`` as one batch (its batch dimension is free), which
         halves the cost of its unrolled friction iterations for two objects. Attraction:
         paper Eq. (4) over every contact site, ``lambda_c / (N_o |S|) sum min(d, tau)``
         with d clamped at 0.
@@ -265,10 +265,10 @@ class PreGraspProgram:
         every_site = torch.arange(len(self.hand.contact_candidates_L)).repeat(1, O, 1)
         x_W, n_W, d = RolledContacts(self.hand, self.objects, *self._LinkPoses(poses),
                                      torch.cat([contact_index, every_site], dim=2))
-        force_closure = ForceClosureError(x_W[0, :, :K], n_W[0, :, :K],
-                                          self.objects.com_W[:, None],
-                                          self.objects.torque_length[:, None, None],
-                                          self.config.friction).sum()
+        force_closure = ForceClosureEnergy(x_W[0, :, :K], n_W[0, :, :K],
+                                           self.objects.com_W[:, None],
+                                           self.objects.torque_length[:, None, None],
+                                           self.config.friction).sum()
         sites = d[:, :, K:]
         attraction = sites.clamp(0.0, self.tau).sum() / sites.numel()
         return torch.stack([self.config.force_closure_weight * force_closure,

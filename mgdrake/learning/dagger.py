@@ -520,7 +520,7 @@ def RunDagger(*, config: DaggerConfig, expert: Expert, out_dir: Path,
     config, completed = _StartOrResume(config.Validate(), out_dir)
     if isinstance(expert, TeacherExpert):
         expert.CheckStudent(config.student)
-    from mgdrake.grasp.pregrasp import LoadPreGraspsFrom
+    from mgdrake.dataset.sources import LoadPreGraspsFrom
     pregrasps = [p for p in LoadPreGraspsFrom(Path(config.pregrasps))
                  if len(p.scene.objects) == config.student.num_objects]
     if not pregrasps:

@@ -29,7 +29,7 @@ from pydrake.all import Simulator
 from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.lifting.controller_config import POLICY
 from systems.lift_episode import BuildEpisode, EpisodeTask
-from mgdrake.grasp.pregrasp import LoadPreGraspsFrom
+from mgdrake.dataset.sources import LoadPreGraspsFrom
 from mgdrake.lifting.perturbation import Perturbation, SamplePerturbation
 from mgdrake.lifting.policy import LiftPolicy, LoadPolicyWeights, PolicyWeights
 from mgdrake.learning.ppo import LiftReward, RolloutBatch, TrainConfig, TrainingError

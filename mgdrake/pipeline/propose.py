@@ -18,8 +18,8 @@ import torch
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.grasp.program import OptimizePreGrasps, ProgramConfig
+from mgdrake.grasp.proposals import SynthesizePreGrasps
 from mgdrake.grasp.synthesis import SynthesisConfig
-from mgdrake.grasp.tasks import SynthesizePreGrasps
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.scene import TabletopScene
 

@@ -59,9 +59,10 @@ def OpenedFingers(finger_positions: np.ndarray, opening: float) -> np.ndarray:
     return np.asarray(finger_positions) + opening * (q_open - np.asarray(finger_positions))
 
 
-def ReachableCandidates(pregrasps: list[PreGrasp], *, arm_positions: list[float] | None = None,
+def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
+                        arm_positions: list[float] | None = None,
                         max_attempts: int = 5, config: ReachConfig = ReachConfig(),
-                        finger_opening: float = 0.2, seed: int = 0, progress=print,
+                        seed: int = 0, progress=print,
                         reasons: list[str] | None = None) -> Iterator[Reach]:
     """Plans reaches to the ranked pre-grasps in order, yielding each one the arm can reach.
 
@@ -73,9 +74,10 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, arm_positions: list[float]
 
     Args:
         pregrasps: candidates, best first (all of one scene).
+        finger_opening: fraction of the way from the pre-grasp's fingers to the open hand
+            (``mgdrake.pipeline.run.SelectionRequest.finger_opening``).
         arm_positions: the UR10e's home joints (default: ``Scenario().arm_positions``).
         max_attempts: candidates tried in all.
-        finger_opening: fraction of the way from the pre-grasp's fingers to the open hand.
         config: reach planner settings.
         seed: IK seed.
         progress: called with one line of text per attempt.
@@ -111,15 +113,16 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, arm_positions: list[float]
             break
 
 
-def PlanFirstReachable(pregrasps: list[PreGrasp], *, max_attempts: int = 5,
-                       **kwargs) -> Reach:
+def PlanFirstReachable(pregrasps: list[PreGrasp], *, finger_opening: float,
+                       max_attempts: int = 5, **kwargs) -> Reach:
     """Plans the reach to the best-ranked pre-grasp that the arm can reach.
 
     Args:
         pregrasps: candidates, best first (all of one scene).
+        finger_opening: how far open the fingers arrive (``ReachableCandidates``).
         max_attempts: candidates tried before giving up.
-        **kwargs: ``ReachableCandidates``' other options (arm_positions, config,
-            finger_opening, seed, progress).
+        **kwargs: ``ReachableCandidates``' other options (arm_positions, config, seed,
+            progress).
 
     Raises:
         NoReachError: no candidate could be reached.
@@ -127,8 +130,8 @@ def PlanFirstReachable(pregrasps: list[PreGrasp], *, max_attempts: int = 5,
     if not pregrasps:
         raise NoReachError("no pre-grasp to reach")
     reasons: list[str] = []
-    for reach in ReachableCandidates(pregrasps, max_attempts=max_attempts, reasons=reasons,
-                                     **kwargs):
+    for reach in ReachableCandidates(pregrasps, finger_opening=finger_opening,
+                                     max_attempts=max_attempts, reasons=reasons, **kwargs):
         return reach
     raise NoReachError(f"none of the {min(len(pregrasps), max_attempts)} best pre-grasps is "
                        f"reachable by the UR10e: " + "; ".join(reasons))

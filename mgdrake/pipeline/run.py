@@ -20,6 +20,7 @@ pre-grasp, no reachable one) is not raised: the report says at which stage it st
 why.
 """
 
+import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -233,6 +234,7 @@ class PipelineReport:
         trials: the simulations of the executed reach, in order.
         scene: the scene (not serialised).
         candidates: every proposed candidate, ranked per round (not serialised).
+        executed: the executed ``Reach`` (not serialised).
         outcome: the first trial's ``EpisodeOutcome`` (time series, camera image).
     """
 
@@ -250,6 +252,7 @@ class PipelineReport:
     trials: list[TrialOutcome] = field(default_factory=list)
     scene: TabletopScene | None = None
     candidates: list = field(default_factory=list)
+    executed: object = None
     outcome: object = None
 
     @property
@@ -259,9 +262,10 @@ class PipelineReport:
 
     def ToJson(self) -> dict:
         """The report as JSON-able data."""
-        if self.stage != "done":
+        if self.stage != "done" or not self.trials:
             return {"success": False, "stage": self.stage, "error": self.error,
                     "seed": self.seed, "objects": self.objects, "rounds": self.rounds,
+                    "pregrasp": self.pregrasp, "reach": self.reach,
                     "timings_s": self.timings_s}
         names = self.scene.InstanceNames()
         first = self.trials[0]
@@ -337,6 +341,41 @@ def ScenarioProposer(scenario: PipelineScenario, scene: TabletopScene, *, progre
     return Propose
 
 
+def CachedProposer(propose, *, cache, progress=print):
+    """``propose`` with each round's proposals saved to, and read back from, files.
+
+    Args:
+        propose: ``propose(round) -> (candidates, timings)``.
+        cache: ``cache(round) -> Path``: the round's PreGrasp YAML; a JSON beside it (same
+            stem) holds its timings, or the error of a round that proposed nothing, and is
+            written last, so a round is cached only once complete.
+        progress: called with one line of text when a round comes from the cache.
+    """
+    from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
+    from mgdrake.pipeline.propose import NoPreGraspError
+
+    def Propose(round_: int) -> tuple[list, dict]:
+        path = Path(cache(round_))
+        info_path = path.with_suffix(".json")
+        if info_path.exists():
+            info = json.loads(info_path.read_text())
+            if "error" in info:
+                raise NoPreGraspError(info["error"])
+            progress(f"proposals from {path}")
+            return LoadPreGrasps(path), info
+        path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            candidates, info = propose(round_)
+        except NoPreGraspError as e:
+            info_path.write_text(json.dumps({"error": str(e)}))
+            raise
+        SavePreGrasps(path, candidates)
+        info_path.write_text(json.dumps(info))
+        return candidates, info
+
+    return Propose
+
+
 def _SavedProposals(path: str, progress) -> tuple[TabletopScene, object]:
     """The first scene of a saved pre-grasp file and a proposer that returns its pre-grasps."""
     from mgdrake.grasp.pregrasp import LoadPreGrasps
@@ -358,7 +397,7 @@ def RunPipeline(scenario: PipelineScenario, *, scene: TabletopScene | None = Non
         propose: ``propose(round) -> (candidates, timings)`` instead of the scenario's
             sampler (the end-to-end evaluation's proposal cache).
         perturbations: one simulated trial of the executed reach per entry (None: the
-            planned scene); default: one unperturbed trial.
+            planned scene); default: one unperturbed trial; empty: plan only.
         meshcat: record the first trial into it.
         progress: called with one line of text per step.
 
@@ -410,15 +449,18 @@ def RunPipeline(scenario: PipelineScenario, *, scene: TabletopScene | None = Non
         report.error = str(e)
         report.timings_s["total"] = time.perf_counter() - start
         return report
-    report.stage = "done"
+    report.stage, report.executed = "done", reach
     report.pregrasp = {k: reach.pregrasp.metrics[k] for k in REPORTED_METRICS
                        if k in reach.pregrasp.metrics}
     report.pregrasp["finger_positions"] = [float(q) for q in reach.pregrasp.finger_positions]
     report.reach = {"planned": True, "plan_time_s": reach.plan_time_s,
                     "attempts": reach.attempts, "duration_s": reach.timed.duration}
-    progress(f"simulating the reach ({reach.timed.duration:.2f} s) and the {lifter.name} lift")
+    perturbations = [None] if perturbations is None else perturbations
+    if perturbations:
+        progress(f"simulating the reach ({reach.timed.duration:.2f} s) and the {lifter.name} "
+                 f"lift")
     simulate = time.perf_counter()
-    for k, perturbation in enumerate(perturbations or [None]):
+    for k, perturbation in enumerate(perturbations):
         outcome = SimulateReachAndLift(reach, controller=controller,
                                        cameras=scenario.lift.cameras,
                                        meshcat=meshcat if k == 0 else None,

@@ -25,3 +25,12 @@ EndToEnd:
     rounds: 3
   lift:
     cameras: false
+
+# The first reachable candidate, executed untried: no arm trials, one proposal round, no
+# cameras (the transfer benchmark, benchmarks/bench_transfer.py).
+FirstReachable:
+  selection:
+    arm_trials: 0
+    rounds: 1
+  lift:
+    cameras: false

@@ -56,11 +56,10 @@ def _LiftsAlways(reach: Reach) -> bool:
     return reach.pregrasp.metrics.get("arm_trial_rate", 0.0) >= 1.0
 
 
-def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_trials: int = 3,
-                   max_attempts: int = 5, seed: int = 0, progress=print,
-                   policy=None, robust_trials: int = 0,
-                   perturbation: PerturbationConfig | None = None,
-                   finger_opening: float = 0.2) -> Reach:
+def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_trials: int,
+                   finger_opening: float, max_attempts: int = 5, seed: int = 0,
+                   progress=print, policy=None, robust_trials: int = 0,
+                   perturbation: PerturbationConfig | None = None) -> Reach:
     """Plans reaches to the ranked candidates and keeps the one whose trial lifts best.
 
     Args:
@@ -170,10 +169,9 @@ def RoundSeed(seed: int, round_: int) -> int:
 
 
 def ProposeAndChoose(propose: Callable[[int], list], *, rounds: int,
-                     controller: LiftControllerConfig, max_trials: int = 3, seed: int = 0,
-                     progress=print, policy=None, robust_trials: int = 0,
-                     perturbation: PerturbationConfig | None = None,
-                     finger_opening: float = 0.2) -> Reach:
+                     controller: LiftControllerConfig, max_trials: int, finger_opening: float,
+                     seed: int = 0, progress=print, policy=None, robust_trials: int = 0,
+                     perturbation: PerturbationConfig | None = None) -> Reach:
     """Rounds of proposals and arm trials, until a candidate lifts in all its trials.
 
     A scene whose ranked candidates all drop an object in some arm trial gets a new batch

@@ -2,7 +2,7 @@
 # DFC pre-grasps (records 0-3 and 4-11), made on 2026-12-12 with
 #   .venv/bin/python apps/synthesize.py --objects cube --num 4 --seed 0 --out /tmp/lift_pg1 --batch-size 64
 #   .venv/bin/python apps/synthesize.py --objects cube,cylinder --num 8 --seed 0 --out /tmp/lift_pg --batch-size 64
-# and converted with mgdrake.evaluation.lift.LoadPreGraspsFrom (first 4 singles, all 8 pairs)
+# and converted with mgdrake.dataset.sources.LoadPreGraspsFrom (first 4 singles, all 8 pairs)
 # + mgdrake.grasp.pregrasp.SavePreGrasps. Contacts sit about 0-4 mm off the surfaces.
 pregrasps:
 - scene:

@@ -1,8 +1,7 @@
 """``GraspDataset``: every record of a Grasp'Em directory as padded torch tensors, for learning.
 
-Kept apart from ``mgdrake.grasp.dataset`` because torch takes seconds to import and the shard
-writers, the resume check and the verify command need only numpy;
-``mgdrake.grasp.dataset.GraspDataset`` still resolves here on first use.
+Kept apart from ``mgdrake.dataset.store`` because torch takes seconds to import and the shard
+writers, the resume check and the verify command need only numpy.
 """
 
 from collections.abc import Sequence
@@ -13,7 +12,7 @@ import numpy as np
 import torch
 import torch.utils.data
 
-from mgdrake.grasp.dataset import (
+from mgdrake.dataset.store import (
     IDENTITY_POSE,
     MANIFEST_NAME,
     NUM_FINGER_JOINTS,

@@ -1,8 +1,9 @@
 """The Grasp'Em dataset store: pre-grasp records written as resumable, checksummed shards.
 
-Synthesis runs as independent ``(object combination, seed, batch)`` tasks (DESIGN.md,
-"Scale-out"). Each task writes its accepted grasps, a ``GraspBatch`` of PreGrasp records, to
-its own shard and appends one entry to the dataset manifest. A dataset directory is::
+Synthesis runs as independent ``(object combination, seed, batch)`` tasks
+(``synthesis_tasks``). Each task writes its accepted grasps, a ``GraspBatch`` of PreGrasp
+records, to its own shard and appends one entry to the dataset manifest. A dataset
+directory is::
 
     DIR/
       manifest.json          {"version": 1, "shards": {task_key: entry}}, rewritten atomically
@@ -28,11 +29,12 @@ whole write so several worker processes (a process pool or Ray workers on a shar
 working flock) can append to one dataset.
 
 Poses are ``[x, y, z, qw, qx, qy, qz]`` (metres, unit quaternion), joints in radians.
+A batch's provenance is ``mgdrake.grasp.provenance.MakeProvenance``'s; ``python -m
+mgdrake.dataset {stats,verify} DIR`` (``mgdrake.dataset.cli``) inspects a directory.
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import dataclasses
 import fcntl
@@ -41,10 +43,7 @@ import io
 import json
 import os
 import re
-import subprocess
-import sys
 import tempfile
-import time
 import zipfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -52,8 +51,8 @@ from typing import Any
 
 import numpy as np
 
-import mgdrake
-from mgdrake.errors import MgdrakeError, ModelError
+from mgdrake.errors import MgdrakeError
+from mgdrake.grasp.provenance import ProvenanceValue
 
 MANIFEST_VERSION = 1
 SHARD_FORMAT = "mgdrake.GraspBatch"
@@ -80,82 +79,14 @@ _QUATERNION_TOLERANCE = 1e-3
 _FLOAT_FIELDS = ("X_WO", "X_WH", "q", "contact_p_L")
 _INT_FIELDS = ("contact_link", "contact_candidate")
 
-ProvenanceValue = str | int | float | bool
-
 
 class DatasetError(MgdrakeError, ValueError):
     """A grasp batch, shard, manifest or dataset directory is malformed, corrupt or in conflict."""
 
 
 # --------------------------------------------------------------------------------------------
-# Provenance
+# Provenance (made by mgdrake.grasp.provenance; checked here, where it must survive JSON)
 # --------------------------------------------------------------------------------------------
-
-
-def ModelFileHash() -> str:
-    """The sha256 of the hand model files a grasp depends on.
-
-    Hashes ``models/shadow_hand_ur10e/urdf/shadow_hand_right.urdf`` and ``hand_points.yaml``
-    (their names and contents, in that order), so a dataset records which hand it was made for.
-
-    Returns:
-        The hex digest.
-
-    Raises:
-        ModelError: a model file is missing.
-    """
-    package = mgdrake.MODELS_DIR / "shadow_hand_ur10e"
-    digest = hashlib.sha256()
-    for path in (package / "urdf" / "shadow_hand_right.urdf", package / "hand_points.yaml"):
-        try:
-            data = path.read_bytes()
-        except OSError as e:
-            raise ModelError(f"cannot hash the hand model file {path}: {e}") from e
-        # The name and length delimit the files, so moving bytes between them changes the hash.
-        digest.update(f"{path.name}\0{len(data)}\0".encode())
-        digest.update(data)
-    return digest.hexdigest()
-
-
-def CodeVersion() -> str:
-    """The code version for provenance; never fails.
-
-    Returns:
-        ``git describe --always --dirty --tags`` of ``mgdrake.REPO_ROOT`` when it is a git
-        checkout with git installed, else ``mgdrake.__version__``.
-    """
-    for args in (["describe", "--always", "--dirty", "--tags"], ["rev-parse", "HEAD"]):
-        try:
-            out = subprocess.run(["git", "-C", str(mgdrake.REPO_ROOT), *args],
-                                 capture_output=True, text=True, timeout=10, check=False)
-        except (OSError, subprocess.SubprocessError):
-            break
-        if out.returncode == 0 and out.stdout.strip():
-            return out.stdout.strip()
-    return str(mgdrake.__version__)
-
-
-def MakeProvenance(method: str, seed: int, task_key: str,
-                   **extra: ProvenanceValue) -> dict[str, ProvenanceValue]:
-    """The standard provenance of a synthesis task.
-
-    Args:
-        method: the synthesis method ("dfc", ...).
-        seed: the task's random seed.
-        task_key: the task key its shard is written under.
-        **extra: further str/int/float/bool entries (e.g. ``batch=3``).
-
-    Returns:
-        ``method``, ``seed``, ``task_key``, ``model_hash`` (``ModelFileHash``),
-        ``code_version`` (``CodeVersion``), ``created`` (UTC, ISO 8601) and ``extra``.
-    """
-    provenance: dict[str, ProvenanceValue] = {
-        "method": method, "seed": int(seed), "task_key": task_key,
-        "model_hash": ModelFileHash(), "code_version": CodeVersion(),
-        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-    }
-    provenance.update(extra)
-    return _CheckProvenance(provenance)
 
 
 def _CheckProvenance(provenance: dict) -> dict[str, ProvenanceValue]:
@@ -838,61 +769,3 @@ def ReadDataset(out_dir: Path, *, object_names: Sequence[str] | None = None,
             f"{out_dir} has {'no' if not merged else 'several (different scales)'} "
             f"combinations of {list(object_names)}; available: {available}")
     return merged[0]
-
-
-# --------------------------------------------------------------------------------------------
-# Lazy re-exports (torch and matplotlib load only when these are used)
-# --------------------------------------------------------------------------------------------
-
-
-def __getattr__(name: str) -> Any:
-    if name == "GraspDataset":
-        from mgdrake.grasp.dataset_torch import GraspDataset
-        return GraspDataset
-    if name == "PlotDatasetStatistics":
-        from mgdrake.grasp.dataset_stats import PlotDatasetStatistics
-        return PlotDatasetStatistics
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-# --------------------------------------------------------------------------------------------
-# Command line
-# --------------------------------------------------------------------------------------------
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m mgdrake.grasp.dataset {stats DIR [--png OUT.png] | verify DIR}``.
-
-    Args:
-        argv: the arguments (default: ``sys.argv[1:]``).
-
-    Returns:
-        The exit status: 0, or 1 on a DatasetError (printed without a traceback).
-    """
-    parser = argparse.ArgumentParser(prog="python -m mgdrake.grasp.dataset",
-                                     description="Inspect a Grasp'Em dataset directory.")
-    sub = parser.add_subparsers(dest="command", required=True)
-    stats = sub.add_parser("stats", help="plot histograms and print summary numbers as JSON")
-    stats.add_argument("dir", type=Path)
-    stats.add_argument("--png", type=Path, default=None,
-                       help="output PNG (default: DIR/statistics.png)")
-    verify = sub.add_parser("verify", help="check every shard against the manifest")
-    verify.add_argument("dir", type=Path)
-    args = parser.parse_args(argv)
-    try:
-        if args.command == "stats":
-            png = args.png or args.dir / "statistics.png"
-            from mgdrake.grasp.dataset_stats import PlotDatasetStatistics
-            summary = PlotDatasetStatistics(args.dir, png)
-            print(json.dumps(summary, indent=1))
-            print(f"wrote {png}", file=sys.stderr)
-        else:
-            print(json.dumps(VerifyDataset(args.dir)))
-    except MgdrakeError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -25,13 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mgdrake.grasp.dataset import (
-    CompletedTasks,
-    GraspBatch,
-    ReadManifest,
-    ReadShard,
-    WriteShard,
-)
+from mgdrake.dataset.store import CompletedTasks, GraspBatch, ReadManifest, ReadShard, WriteShard
 from mgdrake.grasp.pregrasp import PreGraspsFromBatch
 from mgdrake.grasp.program import OptimizePreGrasps, ProgramConfig, ProgramResult
 from mgdrake.hand.hand_model import HandModel

@@ -1,6 +1,6 @@
 """Grasp'Em dataset statistics: per-combination counts, metric summaries and a plot.
 
-``PlotDatasetStatistics`` backs ``python -m mgdrake.grasp.dataset stats DIR --png FILE``.
+``PlotDatasetStatistics`` backs ``python -m mgdrake.dataset stats DIR --png FILE``.
 """
 
 import math
@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mgdrake.dataset.store import NUM_FINGER_JOINTS, DatasetError, ReadDataset, ReadManifest
 from mgdrake.errors import MgdrakeError
-from mgdrake.grasp.dataset import NUM_FINGER_JOINTS, DatasetError, ReadDataset, ReadManifest
 
 
 def _Summary(x: np.ndarray) -> dict[str, float | int | None]:

@@ -1,0 +1,147 @@
+#!/usr/bin/env python3
+"""Transfer benchmark: do the pre-grasps that lift on the floating hand lift after the reach?
+
+    .venv/bin/python benchmarks/bench_transfer.py --num-scenes 40 --trials 5 --workers 2 \
+        --out benchmarks/data/transfer --report benchmarks/bench_transfer_DATE.json
+
+For each scene (a training pair on a seed of its own: ``--tuning`` draws the tuning scenes,
+the default the evaluation scenes, which no fix may be tuned on) the pipeline's
+``FirstReachable`` scenario proposes (DFC, the Drake program, the trial-lift ranking) and
+plans the reach to the first reachable candidate; that one pre-grasp is then executed on the
+floating hand and as the UR10e reach plus the lift, unperturbed and in ``--trials`` trials
+under the lifting protocol's perturbations (the same ones for both). Each execution records
+the per-phase funnel of ``systems.episode_funnel``.
+
+``--out`` holds the proposals (``pregrasps/``, reused by a later run) and one JSON per scene
+(``scenes/``): re-running the same command resumes. ``--report`` gets the summary with every
+scene's record and its provenance, and a PNG beside it with the funnel.
+"""
+
+import argparse
+import json
+import sys
+from concurrent.futures import as_completed
+from pathlib import Path
+
+import numpy as np
+
+from mgdrake.evaluation.transfer import RunTransferScene, TransferTasks
+from mgdrake.provenance import RunProvenance
+from mgdrake.worker_pool import SpawnedPool
+from systems.episode_funnel import PHASES
+
+
+def _Rate(trials: list[dict], hand: str) -> float | None:
+    return float(np.mean([t[hand]["success"] for t in trials])) if trials else None
+
+
+def Summarize(scenes: list[dict]) -> dict:
+    """Success rates, where objects were lost, and how far from their planned places in the
+    hand they were, per hand and per condition (unperturbed, protocol)."""
+    done = [s for s in scenes if s["stage"] == "done"]
+    summary = {"scenes": len(scenes), "planned": len(done),
+               "failed": {s["stage"]: sum(1 for x in scenes if x["stage"] == s["stage"])
+                          for s in scenes if s["stage"] != "done"}}
+    for condition, perturbed in (("unperturbed", False), ("protocol", True)):
+        trials = [t for s in done for t in s["trials"] if t["perturbed"] == perturbed]
+        entry = {"trials": len(trials)}
+        for hand in ("floating", "arm"):
+            objects = [(t[hand], o) for t in trials for o in range(len(t[hand]["lost"]))]
+            lost = {p: sum(1 for f, o in objects if f["lost"][o] == p) for p in PHASES}
+            in_hand = {p: float(np.median([f["in_hand_mm"][p][o] for f, o in objects]))
+                       for p in PHASES if objects and p in objects[0][0]["in_hand_mm"]}
+            entry[hand] = {
+                "success_rate": _Rate(trials, hand), "objects": len(objects),
+                "objects_lost_by_phase": lost,
+                "median_in_hand_mm_at_phase_end": in_hand,
+                "palm_error_mm_mean": float(np.mean([t[hand]["palm_error_mm"]["mean"]
+                                                     for t in trials])) if trials else None,
+                "palm_rise_m_median": float(np.median([t[hand]["palm_rise_m"]
+                                                       for t in trials])) if trials else None,
+            }
+        summary[condition] = entry
+    return summary
+
+
+def SaveFunnelPlot(path: Path, summary: dict) -> None:
+    """Bars: share of the objects still held at the end of each phase, per hand/condition."""
+    import matplotlib  # deferred: plotting only when a report is written
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
+    for ax, condition in zip(axes, ("unperturbed", "protocol")):
+        for k, hand in enumerate(("floating", "arm")):
+            entry = summary[condition][hand]
+            n = max(1, entry["objects"])
+            held, left = [], n
+            for phase in PHASES:
+                left -= entry["objects_lost_by_phase"][phase]
+                held.append(100.0 * left / n)
+            x = np.arange(len(PHASES)) + (k - 0.5) * 0.38
+            ax.bar(x, held, width=0.38, label=f"{hand} ({100 * (entry['success_rate'] or 0):.0f}"
+                                              f" % of trials lift both)")
+        ax.set_xticks(np.arange(len(PHASES)), PHASES)
+        ax.set_title(f"{condition} ({summary[condition]['trials']} trials)")
+        ax.set_ylim(0, 105)
+        ax.legend(fontsize=8, loc="lower left")
+    axes[0].set_ylabel("objects still held at the phase's end [%]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--num-scenes", type=int, default=40)
+    parser.add_argument("--trials", type=int, default=5, help="perturbed trials per scene")
+    parser.add_argument("--seed", type=int, default=0, help="seeds the pairs and perturbations")
+    parser.add_argument("--tuning", action="store_true",
+                        help="the tuning scenes (default: the evaluation scenes)")
+    parser.add_argument("--scenario_text", default="",
+                        help="YAML overrides of the FirstReachable pipeline scenario")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--out", type=Path, required=True,
+                        help="proposal cache and per-scene records (resumable)")
+    parser.add_argument("--report", type=Path, required=True, help="summary JSON (and PNG)")
+    args = parser.parse_args(argv)
+    provenance = RunProvenance()
+    tasks = TransferTasks(num_scenes=args.num_scenes, trials=args.trials, seed=args.seed,
+                          cache_dir=str(args.out / "pregrasps"), tuning=args.tuning,
+                          scenario_text=args.scenario_text)
+    records = args.out / "scenes"
+    records.mkdir(parents=True, exist_ok=True)
+
+    def Path_(task) -> Path:
+        return records / f"scene_{task.index:03d}_{task.scene_seed}.json"
+
+    todo = [t for t in tasks if not Path_(t).exists()]
+    print(f"{len(tasks) - len(todo)} of {len(tasks)} scenes done; running {len(todo)}",
+          file=sys.stderr)
+    with SpawnedPool(max_workers=args.workers) as pool:
+        futures = {pool.submit(RunTransferScene, task): task for task in todo}
+        for future in as_completed(futures):
+            task, scene = futures[future], future.result()
+            tmp = Path_(task).with_suffix(".tmp")
+            tmp.write_text(json.dumps(scene, indent=1))
+            tmp.replace(Path_(task))  # a scene's record is complete or absent
+            wins = [(t["floating"]["success"], t["arm"]["success"]) for t in scene["trials"]]
+            print(f"scene {task.index} ({'+'.join(task.objects)}): {scene['stage']}, "
+                  f"floating {sum(w[0] for w in wins)}/{len(wins)}, arm "
+                  f"{sum(w[1] for w in wins)}/{len(wins)} ({scene['seconds']:.0f} s)",
+                  file=sys.stderr)
+    scenes = [json.loads(Path_(t).read_text()) for t in tasks]
+    summary = Summarize(scenes)
+    report = {"provenance": provenance, "protocol": {
+        "scenes": args.num_scenes, "trials": args.trials, "seed": args.seed,
+        "scene_set": "tuning" if args.tuning else "evaluation",
+        "scenario": "FirstReachable", "scenario_text": args.scenario_text},
+        "summary": summary, "scenes": scenes}
+    args.report.parent.mkdir(parents=True, exist_ok=True)
+    args.report.write_text(json.dumps(report, indent=1))
+    SaveFunnelPlot(args.report.with_suffix(".png"), summary)
+    print(json.dumps(summary, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
