@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mgdrake.evaluation.transfer import RunTransferScene, TransferTasks
+from mgdrake.evaluation.transfer import ARM_VARIANTS, RunTransferScene, TransferTasks
 from mgdrake.provenance import RunProvenance
 from mgdrake.worker_pool import SpawnedPool
 from systems.episode_funnel import PHASES
@@ -45,7 +45,8 @@ def Summarize(scenes: list[dict]) -> dict:
     for condition, perturbed in (("unperturbed", False), ("protocol", True)):
         trials = [t for s in done for t in s["trials"] if t["perturbed"] == perturbed]
         entry = {"trials": len(trials)}
-        for hand in ("floating", "arm"):
+        hands = ["floating", *[v for v in ARM_VARIANTS if trials and v in trials[0]]]
+        for hand in hands:
             objects = [(t[hand], o) for t in trials for o in range(len(t[hand]["lost"]))]
             lost = {p: sum(1 for f, o in objects if f["lost"][o] == p) for p in PHASES}
             in_hand = {p: float(np.median([f["in_hand_mm"][p][o] for f, o in objects]))
@@ -68,17 +69,19 @@ def SaveFunnelPlot(path: Path, summary: dict) -> None:
     import matplotlib  # deferred: plotting only when a report is written
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharey=True)
     for ax, condition in zip(axes, ("unperturbed", "protocol")):
-        for k, hand in enumerate(("floating", "arm")):
+        hands = [h for h in ("floating", *ARM_VARIANTS) if h in summary[condition]]
+        width = 0.8 / len(hands)
+        for k, hand in enumerate(hands):
             entry = summary[condition][hand]
             n = max(1, entry["objects"])
             held, left = [], n
             for phase in PHASES:
                 left -= entry["objects_lost_by_phase"][phase]
                 held.append(100.0 * left / n)
-            x = np.arange(len(PHASES)) + (k - 0.5) * 0.38
-            ax.bar(x, held, width=0.38, label=f"{hand} ({100 * (entry['success_rate'] or 0):.0f}"
+            x = np.arange(len(PHASES)) + (k - (len(hands) - 1) / 2) * width
+            ax.bar(x, held, width=width, label=f"{hand} ({100 * (entry['success_rate'] or 0):.0f}"
                                               f" % of trials lift both)")
         ax.set_xticks(np.arange(len(PHASES)), PHASES)
         ax.set_title(f"{condition} ({summary[condition]['trials']} trials)")
@@ -99,6 +102,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="the tuning scenes (default: the evaluation scenes)")
     parser.add_argument("--scenario_text", default="",
                         help="YAML overrides of the FirstReachable pipeline scenario")
+    parser.add_argument("--variants", default="arm",
+                        help="comma-separated arm executions: " + ", ".join(ARM_VARIANTS))
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", type=Path, required=True,
                         help="proposal cache and per-scene records (resumable)")
@@ -107,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     provenance = RunProvenance()
     tasks = TransferTasks(num_scenes=args.num_scenes, trials=args.trials, seed=args.seed,
                           cache_dir=str(args.out / "pregrasps"), tuning=args.tuning,
-                          scenario_text=args.scenario_text)
+                          scenario_text=args.scenario_text,
+                          variants=[v for v in args.variants.split(",") if v])
     records = args.out / "scenes"
     records.mkdir(parents=True, exist_ok=True)
 
@@ -124,17 +130,17 @@ def main(argv: list[str] | None = None) -> int:
             tmp = Path_(task).with_suffix(".tmp")
             tmp.write_text(json.dumps(scene, indent=1))
             tmp.replace(Path_(task))  # a scene's record is complete or absent
-            wins = [(t["floating"]["success"], t["arm"]["success"]) for t in scene["trials"]]
-            print(f"scene {task.index} ({'+'.join(task.objects)}): {scene['stage']}, "
-                  f"floating {sum(w[0] for w in wins)}/{len(wins)}, arm "
-                  f"{sum(w[1] for w in wins)}/{len(wins)} ({scene['seconds']:.0f} s)",
-                  file=sys.stderr)
+            wins = ", ".join(f"{k} {sum(t[k]['success'] for t in scene['trials'])}/"
+                             f"{len(scene['trials'])}" for k in ("floating", *task.variants))
+            print(f"scene {task.index} ({'+'.join(task.objects)}): {scene['stage']}, {wins} "
+                  f"({scene['seconds']:.0f} s)", file=sys.stderr)
     scenes = [json.loads(Path_(t).read_text()) for t in tasks]
     summary = Summarize(scenes)
     report = {"provenance": provenance, "protocol": {
         "scenes": args.num_scenes, "trials": args.trials, "seed": args.seed,
         "scene_set": "tuning" if args.tuning else "evaluation",
-        "scenario": "FirstReachable", "scenario_text": args.scenario_text},
+        "scenario": "FirstReachable", "scenario_text": args.scenario_text,
+        "variants": args.variants},
         "summary": summary, "scenes": scenes}
     args.report.parent.mkdir(parents=True, exist_ok=True)
     args.report.write_text(json.dumps(report, indent=1))

@@ -83,8 +83,10 @@ def _CommandedPalm(episode: LiftEpisode, plant_context, scratch) -> RigidTransfo
         PALM_LINK, plant.GetModelInstanceByName(HAND_INSTANCE)))
 
 
-def RecordEpisode(episode: LiftEpisode, *, period_s: float = 0.02) -> EpisodeRecord:
-    """Simulates ``episode`` to its end, sampling the palm and objects every ``period_s``.
+def RecordEpisode(episode: LiftEpisode, *, period_s: float = 0.02,
+                  until_s: float | None = None) -> EpisodeRecord:
+    """Simulates ``episode`` from its context's time to ``until_s`` (default: its end),
+    sampling the palm and objects every ``period_s``.
 
     Stepping the simulator to the sample times does not change the result: the plant and the
     controllers are discrete with periods that divide ``period_s``.
@@ -94,7 +96,9 @@ def RecordEpisode(episode: LiftEpisode, *, period_s: float = 0.02) -> EpisodeRec
     scratch = plant.CreateDefaultContext()
     palm = plant.GetBodyByName(PALM_LINK, plant.GetModelInstanceByName(HAND_INSTANCE))
     simulator = Simulator(episode.diagram, episode.context)
-    times = np.arange(0.0, episode.end_s + 0.5 * period_s, period_s)
+    until_s = episode.end_s if until_s is None else until_s
+    start = episode.context.get_time()
+    times = np.append(np.arange(start, until_s - 1e-9, period_s), until_s)  # ends at until_s
     X_WH, X_WO, commanded = [], [], []
     for t in times:
         simulator.AdvanceTo(float(t))
@@ -106,6 +110,16 @@ def RecordEpisode(episode: LiftEpisode, *, period_s: float = 0.02) -> EpisodeRec
     heights = episode.diagram.GetOutputPort("lift_heights").Eval(episode.context)
     return EpisodeRecord(times_s=times, X_WH=X_WH, X_WO=X_WO, X_WH_commanded=commanded,
                          success=success, heights_m=[float(h) for h in heights])
+
+
+def ConcatenateRecords(first: EpisodeRecord, second: EpisodeRecord) -> EpisodeRecord:
+    """One record of an episode simulated in two diagrams (the second continues the first);
+    the outcome is the second's."""
+    return EpisodeRecord(
+        times_s=np.concatenate([first.times_s, second.times_s[1:]]),
+        X_WH=first.X_WH + second.X_WH[1:], X_WO=first.X_WO + second.X_WO[1:],
+        X_WH_commanded=first.X_WH_commanded + second.X_WH_commanded[1:],
+        success=second.success, heights_m=second.heights_m)
 
 
 @dataclass
@@ -134,9 +148,22 @@ class Funnel:
     palm_rise_m: float = 0.0
 
 
-def PhaseFunnel(record: EpisodeRecord, pregrasp: PreGrasp, phases: PhaseTimes) -> Funnel:
-    """The trial's funnel from its record (see the module docstring)."""
-    X_HO_planned = [pregrasp.X_WH.InvertAndCompose(o.X_WO) for o in pregrasp.scene.objects]
+def PhaseFunnel(record: EpisodeRecord, pregrasp: PreGrasp, phases: PhaseTimes, *,
+                executed: PreGrasp | None = None) -> Funnel:
+    """The trial's funnel from its record (see the module docstring).
+
+    Args:
+        record: the sampled episode.
+        pregrasp: the planned pre-grasp (the objects' planned places in the hand).
+        phases: the phase boundaries.
+        executed: the pre-grasp closed on after the approach when it differs from the plan
+            (closed-loop acquisition re-plans it); the phases after the approach measure
+            the objects against it.
+    """
+    def InHand(p: PreGrasp) -> list[RigidTransform]:
+        return [p.X_WH.InvertAndCompose(o.X_WO) for o in p.scene.objects]
+
+    X_HO_planned, X_HO_executed = InHand(pregrasp), InHand(executed or pregrasp)
     start = record.X_WO[0]
     funnel = Funnel(success=record.success, heights_m=record.heights_m)
     ends = phases.Ends()
@@ -147,10 +174,11 @@ def PhaseFunnel(record: EpisodeRecord, pregrasp: PreGrasp, phases: PhaseTimes) -
     for name in present:
         k = min(index[name], len(record.times_s) - 1)
         X_WH = record.X_WH[k]
+        X_HO_goal = X_HO_planned if name == "approach" else X_HO_executed
         funnel.in_hand_mm[name] = [
             1000.0 * float(np.linalg.norm((X_WH.InvertAndCompose(X_WO).translation()
                                            - X_HO.translation())))
-            for X_WO, X_HO in zip(record.X_WO[k], X_HO_planned)]
+            for X_WO, X_HO in zip(record.X_WO[k], X_HO_goal)]
         funnel.world_mm[name] = [
             1000.0 * float(np.linalg.norm(X_WO.translation() - X0.translation()))
             for X_WO, X0 in zip(record.X_WO[k], start)]

@@ -56,6 +56,11 @@ from mgdrake.robot import HAND_INSTANCE, FingerJointNames
 from mgdrake.station import Scenario
 from systems.lift_controller import LiftController
 from systems.lift_policy import AddLiftPolicy
+from systems.object_pose_estimator import (
+    AddObjectPoseEstimator,
+    ObjectPoseEstimator,
+    ObjectPoseEstimatorConfig,
+)
 from systems.lifting_station import (
     LiftingStationConfig,
     LiftingStationPlant,
@@ -166,16 +171,19 @@ class ReachPrefix:
         planning: the planning plant the path was planned with (joint names are matched).
         timed: the jerk-limited timed joint path (``mgdrake.planning.timing``).
         settle_s: time between the end of the reach and the lift's start [s].
+        start_s: the simulation time at which the path starts (a second leg continues an
+            earlier simulation) [s].
     """
 
     planning: MultibodyPlant
     timed: TimedPath
     settle_s: float = 0.3
+    start_s: float = 0.0
 
     @property
     def end_s(self) -> float:
         """When the lift takes over [s]."""
-        return self.timed.duration + self.settle_s
+        return self.start_s + self.timed.duration + self.settle_s
 
 
 @dataclass
@@ -193,6 +201,8 @@ class LiftEpisode:
         end_s: when the episode ends: ``start_s`` plus the controller's timeline (or the
             policy's own episode length) [s].
         heights_logger: the ``lift_heights`` logger (with ``log_period_s``), or None.
+        pose_estimator: the ``ObjectPoseEstimator`` on the station's cameras, or None.
+        pregrasp: the pre-grasp the lifter starts from.
     """
 
     diagram: Diagram
@@ -204,6 +214,8 @@ class LiftEpisode:
     start_s: float
     end_s: float
     heights_logger: VectorLogSink | None = None
+    pose_estimator: ObjectPoseEstimator | None = None
+    pregrasp: PreGrasp | None = None
 
 
 def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControllerConfig,
@@ -213,7 +225,9 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
                      step_hook: Callable | None = None,
                      action_override: Callable | None = None,
                      reach: ReachPrefix | None = None, meshcat: Meshcat | None = None,
-                     log_period_s: float | None = None) -> LiftEpisode:
+                     log_period_s: float | None = None,
+                     pose_estimator: ObjectPoseEstimatorConfig | None = None,
+                     q_start: np.ndarray | None = None) -> LiftEpisode:
     """Builds a lift episode: the one builder of every episode Diagram in the project.
 
     The lifting station holds the pre-grasp's scene (moved by ``perturbation``). Without a
@@ -236,6 +250,10 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
         reach: a reach to play first (arm only).
         meshcat: the station draws into it.
         log_period_s: log ``lift_heights`` at this period (None: no log).
+        pose_estimator: add an ``ObjectPoseEstimator`` on the station's cameras, seeded by
+            the pre-grasp's (planned) object poses; needs cameras.
+        q_start: the plant's positions at the start (e.g. the state an earlier simulation
+            ended in); None: the reach's first configuration, or the pre-grasp.
 
     Raises:
         EpisodeConfigError: a reach for the floating hand, or a student policy in a station
@@ -255,15 +273,18 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
     plant = LiftingStationPlant(station)
     q_default = plant.GetPositions(plant.CreateDefaultContext())
     if reach is not None:
-        q_start = StationPositions(reach.planning, plant, reach.timed.Position(0.0), q_default)
+        if q_start is None:
+            q_start = StationPositions(reach.planning, plant, reach.timed.Position(0.0),
+                                       q_default)
         q_lift = StationPositions(reach.planning, plant,
-                                  reach.timed.Position(reach.timed.duration), q_default)
+                                  reach.timed.Position(reach.timed.duration), q_start)
         hand_instance = plant.GetModelInstanceByName(HAND_INSTANCE)
         for name, value in zip(FingerJointNames(), pregrasp.finger_positions):
             q_lift[plant.GetJointByName(name, hand_instance).position_start()] = value
         start_s = reach.end_s
     else:
-        q_start = _ArmStart(station, pregrasp) if hand == "arm" else q_default
+        if q_start is None:
+            q_start = _ArmStart(station, pregrasp) if hand == "arm" else q_default
         q_lift = q_start
         start_s = controller.start_time_s
     duration = controller.duration_s
@@ -282,7 +303,7 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
                 if station.HasInputPort(name)}
     if reach is not None:
         played = AddReachCommands(builder, station_plant=plant, planning=reach.planning,
-                                  timed=reach.timed)
+                                  timed=reach.timed, start_time=reach.start_s)
         for name, source in played.items():
             switch = builder.AddNamedSystem(f"{name}.switch", PhaseSwitch(
                 source.size(), switch_time=start_s))
@@ -295,12 +316,18 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
         if station.HasOutputPort(name):
             builder.ExportOutput(station.GetOutputPort(name), name)
     builder.ExportOutput(lifter.GetOutputPort("action"), "action")
+    estimator = None
+    if pose_estimator is not None:
+        estimator = AddObjectPoseEstimator(builder, lifting_station=station, config=config,
+                                           scene=pregrasp.scene,
+                                           estimator_config=pose_estimator)
     logger = None
     if log_period_s is not None:
         logger = LogVectorOutput(station.GetOutputPort("lift_heights"), builder,
                                  publish_period=log_period_s)
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
+    context.SetTime(reach.start_s if reach is not None else 0.0)
     plant.SetPositions(plant.GetMyMutableContextFromRoot(context), q_start)
     bodies = [plant.GetBodyByName(n) for n in config.station.scene.InstanceNames()]
     if perturbation is not None:
@@ -308,7 +335,8 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
             "scene_graph"), context, bodies, perturbation)
     return LiftEpisode(diagram=diagram, context=context, station=station, plant=plant,
                        lifter=lifter, object_bodies=bodies, start_s=start_s,
-                       end_s=start_s + duration, heights_logger=logger)
+                       end_s=start_s + duration, heights_logger=logger,
+                       pose_estimator=estimator, pregrasp=pregrasp)
 
 
 def BuildEpisode(task: EpisodeTask, *, meshcat: Meshcat | None = None,

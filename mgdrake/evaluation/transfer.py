@@ -6,11 +6,16 @@ reach prefix), each on the same trial perturbations, and each execution's per-ph
 (``systems.episode_funnel``) is recorded. ``benchmarks/bench_transfer.py`` runs it.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from systems.episode_funnel import PhaseFunnel, PhaseTimes, RecordEpisode
+from systems.episode_funnel import ConcatenateRecords, PhaseFunnel, PhaseTimes, RecordEpisode
+
+# The arm's executions: the reach and the lift in one go ("arm"); a closing leg on the plan
+# after the reach ("arm_close"); closed-loop acquisition: look again, re-plan, close
+# ("arm_acquire"; mgdrake.pipeline.acquire).
+ARM_VARIANTS = ("arm", "arm_close", "arm_acquire")
 
 # Scene seeds of the transfer benchmark: evaluation scenes are never used to tune a fix;
 # tuning scenes are (neither set overlaps the end-to-end evaluation's or Grasp'Em's seeds).
@@ -31,6 +36,7 @@ class TransferTask:
         cache_dir: where each scene's proposals are saved (and reused).
         scenario_name: the pipeline scenario that proposes and plans the reach.
         scenario_text: YAML overrides of that scenario.
+        variants: the arm executions compared with the floating hand (``ARM_VARIANTS``).
     """
 
     index: int
@@ -41,10 +47,12 @@ class TransferTask:
     cache_dir: str
     scenario_name: str = "FirstReachable"
     scenario_text: str = ""
+    variants: list[str] = field(default_factory=lambda: ["arm"])
 
 
 def TransferTasks(*, num_scenes: int, trials: int, seed: int, cache_dir: str,
-                  tuning: bool = False, scenario_text: str = "") -> list[TransferTask]:
+                  tuning: bool = False, scenario_text: str = "",
+                  variants: list[str] = ("arm",)) -> list[TransferTask]:
     """Scenes of training pairs on seeds of their own (``tuning`` picks the tuning set)."""
     from mgdrake.diffusion.splits import SettingCombinations
     offset = TUNING_SEED_OFFSET if tuning else EVALUATION_SEED_OFFSET
@@ -52,7 +60,8 @@ def TransferTasks(*, num_scenes: int, trials: int, seed: int, cache_dir: str,
     rng = np.random.default_rng([seed, offset])
     return [TransferTask(index=i, objects=list(pairs[int(rng.integers(len(pairs)))]),
                          scene_seed=offset + i, trials=trials, seed=seed,
-                         cache_dir=cache_dir, scenario_text=scenario_text)
+                         cache_dir=cache_dir, scenario_text=scenario_text,
+                         variants=list(variants))
             for i in range(num_scenes)]
 
 
@@ -78,7 +87,7 @@ def RunTransferScene(task: TransferTask, progress=None) -> dict:
         ScenarioProposer,
     )
     from mgdrake.torch_threads import UseTorchThreads
-    from systems.lift_episode import BuildLiftEpisode, ReachPrefix
+    from systems.lift_episode import BuildLiftEpisode
 
     UseTorchThreads()
     start = time.perf_counter()
@@ -108,19 +117,58 @@ def RunTransferScene(task: TransferTask, progress=None) -> dict:
         SamplePerturbation(scenario.perturbation, len(scene.objects),
                            seed=[task.seed, task.scene_seed, k]) for k in range(task.trials)]
     for perturbation in perturbations:
-        trial = {"perturbed": perturbation is not None}
-        for hand, controller, prefix in (
-                ("floating", floating, None),
-                ("arm", arm, ReachPrefix(planning=reach.planning, timed=reach.timed))):
-            episode = BuildLiftEpisode(pregrasp=pregrasp, hand=hand, controller=controller,
-                                       perturbation=perturbation, reach=prefix)
-            phases = PhaseTimes(approach_end_s=prefix.timed.duration if prefix else 0.0,
-                                lift_start_s=episode.start_s, squeeze_s=controller.squeeze_s,
-                                lift_s=controller.lift_s, end_s=episode.end_s)
-            trial[hand] = dataclasses.asdict(PhaseFunnel(RecordEpisode(episode), pregrasp,
-                                                         phases))
+        episode = BuildLiftEpisode(pregrasp=pregrasp, hand="floating", controller=floating,
+                                   perturbation=perturbation)
+        trial = {"perturbed": perturbation is not None, "floating": dataclasses.asdict(
+            PhaseFunnel(RecordEpisode(episode), pregrasp, PhaseTimes(
+                approach_end_s=0.0, lift_start_s=0.0, squeeze_s=floating.squeeze_s,
+                lift_s=floating.lift_s, end_s=episode.end_s)))}
+        for variant in task.variants:
+            trial[variant] = ArmTrial(variant, reach, controller=arm, perturbation=perturbation,
+                                      seed=task.scene_seed)
         out["trials"].append(trial)
-        quiet(f"scene {task.index}: floating {trial['floating']['success']}, "
-              f"arm {trial['arm']['success']}")
+        quiet(f"scene {task.index}: " + ", ".join(
+            f"{k} {trial[k]['success']}" for k in ("floating", *task.variants)))
     out["seconds"] = time.perf_counter() - start
+    return out
+
+
+def ArmTrial(variant: str, reach, *, controller, perturbation, seed: int) -> dict:
+    """One arm execution (``ARM_VARIANTS``) of the reach's pre-grasp: its funnel, and for the
+    acquisition variants what the acquisition did."""
+    import dataclasses
+
+    from mgdrake.pipeline.acquire import AcquireGrasp, AcquisitionConfig
+    from systems.lift_episode import BuildLiftEpisode, ReachPrefix
+    from systems.lifting_station import LiftingStationConfig, LoadLiftingStationConfig
+
+    if variant not in ARM_VARIANTS:
+        raise ValueError(f"unknown arm variant '{variant}': use {', '.join(ARM_VARIANTS)}")
+    pregrasp = reach.pregrasp
+    prefix = ReachPrefix(planning=reach.planning, timed=reach.timed)
+    if variant == "arm":
+        episode = BuildLiftEpisode(pregrasp=pregrasp, hand="arm", controller=controller,
+                                   perturbation=perturbation, reach=prefix)
+        record, executed, acquisition = RecordEpisode(episode), pregrasp, None
+    else:
+        config = AcquisitionConfig(look_again=variant == "arm_acquire")
+        stations = (LoadLiftingStationConfig("WithCameras") if config.look_again
+                    else LiftingStationConfig())
+        approach = BuildLiftEpisode(
+            pregrasp=pregrasp, hand="arm", controller=controller, perturbation=perturbation,
+            reach=prefix, station_config=stations,
+            pose_estimator=config.estimator if config.look_again else None)
+        first = RecordEpisode(approach, until_s=approach.start_s)
+        episode, info = AcquireGrasp(approach, reach=reach, controller=controller,
+                                     config=config, perturbation=perturbation,
+                                     station_config=stations, seed=seed)
+        record = ConcatenateRecords(first, RecordEpisode(episode))
+        executed, acquisition = episode.pregrasp, dataclasses.asdict(info)
+    funnel = PhaseFunnel(record, pregrasp, PhaseTimes(
+        approach_end_s=reach.timed.duration, lift_start_s=episode.start_s,
+        squeeze_s=controller.squeeze_s, lift_s=controller.lift_s, end_s=episode.end_s),
+        executed=executed)
+    out = dataclasses.asdict(funnel)
+    if acquisition is not None:
+        out["acquisition"] = acquisition
     return out

@@ -76,15 +76,16 @@ def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
         log_period_s=1.0 / controller.rate_hz)
     context, station, plant = episode.context, episode.station, episode.plant
     plant_context = plant.GetMyContextFromRoot(context)
-    scene = reach.pregrasp.scene
+    # Where this trial put the objects (the perturbation moved them from the planned scene).
+    X_WO_start = [plant.EvalBodyPoseInWorld(plant_context, b) for b in episode.object_bodies]
     simulator = Simulator(episode.diagram, context)
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=False)
     start = time.perf_counter()
     simulator.AdvanceTo(episode.start_s)
     moved = [np.linalg.norm(plant.EvalBodyPoseInWorld(plant_context, b).translation()
-                            - o.X_WO.translation())
-             for b, o in zip(episode.object_bodies, scene.objects)]
+                            - X_WO.translation())
+             for b, X_WO in zip(episode.object_bodies, X_WO_start)]
     simulator.AdvanceTo(episode.end_s)
     seconds = time.perf_counter() - start
     if meshcat is not None:

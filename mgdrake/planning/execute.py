@@ -47,8 +47,8 @@ def _Selector(planning: MultibodyPlant, station_plant: MultibodyPlant, instance)
 
 
 def AddReachCommands(builder: DiagramBuilder, *, station_plant: MultibodyPlant,
-                     planning: MultibodyPlant, timed: TimedPath, rate: float = 100.0
-                     ) -> dict[str, OutputPort]:
+                     planning: MultibodyPlant, timed: TimedPath, rate: float = 100.0,
+                     start_time: float = 0.0) -> dict[str, OutputPort]:
     """Adds the played reach (a TrajectorySource and selector gains) to a diagram.
 
     Args:
@@ -57,16 +57,21 @@ def AddReachCommands(builder: DiagramBuilder, *, station_plant: MultibodyPlant,
         planning: the planning plant the path was planned with (joint names are matched).
         timed: the timed joint path.
         rate: sampling rate of the played trajectory [Hz].
+        start_time: the simulation time at which the path starts (it holds its first
+            configuration before) [s].
 
     Returns:
         {"arm.desired_state": port, "hand.desired_state": port}: the reach's commands.
     """
-    times = np.arange(0.0, timed.duration + 1.0 / rate, 1.0 / rate)
-    times[-1] = min(times[-1], timed.duration)
+    # Samples every 1/rate, and the path's end exactly (a short path still gets two samples).
+    duration = max(timed.duration, 1e-6)
+    times = np.arange(0.0, duration, 1.0 / rate)
+    times = np.append(times[times < duration - 1e-9], duration)
     q = np.stack([timed.Position(t) for t in times], axis=1)
     v = np.stack([timed.Velocity(t) for t in times], axis=1)
     source = builder.AddNamedSystem("reach", TrajectorySource(
-        PiecewisePolynomial.CubicHermite(times, q, v), output_derivative_order=1))
+        PiecewisePolynomial.CubicHermite(start_time + times, q, v),
+        output_derivative_order=1))
     ports = {}
     for port, instance in (("arm.desired_state", ARM_INSTANCE),
                            ("hand.desired_state", HAND_INSTANCE)):

@@ -1,0 +1,275 @@
+"""Closed-loop grasp acquisition on the arm: look again after the approach, re-plan, then close.
+
+The reach brings the palm to the planned pre-grasp with the fingers partly open, planned for
+where the objects were when the scene was observed. Before the fingers close:
+
+1. ``EstimateObjectPoses``: the station's cameras see the objects again
+   (``systems.object_pose_estimator``); an object the cameras cannot see keeps its planned
+   pose, with a warning.
+2. ``CorrectPreGrasp``: the Drake pre-grasp program is solved again for the estimated poses,
+   warm-started from the planned pre-grasp moved with its objects (a second or two).
+3. ``PlanClosingLeg``: IK puts the palm at the corrected pre-grasp (objects at their
+   estimated poses), and a straight joint-space path from where the arm and fingers are now
+   to it, timed with jerk limits and a finger speed cap, closes every finger at once: the
+   fingers reach their contacts together, not one after another.
+
+``mgdrake.pipeline.simulate.SimulateReachAndLift`` runs the approach, these steps and the
+closing leg plus the lift (``AcquisitionConfig``).
+"""
+
+import dataclasses
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.all import MultibodyPlant, PiecewisePolynomial, RigidTransform
+
+from mgdrake.errors import MgdrakeError
+from mgdrake.grasp.pregrasp import PreGrasp
+from mgdrake.grasp.program import OptimizePreGrasp, ProgramConfig
+from mgdrake.lifting.controller_config import LiftControllerConfig
+from mgdrake.lifting.perturbation import Perturbation
+from mgdrake.planning.ik import SolveArmIk
+from mgdrake.planning.timing import TimedPath, TimePath
+from mgdrake.robot import ARM_INSTANCE
+from mgdrake.scene import SceneObject, TabletopScene
+from systems.lift_episode import BuildLiftEpisode, LiftEpisode, ReachPrefix
+from systems.lifting_station import LiftingStationConfig
+from systems.object_pose_estimator import ObjectPoseEstimatorConfig
+
+# Jerk-limited timing of the closing leg (the reach's own acceleration and jerk limits).
+CLOSING_ACCELERATION = 3.0  # rad/s^2
+CLOSING_JERK = 30.0  # rad/s^3
+
+
+class AcquisitionError(MgdrakeError, RuntimeError):
+    """Closed-loop acquisition cannot run as asked (e.g. a station without cameras)."""
+
+
+class AcquisitionWarning(UserWarning):
+    """A step of the acquisition fell back to the plan (an object not seen, a failed solve)."""
+
+
+@dataclass
+class AcquisitionConfig:
+    """Closed-loop acquisition settings.
+
+    Attributes:
+        look_again: estimate the objects' poses and correct the pre-grasp before closing;
+            False: close on the plan (the closing leg alone).
+        estimator: the pose estimator's settings.
+        program: the corrected pre-grasp's program: the pipeline's, with a strong pull
+            towards the warm start and a small trust region, so that it corrects the grasp
+            for the objects' new poses rather than searching for another one (at the
+            pipeline's weights, a 5 mm move of one cube moved the palm by 18 mm).
+        finger_speed_radps: the closing leg's largest finger joint speed [rad/s].
+        arm_speed_radps: the closing leg's largest arm joint speed [rad/s].
+        settle_s: time between the closing leg's end and the lift's start [s].
+    """
+
+    look_again: bool = True
+    estimator: ObjectPoseEstimatorConfig = field(default_factory=ObjectPoseEstimatorConfig)
+    program: ProgramConfig = field(default_factory=lambda: ProgramConfig(
+        regularizer_weight=10.0, trust_translation=0.01, trust_rotation=0.1))
+    finger_speed_radps: float = 1.0
+    arm_speed_radps: float = 0.5
+    settle_s: float = 0.1
+
+
+def MovedScene(scene: TabletopScene, X_WO: list[RigidTransform]) -> TabletopScene:
+    """The scene with its objects at the poses ``X_WO`` (scene order)."""
+    return TabletopScene(objects=[
+        SceneObject.FromPose(o.name, X, scale=o.scale, target_size=o.target_size)
+        for o, X in zip(scene.objects, X_WO)], seed=scene.seed)
+
+
+def CorrectPreGrasp(pregrasp: PreGrasp, X_WO: list[RigidTransform], *,
+                    config: ProgramConfig | None = None) -> tuple[PreGrasp, bool]:
+    """The pre-grasp re-planned for objects at ``X_WO`` (``config``: the program's
+    settings; default: ``AcquisitionConfig().program``).
+
+    The warm start is the planned pre-grasp with its palm moved by the objects' mean
+    displacement (a single moved object: exactly with it); the program then fits the
+    fingers to each object.
+
+    Returns:
+        (pre-grasp, solved): the program's solution, or, when it fails, the moved warm start
+        (``solved`` False; an ``AcquisitionWarning`` says why).
+    """
+    planned = [o.X_WO.translation() for o in pregrasp.scene.objects]
+    shift = np.mean([X.translation() - p for X, p in zip(X_WO, planned)], axis=0)
+    start = dataclasses.replace(
+        pregrasp, scene=MovedScene(pregrasp.scene, X_WO),
+        palm_translation=(np.asarray(pregrasp.palm_translation) + shift).tolist(),
+        metrics=dict(pregrasp.metrics))
+    result = OptimizePreGrasp(start, config=config or AcquisitionConfig().program)
+    if not result.success:
+        warnings.warn(f"the corrected pre-grasp's program failed ({result.message}); "
+                      f"closing on the moved plan", AcquisitionWarning, stacklevel=2)
+        return start, False
+    return result.pregrasp, True
+
+
+def PlanningPositions(planning: MultibodyPlant, station_plant: MultibodyPlant,
+                      q_station: np.ndarray, q_planning: np.ndarray) -> np.ndarray:
+    """``q_planning`` with the robot joints set from a station configuration (by name)."""
+    q = np.array(q_planning, dtype=float)
+    for j in planning.GetJointIndices():
+        joint = planning.get_joint(j)
+        if joint.num_positions() == 1 and station_plant.HasJointNamed(joint.name()):
+            q[joint.position_start()] = q_station[
+                station_plant.GetJointByName(joint.name()).position_start()]
+    return q
+
+
+def PlanClosingLeg(*, planning: MultibodyPlant, station_plant: MultibodyPlant,
+                   station_context, corrected: PreGrasp, q_planning_now: np.ndarray,
+                   config: AcquisitionConfig, seed: int = 0) -> TimedPath:
+    """The timed joint path from the current configuration to the corrected pre-grasp.
+
+    Args:
+        planning: the reach's planning plant (the path's coordinates).
+        station_plant: the station's plant (IK with its collision geometry).
+        station_context: a context of the station plant within its diagram, holding the
+            current configuration and the objects at their estimated poses.
+        corrected: the corrected pre-grasp.
+        q_planning_now: where the arm and hand are now, in planning coordinates.
+        config: the closing leg's speeds.
+        seed: IK seed.
+
+    Raises:
+        UnreachableError: the arm cannot put the palm at the corrected pose.
+    """
+    q_station = SolveArmIk(station_plant, station_context, corrected.X_WH,
+                           corrected.finger_positions, seed=seed,
+                           q_nominal=station_plant.GetPositions(station_context))
+    q_goal = PlanningPositions(planning, station_plant, q_station, q_planning_now)
+    path = PiecewisePolynomial.FirstOrderHold([0.0, 1.0],
+                                              np.stack([q_planning_now, q_goal], axis=1))
+    n = planning.num_positions()
+    speed = np.full(n, config.finger_speed_radps)
+    for index in planning.GetJointIndices(planning.GetModelInstanceByName(ARM_INSTANCE)):
+        joint = planning.get_joint(index)
+        speed[joint.position_start():joint.position_start() + joint.num_positions()] = (
+            config.arm_speed_radps)
+    limit = np.minimum(planning.GetVelocityUpperLimits(), speed)
+    return TimePath(path, max_velocity=limit, max_acceleration=np.full(n, CLOSING_ACCELERATION),
+                    max_jerk=np.full(n, CLOSING_JERK))
+
+
+
+@dataclass
+class Acquisition:
+    """What the acquisition saw and did.
+
+    Attributes:
+        estimated: per object, whether the cameras saw it (else its planned pose was used).
+        estimation_error_mm: per object, the estimate's distance from the simulated truth
+            (simulation only: a real cell cannot know it) [mm].
+        solved: whether the corrected pre-grasp's program solved.
+        palm_shift_mm: how far the corrected palm pose is from the planned one [mm].
+        closing_s: the closing leg's duration [s].
+        seconds: wall time of estimation, program and planning [s].
+    """
+
+    estimated: list[bool]
+    estimation_error_mm: list[float]
+    solved: bool
+    palm_shift_mm: float
+    closing_s: float
+    seconds: float
+
+
+def EstimateObjectPoses(episode: LiftEpisode) -> list:
+    """The episode's pose estimator's ``ObjectPoseEstimate``s now; an object the cameras
+    cannot see keeps its planned pose (with an ``AcquisitionWarning``)."""
+    estimator = episode.pose_estimator
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        estimates = estimator.GetOutputPort("object_pose_estimates").Eval(
+            estimator.GetMyContextFromRoot(episode.context))
+    for w in caught:
+        warnings.warn(str(w.message), AcquisitionWarning, stacklevel=2)
+    return estimates
+
+
+def FrictionAndMassOnly(perturbation: Perturbation | None) -> Perturbation | None:
+    """The perturbation's friction and mass, with the objects left where they are."""
+    if perturbation is None:
+        return None
+    n = len(perturbation.mass_scale)
+    return dataclasses.replace(perturbation, offsets_m=[[0.0, 0.0]] * n, yaws_deg=[0.0] * n)
+
+
+def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConfig,
+                 config: AcquisitionConfig, perturbation: Perturbation | None = None,
+                 policy=None, station_config: LiftingStationConfig,
+                 meshcat=None, log_period_s: float | None = None,
+                 seed: int = 0) -> tuple[LiftEpisode, Acquisition]:
+    """After the approach, estimates, re-plans and builds the closing leg plus the lift.
+
+    Args:
+        approach: the reach's episode (``BuildLiftEpisode`` with the reach prefix and a pose
+            estimator), simulated to the end of the reach's settle (its ``start_s``).
+        reach: the planned reach (``mgdrake.pipeline.reach.Reach``).
+        controller: the lifting controller's settings.
+        config: the acquisition's settings.
+        perturbation: the trial's (its friction and mass carry over; the objects are where
+            the approach left them).
+        policy: a learned lifting policy instead of the controller.
+        station_config: the station's cameras (the same as the approach's).
+        meshcat: the second episode draws into it too.
+        log_period_s: log ``lift_heights`` of the second episode.
+        seed: IK seed.
+
+    Returns:
+        (the second episode, continuing from the approach's state and time; what happened).
+
+    Raises:
+        AcquisitionError: the approach has no pose estimator (a station without cameras).
+        UnreachableError: the arm cannot reach the corrected pre-grasp.
+    """
+    if config.look_again and approach.pose_estimator is None:
+        raise AcquisitionError("closed-loop acquisition needs the approach's pose estimator "
+                               "(build it with cameras and pose_estimator)")
+    start = time.perf_counter()
+    plant, context = approach.plant, approach.context
+    plant_context = plant.GetMyContextFromRoot(context)
+    truth = [plant.EvalBodyPoseInWorld(plant_context, b) for b in approach.object_bodies]
+    pregrasp = reach.pregrasp
+    if config.look_again:
+        estimates = EstimateObjectPoses(approach)
+        X_WO = [e.X_WO for e in estimates]
+        estimated = [e.estimable for e in estimates]
+        corrected, solved = CorrectPreGrasp(pregrasp, X_WO, config=config.program)
+    else:
+        X_WO = [o.X_WO for o in pregrasp.scene.objects]
+        estimated, corrected, solved = [False] * len(X_WO), pregrasp, True
+    # IK sees the objects where the cameras put them, not where the simulation has them.
+    ik_context = approach.diagram.CreateDefaultContext()
+    ik_plant_context = plant.GetMyMutableContextFromRoot(ik_context)
+    plant.SetPositions(ik_plant_context, plant.GetPositions(plant_context))
+    for body, X in zip(approach.object_bodies, X_WO):
+        plant.SetFreeBodyPose(ik_plant_context, body, X)
+    q_now = plant.GetPositions(plant_context)
+    q_planning_now = PlanningPositions(reach.planning, plant, q_now,
+                                       reach.timed.Position(reach.timed.duration))
+    closing = PlanClosingLeg(planning=reach.planning, station_plant=plant,
+                             station_context=ik_plant_context, corrected=corrected,
+                             q_planning_now=q_planning_now, config=config, seed=seed)
+    lift = BuildLiftEpisode(
+        pregrasp=corrected, hand="arm", controller=controller,
+        perturbation=FrictionAndMassOnly(perturbation), station_config=station_config,
+        policy=policy, meshcat=meshcat, log_period_s=log_period_s, q_start=q_now,
+        reach=ReachPrefix(planning=reach.planning, timed=closing, settle_s=config.settle_s,
+                          start_s=context.get_time()))
+    lift.plant.SetVelocities(lift.plant.GetMyMutableContextFromRoot(lift.context),
+                             plant.GetVelocities(plant_context))
+    return lift, Acquisition(
+        estimated=estimated,
+        estimation_error_mm=[1000.0 * float(np.linalg.norm(X.translation() - T.translation()))
+                             for X, T in zip(X_WO, truth)],
+        solved=solved, palm_shift_mm=1000.0 * float(np.linalg.norm(
+            corrected.X_WH.translation() - pregrasp.X_WH.translation())),
+        closing_s=closing.duration, seconds=time.perf_counter() - start)

@@ -1,0 +1,68 @@
+"""Closed-loop grasp acquisition on the arm (``mgdrake.pipeline.acquire``): the corrected
+pre-grasp follows the objects, and a perturbed reach is corrected from the cameras."""
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydrake.all import RigidTransform
+
+from mgdrake.grasp.pregrasp import LoadPreGrasps
+from mgdrake.lifting.controller_config import LiftControllerConfig
+from mgdrake.lifting.perturbation import Perturbation
+from mgdrake.pipeline.acquire import AcquireGrasp, AcquisitionConfig, CorrectPreGrasp
+from mgdrake.pipeline.reach import PlanFirstReachable
+from mgdrake.pipeline.run import SelectionRequest
+from systems.episode_funnel import RecordEpisode
+from systems.lift_episode import BuildLiftEpisode, ReachPrefix
+from systems.lifting_station import LoadLiftingStationConfig
+
+FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"
+SHIFT = np.array([0.004, -0.003, 0.0])  # m: where the cube really is, off the plan
+
+
+@pytest.fixture(scope="module")
+def cube():
+    """The fixture's first one-cube pre-grasp (it lifts on the arm)."""
+    return LoadPreGrasps(FIXTURE)[0]
+
+
+def test_the_corrected_pregrasp_moves_with_its_object(cube):
+    X_WO = cube.scene.objects[0].X_WO
+    moved = RigidTransform(X_WO.rotation(), X_WO.translation() + SHIFT)
+    corrected, solved = CorrectPreGrasp(cube, [moved])
+    assert solved
+    palm_shift = corrected.X_WH.translation() - cube.X_WH.translation()
+    # The hand follows the cube: the palm moves by its displacement (to a millimetre), and
+    # the fingers keep their shape.
+    assert np.linalg.norm(palm_shift - SHIFT) < 1e-3
+    assert np.max(np.abs(corrected.finger_positions - cube.finger_positions)) < 0.1
+    assert corrected.scene.objects[0].X_WO.translation() == pytest.approx(moved.translation())
+    assert corrected.metrics["PN_mm"] < 1.0
+
+
+def test_acquisition_sees_the_moved_cube_corrects_the_grasp_and_lifts_it(cube):
+    reach = PlanFirstReachable([cube], finger_opening=SelectionRequest().finger_opening,
+                               progress=lambda line: None)
+    moved = Perturbation(offsets_m=[SHIFT[:2].tolist()], yaws_deg=[0.0], friction=[0.9],
+                         mass_scale=[1.0])
+    controller = LiftControllerConfig(lift_height_m=0.2)
+    cameras = LoadLiftingStationConfig("WithCameras")
+    config = AcquisitionConfig()
+    approach = BuildLiftEpisode(pregrasp=cube, hand="arm", controller=controller,
+                                perturbation=moved, station_config=cameras,
+                                reach=ReachPrefix(planning=reach.planning, timed=reach.timed),
+                                pose_estimator=config.estimator)
+    RecordEpisode(approach, until_s=approach.start_s)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the cube is in view: no fallback
+        lift, info = AcquireGrasp(approach, reach=reach, controller=controller, config=config,
+                                  perturbation=moved, station_config=cameras)
+    assert info.estimated == [True] and info.estimation_error_mm[0] < 1.0
+    assert info.solved and abs(info.palm_shift_mm - 1000 * np.linalg.norm(SHIFT)) < 2.0
+    # The second episode continues the first: same time, the lift after the closing leg.
+    assert lift.context.get_time() == pytest.approx(approach.start_s)
+    assert lift.start_s == pytest.approx(approach.start_s + info.closing_s + config.settle_s)
+    record = RecordEpisode(lift)
+    assert record.success and min(record.heights_m) >= 0.10
