@@ -12,7 +12,9 @@ completed iteration (the saved ``dagger_config.yaml`` is used; only ``--iteratio
 ``student/`` (``LoadPolicyCheckpoint``; also ``iterations/NNNN/`` per iteration), the
 aggregated samples in ``data/`` and ``log.csv``; see ``mgdrake/learning/dagger.py``.
 A new run's student copies the teacher's action mapping; ``--config`` gives a full
-``DaggerConfig`` YAML instead (e.g. fewer or smaller cameras).
+``DaggerConfig`` YAML instead (e.g. fewer or smaller cameras). A clear failure (bad input,
+an inconsistent ``--out``) prints one ``distill_policy: error: ...`` line and exits with
+status 2.
 """
 
 import argparse
@@ -30,6 +32,7 @@ from mgdrake.learning.dagger import (
     TeacherExpert,
 )
 from mgdrake.lifting.policy import LoadPolicyCheckpoint
+from mgdrake.typed_yaml import ReadConfigFile
 
 
 def MakeConfig(args: argparse.Namespace, teacher_config) -> DaggerConfig:
@@ -38,7 +41,7 @@ def MakeConfig(args: argparse.Namespace, teacher_config) -> DaggerConfig:
     if saved.is_file():
         config = DaggerConfig.from_yaml(saved.read_text())
     elif args.config:
-        config = DaggerConfig.from_yaml(Path(args.config).read_text())
+        config = DaggerConfig.from_yaml(ReadConfigFile(args.config))
     else:
         config = DaggerConfig(student=StudentConfigFor(teacher_config))
     if args.iterations is not None:
@@ -74,8 +77,8 @@ def main(argv: list[str] | None = None) -> int:
         RunDagger(config=config, expert=TeacherExpert(teacher), out_dir=Path(args.out),
                   log=lambda line: print(line, flush=True))
     except MgdrakeError as e:
-        print(f"error: {type(e).__name__}: {e}", file=sys.stderr)
-        return 1
+        print(f"distill_policy: error: {e}", file=sys.stderr)
+        return 2
     return 0
 
 

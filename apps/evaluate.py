@@ -5,8 +5,8 @@
         --pregrasps tests/data/pregrasps_small.yaml --trials 5 --out out/lift
     .venv/bin/python apps/evaluate.py --lift --controller direct,squeeze,model_based \\
         --pregrasps data/graspem --trials 5 --out out/lift --workers 2
-    .venv/bin/python apps/evaluate.py --lift --controller squeeze,model_based,policy \\
-        --policy-checkpoint checkpoints/lift_policy/teacher --pregrasps FILE --out out/lift
+    .venv/bin/python apps/evaluate.py --lift --controller model_based,teacher,policy \\
+        --cameras --pregrasps FILE --out out/lift
 
     .venv/bin/python apps/evaluate.py --pregrasp --sampler diffusion --num-scenes 8 --seed 0 \\
         --out out/pregrasp
@@ -35,19 +35,30 @@ same perturbations. ``DIR/lift.json`` holds the first controller's summary at it
 controller under ``side_by_side``; ``DIR/lift.png`` is the bar chart.
 
 ``policy`` is the learned lifting policy (``LiftPolicySystem``) loaded from
-``--policy-checkpoint DIR`` (default: the committed smoke-test teacher); a student checkpoint
-also needs ``--cameras`` (the station's three RGB-D cameras and fused point cloud). ``all``
-means the three model-based controllers.
+``--policy-checkpoint DIR``, by default the vision student (``checkpoints/lift_policy/student``,
+as in ``apps/plan_and_lift.py``), which needs ``--cameras`` (the station's three RGB-D cameras
+and fused point cloud); ``teacher`` is the state-based teacher (``--teacher-checkpoint``,
+default ``checkpoints/lift_policy/teacher_residual``). ``all`` means the three model-based
+controllers. A clear failure (bad input, a checkpoint that cannot run) prints one
+``evaluate: error: ...`` line and exits with status 2.
 """
 
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
-from mgdrake.evaluation.pregrasp import AddPregraspArguments, RunPregraspEvaluation
+from mgdrake.dataset.sources import LoadPreGraspsFrom
 from mgdrake.errors import MgdrakeError
+from mgdrake.evaluation.end_to_end import EndToEndConfig, EvaluateEndToEnd, WriteEndToEndReport
+from mgdrake.evaluation.lift import EvaluationConfig, Evaluate, EvaluationError, WriteReport
+from mgdrake.evaluation.pregrasp import AddPregraspArguments, RunPregraspEvaluation
+from mgdrake.lifting.controller_config import CONTROLLERS, POLICY, TEACHER, LiftControllerConfig
+from mgdrake.lifting.perturbation import PerturbationConfig
+from mgdrake.pipeline.run import LoadPipelineScenario
 from mgdrake.torch_threads import UseTorchThreads
+from mgdrake.typed_yaml import ReadConfigFile
 
 
 def _Range(text: str) -> list[float]:
@@ -58,22 +69,21 @@ def _Range(text: str) -> list[float]:
 
 
 def _AddLiftArguments(parser: argparse.ArgumentParser) -> None:
-    from mgdrake.lifting.controller_config import CONTROLLERS, POLICY, TEACHER, TEACHER_CHECKPOINT
-    from mgdrake.evaluation.lift import DEFAULT_POLICY_CHECKPOINT
     lift = parser.add_argument_group("lift evaluation (--lift)")
     lift.add_argument("--controller", default=None,
                       help=f"one or more of {', '.join((*CONTROLLERS, TEACHER, POLICY))} "
                            f"(comma-separated), or all (the first three); teacher runs "
                            f"--teacher-checkpoint, policy --policy-checkpoint (default: "
                            f"model_based; --end-to-end: the scenario's)")
-    lift.add_argument("--teacher-checkpoint", default=str(TEACHER_CHECKPOINT),
+    lift.add_argument("--teacher-checkpoint", default=EvaluationConfig.teacher_checkpoint,
                       help="the teacher controller's checkpoint directory (--lift)")
     lift.add_argument("--policy-checkpoint", default=None,
                       help="the policy controller's checkpoint directory (config.yaml + "
-                           f"policy.safetensors; --lift default: {DEFAULT_POLICY_CHECKPOINT}, "
-                           "--end-to-end default: the teacher's or the student's)")
+                           f"policy.safetensors; default: the vision student "
+                           f"{EvaluationConfig.policy_checkpoint}, which needs --cameras; "
+                           "--end-to-end: that of the learned --controller, teacher or policy)")
     lift.add_argument("--cameras", action="store_true",
-                      help="render the station's cameras (needed by a student policy)")
+                      help="render the station's cameras (needed by the student policy)")
     lift.add_argument("--pregrasps", type=Path, help="PreGrasp YAML file or Grasp'Em dataset dir")
     lift.add_argument("--trials", type=int, default=5, help="perturbed trials per pre-grasp")
     lift.add_argument("--limit", type=int, default=None, help="use only the first N pre-grasps")
@@ -91,7 +101,6 @@ def _AddLiftArguments(parser: argparse.ArgumentParser) -> None:
 
 def _Perturbation(args: argparse.Namespace, base):
     """``base`` (a ``PerturbationConfig``) with the ranges given on the command line."""
-    from dataclasses import replace
     given = {"position_noise_m": None if args.pose_noise_mm is None
              else args.pose_noise_mm / 1000, "friction_range": args.friction,
              "mass_scale_range": args.mass_scale}
@@ -100,28 +109,17 @@ def _Perturbation(args: argparse.Namespace, base):
 
 def RunLift(args: argparse.Namespace) -> dict:
     """The --lift mode: evaluates the pre-grasps and writes DIR/lift.json and DIR/lift.png."""
-    from mgdrake.lifting.controller_config import CONTROLLERS, LiftControllerConfig
-    from mgdrake.evaluation.lift import (
-        DEFAULT_POLICY_CHECKPOINT,
-        EvaluationConfig,
-        Evaluate,
-        EvaluationError,
-        WriteReport,
-    )
-    from mgdrake.dataset.sources import LoadPreGraspsFrom
-    from mgdrake.lifting.perturbation import PerturbationConfig
-
     if args.pregrasps is None:
         raise EvaluationError("--lift needs --pregrasps FILE_OR_DIR")
     named = args.controller or LiftControllerConfig().controller
     controllers = (list(CONTROLLERS) if named == "all"
                    else [c for c in named.split(",") if c])
-    controller = (LiftControllerConfig.from_yaml(args.controller_config.read_text())
+    controller = (LiftControllerConfig.from_yaml(ReadConfigFile(args.controller_config))
                   if args.controller_config else LiftControllerConfig())
     config = EvaluationConfig(
         controllers=controllers, trials=args.trials, seed=args.seed, hand=args.hand,
         workers=args.workers, controller=controller, cameras=args.cameras,
-        policy_checkpoint=args.policy_checkpoint or DEFAULT_POLICY_CHECKPOINT,
+        policy_checkpoint=args.policy_checkpoint or EvaluationConfig.policy_checkpoint,
         teacher_checkpoint=args.teacher_checkpoint,
         perturbation=_Perturbation(args, PerturbationConfig()))
     pregrasps = LoadPreGraspsFrom(args.pregrasps, limit=args.limit)
@@ -134,8 +132,6 @@ def RunLift(args: argparse.Namespace) -> dict:
 
 def RunEndToEnd(args: argparse.Namespace) -> dict:
     """The --end-to-end mode: writes DIR/end_to_end.json, .md and .png; returns the summaries."""
-    from mgdrake.evaluation.end_to_end import EndToEndConfig, EvaluateEndToEnd, WriteEndToEndReport
-    from mgdrake.pipeline.run import LoadPipelineScenario
     pipeline = LoadPipelineScenario(args.scenario_name, text=args.scenario_text)
     shorthands = [
         (args.controller, pipeline.lift, "controller"),

@@ -35,6 +35,7 @@ import numpy as np
 from pydrake.common.yaml import yaml_load_typed
 from tqdm import tqdm
 
+from mgdrake.dataset.program_tasks import OptimizeDataset, ProgramSummary
 from mgdrake.dataset.store import CompletedTasks, ReadDataset, ReadManifest, ReadShard
 from mgdrake.dataset.synthesis_tasks import (
     AcceptedPerCombination,
@@ -46,6 +47,7 @@ from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.metrics import DiversityDeg
 from mgdrake.grasp.program import ProgramConfig
 from mgdrake.grasp.synthesis import SynthesisConfig, SynthesisError
+from mgdrake.typed_yaml import ReadConfigFile
 from mgdrake.worker_pool import SpawnedPool
 
 
@@ -124,9 +126,6 @@ def _Finish(out: Path, start: float, *, interrupted: bool, program: ProgramConfi
         # agree, as a resumed run would.
         CompletedTasks(out)
     if program is not None and not interrupted:
-        # Imported here: synthesis alone does not need the program's Drake plant.
-        from mgdrake.dataset.program_tasks import OptimizeDataset, ProgramSummary
-
         OptimizeDataset(out, config=program, workers=workers,
                         progress=lambda key, n, solved: print(
                             f"program: {key}: {solved}/{n} solved", file=sys.stderr))
@@ -184,7 +183,7 @@ def main(argv: list[str] | None = None) -> int:
                 setattr(config, name, value)
         program = None
         if args.optimize:
-            program = (ProgramConfig.from_yaml(args.program_config.read_text())
+            program = (ProgramConfig.from_yaml(ReadConfigFile(args.program_config))
                        if args.program_config else ProgramConfig())
         summary = run(combinations=combinations, num=args.num, seed=args.seed, out=args.out,
                       config=config, workers=args.workers, max_batches=args.max_batches,

@@ -30,7 +30,8 @@ instance started here (listening on 127.0.0.1 only); ``--ray-address ADDRESS`` (
 ``auto``) joins a running cluster; both need ``pip install 'mgdrake[ray]'``.
 ``--evaluate`` then runs the mean policy once from every pre-grasp and prints its success
 rate as JSON; rerunning a finished run's command with ``--evaluate`` evaluates its last
-checkpoint without training further.
+checkpoint without training further. A clear failure (bad input, an inconsistent
+``--out``) prints one ``train_policy: error: ...`` line and exits with status 2.
 """
 
 import argparse
@@ -42,21 +43,22 @@ import torch
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.lifting.policy import LoadPolicyCheckpoint
-from mgdrake.learning.ppo import TrainConfig
+from mgdrake.learning.ppo import PpoTrainConfig
 from mgdrake.learning.train_ppo import TRAIN_CONFIG_NAME, Train
 from mgdrake.learning.rollout import EvaluatePolicy
+from mgdrake.typed_yaml import ReadConfigFile
 
 
-def MakeConfig(args: argparse.Namespace) -> TrainConfig:
+def MakeConfig(args: argparse.Namespace) -> PpoTrainConfig:
     """The run's saved config (resuming), else ``--config`` or defaults, with CLI options."""
     saved = Path(args.out) / TRAIN_CONFIG_NAME
     resuming = saved.is_file()
     if resuming:
-        config = TrainConfig.from_yaml(saved.read_text())
+        config = PpoTrainConfig.from_yaml(saved.read_text())
     elif args.config:
-        config = TrainConfig.from_yaml(Path(args.config).read_text())
+        config = PpoTrainConfig.from_yaml(ReadConfigFile(args.config))
     else:
-        config = TrainConfig()
+        config = PpoTrainConfig()
     if args.iterations is not None:
         config.iterations = args.iterations
     if not resuming:  # the rest would change a running experiment
@@ -75,13 +77,13 @@ def MakeConfig(args: argparse.Namespace) -> TrainConfig:
         if args.curriculum:
             config.curriculum.enabled = True
             config.curriculum.phase_starts = list(args.curriculum)
-    return TrainConfig.from_yaml(config.to_yaml())  # validates
+    return PpoTrainConfig.from_yaml(config.to_yaml())  # validates
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--out", required=True, help="checkpoint directory (resumed if present)")
-    parser.add_argument("--config", help="TrainConfig YAML for a new run")
+    parser.add_argument("--config", help="PpoTrainConfig YAML for a new run")
     parser.add_argument("--iterations", type=int, help="total PPO iterations")
     parser.add_argument("--action-hold-s", type=float,
                         help="new run: the policy acts every this many seconds and holds its "
@@ -117,8 +119,8 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps({"evaluation": EvaluatePolicy(LoadPolicyCheckpoint(args.out),
                                                            config=config)}), flush=True)
     except MgdrakeError as e:
-        print(f"error: {type(e).__name__}: {e}", file=sys.stderr)
-        return 1
+        print(f"train_policy: error: {e}", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from mgdrake.dataset.sources import LoadPreGraspsFrom
-from mgdrake.evaluation.lift import EvaluationConfig, Evaluate
+from mgdrake.evaluation.lift import EvaluationConfig, Evaluate, WriteReport
 from mgdrake.lifting.perturbation import PerturbationConfig
 
 
@@ -62,7 +62,6 @@ def main() -> None:
               "protocol": report["protocol"], "perturbed": _Brief(report),
               "perturbed_by_objects": ByObjectCount(report, pregrasps)}
     if args.out:
-        from mgdrake.evaluation.lift import WriteReport
         WriteReport(args.out, report)
     if args.unperturbed:
         config = EvaluationConfig(trials=1, seed=args.seed, workers=args.workers,

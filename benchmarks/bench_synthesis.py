@@ -23,6 +23,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
+from mgdrake.diffusion.sampler import DiffusionSampler  # noqa: E402
+from mgdrake.diffusion.warm_start import InitialGraspsOf  # noqa: E402
 from mgdrake.grasp.energy import GraspObjects  # noqa: E402
 from mgdrake.grasp.metrics import DiversityDeg, GraspMetrics  # noqa: E402
 from mgdrake.grasp.synthesis import SynthesisConfig, Synthesize  # noqa: E402
@@ -49,8 +51,6 @@ def main() -> None:
     config = SynthesisConfig(batch_size=args.batch_size)
     diffusion = None
     if args.warm_start:
-        from mgdrake.diffusion.sampler import DiffusionSampler
-        from mgdrake.diffusion.warm_start import InitialGraspsOf
         diffusion = DiffusionSampler(args.checkpoint)
     rows, q1, q1_paper, pn, joints = [], [], [], [], []
     wall = cpu = accepted = raw = 0.0

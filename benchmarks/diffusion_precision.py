@@ -123,6 +123,7 @@ def main(argv: list[str] | None = None) -> int:
               **Measure(sampler, chosen, starts=starts, seed=args.seed)}
     print(json.dumps(report, indent=1))
     if args.out:
+        # deferred: matplotlib only when a figure is written
         import matplotlib
 
         matplotlib.use("Agg")

@@ -35,7 +35,7 @@ from mgdrake.evaluation.lift import EvaluationConfig
 from mgdrake.dataset.sources import LoadPreGraspsFrom
 from mgdrake.lifting.perturbation import PerturbationConfig
 from mgdrake.lifting.policy import PolicyConfig
-from mgdrake.learning.ppo import RolloutConfig, TrainConfig
+from mgdrake.learning.ppo import PpoTrainConfig, RolloutConfig
 from mgdrake.learning.rollout import RolloutWorker
 from mgdrake.torch_threads import UseTorchThreads
 
@@ -64,8 +64,9 @@ def Label(pregrasps: list, out: Path, *, workers: int) -> np.ndarray:
 def FirstObservations(pregrasps: list, path: Path) -> np.ndarray:
     """Each pre-grasp's Table I observation at t = 0 (read from ``path`` when saved)."""
     if not path.exists():
-        config = TrainConfig(policy=PolicyConfig(variant="teacher", num_objects=2, residual=True),
-                             rollout=RolloutConfig(episode_s=0.04), num_workers=1)
+        config = PpoTrainConfig(
+            policy=PolicyConfig(variant="teacher", num_objects=2, residual=True),
+            rollout=RolloutConfig(episode_s=0.04), num_workers=1)
         worker = RolloutWorker(config, seed=0, pregrasps=pregrasps[:1])
         np.save(path, np.stack([worker.Episode(p, seed=None).observations[0]
                                 for p in pregrasps]))

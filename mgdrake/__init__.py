@@ -14,3 +14,5 @@ __version__ = "0.1.0"
 REPO_ROOT = Path(__file__).resolve().parent.parent
 MODELS_DIR = REPO_ROOT / "models"
 OBJECTS_DIR = REPO_ROOT / "objects"
+# The committed trained weights: every default checkpoint path starts here.
+CHECKPOINTS_DIR = REPO_ROOT / "checkpoints"

@@ -32,6 +32,7 @@ from pydrake.all import (
     RigidTransform,
     RollPitchYaw,
 )
+from pydrake.common.yaml import yaml_dump_typed
 
 from mgdrake.errors import ScenarioError
 from mgdrake.objects import AddObject
@@ -95,7 +96,6 @@ class Scenario:
                               np.asarray(self.palm_translation, float))
 
     def to_yaml(self) -> str:
-        from pydrake.common.yaml import yaml_dump_typed
         return yaml_dump_typed(self)
 
     @staticmethod

@@ -19,7 +19,6 @@ from pydrake.all import (
     RenderEngineVtkParams,
     RgbdSensor,
     RigidTransform,
-    RollPitchYaw,
     RotationMatrix,
     SceneGraph,
     Transform,
@@ -82,7 +81,7 @@ def _LoadTritonBeforeMesa() -> None:
     Mesa has loaded crashes the process (a segfault in ``libtriton``), the other order works.
     """
     if importlib.util.find_spec("triton") is not None:
-        import triton  # noqa: F401
+        import triton  # noqa: F401  (deferred on purpose: only before the first render)
 
 
 def AddRgbdCameras(builder: DiagramBuilder, *, station: Diagram,
@@ -115,8 +114,3 @@ def AddRgbdCameras(builder: DiagramBuilder, *, station: Diagram,
         builder.Connect(station.GetOutputPort("query_object"), sensor.query_object_input_port())
         sensors.append(sensor)
     return sensors
-
-
-def CameraRpyDeg(config: CameraConfig) -> list[float]:
-    """The camera body's roll-pitch-yaw [deg] (for writing poses into scenario YAML)."""
-    return np.degrees(RollPitchYaw(config.X_PB.GetDeterministicValue().rotation()).vector()).tolist()

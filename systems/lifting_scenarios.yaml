@@ -50,6 +50,20 @@ WithCameras:
       base_frame: world
       translation: [-0.275, -0.476314, 0.4]
       rotation: !Rpy { deg: [-122.4712, 0.0, -30.0] }
+  # For pictures only (apps/plan_and_lift.py --png): farther back and higher, so that the
+  # lifted hand and any dropped object stay in the frame; never fused, rendered on demand.
+  overview_cameras:
+  - name: overview
+    width: 320
+    height: 240
+    focal: !FovDegrees { y: 50.0 }
+    renderer_name: vtk
+    renderer_class: RenderEngineVtk
+    depth: false
+    X_PB:
+      base_frame: world
+      translation: [0.42, -0.42, 0.42]
+      rotation: !Rpy { deg: [-116.023499, 0.0, 45.0] }
   point_cloud:
     num_points: 1024
     workspace_lower: [-0.2, -0.2, -0.01]

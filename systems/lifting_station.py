@@ -42,12 +42,15 @@ class LiftingStationConfig:
     Attributes:
         station: the robot station (variant, plant settings, scene, initial pose).
         cameras: RGB-D cameras (world-fixed ``CameraConfig``s); empty: no rendering.
+        overview_cameras: cameras for pictures of a run (``{name}.rgb_image`` only): never
+            fused into the point cloud, rendered only when their image is asked for.
         point_cloud: how the depth images become the scene cloud (used with cameras).
         success_height: how far every object must rise for success [m].
     """
 
     station: Scenario = field(default_factory=Scenario)
     cameras: list[CameraConfig] = field(default_factory=list)
+    overview_cameras: list[CameraConfig] = field(default_factory=list)
     point_cloud: PointCloudConfig = field(default_factory=PointCloudConfig)
     success_height: float = SUCCESS_HEIGHT
 
@@ -88,9 +91,12 @@ def MakeLiftingStation(config: LiftingStationConfig, *,
         port = station.get_output_port(i)
         builder.ExportOutput(port, port.get_name())
 
-    names = [c.name for c in config.cameras]
+    names = [c.name for c in config.cameras + config.overview_cameras]
     if len(set(names)) != len(names):
         raise ScenarioError(f"camera names must be unique, got {names}")
+    for camera, sensor in zip(config.overview_cameras, AddRgbdCameras(
+            builder, station=station, cameras=config.overview_cameras)):
+        builder.ExportOutput(sensor.color_image_output_port(), f"{camera.name}.rgb_image")
     sensors = AddRgbdCameras(builder, station=station, cameras=config.cameras)
     for camera, sensor in zip(config.cameras, sensors):
         builder.ExportOutput(sensor.color_image_output_port(), f"{camera.name}.rgb_image")

@@ -49,7 +49,7 @@ def test_acquisition_sees_the_moved_cube_corrects_the_grasp_and_lifts_it(cube):
                          mass_scale=[1.0])
     controller = LiftControllerConfig(lift_height_m=0.2)
     cameras = LoadLiftingStationConfig("WithCameras")
-    config = AcquisitionConfig()
+    config = AcquisitionConfig(mode="look_again")
     approach = BuildLiftEpisode(pregrasp=cube, hand="arm", controller=controller,
                                 perturbation=moved, station_config=cameras,
                                 reach=ReachPrefix(planning=reach.planning, timed=reach.timed),

@@ -231,3 +231,13 @@ def test_a_residual_teacher_is_distilled_into_a_residual_student_on_its_referenc
     assert len(outcome.samples.expert_actions) == STEPS
     assert np.abs(outcome.samples.expert_actions).max() > 1e-3
     assert not outcome.samples.student_acted.any()  # beta 1: the teacher acted throughout
+
+
+def test_the_cli_reports_bad_input_in_one_line_with_status_2(teacher_dir, tmp_path, capsys):
+    assert distill_main(["--teacher", str(tmp_path / "no_teacher"),
+                         "--out", str(tmp_path / "run")]) == 2
+    assert distill_main(["--teacher", str(teacher_dir), "--out", str(tmp_path / "run"),
+                         "--config", str(tmp_path / "missing.yaml")]) == 2
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 2 and all(line.startswith("distill_policy: error: ") for line in lines)
+    assert "missing.yaml" in lines[1]

@@ -17,7 +17,7 @@ from mgdrake.lifting.controller_config import LiftControllerConfig
 from systems.lift_episode import BuildEpisode, EpisodeTask
 from mgdrake.lifting.perturbation import Perturbation
 from mgdrake.lifting.policy import LiftPolicy, PolicyConfig, PolicyWeights
-from mgdrake.learning.ppo import RolloutConfig, TrainConfig
+from mgdrake.learning.ppo import PpoTrainConfig, RolloutConfig
 
 FIXTURE = Path(__file__).parent / "data" / "pregrasps_small.yaml"
 torch.set_num_threads(1)
@@ -47,9 +47,9 @@ def test_a_residual_policy_rollout_episode_is_freed(pregrasp, monkeypatch):
         return episode
 
     monkeypatch.setattr(rollout, "BuildEpisode", Build)
-    config = TrainConfig(policy=PolicyConfig(hidden_sizes=[16], residual=True),
-                         rollout=RolloutConfig(pregrasps=str(FIXTURE), episode_s=0.1),
-                         num_workers=1)
+    config = PpoTrainConfig(policy=PolicyConfig(hidden_sizes=[16], residual=True),
+                            rollout=RolloutConfig(pregrasps=str(FIXTURE), episode_s=0.1),
+                            num_workers=1)
     worker = rollout.RolloutWorker(config, seed=0, pregrasps=[pregrasp])
     batch = worker.Collect(PolicyWeights(LiftPolicy(config.policy)), steps=1, seed=0)
     assert len(batch) > 0 and len(built) == 1

@@ -8,7 +8,7 @@ import torch
 from pydrake.all import Simulator
 
 from mgdrake.grasp.pregrasp import LoadPreGrasps
-from mgdrake.lifting.controller_config import LiftControllerConfig
+from mgdrake.lifting.controller_config import SMOKE_TEST_CHECKPOINT, LiftControllerConfig
 from systems.lift_episode import (
     BuildEpisode,
     EpisodeConfigError,
@@ -25,7 +25,6 @@ from mgdrake.lifting.policy import (
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURE = ROOT / "tests" / "data" / "pregrasps_small.yaml"
-SMOKE_CHECKPOINT = ROOT / "checkpoints" / "lift_policy" / "teacher"
 torch.set_num_threads(1)
 
 
@@ -43,7 +42,7 @@ def _Subsystems(diagram) -> list[str]:
 
 
 def test_smoke_checkpoint_runs_a_full_floating_episode(pregrasp):
-    task = _Task(pregrasp, SMOKE_CHECKPOINT)
+    task = _Task(pregrasp, SMOKE_TEST_CHECKPOINT)
     episode = BuildEpisode(task)
     diagram, context, duration = episode.diagram, episode.context, episode.end_s
     names = _Subsystems(diagram)
@@ -88,7 +87,7 @@ def test_bad_policy_tasks_raise_clear_errors(pregrasp, tmp_path):
         BuildEpisode(_Task(pregrasp, tmp_path / "student"))
     # A teacher for two objects on a one-object pre-grasp: this episode fails, recorded.
     single = next(p for p in LoadPreGrasps(FIXTURE) if len(p.scene.objects) == 1)
-    result = RunLiftEpisode(_Task(single, SMOKE_CHECKPOINT))
+    result = RunLiftEpisode(_Task(single, SMOKE_TEST_CHECKPOINT))
     assert not result.success and "2 objects" in result.error
 
 

@@ -8,6 +8,11 @@ import pytest
 
 from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.evaluation.lift import EvaluationConfig, EvaluationError, MakeEpisodeTasks
+from mgdrake.lifting.controller_config import (
+    SMOKE_TEST_CHECKPOINT,
+    STUDENT_CHECKPOINT,
+    TEACHER_CHECKPOINT,
+)
 from mgdrake.lifting.perturbation import PerturbationConfig, SamplePerturbation
 from conftest import LoadApp
 
@@ -67,6 +72,7 @@ def _DualObjectFixture(tmp_path) -> Path:
 def test_cli_runs_the_policy_beside_the_controllers(tmp_path, capsys):
     out = tmp_path / "out"
     code = evaluate_app.main(["--lift", "--controller", "squeeze,model_based,policy",
+                              "--policy-checkpoint", str(SMOKE_TEST_CHECKPOINT),
                               "--pregrasps", str(_DualObjectFixture(tmp_path)), "--trials", "1",
                               "--workers", "1", "--out", str(out)])
     assert code == 0
@@ -85,7 +91,8 @@ def test_cli_runs_the_policy_beside_the_controllers(tmp_path, capsys):
 def test_policy_tasks_are_picklable_and_a_missing_checkpoint_stops_the_cli(tmp_path, capsys):
     import pickle
     tasks = MakeEpisodeTasks(LoadPreGrasps(FIXTURE)[:1], EvaluationConfig(
-        controllers=["direct", "policy"], trials=1))
+        controllers=["direct", "policy"], trials=1,
+        policy_checkpoint=str(SMOKE_TEST_CHECKPOINT)))
     assert [t.controller.controller for t in tasks] == ["direct", "policy"]
     assert pickle.loads(pickle.dumps(tasks[1])).policy_checkpoint == tasks[1].policy_checkpoint
     assert evaluate_app.main(["--lift", "--controller", "direct,policy", "--pregrasps",
@@ -97,10 +104,23 @@ def test_policy_tasks_are_picklable_and_a_missing_checkpoint_stops_the_cli(tmp_p
     assert not (tmp_path / "out" / "lift.json").exists()
 
 
-def test_the_teacher_and_a_policy_run_side_by_side_from_their_own_checkpoints(tmp_path):
-    from mgdrake.lifting.controller_config import TEACHER_CHECKPOINT
+def test_the_policy_is_the_vision_student_by_default_and_needs_the_cameras(tmp_path, capsys):
+    assert EvaluationConfig().policy_checkpoint == str(STUDENT_CHECKPOINT)
+    with pytest.raises(EvaluationError, match="needs the scene point cloud: run with --cameras"):
+        MakeEpisodeTasks(LoadPreGrasps(FIXTURE)[:1], EvaluationConfig(controllers=["policy"]))
+    assert evaluate_app.main(["--lift", "--controller", "policy", "--pregrasps", str(FIXTURE),
+                              "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("evaluate: error: ") and "student" in err and "--cameras" in err
     tasks = MakeEpisodeTasks(LoadPreGrasps(FIXTURE)[:1], EvaluationConfig(
-        controllers=["model_based", "teacher", "policy"], trials=2))
+        controllers=["policy"], trials=1, cameras=True))
+    assert tasks[0].policy_checkpoint == str(STUDENT_CHECKPOINT.resolve())
+
+
+def test_the_teacher_and_a_policy_run_side_by_side_from_their_own_checkpoints(tmp_path):
+    tasks = MakeEpisodeTasks(LoadPreGrasps(FIXTURE)[:1], EvaluationConfig(
+        controllers=["model_based", "teacher", "policy"], trials=2,
+        policy_checkpoint=str(SMOKE_TEST_CHECKPOINT)))
     assert [t.label for t in tasks] == ["model_based"] * 2 + ["teacher"] * 2 + ["policy"] * 2
     teacher, policy = tasks[2], tasks[4]
     assert teacher.controller.controller == policy.controller.controller == "policy"

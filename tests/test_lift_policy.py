@@ -1,13 +1,12 @@
 """LiftPolicySystem composed into a fresh Diagram with the lifting station; checkpoints."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
 from pydrake.all import DiagramBuilder, Simulator
 
 from mgdrake.errors import MgdrakeError
+from mgdrake.lifting.controller_config import SMOKE_TEST_CHECKPOINT
 from systems.lift_episode import EpisodeScenario
 from mgdrake.lifting.perturbation import Perturbation
 from mgdrake.lifting.policy import (
@@ -128,8 +127,7 @@ def test_bad_checkpoints_give_clear_errors(tmp_path):
 
 
 def test_committed_smoke_checkpoint_loads_and_steps(pregrasp):
-    checkpoint = Path(__file__).parents[1] / "checkpoints" / "lift_policy" / "teacher"
-    policy = LoadPolicyCheckpoint(checkpoint)
+    policy = LoadPolicyCheckpoint(SMOKE_TEST_CHECKPOINT)
     assert policy.config.variant == "teacher" and policy.config.num_objects == 2
     actions = _Actions(pregrasp, policy, duration=0.04)
     assert actions.shape == (2, 24) and np.all(np.isfinite(actions))

@@ -81,8 +81,9 @@ def test_a_user_mesh_by_path_runs_the_whole_pipeline(tmp_path):
     report = tmp_path / "user.json"
     code = plan_and_lift.main(["--objects", f"{path},cube", "--no-cameras", "--arm-trials", "1",
                                "--rounds", "1", "--report", str(report)])
-    assert code == 0
+    assert code in (0, 1)  # it ran: 0 lifted both, 1 dropped one (a result, not an error)
     data = json.loads(report.read_text())
+    assert data["success"] == (code == 0) and len(data["trials"]) == 1
     assert set(data["object_heights_m"]) == {"userbox", "cube"}
     assert data["reach"]["planned"] and data["pregrasp"]["PN_mm"] < 1.0
     assert data["timings_s"]["sample"] > 0

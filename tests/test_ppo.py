@@ -21,9 +21,9 @@ from mgdrake.learning.ppo import (
     LiftReward,
     PpoConfig,
     PpoLoss,
+    PpoTrainConfig,
     RewardConfig,
     RolloutConfig,
-    TrainConfig,
     TrainingError,
 )
 from mgdrake.learning.rollout import EvaluatePolicy, RolloutWorker
@@ -34,11 +34,11 @@ CUBE_AND_CYLINDER = 4
 torch.set_num_threads(1)
 
 
-def _TinyConfig(**kwargs) -> TrainConfig:
-    return TrainConfig(policy=PolicyConfig(hidden_sizes=[32, 32]),
-                       ppo=PpoConfig(minibatch_size=4, epochs=2),
-                       rollout=RolloutConfig(pregrasps=FIXTURE, episode_s=0.1),
-                       steps_per_iteration=5, num_workers=1, **kwargs)
+def _TinyConfig(**kwargs) -> PpoTrainConfig:
+    return PpoTrainConfig(policy=PolicyConfig(hidden_sizes=[32, 32]),
+                          ppo=PpoConfig(minibatch_size=4, epochs=2),
+                          rollout=RolloutConfig(pregrasps=FIXTURE, episode_s=0.1),
+                          steps_per_iteration=5, num_workers=1, **kwargs)
 
 
 def test_gae_matches_a_hand_computation_and_restarts_at_episode_ends():
@@ -138,8 +138,8 @@ def test_residual_rollouts_start_from_the_model_based_lift():
     pregrasp = LoadPreGrasps(FIXTURE)[CUBE_AND_CYLINDER]  # the model-based controller lifts it
     heights = {}
     for residual in (True, False):
-        config = TrainConfig(policy=PolicyConfig(hidden_sizes=[32], residual=residual),
-                             rollout=RolloutConfig(pregrasps=FIXTURE), num_workers=1)
+        config = PpoTrainConfig(policy=PolicyConfig(hidden_sizes=[32], residual=residual),
+                                rollout=RolloutConfig(pregrasps=FIXTURE), num_workers=1)
         torch.manual_seed(0)
         policy = LiftPolicy(config.policy)
         with torch.no_grad():
@@ -179,7 +179,7 @@ def test_curriculum_draws_imprecise_pregrasps_on_its_schedule():
     assert moved.episode_imprecise == [True] and synthetic.episode_imprecise == [False]
     assert not np.allclose(moved.observations[0], synthetic.observations[0])
     with pytest.raises(CurriculumError, match="phase_starts"):
-        TrainConfig.from_yaml(_TinyConfig(curriculum=CurriculumConfig(
+        PpoTrainConfig.from_yaml(_TinyConfig(curriculum=CurriculumConfig(
             phase_starts=[5, 2])).to_yaml())
 
 
@@ -207,8 +207,18 @@ def test_train_app_sets_the_action_hold_of_a_new_run(tmp_path, capsys):
               "--pregrasps", FIXTURE, "--hidden", "8", "--minibatch-size", "2",
               "--action-hold-s", "0.06"]
     assert main(["--out", str(tmp_path / "run"), "--episode-s", "0.12", *common]) == 0
-    saved = TrainConfig.from_yaml((tmp_path / "run" / "train_config.yaml").read_text())
+    saved = PpoTrainConfig.from_yaml((tmp_path / "run" / "train_config.yaml").read_text())
     assert saved.policy.action_hold_s == 0.06
     assert LoadPolicyCheckpoint(tmp_path / "run").config.hold_updates == 3
-    assert main(["--out", str(tmp_path / "bad"), "--episode-s", "0.1", *common]) == 1
-    assert "whole number of policy.action_hold_s" in capsys.readouterr().err
+    assert main(["--out", str(tmp_path / "bad"), "--episode-s", "0.1", *common]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "whole number of policy.action_hold_s" in err
+    assert err.strip().splitlines()[-1].startswith("train_policy: error: ")
+
+
+def test_train_app_reports_a_missing_config_in_one_line_with_status_2(tmp_path, capsys):
+    from apps.train_policy import main
+    assert main(["--out", str(tmp_path / "run"), "--config", str(tmp_path / "none.yaml")]) == 2
+    assert capsys.readouterr().err == (f"train_policy: error: cannot read the configuration "
+                                       f"file {tmp_path / 'none.yaml'}: No such file or "
+                                       f"directory\n")

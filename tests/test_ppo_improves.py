@@ -17,7 +17,7 @@ import torch
 from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.policy import LiftPolicy, LoadPolicyCheckpoint, PolicyConfig
-from mgdrake.learning.ppo import PpoConfig, RewardConfig, RolloutConfig, TrainConfig
+from mgdrake.learning.ppo import PpoConfig, PpoTrainConfig, RewardConfig, RolloutConfig
 from mgdrake.learning.train_ppo import Train
 from mgdrake.learning.rollout import EvaluatePolicy
 FIXTURE = Path(__file__).parent / "data" / "pregrasps_small.yaml"
@@ -25,8 +25,8 @@ CUBE_AND_CYLINDER = 4  # lifted by the model-based controller (tests/test_lift_e
 torch.set_num_threads(1)
 
 
-def _FixtureConfig(pregrasps: str) -> TrainConfig:
-    return TrainConfig(
+def _FixtureConfig(pregrasps: str) -> PpoTrainConfig:
+    return PpoTrainConfig(
         policy=PolicyConfig(hidden_sizes=[64, 64], residual=True, init_log_std=-1.5,
                             base_linear_speed_mps=0.5),
         ppo=PpoConfig(learning_rate=1e-3, minibatch_size=50, epochs=4),

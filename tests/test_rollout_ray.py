@@ -13,7 +13,7 @@ import torch
 from safetensors.torch import load_file
 
 from mgdrake.lifting.policy import PolicyConfig
-from mgdrake.learning.ppo import PpoConfig, RolloutConfig, TrainConfig, TrainingError
+from mgdrake.learning.ppo import PpoConfig, PpoTrainConfig, RolloutConfig, TrainingError
 from mgdrake.learning.train_ppo import Train
 from mgdrake.learning.rollout import LOCAL_RAY, ImportRay, MakeWorkerPool, RayWorkerPool
 
@@ -21,11 +21,11 @@ FIXTURE = str(Path(__file__).parent / "data" / "pregrasps_small.yaml")
 torch.set_num_threads(1)
 
 
-def _Config() -> TrainConfig:
-    return TrainConfig(policy=PolicyConfig(hidden_sizes=[16]),
-                       ppo=PpoConfig(minibatch_size=4, epochs=1),
-                       rollout=RolloutConfig(pregrasps=FIXTURE, episode_s=0.1),
-                       steps_per_iteration=5, num_workers=1, iterations=2)
+def _Config() -> PpoTrainConfig:
+    return PpoTrainConfig(policy=PolicyConfig(hidden_sizes=[16]),
+                          ppo=PpoConfig(minibatch_size=4, epochs=1),
+                          rollout=RolloutConfig(pregrasps=FIXTURE, episode_s=0.1),
+                          steps_per_iteration=5, num_workers=1, iterations=2)
 
 
 def test_missing_ray_is_a_clear_error(monkeypatch):

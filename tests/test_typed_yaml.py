@@ -7,6 +7,7 @@ from mgdrake.grasp.pregrasp import PreGrasp, PreGraspError
 from mgdrake.lifting.controller_config import ControllerConfigError, LiftControllerConfig
 from mgdrake.lifting.policy import PolicyCheckpointError, PolicyConfig
 from mgdrake.scene import ScenarioError, TabletopScene
+from mgdrake.typed_yaml import ConfigFileError, ReadConfigFile
 
 BAD = {"syntax": "hidden_sizes: [1, 2", "unknown field": "no_such_field: 1",
        "wrong type": "seed: [1, 2]", "not a mapping": "- 1\n- 2\n"}
@@ -33,3 +34,10 @@ def test_bad_yaml_raises_the_modules_error(schema, error, message, kind):
 def test_a_valid_config_round_trips():
     config = PolicyConfig(hidden_sizes=[8, 4])
     assert PolicyConfig.from_yaml(config.to_yaml()) == config
+
+
+def test_a_missing_config_file_is_a_clear_error(tmp_path):
+    (tmp_path / "config.yaml").write_text("seed: 1\n")
+    assert ReadConfigFile(tmp_path / "config.yaml") == "seed: 1\n"
+    with pytest.raises(ConfigFileError, match="missing.yaml: No such file or directory"):
+        ReadConfigFile(tmp_path / "missing.yaml")

@@ -10,6 +10,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from mgdrake.dataset.stats import PlotDatasetStatistics
 from mgdrake.dataset.store import VerifyDataset
 from mgdrake.errors import MgdrakeError
 
@@ -36,8 +37,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "stats":
             png = args.png or args.dir / "statistics.png"
-            # matplotlib loads only for the plot: verify stays quick to start.
-            from mgdrake.dataset.stats import PlotDatasetStatistics
             summary = PlotDatasetStatistics(args.dir, png)
             print(json.dumps(summary, indent=1))
             print(f"wrote {png}", file=sys.stderr)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from mgdrake.dataset.store import ReadDataset
 from mgdrake.grasp.pregrasp import LoadPreGrasps, PreGrasp, PreGraspError, PreGraspsFromBatch
+from mgdrake.hand.hand_model import HandModel
 
 
 def LoadPreGraspsFrom(path: Path, *, limit: int | None = None) -> list[PreGrasp]:
@@ -28,7 +29,6 @@ def LoadPreGraspsFrom(path: Path, *, limit: int | None = None) -> list[PreGrasp]
     if path.is_dir() and not (path / "manifest.json").exists() and any(path.glob("*.yaml")):
         pregrasps = [p for f in sorted(path.glob("*.yaml")) for p in LoadPreGrasps(f)]
     elif path.is_dir():
-        from mgdrake.hand.hand_model import HandModel  # torch only for a dataset
         if not (path / "manifest.json").exists():
             raise PreGraspError(f"{path} is a directory without manifest.json; pass a "
                                 f"Grasp'Em dataset directory or a PreGrasp YAML file")

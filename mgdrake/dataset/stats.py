@@ -28,6 +28,7 @@ def _CombinationLabel(names: Sequence[str]) -> str:
 
 def _FingerJointNames() -> list[str]:
     try:
+        # deferred: torch only for the labels, so `verify` (cli.py) stays quick to start
         from mgdrake.hand.hand_model import HandModel
         names = list(HandModel().finger_joints)
     except (MgdrakeError, OSError):
@@ -52,6 +53,7 @@ def PlotDatasetStatistics(out_dir: Path, png_path: Path, *,
         "metrics": {name: summary}, "energies": {"total": summary}}``, a summary being
         count/mean/std/min/median/max of the finite values (None when there are none).
     """
+    # deferred: matplotlib only when a plot is drawn
     import matplotlib
     matplotlib.use("Agg")  # headless: workers and CI have no display
     import matplotlib.pyplot as plt

@@ -21,7 +21,8 @@ unicode array holding a JSON object (format, version, object names, energy and m
 provenance). Everything loads with ``allow_pickle=False``.
 
 Crash safety: the shard is written to a temporary file in ``shards/`` (hidden name, ``.tmp``
-suffix), fsynced, renamed into place, and only then is the manifest rewritten the same way.
+suffix), fsynced, renamed into place (``mgdrake.run_dir.AtomicWrite``), and only then is the
+manifest rewritten the same way.
 A crash leaves at worst a stale temporary file or a complete shard without a manifest entry;
 ``CompletedTasks`` (run by a resuming driver) deletes the former and verifies and adopts the
 latter, so a resumed run neither loses nor repeats a task. Writers hold the lock for the
@@ -41,9 +42,7 @@ import fcntl
 import hashlib
 import io
 import json
-import os
 import re
-import tempfile
 import zipfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -53,6 +52,7 @@ import numpy as np
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.provenance import ProvenanceValue
+from mgdrake.run_dir import AtomicWrite, TempPattern
 
 MANIFEST_VERSION = 1
 SHARD_FORMAT = "mgdrake.GraspBatch"
@@ -63,9 +63,6 @@ MANIFEST_NAME = "manifest.json"
 LOCK_NAME = "manifest.lock"
 SHARDS_DIR = "shards"
 SHARD_SUFFIX = ".npz"
-TEMP_SUFFIX = ".tmp"
-# Hidden names (leading '.') can never be task keys, so temporaries never collide with shards.
-TEMP_PREFIX = "."
 IDENTITY_POSE = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
 
 # A task key becomes a file name: start with an alphanumeric (no hidden or relative names),
@@ -459,34 +456,6 @@ def ReadShard(path: Path) -> GraspBatch:
     return _ParseShard(data, path)
 
 
-def _FsyncDir(directory: Path) -> None:
-    # The rename is durable only once the directory entry is on disk.
-    fd = os.open(directory, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _AtomicWrite(path: Path, data: bytes) -> None:
-    """Writes ``data`` to ``path`` so readers see the old file or the new one, never a part."""
-    fd, temp = tempfile.mkstemp(dir=path.parent, prefix=TEMP_PREFIX + path.name + ".",
-                                suffix=TEMP_SUFFIX)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            # mkstemp makes owner-only files; datasets are shared with other users and nodes.
-            os.fchmod(f.fileno(), 0o644)
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(temp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(temp)
-        raise
-    _FsyncDir(path.parent)
-
-
 # --------------------------------------------------------------------------------------------
 # Manifest
 # --------------------------------------------------------------------------------------------
@@ -532,7 +501,7 @@ def ReadManifest(out_dir: Path) -> dict:
 
 def _WriteManifest(out_dir: Path, manifest: dict) -> None:
     text = json.dumps(manifest, indent=1, sort_keys=True) + "\n"
-    _AtomicWrite(out_dir / MANIFEST_NAME, text.encode())
+    AtomicWrite(out_dir / MANIFEST_NAME, text)
 
 
 def _Entry(task_key: str, batch: GraspBatch, data: bytes) -> dict:
@@ -617,7 +586,7 @@ def WriteShard(out_dir: Path, task_key: str, batch: GraspBatch) -> Path:
                                    "it, or use a new task key")
         # An identical orphan is rewritten rather than adopted: its bytes differ from `data`
         # (savez stamps zip members with the time) and the checksum must match the disk.
-        _AtomicWrite(path, data)
+        AtomicWrite(path, data)
         manifest["shards"][task_key] = _Entry(task_key, batch, data)
         _WriteManifest(out_dir, manifest)
     return path
@@ -648,10 +617,11 @@ def CompletedTasks(out_dir: Path, *, verify: bool = True) -> set[str]:
         manifest = ReadManifest(out_dir)
         changed = False
         # Every writer holds the lock while its temporaries exist, so these are stale. The
-        # patterns are those of _AtomicWrite, so no other hidden file is touched.
-        temps = list(out_dir.glob(f"{TEMP_PREFIX}{MANIFEST_NAME}.*{TEMP_SUFFIX}"))
+        # patterns are AtomicWrite's (hidden names, never task keys), so no other hidden file
+        # is touched.
+        temps = list(out_dir.glob(TempPattern(MANIFEST_NAME)))
         if shards_dir.is_dir():
-            temps += shards_dir.glob(f"{TEMP_PREFIX}*{SHARD_SUFFIX}.*{TEMP_SUFFIX}")
+            temps += shards_dir.glob(TempPattern("*" + SHARD_SUFFIX))
         for temp in temps:
             temp.unlink(missing_ok=True)
         for path in sorted(shards_dir.glob("*" + SHARD_SUFFIX)) if shards_dir.is_dir() else []:

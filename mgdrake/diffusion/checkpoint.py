@@ -10,26 +10,26 @@ A checkpoint directory is::
       train_state-<step>/     model.safetensors (raw weights), ema.safetensors,
                               optimizer.safetensors (AdamW moments as flat tensors)
 
-Writes are crash safe: a new ``train_state-<step>`` directory is written in full first, then
-``state.json`` is replaced atomically to point at it, then ``weights.safetensors``; older
-state directories are removed last. A crash at any point leaves a consistent resume point.
-Loading checks every file's recorded step against ``state.json``.
+Writes are crash safe (each file by ``mgdrake.run_dir.AtomicWrite``): a new
+``train_state-<step>`` directory is written in full first, then ``state.json`` is replaced to
+point at it, then ``weights.safetensors``; older state directories are removed last. A crash
+at any point leaves a consistent resume point. Loading checks every file's recorded step
+against ``state.json``.
 """
 
-import json
-import os
 import shutil
 from pathlib import Path
 
 import torch
-from safetensors.torch import save_file
+from safetensors.torch import save
 
+from mgdrake import run_dir
 from mgdrake.diffusion.config import CheckpointError, DiffusionConfig, DiffusionError
 from mgdrake.tensor_files import TENSOR_FILE_ERRORS, ReadTensorFile
 
 CONFIG_NAME = "config.yaml"
 WEIGHTS_NAME = "weights.safetensors"
-STATE_NAME = "state.json"
+STATE_NAME = run_dir.STATE_NAME
 FORMAT = "mgdrake.diffusion/1"
 _STATE_PREFIX = "train_state-"
 
@@ -40,17 +40,9 @@ def TrainHint(out_dir: Path) -> str:
             f"--out {out_dir}`")
 
 
-def _AtomicWrite(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def _SaveTensors(path: Path, tensors: dict[str, torch.Tensor], step: int) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    save_file({k: v.detach().contiguous().cpu() for k, v in tensors.items()}, str(tmp),
-              metadata={"format": FORMAT, "step": str(step)})
-    os.replace(tmp, path)
+    run_dir.AtomicWrite(path, save({k: v.detach().contiguous().cpu() for k, v in tensors.items()},
+                                   metadata={"format": FORMAT, "step": str(step)}))
 
 
 def _LoadTensors(path: Path, step: int | None) -> dict[str, torch.Tensor]:
@@ -99,7 +91,7 @@ def SaveCheckpoint(out_dir: Path, *, config: DiffusionConfig, model: torch.nn.Mo
     """Writes a resumable checkpoint (see the module docstring for the order of writes)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    _AtomicWrite(out_dir / CONFIG_NAME, config.to_yaml())
+    run_dir.AtomicWrite(out_dir / CONFIG_NAME, config.to_yaml())
     state_dir = out_dir / f"{_STATE_PREFIX}{step:08d}"
     state_dir.mkdir(exist_ok=True)
     _SaveTensors(state_dir / "model.safetensors", model.state_dict(), step)
@@ -108,7 +100,7 @@ def SaveCheckpoint(out_dir: Path, *, config: DiffusionConfig, model: torch.nn.Mo
     _SaveTensors(state_dir / "optimizer.safetensors", optimizer_tensors, step)
     state = {"format": FORMAT, "step": int(step), "dir": state_dir.name,
              "optimizer_groups": groups, **(extra or {})}
-    _AtomicWrite(out_dir / STATE_NAME, json.dumps(state, indent=1))
+    run_dir.WriteState(out_dir, state)
     _SaveTensors(out_dir / WEIGHTS_NAME, ema.state_dict(), step)
     for old in out_dir.glob(f"{_STATE_PREFIX}*"):
         if old.name != state_dir.name:
@@ -122,12 +114,13 @@ def ReadState(out_dir: Path) -> dict | None:
         CheckpointError: it exists but is unreadable.
     """
     path = Path(out_dir) / STATE_NAME
-    if not path.is_file():
-        return None
     try:
-        state = json.loads(path.read_text())
-        int(state["step"]), str(state["dir"])
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+        state = run_dir.ReadState(out_dir)
+        if state is not None:
+            int(state["step"]), str(state["dir"])
+    except run_dir.RunDirError as e:
+        raise CheckpointError(f"{e}; delete {out_dir} to start over") from e
+    except (KeyError, TypeError, ValueError) as e:
         raise CheckpointError(f"{path} is corrupt ({e}); delete {out_dir} to start over") from e
     return state
 

@@ -157,11 +157,6 @@ class PointNet2Encoder(nn.Module):
         self.position = nn.Sequential(nn.Linear(3, out_width), nn.GELU(),
                                       nn.Linear(out_width, out_width))
 
-    @property
-    def num_tokens(self) -> int:
-        """Tokens per object: the last level's centres."""
-        return self.levels[-1].num_centres
-
     def forward(self, xyz: torch.Tensor,
                 groups: list[tuple[torch.Tensor, torch.Tensor]] | None = None) -> torch.Tensor:
         """(B, N, 3) normalised points -> (B, M, out_width) tokens (features + position).

@@ -56,7 +56,7 @@ from mgdrake.grasp.provenance import ProcessStamp
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.scene import SceneObject, TabletopScene
 
-DEFAULT_CHECKPOINT_DIR = mgdrake.REPO_ROOT / "checkpoints" / "diffusion"
+DEFAULT_CHECKPOINT_DIR = mgdrake.CHECKPOINTS_DIR / "diffusion"
 METHOD = "diffusion"
 
 

@@ -8,13 +8,18 @@ anything is not checked. Records carry ``provenance.method = "proxy"`` so they c
 mistaken for synthesised grasps. Use them only for tests and smoke runs.
 """
 
+import json
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from mgdrake.dataset.store import GraspBatch, TaskKey, WriteShard
-from mgdrake.diffusion.canonical import PoseVectors, YawRotation
+from mgdrake.diffusion.canonical import DirectionYaw, PalmYaw, PoseVectors, YawRotation
+from mgdrake.diffusion.sampler import DiffusionSampler
+from mgdrake.grasp.pregrasp import PreGraspsFromBatch
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.objects import GetObjectSpec
 
@@ -118,11 +123,6 @@ def CheckProxySampler(sampler, *, palm_direction=(0.3, -1.0, 0.0)) -> dict:
     Returns:
         {combination: {measure: value}}.
     """
-    import time
-
-    from mgdrake.diffusion.canonical import DirectionYaw, PalmYaw
-    from mgdrake.grasp.pregrasp import PreGraspsFromBatch
-
     axis = np.asarray(sampler.config.palm_direction_axis_H, dtype=np.float64)
     out = {}
     for combination, seed, n in ((("duck", "cube"), 101, 256), (("mouse", "pear"), 102, 32),
@@ -156,10 +156,5 @@ def CheckProxySampler(sampler, *, palm_direction=(0.3, -1.0, 0.0)) -> dict:
 
 
 if __name__ == "__main__":
-    import json
-    import sys
-
-    from mgdrake.diffusion.sampler import DiffusionSampler
-
     torch.set_num_threads(1)
     print(json.dumps(CheckProxySampler(DiffusionSampler(Path(sys.argv[1]))), indent=1))

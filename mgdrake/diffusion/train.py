@@ -9,7 +9,6 @@ learning rate, seconds) and a checkpoint (``checkpoint.SaveCheckpoint``) every
 """
 
 import copy
-import csv
 import math
 import signal
 import time
@@ -23,8 +22,8 @@ from mgdrake.diffusion.config import CheckpointError, DiffusionConfig, Diffusion
 from mgdrake.diffusion.data import MakeBatch, SplitIndices, TrainingExamples
 from mgdrake.diffusion.ddpm import EpsilonLoss, NoiseSchedule
 from mgdrake.diffusion.model import GraspDiffusionModel
+from mgdrake.run_dir import LOG_NAME, CsvLog, ReadCsvRows
 
-LOG_NAME = "log.csv"
 LOG_FIELDS = ("step", "loss", "validation_loss", "learning_rate", "seconds")
 _VALIDATION_SEED = 7_777_777
 
@@ -110,6 +109,7 @@ class Trainer:
         elif init_from is not None:
             self._StartFrom(Path(init_from))
         self._stop = False
+        self._log: CsvLog | None = None
 
     def _StartFrom(self, init_from: Path) -> None:
         """Loads ``init_from``'s EMA weights into the model and its EMA copy."""
@@ -179,13 +179,10 @@ class Trainer:
                                          "init_from": self.init_from})
 
     def _Log(self, row: dict) -> None:
-        path = self.out_dir / LOG_NAME
-        new = not path.exists()
-        with path.open("a", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=LOG_FIELDS)
-            if new:
-                writer.writeheader()
-            writer.writerow(row)
+        # Opened at the first row: a call with nothing left to train writes no log.
+        if self._log is None:
+            self._log = CsvLog(self.out_dir / LOG_NAME, LOG_FIELDS)
+        self._log.Append(row)
 
     def Run(self, *, progress=None) -> dict:
         """Trains up to ``train.steps``, logging and checkpointing.
@@ -233,11 +230,7 @@ class Trainer:
 
     def _LastLogRow(self) -> dict | None:
         """The last row of ``log.csv`` (numbers as floats), or None."""
-        path = self.out_dir / LOG_NAME
-        if not path.exists():
-            return None
-        with path.open(newline="") as f:
-            rows = list(csv.DictReader(f))
+        rows = ReadCsvRows(self.out_dir / LOG_NAME)
         if not rows:
             return None
         return {k: (float(v) if v not in ("", None) else None) for k, v in rows[-1].items()}

@@ -5,8 +5,10 @@ runs them with ``RunLiftEpisode`` in a process pool (spawned workers; one functi
 episode, so the same tasks can go to Ray unchanged), and summarises each controller.
 Every controller sees the same perturbations: trial k of pre-grasp i draws its perturbation
 from the seed (config.seed, i, k), so the comparison is paired. The ``policy`` controller
-(the learned ``LiftPolicySystem`` from ``config.policy_checkpoint``) runs beside the others;
-its checkpoint is loaded and checked once before any episode starts.
+(the learned ``LiftPolicySystem`` from ``config.policy_checkpoint``: by default the vision
+student, as in the pipeline, which needs ``config.cameras``) and the ``teacher`` controller
+(``config.teacher_checkpoint``) run beside the others; their checkpoints are loaded and
+checked once before any episode starts.
 
 ``WriteReport(out_dir, report)`` writes ``lift.json`` and the bar chart ``lift.png``. The
 JSON's top level is the first controller's summary (``controller``, ``episodes``,
@@ -26,10 +28,14 @@ from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.lifting.controller_config import (
     CONTROLLERS,
     POLICY,
+    STUDENT_CHECKPOINT,
     TEACHER,
     TEACHER_CHECKPOINT,
     LiftControllerConfig,
 )
+from mgdrake.lifting.perturbation import PerturbationConfig, SamplePerturbation
+from mgdrake.torch_threads import UseTorchThreads
+from mgdrake.worker_pool import SpawnedPool
 from systems.lift_episode import (
     EpisodeConfigError,
     EpisodeResult,
@@ -37,14 +43,9 @@ from systems.lift_episode import (
     LoadEpisodePolicy,
     RunLiftEpisode,
 )
-from mgdrake.lifting.perturbation import PerturbationConfig, SamplePerturbation
-from mgdrake.torch_threads import UseTorchThreads
-from mgdrake.worker_pool import SpawnedPool
 
 HAND_FRICTION = 1.0  # the hand model's collision geometry (shadow_hand_right.urdf)
 TABLE_FRICTION = 0.5
-DEFAULT_POLICY_CHECKPOINT = str(Path(__file__).resolve().parents[2] / "checkpoints"
-                                / "lift_policy" / "teacher")
 
 
 class EvaluationError(MgdrakeError, ValueError):
@@ -65,7 +66,7 @@ class EvaluationConfig:
         hand: "floating" (the paper's protocol) or "arm".
         workers: parallel processes (1: run in this process).
         policy_checkpoint: the ``policy`` controller's checkpoint directory (default: the
-            committed smoke-test teacher, ``checkpoints/lift_policy/teacher``).
+            vision student, ``checkpoints/lift_policy/student``, which needs ``cameras``).
         teacher_checkpoint: the ``teacher`` controller's checkpoint directory (a teacher
             policy; default: ``checkpoints/lift_policy/teacher_residual``), so a teacher and
             a student (``policy``) run side by side.
@@ -79,7 +80,7 @@ class EvaluationConfig:
     controller: LiftControllerConfig = field(default_factory=LiftControllerConfig)
     hand: str = "floating"
     workers: int = 2
-    policy_checkpoint: str = DEFAULT_POLICY_CHECKPOINT
+    policy_checkpoint: str = str(STUDENT_CHECKPOINT)
     teacher_checkpoint: str = str(TEACHER_CHECKPOINT)
     cameras: bool = False
 
@@ -202,6 +203,7 @@ def _Title(protocol: dict) -> str:
 
 def PlotSuccessRates(summaries: list[dict], path: Path, *, title: str = "") -> None:
     """Bar chart of each controller's success rate and any-object-lifted rate."""
+    # deferred: matplotlib only when a report is written
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -25,20 +25,21 @@ paper's convention (``metrics.PaperQ1``: every link within 1 cm, friction 1, tor
 scene (``timing_batch``); with ``timing_batch=0`` it is extrapolated from the evaluation
 calls (total seconds / total grasps x 256), which is said in ``seconds_per_256_method``.
 
-"After" uses ``mgdrake.grasp.program.OptimizePreGrasps`` when that module imports
-and provides it; otherwise it is null with the reason. Every program result counts, solved
-or not (its returned pre-grasp is the refined one or the last iterate); ``success_rate`` is
-the fraction the program reports solved, and ``after_solved`` measures only those (what the
-proposal stage keeps: it drops the unsolved ones).
+"After" uses ``mgdrake.grasp.program.OptimizePreGrasps`` (or the ``refiner`` given); it is
+null, with the reason, when refinement is off or the program raised. Every program result
+counts, solved or not (its returned pre-grasp is the refined one or the last iterate);
+``success_rate`` is the fraction the program reports solved, and ``after_solved`` measures
+only those (what the proposal stage keeps: it drops the unsolved ones).
 
 The ``apps/evaluate.py --pregrasp`` front end belongs to the evaluation app and should call
 this function.
 """
 
-import importlib
+import argparse
 import json
+import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -46,9 +47,13 @@ import torch
 
 from mgdrake.diffusion.sampler import DEFAULT_CHECKPOINT_DIR, DiffusionSampler
 from mgdrake.diffusion.splits import SETTINGS, SettingCombinations
+from mgdrake.diffusion.warm_start import WarmStartedDfcSampler
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.metrics import DiversityDeg, GraspMetrics
 from mgdrake.grasp.pregrasp import HandArrays, PreGrasp
+from mgdrake.grasp.program import OptimizePreGrasps
+from mgdrake.grasp.proposals import SynthesizePreGrasps
+from mgdrake.grasp.synthesis import SynthesisConfig
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.scene import SampleTabletopScene, TabletopScene
 
@@ -96,18 +101,12 @@ class DfcSampler:
     """
 
     def __init__(self, config=None):
-        from mgdrake.grasp.synthesis import SynthesisConfig
-
         self.config = config or SynthesisConfig()
         self.hand = HandModel()
 
     def sample(self, scene: TabletopScene, n: int, palm_direction=None,
                seed: int = 0) -> list[PreGrasp]:
         """The accepted grasps of one DFC batch of ``n`` chains."""
-        from dataclasses import replace
-
-        from mgdrake.grasp.proposals import SynthesizePreGrasps
-
         return SynthesizePreGrasps(self.hand, scene, seed=seed,
                                    config=replace(self.config, batch_size=n), method="dfc",
                                    task_key=f"evaluate_s{seed}")
@@ -125,7 +124,6 @@ def MakeSampler(sampler_kind: str, *, checkpoint_dir: Path = DEFAULT_CHECKPOINT_
     if sampler_kind == "dfc":
         return DfcSampler()
     if sampler_kind == "diffusion+dfc":
-        from mgdrake.diffusion.warm_start import WarmStartedDfcSampler
         return WarmStartedDfcSampler(checkpoint_dir)
     raise EvaluationError(f"unknown sampler {sampler_kind!r}; use one of {SAMPLER_KINDS}")
 
@@ -177,18 +175,6 @@ def _Summary(measured: list[dict[str, np.ndarray]], q: list[np.ndarray]) -> dict
     return {"Q1": Mean("Q1"), "Q1_paper": Mean("Q1_paper"), "PN_mm": Mean("PN_mm"),
             "div_deg": DiversityDeg(joints) if len(joints) else None,
             "contact_ratio": Mean("contact_ratio"), "num_grasps": int(len(joints))}
-
-
-def _ProgramRefiner():
-    """``OptimizePreGrasps`` of the pre-grasp program, or (None, the reason)."""
-    try:
-        program = importlib.import_module("mgdrake.grasp.program")
-    except Exception as e:  # noqa: BLE001  (any import failure means "not available")
-        return None, f"mgdrake.grasp.program does not import: {type(e).__name__}: {e}"
-    refine = getattr(program, "OptimizePreGrasps", None)
-    if refine is None:
-        return None, "mgdrake.grasp.program has no OptimizePreGrasps"
-    return refine, None
 
 
 def _EvaluateSetting(setting: str, s_index: int, *, sampler, hand: HandModel, refiner,
@@ -289,10 +275,8 @@ def EvaluatePregrasp(sampler_kind: str, num_scenes: int, seed: int, out_dir: Pat
     hand = HandModel(dtype=torch.float64)
     if not refine:
         refiner, reason = None, "refinement not requested"
-    elif refiner is None:
-        refiner, reason = _ProgramRefiner()
     else:
-        reason = None
+        refiner, reason = refiner or OptimizePreGrasps, None
     say = progress or (lambda line: None)
     report: dict = {"config": asdict(EvaluationSettings(
         sampler_kind=sampler_kind, num_scenes=num_scenes, seed=seed,
@@ -403,8 +387,6 @@ def AddPregraspArguments(parser) -> None:
 
 def RunPregraspEvaluation(args) -> dict:
     """Runs ``EvaluatePregrasp`` from parsed ``AddPregraspArguments`` (+ ``--seed``, ``--out``)."""
-    import sys
-
     return EvaluatePregrasp(args.sampler, args.num_scenes, args.seed, args.out,
                             grasps_per_scene=args.grasps_per_scene,
                             timing_batch=args.timing_batch, refine=not args.no_refine,
@@ -423,9 +405,6 @@ def main(argv: list[str] | None = None) -> int:
     Returns:
         0, or 2 on an MgdrakeError (printed without a traceback).
     """
-    import argparse
-    import sys
-
     parser = argparse.ArgumentParser(prog="python -m mgdrake.evaluation.pregrasp",
                                      description="Pre-grasp evaluation (paper Table II).")
     parser.add_argument("--seed", type=int, default=0)

@@ -151,13 +151,13 @@ def ArmTrial(variant: str, reach, *, controller, perturbation, seed: int) -> dic
                                    perturbation=perturbation, reach=prefix)
         record, executed, acquisition = RecordEpisode(episode), pregrasp, None
     else:
-        config = AcquisitionConfig(look_again=variant == "arm_acquire")
-        stations = (LoadLiftingStationConfig("WithCameras") if config.look_again
+        config = AcquisitionConfig(mode="look_again" if variant == "arm_acquire" else "close")
+        stations = (LoadLiftingStationConfig("WithCameras") if config.looks_again
                     else LiftingStationConfig())
         approach = BuildLiftEpisode(
             pregrasp=pregrasp, hand="arm", controller=controller, perturbation=perturbation,
             reach=prefix, station_config=stations,
-            pose_estimator=config.estimator if config.look_again else None)
+            pose_estimator=config.estimator if config.looks_again else None)
         first = RecordEpisode(approach, until_s=approach.start_s)
         episode, info = AcquireGrasp(approach, reach=reach, controller=controller,
                                      config=config, perturbation=perturbation,

@@ -18,6 +18,7 @@ from pydrake.all import Quaternion, RigidTransform
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
 from mgdrake.errors import MgdrakeError
+from mgdrake.run_dir import AtomicWrite
 from mgdrake.scene import SceneObject, TabletopScene
 from mgdrake.typed_yaml import YAML_ERRORS, LoadTypedYaml
 
@@ -128,11 +129,8 @@ class PreGraspList:
 
 
 def SavePreGrasps(path: Path, pregrasps: list[PreGrasp]) -> None:
-    """Writes pre-grasps to a YAML file (temp file + rename, so a crash leaves no half file)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(yaml_dump_typed(PreGraspList(pregrasps=list(pregrasps))))
-    tmp.replace(path)
+    """Writes pre-grasps to a YAML file (``AtomicWrite``: a crash leaves no half file)."""
+    AtomicWrite(Path(path), yaml_dump_typed(PreGraspList(pregrasps=list(pregrasps))))
 
 
 def LoadPreGrasps(path: Path) -> list[PreGrasp]:

@@ -66,6 +66,7 @@ from pydrake.all import (
     SnoptSolver,
     SolverOptions,
 )
+from pydrake.common.yaml import yaml_dump_typed
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.energy import EnergyWeights, ForceClosureEnergy, GraspObjects, RolledContacts
@@ -556,8 +557,6 @@ _CACHE_SIZE = 4
 
 def _ProgramFor(scene: TabletopScene, config: ProgramConfig) -> PreGraspProgram:
     """A program per (scene, config), kept for the next grasp of the same scene."""
-    from pydrake.common.yaml import yaml_dump_typed
-
     key = (scene.to_yaml(), yaml_dump_typed(config))
     if key not in _PROGRAMS:
         if len(_PROGRAMS) >= _CACHE_SIZE:

@@ -33,14 +33,6 @@ def _Apply(X: np.ndarray, p: np.ndarray) -> np.ndarray:
     return p @ X[:3, :3].T + X[:3, 3]
 
 
-def _CapsuleFrame(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors orthogonal to ``axis`` and to each other."""
-    helper = np.array([1.0, 0, 0]) if abs(axis[0]) < 0.9 else np.array([0, 1.0, 0])
-    u = np.cross(axis, helper)
-    u /= np.linalg.norm(u)
-    return u, np.cross(axis, u)
-
-
 def SurfacePoints(collisions: list[UrdfCollision], *, spacing: float = 0.008) -> LinkPoints:
     """Points on the surfaces of the collision primitives, about ``spacing`` apart.
 

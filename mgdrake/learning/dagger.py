@@ -20,7 +20,8 @@ from the student's with the object rows read from the plant's state); a model-ba
 controller can be wrapped the same way later.
 
 Output directory (re-running ``RunDagger`` on it resumes from the last completed iteration;
-a crash after an iteration's samples were saved reuses them, so no data is duplicated)::
+a crash after an iteration's samples were saved reuses them, so no data is duplicated; every
+file is written by ``mgdrake.run_dir``)::
 
     DIR/dagger_config.yaml            the run's DaggerConfig
     DIR/data/iteration_NNNN.safetensors   that iteration's samples (observations, points,
@@ -34,9 +35,7 @@ Everything is seeded: episode i of iteration k draws its pre-grasp, perturbation
 mixing coin flips from (seed, k, i) alone, so the data do not depend on ``num_workers``.
 """
 
-import csv
 import json
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
@@ -46,8 +45,9 @@ import numpy as np
 import torch
 from pydrake.all import CameraConfig, Context, MultibodyPlant, Simulator
 from pydrake.common.yaml import yaml_dump_typed
-from safetensors.numpy import save_file
+from safetensors.numpy import save
 
+from mgdrake.dataset.sources import LoadPreGraspsFrom
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.lifting.controller_config import LiftControllerConfig
@@ -62,6 +62,7 @@ from mgdrake.lifting.policy import (
     PolicyWeights,
     SavePolicyCheckpoint,
 )
+from mgdrake.run_dir import LOG_NAME, AtomicWrite, CsvLog, ReadState, WriteState
 from mgdrake.tensor_files import ReadTensorFile
 from mgdrake.typed_yaml import LoadTypedYaml
 from mgdrake.worker_pool import SpawnedPool
@@ -71,8 +72,6 @@ from systems.lifting_station import LiftingStationConfig, LoadLiftingStationConf
 from systems.success_monitor import SUCCESS_HEIGHT
 
 CONFIG_NAME = "dagger_config.yaml"
-STATE_NAME = "state.json"
-LOG_NAME = "log.csv"
 STUDENT_DIR = "student"
 LOG_FIELDS = ("iteration", "beta", "episodes", "new_samples", "dataset_size",
               "latest_action_mse", "train_action_mse", "success_rate", "student_episodes",
@@ -257,10 +256,9 @@ class Samples:
 
     def Save(self, path: Path, *, metadata: dict[str, str]) -> None:
         """Writes a safetensors shard atomically."""
-        tmp = path.with_name(f".{path.name}.tmp")
-        save_file({f.name: np.ascontiguousarray(getattr(self, f.name)) for f in fields(Samples)},
-                  str(tmp), metadata={"format": SHARD_FORMAT, **metadata})
-        os.replace(tmp, path)
+        AtomicWrite(path, save({f.name: np.ascontiguousarray(getattr(self, f.name))
+                                for f in fields(Samples)},
+                               metadata={"format": SHARD_FORMAT, **metadata}))
 
     @staticmethod
     def Load(path: Path) -> tuple["Samples", dict[str, str]]:
@@ -463,42 +461,22 @@ def _ShardPath(out_dir: Path, iteration: int) -> Path:
     return out_dir / "data" / f"iteration_{iteration:04d}.safetensors"
 
 
-def _AtomicWrite(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def _StartOrResume(config: DaggerConfig, out_dir: Path) -> tuple[DaggerConfig, int]:
     """(the run's config, completed iterations); writes the config of a new run."""
     saved = out_dir / CONFIG_NAME
-    state = out_dir / STATE_NAME
     if saved.is_file():
         resumed = DaggerConfig.from_yaml(saved.read_text())
         resumed.iterations = config.iterations
         resumed.num_workers = config.num_workers
-        completed = json.loads(state.read_text())["iteration"] if state.is_file() else 0
+        try:
+            completed = int((ReadState(out_dir) or {"iteration": 0})["iteration"])
+        except (KeyError, TypeError, ValueError) as e:
+            raise DaggerError(f"cannot resume from {out_dir}: {e}; delete it to start "
+                              f"over") from e
         return resumed.Validate(), completed
     (out_dir / "data").mkdir(parents=True, exist_ok=True)
-    _AtomicWrite(saved, config.to_yaml())
+    AtomicWrite(saved, config.to_yaml())
     return config, 0
-
-
-def _Log(out_dir: Path, row: dict | None, *, keep_below: int) -> None:
-    """Rewrites log.csv with its rows of iterations < ``keep_below``, then ``row``."""
-    path = out_dir / LOG_NAME
-    rows = []
-    if path.is_file():
-        with path.open() as f:
-            rows = [r for r in csv.DictReader(f) if int(r["iteration"]) < keep_below]
-    if row is not None:
-        rows.append(row)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=LOG_FIELDS)
-        writer.writeheader()
-        writer.writerows(rows)
-    os.replace(tmp, path)
 
 
 def RunDagger(*, config: DaggerConfig, expert: Expert, out_dir: Path,
@@ -520,7 +498,6 @@ def RunDagger(*, config: DaggerConfig, expert: Expert, out_dir: Path,
     config, completed = _StartOrResume(config.Validate(), out_dir)
     if isinstance(expert, TeacherExpert):
         expert.CheckStudent(config.student)
-    from mgdrake.dataset.sources import LoadPreGraspsFrom
     pregrasps = [p for p in LoadPreGraspsFrom(Path(config.pregrasps))
                  if len(p.scene.objects) == config.student.num_objects]
     if not pregrasps:
@@ -532,7 +509,9 @@ def RunDagger(*, config: DaggerConfig, expert: Expert, out_dir: Path,
         torch.manual_seed(config.seed)
         student = LiftPolicy(config.student)
     parts = [Samples.Load(_ShardPath(out_dir, i))[0] for i in range(completed)]
-    _Log(out_dir, None, keep_below=completed)
+    # Rows logged after the last completed iteration (before a crash) are logged again.
+    run_log = CsvLog(out_dir / LOG_NAME, LOG_FIELDS,
+                     keep=lambda row: int(row["iteration"]) < completed)
     with EpisodePool(config, expert) as pool:
         for iteration in range(completed, config.iterations):
             start = time.perf_counter()
@@ -569,8 +548,8 @@ def RunDagger(*, config: DaggerConfig, expert: Expert, out_dir: Path,
                    "student_success_rate": f"{np.mean(solo):.4g}" if solo else "",
                    "collect_s": f"{collected - start:.1f}",
                    "fit_s": f"{time.perf_counter() - collected:.1f}"}
-            _Log(out_dir, row, keep_below=iteration)
-            _AtomicWrite(out_dir / STATE_NAME, json.dumps({"iteration": iteration + 1}))
+            run_log.Append(row)
+            WriteState(out_dir, {"iteration": iteration + 1})
             log(f"iteration {iteration + 1}/{config.iterations}: beta {row['beta']:.3g}, "
                 f"+{len(new)} samples ({len(data)} in all), action MSE on the new data "
                 f"{latest_mse:.4g} -> {train_mse:.4g} (fit, all data), success "

@@ -262,7 +262,7 @@ class RolloutConfig:
 
 
 @dataclass
-class TrainConfig:
+class PpoTrainConfig:
     """One PPO training run.
 
     Attributes:
@@ -293,9 +293,9 @@ class TrainConfig:
         return yaml_dump_typed(self)
 
     @staticmethod
-    def from_yaml(text: str) -> "TrainConfig":
+    def from_yaml(text: str) -> "PpoTrainConfig":
         """Parses a config written by ``to_yaml`` (or by hand)."""
-        config = LoadTypedYaml(TrainConfig, text, error=TrainingError, what="TrainConfig")
+        config = LoadTypedYaml(PpoTrainConfig, text, error=TrainingError, what="PpoTrainConfig")
         config.policy.Validate()
         config.curriculum.Validate()
         if config.policy.variant != "teacher":

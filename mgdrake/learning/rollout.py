@@ -32,7 +32,7 @@ from systems.lift_episode import BuildEpisode, EpisodeTask
 from mgdrake.dataset.sources import LoadPreGraspsFrom
 from mgdrake.lifting.perturbation import Perturbation, SamplePerturbation
 from mgdrake.lifting.policy import LiftPolicy, LoadPolicyWeights, PolicyWeights
-from mgdrake.learning.ppo import LiftReward, RolloutBatch, TrainConfig, TrainingError
+from mgdrake.learning.ppo import LiftReward, PpoTrainConfig, RolloutBatch, TrainingError
 from mgdrake.worker_pool import SpawnedPool
 
 LOCAL_RAY = "local"  # --ray-address: start a Ray instance on this machine
@@ -48,7 +48,7 @@ class RolloutWorker:
             with ``config.policy.num_objects`` objects.
     """
 
-    def __init__(self, config: TrainConfig, *, seed: int,
+    def __init__(self, config: PpoTrainConfig, *, seed: int,
                  pregrasps: list[PreGrasp] | None = None):
         torch.set_num_threads(1)
         self._config = config
@@ -176,7 +176,7 @@ def _Transitions(records: list, *, success_height: float) -> RolloutBatch:
 _WORKER: RolloutWorker | None = None
 
 
-def _StartWorker(config: TrainConfig, seed: int) -> None:
+def _StartWorker(config: PpoTrainConfig, seed: int) -> None:
     global _WORKER
     _WORKER = RolloutWorker(config, seed=seed)
 
@@ -193,7 +193,7 @@ class WorkerPool:
         config: the training run (``num_workers``, ``seed``).
     """
 
-    def __init__(self, config: TrainConfig):
+    def __init__(self, config: PpoTrainConfig):
         self._config = config
         self._executors = []
         self._local = None
@@ -239,7 +239,7 @@ class WorkerPool:
             executor.shutdown(cancel_futures=True)
 
 
-def _WorkerSeed(config: TrainConfig, index: int) -> int:
+def _WorkerSeed(config: PpoTrainConfig, index: int) -> int:
     return config.seed * 1000 + 1 + index
 
 
@@ -253,7 +253,7 @@ def ImportRay(address: str):
     """
     if address == LOCAL_RAY:
         os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
-    try:
+    try:  # deferred: ray is optional (mgdrake[ray]) and slow to import
         import ray
         from ray._private import ray_constants
     except ImportError as e:
@@ -279,7 +279,7 @@ class RayWorkerPool(WorkerPool):
             already initialised Ray is used as it is.
     """
 
-    def __init__(self, config: TrainConfig, *, address: str):
+    def __init__(self, config: PpoTrainConfig, *, address: str):
         self._config = config
         self._local = None  # even one worker is an actor: WorkerPool.Collect calls _Run
         self._executors = []
@@ -308,7 +308,7 @@ class RayWorkerPool(WorkerPool):
             self._ray.shutdown()
 
 
-def MakeWorkerPool(*, config: TrainConfig, ray_address: str | None = None) -> WorkerPool:
+def MakeWorkerPool(*, config: PpoTrainConfig, ray_address: str | None = None) -> WorkerPool:
     """The local pool, or (with ``ray_address``) a ``RayWorkerPool``.
 
     Raises:
@@ -319,7 +319,7 @@ def MakeWorkerPool(*, config: TrainConfig, ray_address: str | None = None) -> Wo
     return WorkerPool(config)
 
 
-def EvaluatePolicy(policy: LiftPolicy, *, config: TrainConfig) -> dict:
+def EvaluatePolicy(policy: LiftPolicy, *, config: PpoTrainConfig) -> dict:
     """Deterministic (mean-action) episodes from every matching pre-grasp of the rollout set.
 
     Success is Eq. (5)'s: every object at least ``reward.success_height_m`` above its start

@@ -8,19 +8,17 @@ a row of ``log.csv`` (including the iteration's curriculum phase,
 last completed iteration.
 """
 
-import csv
 import json
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.torch import save_file
+from safetensors.torch import save
 
 from mgdrake.diffusion.checkpoint import LoadOptimizerTensors, OptimizerTensors
 from mgdrake.learning.curriculum import CurriculumPhase, ImpreciseFraction
-from mgdrake.learning.ppo import PpoUpdate, TrainConfig, TrainingError
+from mgdrake.learning.ppo import PpoTrainConfig, PpoUpdate, TrainingError
 from mgdrake.learning.rollout import MakeWorkerPool
 from mgdrake.lifting.policy import (
     LiftPolicy,
@@ -28,22 +26,22 @@ from mgdrake.lifting.policy import (
     PolicyCheckpointError,
     SavePolicyCheckpoint,
 )
+from mgdrake.run_dir import (
+    LOG_NAME,
+    STATE_NAME,
+    AtomicWrite,
+    CsvLog,
+    ReadState,
+    WriteState,
+)
 from mgdrake.tensor_files import ReadTensorFile
 
 TRAIN_CONFIG_NAME = "train_config.yaml"
-STATE_NAME = "state.json"
 OPTIMIZER_NAME = "optimizer.safetensors"
-LOG_NAME = "log.csv"
 LOG_FIELDS = ("iteration", "env_steps", "episodes", "mean_step_reward", "mean_return",
               "success_rate", "mean_min_height_m", "policy_loss", "value_loss", "entropy",
               "approx_kl", "clip_fraction", "collect_s", "update_s", "curriculum_phase",
               "imprecise_fraction", "imprecise_episodes")
-
-
-def _AtomicWrite(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def _SaveTrainingState(out_dir: Path, *, policy: LiftPolicy, optimizer: torch.optim.Optimizer,
@@ -51,17 +49,15 @@ def _SaveTrainingState(out_dir: Path, *, policy: LiftPolicy, optimizer: torch.op
     # Weights first, then optimiser, then state.json: state.json names a complete iteration.
     SavePolicyCheckpoint(out_dir, policy=policy, metadata={"iteration": str(iteration)})
     tensors, groups = OptimizerTensors(optimizer)
-    tmp = out_dir / f".{OPTIMIZER_NAME}.tmp"
-    save_file({k: v.contiguous() for k, v in tensors.items()}, str(tmp),
-              metadata={"iteration": str(iteration)})
-    os.replace(tmp, out_dir / OPTIMIZER_NAME)
-    _AtomicWrite(out_dir / STATE_NAME, json.dumps(
-        {"iteration": iteration, "env_steps": env_steps, "optimizer_groups": groups}, indent=1))
+    AtomicWrite(out_dir / OPTIMIZER_NAME, save({k: v.contiguous() for k, v in tensors.items()},
+                                               metadata={"iteration": str(iteration)}))
+    WriteState(out_dir, {"iteration": iteration, "env_steps": env_steps,
+                         "optimizer_groups": groups})
 
 
 def _Resume(out_dir: Path, policy: LiftPolicy, optimizer: torch.optim.Optimizer
             ) -> tuple[int, int]:
-    state = json.loads((out_dir / STATE_NAME).read_text())
+    state = ReadState(out_dir)
     iteration = int(state["iteration"])
     tensors = {}
     for name in ("policy.safetensors", OPTIMIZER_NAME):
@@ -75,7 +71,7 @@ def _Resume(out_dir: Path, policy: LiftPolicy, optimizer: torch.optim.Optimizer
     return iteration, int(state["env_steps"])
 
 
-def Train(*, config: TrainConfig, out_dir: Path, ray_address: str | None = None,
+def Train(*, config: PpoTrainConfig, out_dir: Path, ray_address: str | None = None,
           log=print) -> Path:
     """Trains (or resumes training) the teacher; returns the checkpoint directory.
 
@@ -94,13 +90,13 @@ def Train(*, config: TrainConfig, out_dir: Path, ray_address: str | None = None,
     out_dir.mkdir(parents=True, exist_ok=True)
     config_path = out_dir / TRAIN_CONFIG_NAME
     if config_path.is_file():
-        saved = TrainConfig.from_yaml(config_path.read_text())
+        saved = PpoTrainConfig.from_yaml(config_path.read_text())
         saved.iterations = config.iterations  # a resumed run may go on for longer
         if saved != config:
             raise TrainingError(f"{out_dir} holds a run with another configuration "
                                 f"({config_path}); use a new --out or the same config "
                                 f"(only iterations may change)")
-    _AtomicWrite(config_path, config.to_yaml())
+    AtomicWrite(config_path, config.to_yaml())
     torch.manual_seed(config.seed)
     policy = LiftPolicy(config.policy)
     optimizer = torch.optim.Adam(policy.parameters(), lr=config.ppo.learning_rate)
@@ -111,12 +107,8 @@ def Train(*, config: TrainConfig, out_dir: Path, ray_address: str | None = None,
         except (OSError, KeyError, ValueError, PolicyCheckpointError) as e:
             raise TrainingError(f"cannot resume from {out_dir}: {e}") from e
         log(f"resumed {out_dir} at iteration {iteration} ({env_steps} env steps)")
-    log_path = out_dir / LOG_NAME
-    if not log_path.is_file():
-        with open(log_path, "w", newline="") as f:
-            csv.writer(f).writerow(LOG_FIELDS)
-    with open(log_path, newline="") as f:  # a run begun before a column was added keeps its
-        log_fields = next(csv.reader(f))    # header: new columns are left out of its rows
+    # A run begun before a column was added keeps its header (CsvLog).
+    run_log = CsvLog(out_dir / LOG_NAME, LOG_FIELDS)
     with MakeWorkerPool(config=config, ray_address=ray_address) as pool:
         while iteration < config.iterations:
             generator = torch.Generator().manual_seed(config.seed * 100003 + iteration)
@@ -142,8 +134,7 @@ def Train(*, config: TrainConfig, out_dir: Path, ray_address: str | None = None,
                    "collect_s": collect_s, "update_s": time.perf_counter() - start - collect_s,
                    "curriculum_phase": phase, "imprecise_fraction": fraction,
                    "imprecise_episodes": int(np.sum(batch.episode_imprecise))}
-            with open(log_path, "a", newline="") as f:
-                csv.writer(f).writerow([row.get(k, "") for k in log_fields])
+            run_log.Append(row)
             log(json.dumps({k: round(v, 4) if isinstance(v, float) else v
                             for k, v in row.items()}))
     return out_dir

@@ -17,6 +17,7 @@ from pydrake.all import Context, JacobianWrtVariable, MultibodyPlant, RigidTrans
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp
+from mgdrake.hand.hand_model import HandModel
 from mgdrake.station import HAND_INSTANCE
 
 FINGER_PREFIXES = ("ff", "mf", "rf", "lf", "th")
@@ -25,7 +26,6 @@ FINGER_PREFIXES = ("ff", "mf", "rf", "lf", "th")
 @functools.lru_cache(maxsize=1)
 def CachedHandModel():
     """The default ``HandModel`` (joint order and couplings), built once per process."""
-    from mgdrake.hand.hand_model import HandModel  # torch import only where needed
     return HandModel()
 
 

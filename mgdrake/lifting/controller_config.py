@@ -2,9 +2,11 @@
 
 One dataclass serves the three controllers run side by side (``direct``, ``squeeze``,
 ``model_based``); each uses the fields its docstring names. ``policy`` names the learned
-lifting policy (``systems/lift_policy.py``, loaded from a checkpoint by the episode runner);
-of this config it uses only the episode length (``duration_s``, unless the policy's own
-config sets one). Timeline of an episode:
+lifting policy (``systems/lift_policy.py``, loaded from a checkpoint by the episode runner):
+by default the vision student (``STUDENT_CHECKPOINT``, which needs the cameras), in the
+pipeline and the lift evaluation alike; ``teacher`` runs the state-based teacher
+(``TEACHER_CHECKPOINT``) the same way. Of this config a policy uses only the episode length
+(``duration_s``, unless the policy's own config sets one). Timeline of an episode:
 
     0 ──squeeze_s──► lift_s (base rises lift_height_m, minimum-jerk) ──► hold_s ──► end
 
@@ -22,9 +24,11 @@ from mgdrake.typed_yaml import LoadTypedYaml
 CONTROLLERS = ("direct", "squeeze", "model_based")  # the model-based family ("all")
 POLICY = "policy"  # the learned policy (LiftPolicySystem from a checkpoint)
 TEACHER = "teacher"  # a policy run from the state-based teacher's checkpoint, by name
-POLICY_CHECKPOINTS = mgdrake.REPO_ROOT / "checkpoints" / "lift_policy"
+POLICY_CHECKPOINTS = mgdrake.CHECKPOINTS_DIR / "lift_policy"
 TEACHER_CHECKPOINT = POLICY_CHECKPOINTS / "teacher_residual"  # the trained state-based teacher
-STUDENT_CHECKPOINT = POLICY_CHECKPOINTS / "student"  # the vision student (DAgger)
+STUDENT_CHECKPOINT = POLICY_CHECKPOINTS / "student"  # the vision student (DAgger): ``policy``
+# An untrained state-based policy: a small, fast checkpoint for tests, never a default.
+SMOKE_TEST_CHECKPOINT = POLICY_CHECKPOINTS / "teacher"
 
 
 class ControllerConfigError(MgdrakeError, ValueError):

@@ -38,6 +38,7 @@ from pydrake.all import (
 )
 
 from mgdrake.errors import MgdrakeError
+from mgdrake.lifting.contacts import CachedHandModel, HandActuation
 from mgdrake.station import HAND_INSTANCE
 
 FINGERTIPS = ("ffdistal", "mfdistal", "rfdistal", "lfdistal", "thdistal")
@@ -106,7 +107,6 @@ class ObservationBuilder:
 
     def __init__(self, plant: MultibodyPlant, *, object_names: list[str],
                  goals: ObservationGoals, variant: str):
-        from mgdrake.lifting.contacts import CachedHandModel, HandActuation
         self.layout = ObservationLayout(variant, len(object_names))
         self.size = sum(size for _, size in self.layout)
         self._plant, self._goals, self._variant = plant, goals, variant

@@ -21,17 +21,17 @@ the pre-grasp joints, then 6 base twist entries). A checkpoint directory holds e
 ``PolicyCheckpointError``.
 """
 
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 from pydrake.common.yaml import yaml_dump_typed
-from safetensors.torch import save_file
+from safetensors.torch import save
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.lifting.observations import VARIANTS, ObservationLayout
+from mgdrake.run_dir import AtomicWrite
 from mgdrake.tensor_files import TENSOR_FILE_ERRORS, ReadTensorFile
 from mgdrake.typed_yaml import LoadTypedYaml
 
@@ -265,13 +265,10 @@ def SavePolicyCheckpoint(checkpoint_dir: Path, *, policy: LiftPolicy,
     """
     checkpoint_dir = Path(checkpoint_dir)
     checkpoint_dir.mkdir(parents=True, exist_ok=True)
-    tmp = checkpoint_dir / f".{WEIGHTS_NAME}.tmp"
-    save_file({k: v.detach().contiguous().cpu() for k, v in policy.state_dict().items()},
-              str(tmp), metadata={"format": FORMAT, **(metadata or {})})
-    os.replace(tmp, checkpoint_dir / WEIGHTS_NAME)
-    tmp = checkpoint_dir / f".{CONFIG_NAME}.tmp"
-    tmp.write_text(policy.config.to_yaml())
-    os.replace(tmp, checkpoint_dir / CONFIG_NAME)
+    AtomicWrite(checkpoint_dir / WEIGHTS_NAME,
+                save({k: v.detach().contiguous().cpu() for k, v in policy.state_dict().items()},
+                     metadata={"format": FORMAT, **(metadata or {})}))
+    AtomicWrite(checkpoint_dir / CONFIG_NAME, policy.config.to_yaml())
 
 
 def LoadPolicyCheckpoint(checkpoint_dir: Path) -> LiftPolicy:

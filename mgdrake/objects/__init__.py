@@ -73,7 +73,7 @@ __all__ = [
 def __getattr__(name: str) -> Any:
     # Importing pydrake costs about a second; defer it until a Drake helper is used.
     if name in ("AddObject", "ObjectColor"):
-        from mgdrake.objects import drake_object
+        from mgdrake.objects import drake_object  # deferred: pydrake (see above)
 
         return getattr(drake_object, name)
     raise AttributeError(f"module 'mgdrake.objects' has no attribute '{name}'")

@@ -38,7 +38,6 @@ DEFAULT_DENSITY = 500.0  # kg/m^3
 DEFAULT_FRICTION = 0.9
 # The largest object that fits in the Shadow Hand's grasp.
 DEFAULT_MAX_EXTENT = 0.10  # m
-SPLITS = ("train", "ood", "user")
 
 
 @dataclass(frozen=True)
@@ -131,6 +130,7 @@ class ObjectSpec:
             ``SpatialInertia`` of a uniform solid of mass ``self.mass`` filling the mesh,
             about the object origin, expressed in the object frame.
         """
+        # deferred: pydrake (about a second) only for Drake; mgdrake.objects stays Drake-free
         from pydrake.multibody.tree import RotationalInertia, SpatialInertia
 
         i = self.inertia

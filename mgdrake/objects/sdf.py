@@ -8,8 +8,7 @@ lattice box, which keeps gradients pointing back toward the object. Grids are ca
 as ``.npz`` (no pickles), keyed by the mesh hash and the grid parameters.
 """
 
-import os
-import tempfile
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +20,7 @@ import trimesh
 
 from mgdrake.objects.decompose import DefaultCacheDir
 from mgdrake.objects.mesh import MeshHash
+from mgdrake.run_dir import AtomicWrite
 
 
 def MeshSignedDistance(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
@@ -69,11 +69,10 @@ def CachedSdfGrid(mesh: trimesh.Trimesh, *, spacing: float = 0.002, padding: flo
             pass  # a corrupt cache entry is rebuilt below
     grid = BuildSdfGrid(mesh, spacing=spacing, padding=padding)
     path.parent.mkdir(parents=True, exist_ok=True)
-    # Written to a temporary file and renamed, so concurrent runs never read a partial file.
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz")
-    with os.fdopen(fd, "wb") as f:
-        np.savez(f, origin=grid.origin, spacing=grid.spacing, values=grid.values)
-    os.replace(tmp, path)
+    # Written atomically, so concurrent runs never read a partial file.
+    data = io.BytesIO()
+    np.savez(data, origin=grid.origin, spacing=grid.spacing, values=grid.values)
+    AtomicWrite(path, data.getvalue())
     return grid
 
 

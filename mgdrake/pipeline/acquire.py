@@ -38,6 +38,7 @@ from systems.lift_episode import BuildLiftEpisode, LiftEpisode, ReachPrefix
 from systems.lifting_station import LiftingStationConfig
 from systems.object_pose_estimator import ObjectPoseEstimatorConfig
 
+ACQUISITION_MODES = ("off", "close", "look_again")
 # Jerk-limited timing of the closing leg (the reach's own acceleration and jerk limits).
 CLOSING_ACCELERATION = 3.0  # rad/s^2
 CLOSING_JERK = 30.0  # rad/s^3
@@ -56,8 +57,10 @@ class AcquisitionConfig:
     """Closed-loop acquisition settings.
 
     Attributes:
-        look_again: estimate the objects' poses and correct the pre-grasp before closing;
-            False: close on the plan (the closing leg alone).
+        mode: "off" (the lifting controller closes the fingers from where the reach left
+            them, in one go with its squeeze), "close" (a closing leg on the plan first) or
+            "look_again" (estimate the objects' poses, correct the pre-grasp, then the
+            closing leg).
         estimator: the pose estimator's settings.
         program: the corrected pre-grasp's program: the pipeline's, with a strong pull
             towards the warm start and a small trust region, so that it corrects the grasp
@@ -68,13 +71,37 @@ class AcquisitionConfig:
         settle_s: time between the closing leg's end and the lift's start [s].
     """
 
-    look_again: bool = True
+    mode: str = "off"
     estimator: ObjectPoseEstimatorConfig = field(default_factory=ObjectPoseEstimatorConfig)
     program: ProgramConfig = field(default_factory=lambda: ProgramConfig(
         regularizer_weight=10.0, trust_translation=0.01, trust_rotation=0.1))
     finger_speed_radps: float = 1.0
     arm_speed_radps: float = 0.5
     settle_s: float = 0.1
+
+    @property
+    def closes(self) -> bool:
+        """A closing leg runs before the lift."""
+        return self.mode in ("close", "look_again")
+
+    @property
+    def looks_again(self) -> bool:
+        """The cameras estimate the objects before the closing leg."""
+        return self.mode == "look_again"
+
+    def Validate(self) -> "AcquisitionConfig":
+        """Checks the values; returns self.
+
+        Raises:
+            AcquisitionError: an unknown mode or a non-positive speed.
+        """
+        if self.mode not in ACQUISITION_MODES:
+            raise AcquisitionError(f"acquisition.mode must be one of "
+                                   f"{', '.join(ACQUISITION_MODES)}, got '{self.mode}'")
+        if min(self.finger_speed_radps, self.arm_speed_radps) <= 0 or self.settle_s < 0:
+            raise AcquisitionError("the closing leg's speeds must be positive and its settle "
+                                   "non-negative")
+        return self
 
 
 def MovedScene(scene: TabletopScene, X_WO: list[RigidTransform]) -> TabletopScene:
@@ -230,7 +257,7 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
         AcquisitionError: the approach has no pose estimator (a station without cameras).
         UnreachableError: the arm cannot reach the corrected pre-grasp.
     """
-    if config.look_again and approach.pose_estimator is None:
+    if config.looks_again and approach.pose_estimator is None:
         raise AcquisitionError("closed-loop acquisition needs the approach's pose estimator "
                                "(build it with cameras and pose_estimator)")
     start = time.perf_counter()
@@ -238,7 +265,7 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
     plant_context = plant.GetMyContextFromRoot(context)
     truth = [plant.EvalBodyPoseInWorld(plant_context, b) for b in approach.object_bodies]
     pregrasp = reach.pregrasp
-    if config.look_again:
+    if config.looks_again:
         estimates = EstimateObjectPoses(approach)
         X_WO = [e.X_WO for e in estimates]
         estimated = [e.estimable for e in estimates]

@@ -20,6 +20,7 @@ pre-grasp, no reachable one) is not raised: the report says at which stage it st
 why.
 """
 
+import dataclasses
 import json
 import time
 from dataclasses import dataclass, field
@@ -31,6 +32,7 @@ from pydrake.all import Meshcat
 from mgdrake.errors import MgdrakeError, ScenarioError
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.perturbation import Perturbation, PerturbationConfig
+from mgdrake.pipeline.acquire import AcquisitionConfig
 from mgdrake.pipeline.propose import SAMPLERS
 from mgdrake.scene import TabletopScene
 
@@ -131,6 +133,8 @@ class PipelineScenario:
         proposal: the candidate pre-grasps.
         selection: arm trials, proposal rounds and the reach's finger opening.
         lift: the lifting controller and the simulation's cameras.
+        acquisition: what happens between the reach and the lift
+            (``mgdrake.pipeline.acquire``: off, a closing leg, or look again and re-plan).
         perturbation: the ranges of the robustness trials' perturbations.
         seed: seeds the placement, the samplers, the planner and the trials.
     """
@@ -139,6 +143,7 @@ class PipelineScenario:
     proposal: ProposalRequest = field(default_factory=ProposalRequest)
     selection: SelectionRequest = field(default_factory=SelectionRequest)
     lift: LiftRequest = field(default_factory=LiftRequest)
+    acquisition: AcquisitionConfig = field(default_factory=AcquisitionConfig)
     perturbation: PerturbationConfig = field(default_factory=PerturbationConfig)
     seed: int = 0
 
@@ -172,6 +177,10 @@ class PipelineScenario:
         for ok, message in checks:
             if not ok:
                 raise ScenarioError(message)
+        try:
+            self.acquisition.Validate()
+        except MgdrakeError as e:
+            raise ScenarioError(str(e)) from e
         return self
 
 
@@ -208,11 +217,15 @@ class TrialOutcome:
         success: every object rose at least the success height.
         object_heights_m: each object's final rise [m].
         max_object_displacement_mm: how far the reach moved the objects [mm].
+        lost: per object, the phase it was lost in ("" when lifted; ``systems.episode_funnel``).
+        acquisition: what closed-loop acquisition did ({} when off).
     """
 
     success: bool
     object_heights_m: list[float]
     max_object_displacement_mm: float
+    lost: list[str] = field(default_factory=list)
+    acquisition: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -464,11 +477,14 @@ def RunPipeline(scenario: PipelineScenario, *, scene: TabletopScene | None = Non
         outcome = SimulateReachAndLift(reach, controller=controller,
                                        cameras=scenario.lift.cameras,
                                        meshcat=meshcat if k == 0 else None,
-                                       perturbation=perturbation, policy=lifter.policy)
+                                       perturbation=perturbation, policy=lifter.policy,
+                                       acquisition=scenario.acquisition)
         report.outcome = report.outcome or outcome
         report.trials.append(TrialOutcome(
             success=outcome.success, object_heights_m=outcome.object_heights_m,
-            max_object_displacement_mm=outcome.max_object_displacement_mm))
+            max_object_displacement_mm=outcome.max_object_displacement_mm,
+            lost=outcome.funnel.lost,
+            acquisition=dataclasses.asdict(outcome.acquisition) if outcome.acquisition else {}))
     report.timings_s["simulate"] = time.perf_counter() - simulate
     report.timings_s["total"] = time.perf_counter() - start
     return report
@@ -485,6 +501,7 @@ def _Choose(scenario: PipelineScenario, clock, *, rounds: int,
                                 max_trials=selection.arm_trials, seed=scenario.seed,
                                 progress=progress, robust_trials=selection.robust_trials,
                                 perturbation=scenario.perturbation,
-                                finger_opening=selection.finger_opening)
+                                finger_opening=selection.finger_opening,
+                                acquisition=scenario.acquisition)
     return PlanFirstReachable(clock(0), seed=scenario.seed, progress=progress,
                               finger_opening=selection.finger_opening)

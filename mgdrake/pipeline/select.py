@@ -26,6 +26,7 @@ from collections.abc import Callable
 
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.perturbation import PerturbationConfig, SamplePerturbation
+from mgdrake.pipeline.acquire import AcquisitionConfig
 from mgdrake.pipeline.propose import NoPreGraspError
 from mgdrake.pipeline.reach import NoReachError, Reach, ReachableCandidates
 from mgdrake.pipeline.simulate import SimulateReachAndLift
@@ -59,7 +60,8 @@ def _LiftsAlways(reach: Reach) -> bool:
 def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_trials: int,
                    finger_opening: float, max_attempts: int = 5, seed: int = 0,
                    progress=print, policy=None, robust_trials: int = 0,
-                   perturbation: PerturbationConfig | None = None) -> Reach:
+                   perturbation: PerturbationConfig | None = None,
+                   acquisition: AcquisitionConfig | None = None) -> Reach:
     """Plans reaches to the ranked candidates and keeps the one whose trial lifts best.
 
     Args:
@@ -75,6 +77,7 @@ def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_tri
         robust_trials: perturbed trials of each candidate whose unperturbed trial lifts.
         perturbation: their ranges (None: the lifting protocol's defaults).
         finger_opening: how far open the fingers arrive (``ReachableCandidates``).
+        acquisition: the closed-loop acquisition the trials run, as the execution will.
 
     Returns:
         The chosen reach (``plan_time_s``: planning and trials together).
@@ -91,7 +94,7 @@ def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_tri
             pregrasps, max_attempts=max_attempts, seed=seed, progress=progress,
             reasons=reasons, finger_opening=finger_opening), start=1):
         outcome = SimulateReachAndLift(reach, controller=controller, cameras=_Sees(policy),
-                                       policy=policy)
+                                       policy=policy, acquisition=acquisition)
         lowest = min(outcome.object_heights_m)
         metrics = reach.pregrasp.metrics
         metrics["arm_trial_success"] = float(outcome.success)
@@ -105,7 +108,7 @@ def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_tri
             lifted += _RobustTrials(reach, count=robust_trials, controller=controller,
                                     perturbation=perturbation or PerturbationConfig(),
                                     seed=[seed, _ROBUST_SEED_TAG, reach.attempts],
-                                    policy=policy)
+                                    policy=policy, acquisition=acquisition)
             progress(f"arm trial {trial}: {sum(lifted[1:])} of {robust_trials} perturbed "
                      f"trials lift every object")
         metrics["arm_trial_rate"] = sum(lifted) / (1 + robust_trials)
@@ -121,12 +124,14 @@ def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_tri
 
 
 def _RobustTrials(reach: Reach, *, count: int, controller: LiftControllerConfig,
-                  perturbation: PerturbationConfig, seed: list[int], policy) -> list[bool]:
+                  perturbation: PerturbationConfig, seed: list[int], policy,
+                  acquisition: AcquisitionConfig | None) -> list[bool]:
     """Whether each of ``count`` perturbed reach-and-lift simulations lifts every object."""
     n = len(reach.pregrasp.scene.objects)
     return [SimulateReachAndLift(
         reach, controller=controller, cameras=_Sees(policy), policy=policy,
-        perturbation=SamplePerturbation(perturbation, n, seed=[*seed, k])).success
+        perturbation=SamplePerturbation(perturbation, n, seed=[*seed, k]),
+        acquisition=acquisition).success
         for k in range(count)]
 
 
@@ -171,7 +176,8 @@ def RoundSeed(seed: int, round_: int) -> int:
 def ProposeAndChoose(propose: Callable[[int], list], *, rounds: int,
                      controller: LiftControllerConfig, max_trials: int, finger_opening: float,
                      seed: int = 0, progress=print, policy=None, robust_trials: int = 0,
-                     perturbation: PerturbationConfig | None = None) -> Reach:
+                     perturbation: PerturbationConfig | None = None,
+                     acquisition: AcquisitionConfig | None = None) -> Reach:
     """Rounds of proposals and arm trials, until a candidate lifts in all its trials.
 
     A scene whose ranked candidates all drop an object in some arm trial gets a new batch
@@ -183,7 +189,7 @@ def ProposeAndChoose(propose: Callable[[int], list], *, rounds: int,
             round yields none).
         rounds: proposal batches at most.
         controller, max_trials, seed, progress, policy, robust_trials, perturbation,
-            finger_opening: as for ``PlanByArmTrial``.
+            finger_opening, acquisition: as for ``PlanByArmTrial``.
 
     Raises:
         NoPreGraspError: no round proposed anything.
@@ -198,7 +204,8 @@ def ProposeAndChoose(propose: Callable[[int], list], *, rounds: int,
             reach = PlanByArmTrial(propose(round_), controller=controller,
                                    max_trials=max_trials, seed=seed, progress=progress,
                                    policy=policy, robust_trials=robust_trials,
-                                   perturbation=perturbation, finger_opening=finger_opening)
+                                   perturbation=perturbation, finger_opening=finger_opening,
+                                   acquisition=acquisition)
         except (NoPreGraspError, NoReachError) as e:
             # A reach failure outranks "nothing proposed" as the reason to report.
             if error is None or isinstance(e, NoReachError):

@@ -1,4 +1,4 @@
-"""Reach and lift in one Drake simulation of the UR10e-mounted hand.
+"""Reach and lift in a Drake simulation of the UR10e-mounted hand.
 
 The episode is ``systems.lift_episode.BuildLiftEpisode``'s, with the reach as its prefix:
 the lifting station (arm variant, optionally with its three RGB-D cameras) is driven by the
@@ -7,19 +7,30 @@ that (``systems.phase_switch.PhaseSwitch`` on the ``arm.desired_state`` and
 ``hand.desired_state`` ports). The controller's timeline (squeeze, lift, hold) starts at the
 switch. A learned lifting policy (``LiftPolicySystem``, with its residual reference
 controller if it has one) can take the controller's place; it too starts at the switch.
-Object heights are logged at the control rate; with a Meshcat, the whole episode is recorded
-for an offline HTML page.
+The palm and the objects are sampled at the control rate (``systems.episode_funnel``), which
+gives the heights over time and the per-phase funnel of where an object was lost. With
+closed-loop acquisition (``mgdrake.pipeline.acquire``) a second diagram continues the first
+after the reach: the closing leg and the lift. With a Meshcat, the whole episode is
+recorded for an offline HTML page.
 """
 
 import time
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.all import Meshcat, Simulator
+from pydrake.all import Meshcat
 
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.perturbation import Perturbation
+from mgdrake.pipeline.acquire import Acquisition, AcquireGrasp, AcquisitionConfig
 from mgdrake.pipeline.reach import Reach
+from systems.episode_funnel import (
+    ConcatenateRecords,
+    Funnel,
+    PhaseFunnel,
+    PhaseTimes,
+    RecordEpisode,
+)
 from systems.lift_episode import BuildLiftEpisode, ReachPrefix
 from systems.lifting_station import LiftingStationConfig, LoadLiftingStationConfig
 
@@ -31,11 +42,17 @@ class EpisodeOutcome:
     Attributes:
         success: every object rose at least the success height above its start.
         object_heights_m: each object's final rise above its start [m].
-        times_s: logging times [s].
+        times_s: sample times, at the control rate [s].
         heights_m: (T, O) each object's rise above its start over time [m].
-        reach_end_s: when the controller took over [s].
+        reach_end_s: when the lift took over [s].
         max_object_displacement_mm: how far the reach moved the objects, at the switch [mm].
-        camera_image: an RGB frame of the first camera at the end (None without cameras).
+        funnel: the per-phase funnel (``systems.episode_funnel.Funnel``): where each
+            dropped object was lost, and the phases' ends (``phase_ends_s``).
+        phase_ends_s: phase name -> its end [s].
+        acquisition: what closed-loop acquisition did (``mgdrake.pipeline.acquire``), or
+            None when it did not run.
+        camera_image: an RGB frame at the end, from the station's overview camera (the
+            first camera if it has none; None without cameras).
         seconds: wall time of the simulation [s].
     """
 
@@ -45,6 +62,9 @@ class EpisodeOutcome:
     heights_m: np.ndarray
     reach_end_s: float
     max_object_displacement_mm: float
+    funnel: Funnel
+    phase_ends_s: dict[str, float]
+    acquisition: Acquisition | None = None
     camera_image: np.ndarray | None = None
     seconds: float = 0.0
 
@@ -53,8 +73,9 @@ def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
                          cameras: bool = True, meshcat: Meshcat | None = None,
                          settle_s: float = 0.3,
                          perturbation: Perturbation | None = None,
-                         policy=None) -> EpisodeOutcome:
-    """Simulates the reach to ``reach.pregrasp`` and the lift, in one diagram.
+                         policy=None,
+                         acquisition: AcquisitionConfig | None = None) -> EpisodeOutcome:
+    """Simulates the reach to ``reach.pregrasp`` and the lift.
 
     Args:
         reach: the planned, timed reach (its pre-grasp's scene is simulated).
@@ -67,40 +88,53 @@ def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
         policy: a ``LiftPolicy`` (``mgdrake.lifting.policy.LoadPolicyCheckpoint``) that lifts
             instead of the controller (``controller`` then sets the episode length and the
             residual reference); a student policy needs ``cameras``.
+        acquisition: closed-loop acquisition after the reach (``mode`` "close" or
+            "look_again"; the latter renders the cameras once, whatever ``cameras`` says);
+            None or "off": the lift follows the reach directly, in one diagram.
     """
-    config = LoadLiftingStationConfig("WithCameras") if cameras else LiftingStationConfig()
-    episode = BuildLiftEpisode(
+    acquisition = (acquisition or AcquisitionConfig()).Validate()
+    config = (LoadLiftingStationConfig("WithCameras") if cameras or acquisition.looks_again
+              else LiftingStationConfig())
+    period = 1.0 / controller.rate_hz
+    first = BuildLiftEpisode(
         pregrasp=reach.pregrasp, hand="arm", controller=controller, perturbation=perturbation,
         station_config=config, policy=policy, meshcat=meshcat,
         reach=ReachPrefix(planning=reach.planning, timed=reach.timed, settle_s=settle_s),
-        log_period_s=1.0 / controller.rate_hz)
-    context, station, plant = episode.context, episode.station, episode.plant
-    plant_context = plant.GetMyContextFromRoot(context)
-    # Where this trial put the objects (the perturbation moved them from the planned scene).
-    X_WO_start = [plant.EvalBodyPoseInWorld(plant_context, b) for b in episode.object_bodies]
-    simulator = Simulator(episode.diagram, context)
+        pose_estimator=acquisition.estimator if acquisition.looks_again else None)
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=False)
     start = time.perf_counter()
-    simulator.AdvanceTo(episode.start_s)
-    moved = [np.linalg.norm(plant.EvalBodyPoseInWorld(plant_context, b).translation()
-                            - X_WO.translation())
-             for b, X_WO in zip(episode.object_bodies, X_WO_start)]
-    simulator.AdvanceTo(episode.end_s)
+    episode, executed, info = first, reach.pregrasp, None
+    if acquisition.closes:
+        approach = RecordEpisode(first, period_s=period, until_s=first.start_s)
+        episode, info = AcquireGrasp(first, reach=reach, controller=controller,
+                                     config=acquisition, perturbation=perturbation,
+                                     policy=policy, station_config=config, meshcat=meshcat)
+        record = ConcatenateRecords(approach, RecordEpisode(episode, period_s=period))
+        executed = episode.pregrasp
+    else:
+        record = RecordEpisode(first, period_s=period)
     seconds = time.perf_counter() - start
     if meshcat is not None:
         meshcat.StopRecording()
         meshcat.PublishRecording()
-    log = episode.heights_logger.FindLog(context)
-    station_context = station.GetMyContextFromRoot(context)
-    heights = station.GetOutputPort("lift_heights").Eval(station_context)
+    phases = PhaseTimes(approach_end_s=reach.timed.duration, lift_start_s=episode.start_s,
+                        squeeze_s=controller.squeeze_s, lift_s=controller.lift_s,
+                        end_s=episode.end_s)
+    funnel = PhaseFunnel(record, reach.pregrasp, phases, executed=executed)
     image = None
     if cameras:
-        rgb = station.GetOutputPort(f"{config.cameras[0].name}.rgb_image").Eval(station_context)
+        station = episode.station
+        camera = (config.overview_cameras or config.cameras)[0]
+        rgb = station.GetOutputPort(f"{camera.name}.rgb_image").Eval(
+            station.GetMyContextFromRoot(episode.context))
         image = np.array(rgb.data, copy=True)[..., :3]
+    z0 = np.array([X.translation()[2] for X in record.X_WO[0]])
     return EpisodeOutcome(
-        success=bool(station.GetOutputPort("success").Eval(station_context)[0]),
-        object_heights_m=[float(h) for h in heights], times_s=log.sample_times(),
-        heights_m=log.data().T, reach_end_s=episode.start_s,
-        max_object_displacement_mm=1000.0 * float(max(moved)), camera_image=image,
-        seconds=seconds)
+        success=record.success, object_heights_m=record.heights_m, times_s=record.times_s,
+        heights_m=np.array([[X.translation()[2] for X in poses] for poses in record.X_WO]) - z0,
+        reach_end_s=first.start_s,
+        # At the switch to the lift: the reach's settle ends (an acquisition's closing leg
+        # comes after it).
+        max_object_displacement_mm=float(max(funnel.world_mm["settle"])), funnel=funnel,
+        phase_ends_s=phases.Ends(), acquisition=info, camera_image=image, seconds=seconds)
