@@ -100,8 +100,9 @@ def RecordEpisode(episode: LiftEpisode, *, period_s: float = 0.02,
     start = episode.context.get_time()
     times = np.append(np.arange(start, until_s - 1e-9, period_s), until_s)  # ends at until_s
     X_WH, X_WO, commanded = [], [], []
-    for t in times:
-        simulator.AdvanceTo(float(t))
+    for k, t in enumerate(times):
+        if k:  # the first sample is the start itself: AdvanceTo(start) would take a step
+            simulator.AdvanceTo(float(t))
         X_WH.append(plant.EvalBodyPoseInWorld(plant_context, palm))
         X_WO.append([plant.EvalBodyPoseInWorld(plant_context, b) for b in episode.object_bodies])
         commanded.append(_CommandedPalm(episode, plant_context, scratch)

@@ -63,10 +63,12 @@ def AddReachCommands(builder: DiagramBuilder, *, station_plant: MultibodyPlant,
     Returns:
         {"arm.desired_state": port, "hand.desired_state": port}: the reach's commands.
     """
-    # Samples every 1/rate, and the path's end exactly (a short path still gets two samples).
+    # Samples every 1/rate, and the path's end exactly (dropping a sample that rounding puts
+    # at the end too; a very short path still gets two samples).
     duration = max(timed.duration, 1e-6)
-    times = np.arange(0.0, duration, 1.0 / rate)
-    times = np.append(times[times < duration - 1e-9], duration)
+    times = np.arange(0.0, duration + 1.0 / rate, 1.0 / rate)
+    times[-1] = min(times[-1], duration)
+    times = np.append(times[:-1][times[:-1] < times[-1]], times[-1])
     q = np.stack([timed.Position(t) for t in times], axis=1)
     v = np.stack([timed.Velocity(t) for t in times], axis=1)
     source = builder.AddNamedSystem("reach", TrajectorySource(
