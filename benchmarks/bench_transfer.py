@@ -31,6 +31,11 @@ from mgdrake.worker_pool import SpawnedPool
 from systems.episode_funnel import PHASES
 
 
+def _Plain(value):
+    """numpy scalars (and arrays) as plain JSON values."""
+    return value.tolist() if isinstance(value, (np.generic, np.ndarray)) else str(value)
+
+
 def _Rate(trials: list[dict], hand: str) -> float | None:
     return float(np.mean([t[hand]["success"] for t in trials])) if trials else None
 
@@ -126,9 +131,15 @@ def main(argv: list[str] | None = None) -> int:
     with SpawnedPool(max_workers=args.workers) as pool:
         futures = {pool.submit(RunTransferScene, task): task for task in todo}
         for future in as_completed(futures):
-            task, scene = futures[future], future.result()
+            task = futures[future]
+            try:
+                scene = future.result()
+            except Exception as e:  # noqa: BLE001 - one broken scene must not lose the others
+                scene = {"index": task.index, "objects": task.objects,
+                         "scene_seed": task.scene_seed, "stage": "crash",
+                         "error": f"{type(e).__name__}: {e}", "trials": [], "seconds": 0.0}
             tmp = Path_(task).with_suffix(".tmp")
-            tmp.write_text(json.dumps(scene, indent=1))
+            tmp.write_text(json.dumps(scene, indent=1, default=_Plain))
             tmp.replace(Path_(task))  # a scene's record is complete or absent
             wins = ", ".join(f"{k} {sum(t[k]['success'] for t in scene['trials'])}/"
                              f"{len(scene['trials'])}" for k in ("floating", *task.variants))
@@ -143,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
         "variants": args.variants},
         "summary": summary, "scenes": scenes}
     args.report.parent.mkdir(parents=True, exist_ok=True)
-    args.report.write_text(json.dumps(report, indent=1))
+    args.report.write_text(json.dumps(report, indent=1, default=_Plain))
     SaveFunnelPlot(args.report.with_suffix(".png"), summary)
     print(json.dumps(summary, indent=1))
     return 0

@@ -9,6 +9,7 @@ import pytest
 from pydrake.all import RigidTransform
 
 from mgdrake.grasp.pregrasp import LoadPreGrasps
+from mgdrake.grasp.program import PreGraspProgram
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.perturbation import Perturbation
 from mgdrake.pipeline.acquire import AcquireGrasp, AcquisitionConfig, CorrectPreGrasp
@@ -39,7 +40,8 @@ def test_the_corrected_pregrasp_moves_with_its_object(cube):
     assert np.linalg.norm(palm_shift - SHIFT) < 1e-3
     assert np.max(np.abs(corrected.finger_positions - cube.finger_positions)) < 0.1
     assert corrected.scene.objects[0].X_WO.translation() == pytest.approx(moved.translation())
-    assert corrected.metrics["PN_mm"] < 1.0
+    # Measured exactly: the corrected hand does not sink into the moved cube.
+    assert PreGraspProgram(corrected.scene).Measure(corrected)["PN_mm"] < 1.0
 
 
 def test_acquisition_sees_the_moved_cube_corrects_the_grasp_and_lifts_it(cube):

@@ -65,7 +65,8 @@ class AcquisitionConfig:
         program: the corrected pre-grasp's program: the pipeline's, with a strong pull
             towards the warm start and a small trust region, so that it corrects the grasp
             for the objects' new poses rather than searching for another one (at the
-            pipeline's weights, a 5 mm move of one cube moved the palm by 18 mm).
+            pipeline's weights, a 5 mm move of one cube moved the palm by 18 mm); the exact
+            metrics are not measured again (seconds of the exact penetration search).
         finger_speed_radps: the closing leg's largest finger joint speed [rad/s].
         arm_speed_radps: the closing leg's largest arm joint speed [rad/s].
         settle_s: time between the closing leg's end and the lift's start [s].
@@ -74,7 +75,7 @@ class AcquisitionConfig:
     mode: str = "off"
     estimator: ObjectPoseEstimatorConfig = field(default_factory=ObjectPoseEstimatorConfig)
     program: ProgramConfig = field(default_factory=lambda: ProgramConfig(
-        regularizer_weight=10.0, trust_translation=0.01, trust_rotation=0.1))
+        regularizer_weight=10.0, trust_translation=0.01, trust_rotation=0.1, measure=False))
     finger_speed_radps: float = 1.0
     arm_speed_radps: float = 0.5
     settle_s: float = 0.1
@@ -268,7 +269,7 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
     if config.looks_again:
         estimates = EstimateObjectPoses(approach)
         X_WO = [e.X_WO for e in estimates]
-        estimated = [e.estimable for e in estimates]
+        estimated = [bool(e.estimable) for e in estimates]
         corrected, solved = CorrectPreGrasp(pregrasp, X_WO, config=config.program)
     else:
         X_WO = [o.X_WO for o in pregrasp.scene.objects]
@@ -297,6 +298,6 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
         estimated=estimated,
         estimation_error_mm=[1000.0 * float(np.linalg.norm(X.translation() - T.translation()))
                              for X, T in zip(X_WO, truth)],
-        solved=solved, palm_shift_mm=1000.0 * float(np.linalg.norm(
+        solved=bool(solved), palm_shift_mm=1000.0 * float(np.linalg.norm(
             corrected.X_WH.translation() - pregrasp.X_WH.translation())),
         closing_s=closing.duration, seconds=time.perf_counter() - start)
