@@ -51,10 +51,24 @@ from pathlib import Path
 
 from mgdrake.dataset.sources import LoadPreGraspsFrom
 from mgdrake.errors import MgdrakeError
-from mgdrake.evaluation.end_to_end import EndToEndConfig, EvaluateEndToEnd, WriteEndToEndReport
-from mgdrake.evaluation.lift import EvaluationConfig, Evaluate, EvaluationError, WriteReport
+from mgdrake.evaluation.end_to_end import (
+    EndToEndConfig,
+    EvaluateEndToEnd,
+    WriteEndToEndReport,
+)
+from mgdrake.evaluation.lift import (
+    Evaluate,
+    EvaluationConfig,
+    EvaluationError,
+    WriteReport,
+)
 from mgdrake.evaluation.pregrasp import AddPregraspArguments, RunPregraspEvaluation
-from mgdrake.lifting.controller_config import CONTROLLERS, POLICY, TEACHER, LiftControllerConfig
+from mgdrake.lifting.controller_config import (
+    CONTROLLERS,
+    POLICY,
+    TEACHER,
+    LiftControllerConfig,
+)
 from mgdrake.lifting.perturbation import PerturbationConfig
 from mgdrake.pipeline.run import LoadPipelineScenario
 from mgdrake.torch_threads import UseTorchThreads

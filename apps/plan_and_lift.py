@@ -25,13 +25,20 @@ import json
 import sys
 from pathlib import Path
 
+from pydrake.all import Meshcat, MeshcatParams
+
+from mgdrake.errors import MgdrakeError
+from mgdrake.grasp.pregrasp import SavePreGrasps
+from mgdrake.pipeline.figure import SaveRunFigure
+from mgdrake.pipeline.lift_controllers import PIPELINE_CONTROLLERS
+from mgdrake.pipeline.propose import SAMPLERS
+from mgdrake.pipeline.run import SCENARIOS_FILE, LoadPipelineScenario, RunPipeline
+from mgdrake.torch_threads import UseTorchThreads
+
 EXIT_LIFTED, EXIT_DROPPED, EXIT_ERROR = 0, 1, 2
 
 
 def _Parser() -> argparse.ArgumentParser:
-    from mgdrake.pipeline.lift_controllers import PIPELINE_CONTROLLERS
-    from mgdrake.pipeline.propose import SAMPLERS
-    from mgdrake.pipeline.run import SCENARIOS_FILE
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario_file", type=Path, default=SCENARIOS_FILE,
                         help="pipeline scenarios YAML (default: the package's)")
@@ -67,7 +74,6 @@ def _Parser() -> argparse.ArgumentParser:
 
 
 def _Scenario(args: argparse.Namespace):
-    from mgdrake.pipeline.run import LoadPipelineScenario
     scenario = LoadPipelineScenario(args.scenario_name, filename=args.scenario_file,
                                     text=args.scenario_text)
     shorthands = [
@@ -93,14 +99,6 @@ def _Scenario(args: argparse.Namespace):
 
 def main(argv: list[str] | None = None) -> int:
     args = _Parser().parse_args(argv)
-    from pydrake.all import Meshcat, MeshcatParams
-
-    from mgdrake.errors import MgdrakeError
-    from mgdrake.grasp.pregrasp import SavePreGrasps
-    from mgdrake.pipeline.figure import SaveRunFigure
-    from mgdrake.pipeline.run import RunPipeline
-    from mgdrake.torch_threads import UseTorchThreads
-
     UseTorchThreads()
     meshcat = None
     try:

@@ -42,10 +42,10 @@ from pathlib import Path
 import torch
 
 from mgdrake.errors import MgdrakeError
-from mgdrake.lifting.policy import LoadPolicyCheckpoint
 from mgdrake.learning.ppo import PpoTrainConfig
-from mgdrake.learning.train_ppo import TRAIN_CONFIG_NAME, Train
 from mgdrake.learning.rollout import EvaluatePolicy
+from mgdrake.learning.train_ppo import TRAIN_CONFIG_NAME, Train
+from mgdrake.lifting.policy import LoadPolicyCheckpoint
 from mgdrake.typed_yaml import ReadConfigFile
 
 

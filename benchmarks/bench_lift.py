@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from mgdrake.dataset.sources import LoadPreGraspsFrom
-from mgdrake.evaluation.lift import EvaluationConfig, Evaluate, WriteReport
+from mgdrake.evaluation.lift import Evaluate, EvaluationConfig, WriteReport
 from mgdrake.lifting.perturbation import PerturbationConfig
 
 

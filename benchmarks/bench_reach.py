@@ -25,9 +25,9 @@ from mgdrake.planning.execute import ExecuteReach
 from mgdrake.planning.ik import UnreachableError
 from mgdrake.planning.planning_plant import MakePlanningPlant
 from mgdrake.planning.reach import PlanReach
+from mgdrake.robot import ARM_INSTANCE
 from mgdrake.scene import SampleTabletopScene
-from mgdrake.station import ARM_INSTANCE, Scenario
-
+from mgdrake.station import Scenario
 
 
 def FixturePregrasp(scene, rng, hand: HandModel):

@@ -25,10 +25,12 @@ import torch  # noqa: E402
 
 from mgdrake.diffusion.sampler import DiffusionSampler  # noqa: E402
 from mgdrake.diffusion.warm_start import InitialGraspsOf  # noqa: E402
-from mgdrake.grasp.energy import GraspObjects  # noqa: E402
+from mgdrake.grasp.energy import (
+    ContactPoints,  # noqa: E402
+    GraspObjects,  # noqa: E402
+)
 from mgdrake.grasp.metrics import DiversityDeg, GraspMetrics  # noqa: E402
 from mgdrake.grasp.synthesis import SynthesisConfig, Synthesize  # noqa: E402
-from mgdrake.grasp.energy import ContactPoints  # noqa: E402
 from mgdrake.hand.hand_model import HandModel  # noqa: E402
 from mgdrake.scene import SampleTabletopScene  # noqa: E402
 

@@ -32,15 +32,19 @@ import numpy as np
 import torch
 from pydrake.all import MultibodyPlant
 
+from mgdrake.dataset.sources import LoadPreGraspsFrom
+from mgdrake.evaluation.lift import Evaluate, EvaluationConfig
 from mgdrake.lifting.contacts import HandActuation
 from mgdrake.lifting.controller_config import TEACHER
-from mgdrake.evaluation.lift import EvaluationConfig, Evaluate
-from mgdrake.dataset.sources import LoadPreGraspsFrom
 from mgdrake.lifting.perturbation import PerturbationConfig
-from mgdrake.lifting.policy import ACTION_SIZE, LiftPolicy, PolicyConfig, SavePolicyCheckpoint
-from mgdrake.station import AddRobot
+from mgdrake.lifting.policy import (
+    ACTION_SIZE,
+    LiftPolicy,
+    PolicyConfig,
+    SavePolicyCheckpoint,
+)
+from mgdrake.robot import WRIST_JOINTS, AddRobot
 from mgdrake.torch_threads import UseTorchThreads
-from mgdrake.robot import WRIST_JOINTS
 
 FLEXION = ("J1", "J2", "J3")  # the Shadow Hand's finger flexion joints (not the thumb's)
 

@@ -30,17 +30,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mgdrake.lifting.controller_config import TEACHER
-from mgdrake.evaluation.lift import EvaluationConfig
-from mgdrake.dataset.sources import LoadPreGraspsFrom
-from mgdrake.lifting.perturbation import PerturbationConfig
-from mgdrake.lifting.policy import PolicyConfig
-from mgdrake.learning.ppo import PpoTrainConfig, RolloutConfig
-from mgdrake.learning.rollout import RolloutWorker
-from mgdrake.torch_threads import UseTorchThreads
-
 # The sibling script (run from the repository root: benchmarks/ is on sys.path).
 from constant_residual_oracle import Candidates, CandidateSuccesses
+
+from mgdrake.dataset.sources import LoadPreGraspsFrom
+from mgdrake.evaluation.lift import EvaluationConfig
+from mgdrake.learning.ppo import PpoTrainConfig, RolloutConfig
+from mgdrake.learning.rollout import RolloutWorker
+from mgdrake.lifting.controller_config import TEACHER
+from mgdrake.lifting.perturbation import PerturbationConfig
+from mgdrake.lifting.policy import PolicyConfig
+from mgdrake.torch_threads import UseTorchThreads
 
 MODELS = ((64, 1e-2), (32, 1e-1), (128, 1e-3))  # (hidden width, weight decay)
 MARGINS = (0.0, 0.1, 0.2)

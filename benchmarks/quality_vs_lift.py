@@ -19,9 +19,9 @@ import numpy as np
 import torch
 from scipy.stats import spearmanr
 
+from mgdrake.dataset.sources import LoadPreGraspsFrom
 from mgdrake.evaluation.pregrasp import MeasurePreGrasps
 from mgdrake.hand.hand_model import HandModel
-from mgdrake.dataset.sources import LoadPreGraspsFrom
 
 _METRICS = ("Q1", "Q1_paper", "PN_mm")
 

@@ -9,7 +9,12 @@ so a Drake-only program never builds the torch ``HandModel`` just for names).
 import xml.etree.ElementTree as ET
 from functools import cache
 
-from pydrake.all import LoadModelDirectives, MultibodyPlant, Parser, ProcessModelDirectives
+from pydrake.all import (
+    LoadModelDirectives,
+    MultibodyPlant,
+    Parser,
+    ProcessModelDirectives,
+)
 
 from mgdrake import MODELS_DIR
 from mgdrake.errors import ScenarioError

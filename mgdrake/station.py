@@ -36,7 +36,7 @@ from pydrake.common.yaml import yaml_dump_typed
 
 from mgdrake.errors import ScenarioError
 from mgdrake.objects import AddObject
-from mgdrake.robot import (  # noqa: F401 - the station's robot names, re-exported
+from mgdrake.robot import (
     ARM_INSTANCE,
     BASE_INSTANCE,
     BASE_JOINTS,
@@ -44,9 +44,7 @@ from mgdrake.robot import (  # noqa: F401 - the station's robot names, re-export
     PALM_LINK,
     WRIST_JOINTS,
     AddRobot,
-    AddTable,
     FingerJointNames,
-    MakeParser,
 )
 from mgdrake.scene import TabletopScene
 from mgdrake.typed_yaml import LoadTypedYaml

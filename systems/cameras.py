@@ -23,7 +23,6 @@ from pydrake.all import (
     SceneGraph,
     Transform,
 )
-
 from pydrake.systems.sensors import CameraConfig as _CameraConfig
 
 from mgdrake.errors import ScenarioError

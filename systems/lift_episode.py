@@ -56,16 +56,16 @@ from mgdrake.robot import HAND_INSTANCE, FingerJointNames
 from mgdrake.station import Scenario
 from systems.lift_controller import LiftController
 from systems.lift_policy import AddLiftPolicy
-from systems.object_pose_estimator import (
-    AddObjectPoseEstimator,
-    ObjectPoseEstimator,
-    ObjectPoseEstimatorConfig,
-)
 from systems.lifting_station import (
     LiftingStationConfig,
     LiftingStationPlant,
     LoadLiftingStationConfig,
     MakeLiftingStation,
+)
+from systems.object_pose_estimator import (
+    AddObjectPoseEstimator,
+    ObjectPoseEstimator,
+    ObjectPoseEstimatorConfig,
 )
 from systems.phase_switch import PhaseSwitch
 

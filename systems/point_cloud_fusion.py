@@ -8,7 +8,14 @@ The output is computed on demand, so it costs nothing unless something evaluates
 """
 
 import numpy as np
-from pydrake.all import AbstractValue, CameraConfig, Context, ImageDepth32F, LeafSystem, PointCloud
+from pydrake.all import (
+    AbstractValue,
+    CameraConfig,
+    Context,
+    ImageDepth32F,
+    LeafSystem,
+    PointCloud,
+)
 
 from mgdrake.lifting.point_cloud import FuseDepthImages, PointCloudConfig
 from systems.cameras import CameraPoseInWorld

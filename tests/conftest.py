@@ -8,7 +8,7 @@ import pytest
 from pydrake.all import AddMultibodyPlant, DiagramBuilder, MultibodyPlantConfig
 
 from mgdrake.grasp.pregrasp import LoadPreGrasps
-from mgdrake.station import AddRobot
+from mgdrake.robot import AddRobot
 
 PREGRASPS_SMALL = Path(__file__).parent / "data" / "pregrasps_small.yaml"
 APPS_DIR = Path(__file__).resolve().parents[1] / "apps"

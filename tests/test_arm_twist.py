@@ -11,14 +11,13 @@ from mgdrake.lifting.arm_twist import (
     BasePose,
 )
 from mgdrake.planning.ik import SolveArmIk
-from mgdrake.station import (
-    BASE_JOINTS,
-    HAND_INSTANCE,
-    AddRobot,
-    PalmPoseToBasePositions,
-    Scenario,
+from mgdrake.robot import BASE_JOINTS, HAND_INSTANCE, AddRobot
+from mgdrake.station import PalmPoseToBasePositions, Scenario
+from systems.lifting_station import (
+    LiftingStationConfig,
+    LiftingStationPlant,
+    MakeLiftingStation,
 )
-from systems.lifting_station import LiftingStationConfig, LiftingStationPlant, MakeLiftingStation
 
 # The default palm-down pose, tilted and yawed a little and lowered (a generic reachable pose).
 X_WH = RigidTransform([0.02, -0.03, -0.08]) @ Scenario().X_WH @ RigidTransform(

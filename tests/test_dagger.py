@@ -18,15 +18,14 @@ from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.learning.dagger import (
     ActionError,
     DaggerConfig,
-    DaggerError,
     DaggerEpisodeTask,
+    DaggerError,
     FitStudent,
     RunEpisode,
     Samples,
     StudentConfigFor,
     TeacherExpert,
 )
-from systems.lift_episode import EpisodeScenario
 from mgdrake.lifting.observations import ObservationLayout
 from mgdrake.lifting.perturbation import Perturbation
 from mgdrake.lifting.policy import (
@@ -35,8 +34,14 @@ from mgdrake.lifting.policy import (
     PolicyConfig,
     SavePolicyCheckpoint,
 )
+from systems.lift_episode import EpisodeScenario
 from systems.lift_policy import LiftPolicySystem
-from systems.lifting_station import LiftingStationConfig, LiftingStationPlant, MakeLiftingStation
+from systems.lifting_station import (
+    LiftingStationConfig,
+    LiftingStationPlant,
+    MakeLiftingStation,
+)
+
 from conftest import LoadApp
 
 distill_main = LoadApp("distill_policy").main

@@ -20,7 +20,6 @@ import pytest
 import torch
 
 import mgdrake
-from mgdrake.errors import MgdrakeError
 from mgdrake.dataset import cli
 from mgdrake.dataset import store as ds
 from mgdrake.dataset.stats import PlotDatasetStatistics
@@ -35,7 +34,13 @@ from mgdrake.dataset.store import (
     WriteShard,
 )
 from mgdrake.dataset.torch_dataset import GraspDataset
-from mgdrake.grasp.provenance import CodeVersion, MakeProvenance, ModelFileHash, ProcessStamp
+from mgdrake.errors import MgdrakeError
+from mgdrake.grasp.provenance import (
+    CodeVersion,
+    MakeProvenance,
+    ModelFileHash,
+    ProcessStamp,
+)
 
 ENERGIES = ("force_closure", "contact_distance", "penetration", "self_penetration", "table",
             "joint_limits", "total")

@@ -5,8 +5,8 @@ import pytest
 import torch
 
 from mgdrake.diffusion.canonical import (
-    Canonicalise,
     CanonicalFrames,
+    Canonicalise,
     DirectionYaw,
     Inverse,
     PalmYaw,

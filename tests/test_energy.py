@@ -5,7 +5,12 @@ import pytest
 import torch
 from pydrake.all import RigidTransform, RollPitchYaw
 
-from mgdrake.grasp.energy import EnergyWeights, ForceClosureEnergy, GraspEnergy, GraspObjects
+from mgdrake.grasp.energy import (
+    EnergyWeights,
+    ForceClosureEnergy,
+    GraspEnergy,
+    GraspObjects,
+)
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.hand.rotation import MatrixFromRot6d, Rot6dFromMatrix
 from mgdrake.objects import GetObjectSpec

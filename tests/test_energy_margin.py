@@ -3,6 +3,7 @@ gradients; off by default, so the default energy is unchanged."""
 
 import numpy as np
 import torch
+from test_energy import _HandsOverObjects, setup  # noqa: F401 (the fixture)
 
 from mgdrake.grasp.energy import (
     ConeWrenches,
@@ -13,8 +14,6 @@ from mgdrake.grasp.energy import (
 )
 from mgdrake.grasp.metrics import Q1, ContactWrenches
 from mgdrake.hand.rotation import MatrixFromRot6d
-
-from test_energy import _HandsOverObjects, setup  # noqa: F401 (the fixture)
 
 RHO = 0.03  # the sphere's radius: Q1's torque length, half its extent
 

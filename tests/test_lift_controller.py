@@ -7,10 +7,17 @@ import pytest
 from pydrake.all import Simulator
 
 from mgdrake.grasp.pregrasp import LoadPreGrasps
-from mgdrake.lifting.controller_config import ControllerConfigError, LiftControllerConfig
-from systems.lift_episode import BuildEpisode, EpisodeTask, RunLiftEpisode
-from mgdrake.lifting.observations import ObservationBuilder, ObservationGoals, ObservationLayout
+from mgdrake.lifting.controller_config import (
+    ControllerConfigError,
+    LiftControllerConfig,
+)
+from mgdrake.lifting.observations import (
+    ObservationBuilder,
+    ObservationGoals,
+    ObservationLayout,
+)
 from mgdrake.lifting.perturbation import Perturbation
+from systems.lift_episode import BuildEpisode, EpisodeTask, RunLiftEpisode
 from systems.lifting_station import LiftingStationPlant
 
 FIXTURE = Path(__file__).parent / "data" / "pregrasps_small.yaml"

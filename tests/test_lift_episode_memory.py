@@ -13,11 +13,11 @@ import pytest
 import torch
 
 import mgdrake.learning.rollout as rollout
+from mgdrake.learning.ppo import PpoTrainConfig, RolloutConfig
 from mgdrake.lifting.controller_config import LiftControllerConfig
-from systems.lift_episode import BuildEpisode, EpisodeTask
 from mgdrake.lifting.perturbation import Perturbation
 from mgdrake.lifting.policy import LiftPolicy, PolicyConfig, PolicyWeights
-from mgdrake.learning.ppo import PpoTrainConfig, RolloutConfig
+from systems.lift_episode import BuildEpisode, EpisodeTask
 
 FIXTURE = Path(__file__).parent / "data" / "pregrasps_small.yaml"
 torch.set_num_threads(1)

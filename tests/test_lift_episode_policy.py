@@ -8,12 +8,9 @@ import torch
 from pydrake.all import Simulator
 
 from mgdrake.grasp.pregrasp import LoadPreGrasps
-from mgdrake.lifting.controller_config import SMOKE_TEST_CHECKPOINT, LiftControllerConfig
-from systems.lift_episode import (
-    BuildEpisode,
-    EpisodeConfigError,
-    EpisodeTask,
-    RunLiftEpisode,
+from mgdrake.lifting.controller_config import (
+    SMOKE_TEST_CHECKPOINT,
+    LiftControllerConfig,
 )
 from mgdrake.lifting.perturbation import Perturbation
 from mgdrake.lifting.policy import (
@@ -21,6 +18,12 @@ from mgdrake.lifting.policy import (
     PolicyCheckpointError,
     PolicyConfig,
     SavePolicyCheckpoint,
+)
+from systems.lift_episode import (
+    BuildEpisode,
+    EpisodeConfigError,
+    EpisodeTask,
+    RunLiftEpisode,
 )
 
 ROOT = Path(__file__).resolve().parents[1]

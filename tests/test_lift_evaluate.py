@@ -6,14 +6,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.evaluation.lift import EvaluationConfig, EvaluationError, MakeEpisodeTasks
+from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.lifting.controller_config import (
     SMOKE_TEST_CHECKPOINT,
     STUDENT_CHECKPOINT,
     TEACHER_CHECKPOINT,
 )
 from mgdrake.lifting.perturbation import PerturbationConfig, SamplePerturbation
+
 from conftest import LoadApp
 
 ROOT = Path(__file__).resolve().parents[1]

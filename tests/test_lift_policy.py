@@ -7,7 +7,6 @@ from pydrake.all import DiagramBuilder, Simulator
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.lifting.controller_config import SMOKE_TEST_CHECKPOINT
-from systems.lift_episode import EpisodeScenario
 from mgdrake.lifting.perturbation import Perturbation
 from mgdrake.lifting.policy import (
     LiftPolicy,
@@ -16,8 +15,13 @@ from mgdrake.lifting.policy import (
     PolicyConfig,
     SavePolicyCheckpoint,
 )
+from systems.lift_episode import EpisodeScenario
 from systems.lift_policy import LiftPolicySystem
-from systems.lifting_station import LiftingStationConfig, LiftingStationPlant, MakeLiftingStation
+from systems.lifting_station import (
+    LiftingStationConfig,
+    LiftingStationPlant,
+    MakeLiftingStation,
+)
 
 torch.set_num_threads(1)
 

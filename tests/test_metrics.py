@@ -10,6 +10,7 @@ import trimesh
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
 from mgdrake.grasp.metrics import (
+    Q1,
     ContactRatio,
     DiversityDeg,
     GraspMetrics,
@@ -17,7 +18,6 @@ from mgdrake.grasp.metrics import (
     LinkContacts,
     ObjectsInContact,
     PaperQ1,
-    Q1,
 )
 from mgdrake.grasp.penetration import (
     BatchPenetrationDepth,

@@ -13,7 +13,7 @@ from pydrake.all import (
     ProcessModelDirectives,
 )
 
-from mgdrake.station import PACKAGE_DIR, AddRobot, MakeParser
+from mgdrake.robot import PACKAGE_DIR, AddRobot, MakeParser
 
 # Joint limits [rad] and effort limits [N m] from the Shadow Hand's published tables (read off the OpenAI MJCF)
 # (None: the coupled distal joints have no actuator).

@@ -7,10 +7,6 @@ import numpy as np
 import pytest
 
 from mgdrake.diffusion.splits import HELD_OUT_PAIRS, IsTrainingCombination
-from mgdrake.grasp.pregrasp import LoadPreGrasps
-from mgdrake.lifting.controller_config import LiftControllerConfig
-from mgdrake.lifting.perturbation import Perturbation
-from mgdrake.objects import ObjectNames
 from mgdrake.evaluation.end_to_end import (
     EndToEndConfig,
     EndToEndError,
@@ -19,6 +15,10 @@ from mgdrake.evaluation.end_to_end import (
     SummarizeSetting,
     WriteEndToEndReport,
 )
+from mgdrake.grasp.pregrasp import LoadPreGrasps
+from mgdrake.lifting.controller_config import LiftControllerConfig
+from mgdrake.lifting.perturbation import Perturbation
+from mgdrake.objects import ObjectNames
 from mgdrake.pipeline.reach import PlanFirstReachable
 from mgdrake.pipeline.run import LoadPipelineScenario, SelectionRequest
 from mgdrake.pipeline.simulate import SimulateReachAndLift

@@ -6,8 +6,12 @@ import pytest
 
 from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.grasp.synthesis import SynthesisConfig
-from mgdrake.pipeline.propose import (NoPreGraspError, ProposalConfig, ProposePreGrasps,
-                                      RankBySimulatedLift)
+from mgdrake.pipeline.propose import (
+    NoPreGraspError,
+    ProposalConfig,
+    ProposePreGrasps,
+    RankBySimulatedLift,
+)
 from mgdrake.scene import SampleTabletopScene
 
 FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"

@@ -10,20 +10,20 @@ import numpy as np
 import pytest
 import torch
 
-from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
-from mgdrake.lifting.controller_config import LiftControllerConfig
-from mgdrake.lifting.policy import LiftPolicy, PolicyConfig, SavePolicyCheckpoint
-from mgdrake.pipeline import lift_controllers, select
 from mgdrake.evaluation.end_to_end import (
     EndToEndConfig,
     SceneScenario,
     SceneTask,
     _CachePath,
 )
+from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
+from mgdrake.lifting.controller_config import LiftControllerConfig
+from mgdrake.lifting.policy import LiftPolicy, PolicyConfig, SavePolicyCheckpoint
+from mgdrake.pipeline import lift_controllers, select
 from mgdrake.pipeline.lift_controllers import LiftControllerError, ResolveLiftController
+from mgdrake.pipeline.propose import NoPreGraspError
 from mgdrake.pipeline.reach import PlanFirstReachable
 from mgdrake.pipeline.run import CachedProposer, LoadPipelineScenario, SelectionRequest
-from mgdrake.pipeline.propose import NoPreGraspError
 from mgdrake.pipeline.select import PlanByArmTrial, ProposalClock, ProposeAndChoose
 from mgdrake.pipeline.simulate import SimulateReachAndLift
 

@@ -5,9 +5,9 @@ from pathlib import Path
 
 import pytest
 
-from conftest import LoadApp
-
 from mgdrake.pipeline.run import AUTO_SIZE, MakePipelineScene, SceneRequest
+
+from conftest import LoadApp
 
 plan_and_lift = LoadApp("plan_and_lift")
 
@@ -87,3 +87,18 @@ def test_a_user_mesh_by_path_runs_the_whole_pipeline(tmp_path):
     assert set(data["object_heights_m"]) == {"userbox", "cube"}
     assert data["reach"]["planned"] and data["pregrasp"]["PN_mm"] < 1.0
     assert data["timings_s"]["sample"] > 0
+
+
+def test_a_named_scenario_with_overrides_and_bad_scenarios_are_clear_errors(tmp_path, capsys):
+    scenario = plan_and_lift._Scenario(plan_and_lift._Parser().parse_args(
+        ["--scenario_name", "ThreeObjects", "--scenario_text", "{selection: {rounds: 4}}",
+         "--seed", "7", "--no-cameras"]))
+    assert scenario.scene.num_objects == 3 and scenario.selection.rounds == 4
+    assert scenario.seed == 7 and not scenario.lift.cameras
+    for argv, message in ((["--scenario_name", "Nope"], "it has: Default"),
+                          (["--scenario_file", str(tmp_path / "none.yaml")], "no pipeline"),
+                          (["--scenario_text", "{selection: {arm_trial: 1}}"], "arm_trial"),
+                          (["--scenario_text", "{acquisition: {mode: peek}}"], "look_again")):
+        assert plan_and_lift.main(argv) == 2
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err

@@ -15,7 +15,6 @@ from mgdrake.learning.curriculum import (
     CurriculumPhase,
     ImpreciseFraction,
 )
-from mgdrake.lifting.policy import LiftPolicy, LoadPolicyCheckpoint, PolicyConfig, PolicyWeights
 from mgdrake.learning.ppo import (
     Gae,
     LiftReward,
@@ -28,6 +27,12 @@ from mgdrake.learning.ppo import (
 )
 from mgdrake.learning.rollout import EvaluatePolicy, RolloutWorker
 from mgdrake.learning.train_ppo import Train
+from mgdrake.lifting.policy import (
+    LiftPolicy,
+    LoadPolicyCheckpoint,
+    PolicyConfig,
+    PolicyWeights,
+)
 
 FIXTURE = str(Path(__file__).parent / "data" / "pregrasps_small.yaml")
 CUBE_AND_CYLINDER = 4

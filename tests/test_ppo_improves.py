@@ -15,11 +15,12 @@ import numpy as np
 import torch
 
 from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
+from mgdrake.learning.ppo import PpoConfig, PpoTrainConfig, RewardConfig, RolloutConfig
+from mgdrake.learning.rollout import EvaluatePolicy
+from mgdrake.learning.train_ppo import Train
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.policy import LiftPolicy, LoadPolicyCheckpoint, PolicyConfig
-from mgdrake.learning.ppo import PpoConfig, PpoTrainConfig, RewardConfig, RolloutConfig
-from mgdrake.learning.train_ppo import Train
-from mgdrake.learning.rollout import EvaluatePolicy
+
 FIXTURE = Path(__file__).parent / "data" / "pregrasps_small.yaml"
 CUBE_AND_CYLINDER = 4  # lifted by the model-based controller (tests/test_lift_episode_policy.py)
 torch.set_num_threads(1)

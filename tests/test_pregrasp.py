@@ -4,8 +4,13 @@ import numpy as np
 import pytest
 
 from mgdrake.dataset.store import GraspBatch
-from mgdrake.grasp.pregrasp import (LoadPreGrasps, PreGrasp, PreGraspError, PreGraspsFromBatch,
-                                    SavePreGrasps)
+from mgdrake.grasp.pregrasp import (
+    LoadPreGrasps,
+    PreGrasp,
+    PreGraspError,
+    PreGraspsFromBatch,
+    SavePreGrasps,
+)
 from mgdrake.hand.hand_model import HandModel
 
 

@@ -10,8 +10,9 @@ from mgdrake.planning.ik import UnreachableError
 from mgdrake.planning.planning_plant import MakePlanningPlant
 from mgdrake.planning.reach import PlanReach, ReachConfig
 from mgdrake.planning.timing import TimePath
+from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE
 from mgdrake.scene import SampleTabletopScene
-from mgdrake.station import ARM_INSTANCE, HAND_INSTANCE, Scenario
+from mgdrake.station import Scenario
 
 PALM_DOWN = RollPitchYaw(np.radians([90, 0, 90]))
 

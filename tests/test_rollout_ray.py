@@ -12,10 +12,10 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from mgdrake.lifting.policy import PolicyConfig
 from mgdrake.learning.ppo import PpoConfig, PpoTrainConfig, RolloutConfig, TrainingError
-from mgdrake.learning.train_ppo import Train
 from mgdrake.learning.rollout import LOCAL_RAY, ImportRay, MakeWorkerPool, RayWorkerPool
+from mgdrake.learning.train_ppo import Train
+from mgdrake.lifting.policy import PolicyConfig
 
 FIXTURE = str(Path(__file__).parent / "data" / "pregrasps_small.yaml")
 torch.set_num_threads(1)

@@ -3,7 +3,12 @@
 import pytest
 import torch
 
-from mgdrake.torch_threads import TORCH_THREADS_ENV, TorchThreads, TorchThreadsError, UseTorchThreads
+from mgdrake.torch_threads import (
+    TORCH_THREADS_ENV,
+    TorchThreads,
+    TorchThreadsError,
+    UseTorchThreads,
+)
 
 
 def test_default_is_one_thread(monkeypatch):

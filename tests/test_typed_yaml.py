@@ -4,7 +4,10 @@ import pytest
 
 from mgdrake.diffusion.config import DiffusionConfig, DiffusionError
 from mgdrake.grasp.pregrasp import PreGrasp, PreGraspError
-from mgdrake.lifting.controller_config import ControllerConfigError, LiftControllerConfig
+from mgdrake.lifting.controller_config import (
+    ControllerConfigError,
+    LiftControllerConfig,
+)
 from mgdrake.lifting.policy import PolicyCheckpointError, PolicyConfig
 from mgdrake.scene import ScenarioError, TabletopScene
 from mgdrake.typed_yaml import ConfigFileError, ReadConfigFile

@@ -25,7 +25,13 @@ from pathlib import Path
 
 import numpy as np
 
-from mgdrake.dataset.store import CompletedTasks, GraspBatch, ReadManifest, ReadShard, WriteShard
+from mgdrake.dataset.store import (
+    CompletedTasks,
+    GraspBatch,
+    ReadManifest,
+    ReadShard,
+    WriteShard,
+)
 from mgdrake.grasp.pregrasp import PreGraspsFromBatch
 from mgdrake.grasp.program import OptimizePreGrasps, ProgramConfig, ProgramResult
 from mgdrake.hand.hand_model import HandModel

@@ -8,7 +8,12 @@ imports it.
 from pathlib import Path
 
 from mgdrake.dataset.store import ReadDataset
-from mgdrake.grasp.pregrasp import LoadPreGrasps, PreGrasp, PreGraspError, PreGraspsFromBatch
+from mgdrake.grasp.pregrasp import (
+    LoadPreGrasps,
+    PreGrasp,
+    PreGraspError,
+    PreGraspsFromBatch,
+)
 from mgdrake.hand.hand_model import HandModel
 
 

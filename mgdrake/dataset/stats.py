@@ -9,7 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
-from mgdrake.dataset.store import NUM_FINGER_JOINTS, DatasetError, ReadDataset, ReadManifest
+from mgdrake.dataset.store import (
+    NUM_FINGER_JOINTS,
+    DatasetError,
+    ReadDataset,
+    ReadManifest,
+)
 from mgdrake.errors import MgdrakeError
 
 

@@ -13,7 +13,13 @@ import os
 import time
 from dataclasses import dataclass
 
-from mgdrake.dataset.store import CompletedTasks, GraspBatch, ReadManifest, TaskKey, WriteShard
+from mgdrake.dataset.store import (
+    CompletedTasks,
+    GraspBatch,
+    ReadManifest,
+    TaskKey,
+    WriteShard,
+)
 from mgdrake.grasp.energy import GraspObjects
 from mgdrake.grasp.proposals import MAX_EXACT_PN_MM, MeasureAccepted
 from mgdrake.grasp.provenance import MakeProvenance

@@ -22,9 +22,9 @@ from mgdrake.diffusion.config import DiffusionConfig, DiffusionError
 from mgdrake.diffusion.pointcloud import (
     CloudsInFrame,
     Groups,
+    MakeObjectViews,
     ObjectKey,
     ObjectPointBank,
-    MakeObjectViews,
     ObjectViews,
     SelectViews,
     SpecFor,

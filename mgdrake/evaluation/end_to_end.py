@@ -32,8 +32,21 @@ from pathlib import Path
 
 import numpy as np
 
+from mgdrake.diffusion.splits import SettingCombinations
 from mgdrake.errors import MgdrakeError, ScenarioError
-from mgdrake.pipeline.run import MAX_OBJECTS, PipelineScenario
+from mgdrake.grasp.metrics import DiversityDeg
+from mgdrake.lifting.perturbation import SamplePerturbation
+from mgdrake.objects import ObjectNames
+from mgdrake.pipeline.run import (
+    MAX_OBJECTS,
+    CachedProposer,
+    LoadPipelineScenario,
+    MakePipelineScene,
+    PipelineScenario,
+    RunPipeline,
+    ScenarioProposer,
+)
+from mgdrake.torch_threads import UseTorchThreads
 from mgdrake.worker_pool import SpawnedPool
 
 SETTINGS = ("Syn-Pl", "Syn-Com", "Syn-Geo", "Gen-Pl", "Gen-Com", "Gen-Geo")
@@ -48,7 +61,6 @@ class EndToEndError(MgdrakeError, ValueError):
 
 
 def _EndToEndPipeline():
-    from mgdrake.pipeline.run import LoadPipelineScenario
     return LoadPipelineScenario("EndToEnd")
 
 
@@ -113,9 +125,7 @@ class SceneTask:
 
 
 def _Combination(setting: str, rng: np.random.Generator, num_objects: int = 2) -> list[str]:
-    from mgdrake.diffusion.splits import SettingCombinations
     if num_objects != 2:  # placement rows only (Validate): distinct training objects
-        from mgdrake.objects import ObjectNames
         return [str(n) for n in rng.choice(ObjectNames(split="train"), size=num_objects,
                                            replace=False)]
     combinations = SettingCombinations("Gen-" + setting.split("-")[1])
@@ -165,15 +175,6 @@ def RunScene(task: SceneTask, progress=None) -> dict:
         "max_object_displacement_mm"}], "pregrasp": {...metrics}, "timings_s", "rounds",
         "controller"}.
     """
-    from mgdrake.lifting.perturbation import SamplePerturbation
-    from mgdrake.pipeline.run import (
-        CachedProposer,
-        MakePipelineScene,
-        RunPipeline,
-        ScenarioProposer,
-    )
-    from mgdrake.torch_threads import UseTorchThreads
-
     UseTorchThreads()
     config = task.config
     quiet = progress or (lambda line: None)
@@ -220,7 +221,6 @@ def SummarizeSetting(scenes: list[dict], trials: int) -> dict:
     for s in scenes:
         stages[s["stage"]] = stages.get(s["stage"], 0) + 1
     q = [s["pregrasp"]["finger_positions"] for s in done]
-    from mgdrake.grasp.metrics import DiversityDeg
     return {
         "scenes": len(scenes), "trials": len(scenes) * trials, "successes": int(successes),
         "success_rate": successes / max(1, len(scenes) * trials),
@@ -299,7 +299,7 @@ def WriteEndToEndReport(out_dir: Path, report: dict) -> Path:
         f"End-to-end (reach + lift, UR10e arm), {objects} objects per scene, controller "
         f"{_Controller(config)}, seed {config['seed']}, {report['seconds'] / 60:.1f} min\n\n"
         + "\n".join(rows) + "\n")
-    import matplotlib
+    import matplotlib  # deferred: plotting only when a report is written
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(1.2 * len(report["settings"]) + 2, 3))

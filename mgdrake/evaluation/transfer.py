@@ -6,11 +6,33 @@ reach prefix), each on the same trial perturbations, and each execution's per-ph
 (``systems.episode_funnel``) is recorded. ``benchmarks/bench_transfer.py`` runs it.
 """
 
+import dataclasses
+import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
-from systems.episode_funnel import ConcatenateRecords, PhaseFunnel, PhaseTimes, RecordEpisode
+from mgdrake.diffusion.splits import SettingCombinations
+from mgdrake.lifting.controller_config import LiftControllerConfig
+from mgdrake.lifting.perturbation import SamplePerturbation
+from mgdrake.pipeline.acquire import AcquireGrasp, AcquisitionConfig
+from mgdrake.pipeline.run import (
+    CachedProposer,
+    LoadPipelineScenario,
+    MakePipelineScene,
+    RunPipeline,
+    ScenarioProposer,
+)
+from mgdrake.torch_threads import UseTorchThreads
+from systems.episode_funnel import (
+    ConcatenateRecords,
+    PhaseFunnel,
+    PhaseTimes,
+    RecordEpisode,
+)
+from systems.lift_episode import BuildLiftEpisode, ReachPrefix
+from systems.lifting_station import LiftingStationConfig, LoadLiftingStationConfig
 
 # The arm's executions: the reach and the lift in one go ("arm"); a closing leg on the plan
 # after the reach ("arm_close"); closed-loop acquisition: look again, re-plan, close
@@ -54,7 +76,6 @@ def TransferTasks(*, num_scenes: int, trials: int, seed: int, cache_dir: str,
                   tuning: bool = False, scenario_text: str = "",
                   variants: list[str] = ("arm",)) -> list[TransferTask]:
     """Scenes of training pairs on seeds of their own (``tuning`` picks the tuning set)."""
-    from mgdrake.diffusion.splits import SettingCombinations
     offset = TUNING_SEED_OFFSET if tuning else EVALUATION_SEED_OFFSET
     pairs = SettingCombinations("Gen-Pl")
     rng = np.random.default_rng([seed, offset])
@@ -73,22 +94,6 @@ def RunTransferScene(task: TransferTask, progress=None) -> dict:
         {"index", "objects", "scene_seed", "stage", "error", "pregrasp", "reach_s",
         "trials": [{"perturbed", "floating": Funnel, "arm": Funnel}], "seconds"}.
     """
-    import dataclasses
-    import time
-    from pathlib import Path
-
-    from mgdrake.lifting.controller_config import LiftControllerConfig
-    from mgdrake.lifting.perturbation import SamplePerturbation
-    from mgdrake.pipeline.run import (
-        CachedProposer,
-        LoadPipelineScenario,
-        MakePipelineScene,
-        RunPipeline,
-        ScenarioProposer,
-    )
-    from mgdrake.torch_threads import UseTorchThreads
-    from systems.lift_episode import BuildLiftEpisode
-
     UseTorchThreads()
     start = time.perf_counter()
     quiet = progress or (lambda line: None)
@@ -136,12 +141,6 @@ def RunTransferScene(task: TransferTask, progress=None) -> dict:
 def ArmTrial(variant: str, reach, *, controller, perturbation, seed: int) -> dict:
     """One arm execution (``ARM_VARIANTS``) of the reach's pre-grasp: its funnel, and for the
     acquisition variants what the acquisition did."""
-    import dataclasses
-
-    from mgdrake.pipeline.acquire import AcquireGrasp, AcquisitionConfig
-    from systems.lift_episode import BuildLiftEpisode, ReachPrefix
-    from systems.lifting_station import LiftingStationConfig, LoadLiftingStationConfig
-
     if variant not in ARM_VARIANTS:
         raise ValueError(f"unknown arm variant '{variant}': use {', '.join(ARM_VARIANTS)}")
     pregrasp = reach.pregrasp

@@ -26,10 +26,13 @@ from collections.abc import Sequence
 import numpy as np
 from pydrake.all import JacobianWrtVariable, Role
 
-from mgdrake.grasp.program_plant import HandPlant, PointKinematics, SetPositionsIfChanged
+from mgdrake.grasp.program_plant import (
+    HandPlant,
+    PointKinematics,
+    SetPositionsIfChanged,
+)
 from mgdrake.grasp.torch_drake import EvaluateWithJacobian
-from mgdrake.station import HAND_INSTANCE
-
+from mgdrake.robot import HAND_INSTANCE
 
 _NEAR = 0.02  # m: point queries look this far first
 

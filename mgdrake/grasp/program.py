@@ -69,11 +69,20 @@ from pydrake.all import (
 from pydrake.common.yaml import yaml_dump_typed
 
 from mgdrake.errors import MgdrakeError
-from mgdrake.grasp.energy import EnergyWeights, ForceClosureEnergy, GraspObjects, RolledContacts
+from mgdrake.grasp.energy import (
+    EnergyWeights,
+    ForceClosureEnergy,
+    GraspObjects,
+    RolledContacts,
+)
+from mgdrake.grasp.hand_distance import HandDistances
 from mgdrake.grasp.metrics import GraspMetrics
 from mgdrake.grasp.pregrasp import ObjectContacts, PreGrasp
-from mgdrake.grasp.hand_distance import HandDistances
-from mgdrake.grasp.program_plant import LinkPoseKinematics, MakeHandPlant, PointKinematics
+from mgdrake.grasp.program_plant import (
+    LinkPoseKinematics,
+    MakeHandPlant,
+    PointKinematics,
+)
 from mgdrake.grasp.torch_drake import EvaluateWithJacobian, TorchFunction
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.scene import TabletopScene

@@ -30,16 +30,17 @@ from pydrake.all import (
 )
 
 from mgdrake.grasp.torch_drake import EvaluateWithJacobian
-from mgdrake.robot import PALM_LINK, WRIST_JOINTS
 from mgdrake.objects import AddObject
-from mgdrake.scene import TabletopScene
-from mgdrake.station import (
+from mgdrake.robot import (
     BASE_INSTANCE,
     BASE_JOINTS,
     HAND_INSTANCE,
+    PALM_LINK,
+    WRIST_JOINTS,
     AddRobot,
-    PalmPoseToBasePositions,
 )
+from mgdrake.scene import TabletopScene
+from mgdrake.station import PalmPoseToBasePositions
 
 
 @dataclass

@@ -16,7 +16,12 @@ from mgdrake.grasp.energy import GraspObjects, RolledContacts
 from mgdrake.grasp.metrics import GraspMetrics
 from mgdrake.grasp.pregrasp import PreGrasp, PreGraspsFromBatch
 from mgdrake.grasp.provenance import MakeProvenance, ProvenanceValue
-from mgdrake.grasp.synthesis import InitialGrasps, SynthesisConfig, SynthesisResult, Synthesize
+from mgdrake.grasp.synthesis import (
+    InitialGrasps,
+    SynthesisConfig,
+    SynthesisResult,
+    Synthesize,
+)
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.scene import TabletopScene
 

@@ -15,7 +15,12 @@ import torch
 
 from mgdrake.errors import ModelError
 from mgdrake.hand.kinematics import AsTensor, TreeKinematics
-from mgdrake.hand.points import CollisionSpheres, LinkPoints, LoadPointsFile, SurfacePoints
+from mgdrake.hand.points import (
+    CollisionSpheres,
+    LinkPoints,
+    LoadPointsFile,
+    SurfacePoints,
+)
 from mgdrake.hand.urdf import LoadUrdf
 from mgdrake.robot import HAND_POINTS, HAND_URDF, PALM_LINK, WRIST_JOINTS
 

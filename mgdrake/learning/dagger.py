@@ -51,7 +51,11 @@ from mgdrake.dataset.sources import LoadPreGraspsFrom
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.lifting.controller_config import LiftControllerConfig
-from mgdrake.lifting.observations import ObservationBuilder, ObservationGoals, ObservationLayout
+from mgdrake.lifting.observations import (
+    ObservationBuilder,
+    ObservationGoals,
+    ObservationLayout,
+)
 from mgdrake.lifting.perturbation import PerturbationConfig, SamplePerturbation
 from mgdrake.lifting.point_cloud import PointCloudConfig
 from mgdrake.lifting.policy import (

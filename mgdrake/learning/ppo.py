@@ -31,14 +31,13 @@ import torch
 from pydrake.common.yaml import yaml_dump_typed
 
 from mgdrake.errors import MgdrakeError
-from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.learning.curriculum import CurriculumConfig
+from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.policy import (
     LiftPolicy,
     PolicyConfig,
 )
 from mgdrake.typed_yaml import LoadTypedYaml
-
 
 
 class TrainingError(MgdrakeError, ValueError):

@@ -26,14 +26,14 @@ import numpy as np
 import torch
 from pydrake.all import Simulator
 
-from mgdrake.grasp.pregrasp import PreGrasp
-from mgdrake.lifting.controller_config import POLICY
-from systems.lift_episode import BuildEpisode, EpisodeTask
 from mgdrake.dataset.sources import LoadPreGraspsFrom
+from mgdrake.grasp.pregrasp import PreGrasp
+from mgdrake.learning.ppo import LiftReward, PpoTrainConfig, RolloutBatch, TrainingError
+from mgdrake.lifting.controller_config import POLICY
 from mgdrake.lifting.perturbation import Perturbation, SamplePerturbation
 from mgdrake.lifting.policy import LiftPolicy, LoadPolicyWeights, PolicyWeights
-from mgdrake.learning.ppo import LiftReward, PpoTrainConfig, RolloutBatch, TrainingError
 from mgdrake.worker_pool import SpawnedPool
+from systems.lift_episode import BuildEpisode, EpisodeTask
 
 LOCAL_RAY = "local"  # --ray-address: start a Ray instance on this machine
 

@@ -20,7 +20,7 @@ from pydrake.all import (
 )
 
 from mgdrake.errors import MgdrakeError
-from mgdrake.station import ARM_INSTANCE, HAND_INSTANCE, AddRobot
+from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE, AddRobot
 
 FLOATING_DRIVEN = ("base_x", "base_y", "base_z", "base_yaw", "base_pitch", "base_roll")
 

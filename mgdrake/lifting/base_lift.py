@@ -17,7 +17,7 @@ Both take the commanded start positions of the driven joints (the ``base.desired
 import numpy as np
 from pydrake.all import JacobianWrtVariable, MultibodyPlant, RigidTransform
 
-from mgdrake.station import ARM_INSTANCE, BASE_INSTANCE, HAND_INSTANCE
+from mgdrake.robot import ARM_INSTANCE, BASE_INSTANCE, HAND_INSTANCE
 
 
 def MinimumJerk(t: float, duration: float) -> tuple[float, float, float]:

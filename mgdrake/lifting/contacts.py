@@ -18,7 +18,7 @@ from pydrake.all import Context, JacobianWrtVariable, MultibodyPlant, RigidTrans
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.hand.hand_model import HandModel
-from mgdrake.station import HAND_INSTANCE
+from mgdrake.robot import HAND_INSTANCE
 
 FINGER_PREFIXES = ("ff", "mf", "rf", "lf", "th")
 

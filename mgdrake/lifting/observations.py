@@ -29,8 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.all import (
-    Context,
     ContactResults,
+    Context,
     MultibodyPlant,
     RigidTransform,
     RollPitchYaw,
@@ -39,7 +39,7 @@ from pydrake.all import (
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.lifting.contacts import CachedHandModel, HandActuation
-from mgdrake.station import HAND_INSTANCE
+from mgdrake.robot import HAND_INSTANCE
 
 FINGERTIPS = ("ffdistal", "mfdistal", "rfdistal", "lfdistal", "thdistal")
 VARIANTS = ("teacher", "student")

@@ -135,8 +135,8 @@ def RankBySimulatedLift(pregrasps: list[PreGrasp], *, controller: str = "model_b
     lowest rise, then ``RankKey``.
     """
     from mgdrake.lifting.controller_config import LiftControllerConfig
-    from systems.lift_episode import EpisodeTask, RunLiftEpisode
     from mgdrake.lifting.perturbation import Perturbation
+    from systems.lift_episode import EpisodeTask, RunLiftEpisode
     for pregrasp in pregrasps:
         result = RunLiftEpisode(EpisodeTask(
             pregrasp=pregrasp, controller=LiftControllerConfig(controller=controller),

@@ -19,7 +19,8 @@ from mgdrake.planning.ik import UnreachableError
 from mgdrake.planning.planning_plant import MakePlanningPlant
 from mgdrake.planning.reach import PlanReach, ReachConfig, ReachPlan
 from mgdrake.planning.timing import TimedPath, TimePath
-from mgdrake.station import ARM_INSTANCE, Scenario
+from mgdrake.robot import ARM_INSTANCE
+from mgdrake.station import Scenario
 
 # Our choice; the UR10e's data sheet gives speeds only (see benchmarks/RESULTS.md, reach).
 MAX_ACCELERATION = 3.0  # rad/s^2, every joint

@@ -28,13 +28,34 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.all import Meshcat
+from pydrake.common.yaml import yaml_load_typed
 
-from mgdrake.errors import MgdrakeError, ScenarioError
+from mgdrake.errors import MgdrakeError, ObjectTooLargeError, ScenarioError
+from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.perturbation import Perturbation, PerturbationConfig
+from mgdrake.objects import GetObjectSpec, ObjectNames
 from mgdrake.pipeline.acquire import AcquisitionConfig
-from mgdrake.pipeline.propose import SAMPLERS
-from mgdrake.scene import TabletopScene
+from mgdrake.pipeline.lift_controllers import (
+    PIPELINE_CONTROLLERS,
+    ResolveLiftController,
+)
+from mgdrake.pipeline.propose import (
+    SAMPLERS,
+    ArmProposalConfig,
+    NoPreGraspError,
+    ProposePreGrasps,
+)
+from mgdrake.pipeline.reach import NoReachError, PlanFirstReachable
+from mgdrake.pipeline.select import (
+    REPORTED_METRICS,
+    ProposalClock,
+    ProposeAndChoose,
+    RoundSeed,
+)
+from mgdrake.pipeline.simulate import SimulateReachAndLift
+from mgdrake.scene import SampleTabletopScene, TabletopScene
+from mgdrake.typed_yaml import YAML_ERRORS
 
 SCENARIOS_FILE = Path(__file__).with_name("scenarios.yaml")
 # Report stages, in pipeline order: where a run stopped ("done": it simulated).
@@ -153,7 +174,6 @@ class PipelineScenario:
         Raises:
             ScenarioError: a value out of its range (the message names the field).
         """
-        from mgdrake.pipeline.lift_controllers import PIPELINE_CONTROLLERS
         count = (self.scene.num_objects if self.scene.num_objects is not None
                  else len(self.scene.objects))
         checks = [
@@ -194,17 +214,22 @@ def LoadPipelineScenario(name: str = "Default", *, filename: Path = SCENARIOS_FI
         text: YAML overrides, e.g. ``"{selection: {arm_trials: 0}, seed: 3}"``.
 
     Raises:
-        ScenarioError: no such file or scenario, or a field that does not match the schema.
+        ScenarioError: no such file or scenario, or a field that does not match the schema
+            (the message names the scenarios the file has).
     """
-    from pydrake.common.yaml import yaml_load_typed
-
-    from mgdrake.typed_yaml import YAML_ERRORS
+    if not Path(filename).is_file():
+        raise ScenarioError(f"no pipeline scenarios file {filename}")
     try:
         scenario = yaml_load_typed(schema=PipelineScenario, filename=str(filename),
                                    child_name=name)
         if text:
             scenario = yaml_load_typed(schema=PipelineScenario, data=text, defaults=scenario)
-    except (*YAML_ERRORS, KeyError) as e:
+    except KeyError as e:
+        import yaml  # deferred: only to list the names in the error
+        names = ", ".join(yaml.safe_load(Path(filename).read_text()) or {})
+        raise ScenarioError(f"no pipeline scenario '{name}' in {filename} (it has: "
+                            f"{names})") from e
+    except YAML_ERRORS as e:
         raise ScenarioError(f"pipeline scenario '{name}' of {filename}: {e}") from e
     return scenario.Validate()
 
@@ -305,9 +330,6 @@ def MakePipelineScene(request: SceneRequest, *, seed: int, warn=print) -> Tablet
     Raises:
         MgdrakeError: an unknown object, or a mesh too large to rescale without a scale.
     """
-    from mgdrake.errors import ObjectTooLargeError
-    from mgdrake.objects import GetObjectSpec, ObjectNames
-    from mgdrake.scene import SampleTabletopScene
     if request.num_objects is not None:
         rng = np.random.default_rng(seed)
         names = [str(n) for n in rng.choice(ObjectNames(split="train"),
@@ -339,8 +361,6 @@ def MakePipelineScene(request: SceneRequest, *, seed: int, warn=print) -> Tablet
 
 def ScenarioProposer(scenario: PipelineScenario, scene: TabletopScene, *, progress=print):
     """``propose(round) -> (ranked candidates, timings)`` for the scenario's sampler."""
-    from mgdrake.pipeline.propose import ArmProposalConfig, ProposePreGrasps
-    from mgdrake.pipeline.select import RoundSeed
     request = scenario.proposal
     config = ArmProposalConfig(
         len(scene.objects), sampler=request.sampler, optimize=request.optimize,
@@ -364,9 +384,6 @@ def CachedProposer(propose, *, cache, progress=print):
             written last, so a round is cached only once complete.
         progress: called with one line of text when a round comes from the cache.
     """
-    from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
-    from mgdrake.pipeline.propose import NoPreGraspError
-
     def Propose(round_: int) -> tuple[list, dict]:
         path = Path(cache(round_))
         info_path = path.with_suffix(".json")
@@ -391,7 +408,6 @@ def CachedProposer(propose, *, cache, progress=print):
 
 def _SavedProposals(path: str, progress) -> tuple[TabletopScene, object]:
     """The first scene of a saved pre-grasp file and a proposer that returns its pre-grasps."""
-    from mgdrake.grasp.pregrasp import LoadPreGrasps
     loaded = LoadPreGrasps(Path(path))
     scene = loaded[0].scene
     loaded = [c for c in loaded if c.scene.to_yaml() == scene.to_yaml()]
@@ -417,11 +433,6 @@ def RunPipeline(scenario: PipelineScenario, *, scene: TabletopScene | None = Non
     Returns:
         The report; ``stage`` says where a run that could not finish stopped.
     """
-    from mgdrake.pipeline.lift_controllers import ResolveLiftController
-    from mgdrake.pipeline.reach import NoReachError
-    from mgdrake.pipeline.select import REPORTED_METRICS, ProposalClock
-    from mgdrake.pipeline.simulate import SimulateReachAndLift
-
     request = scenario.proposal
     report = PipelineReport(seed=scenario.seed, sampler=(
         f"file:{request.pregrasps}" if request.pregrasps else request.sampler))
@@ -493,8 +504,6 @@ def RunPipeline(scenario: PipelineScenario, *, scene: TabletopScene | None = Non
 def _Choose(scenario: PipelineScenario, clock, *, rounds: int,
             controller: LiftControllerConfig, policy, progress):
     """The reach to execute: by arm trials over proposal rounds, or the first reachable."""
-    from mgdrake.pipeline.reach import PlanFirstReachable
-    from mgdrake.pipeline.select import ProposeAndChoose
     selection = scenario.selection
     if selection.arm_trials > 0:
         return ProposeAndChoose(clock, rounds=rounds, controller=controller, policy=policy,

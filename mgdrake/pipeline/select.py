@@ -31,7 +31,6 @@ from mgdrake.pipeline.propose import NoPreGraspError
 from mgdrake.pipeline.reach import NoReachError, Reach, ReachableCandidates
 from mgdrake.pipeline.simulate import SimulateReachAndLift
 
-
 # The candidate metrics that reports show: the proposal's and the selection's.
 REPORTED_METRICS = ("Q1", "Q1_paper", "PN_mm", "contact_ratio", "trial_lift_success",
                     "arm_trial_success", "arm_trial_rate")

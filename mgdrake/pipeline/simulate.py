@@ -22,7 +22,7 @@ from pydrake.all import Meshcat
 
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.perturbation import Perturbation
-from mgdrake.pipeline.acquire import Acquisition, AcquireGrasp, AcquisitionConfig
+from mgdrake.pipeline.acquire import AcquireGrasp, Acquisition, AcquisitionConfig
 from mgdrake.pipeline.reach import Reach
 from systems.episode_funnel import (
     ConcatenateRecords,

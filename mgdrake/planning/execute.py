@@ -21,7 +21,8 @@ from pydrake.all import (
 )
 
 from mgdrake.planning.timing import TimedPath
-from mgdrake.station import ARM_INSTANCE, HAND_INSTANCE, MakeStation, Scenario
+from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE
+from mgdrake.station import MakeStation, Scenario
 
 
 @dataclass
@@ -68,7 +69,8 @@ def AddReachCommands(builder: DiagramBuilder, *, station_plant: MultibodyPlant,
     duration = max(timed.duration, 1e-6)
     times = np.arange(0.0, duration + 1.0 / rate, 1.0 / rate)
     times[-1] = min(times[-1], duration)
-    times = np.append(times[:-1][times[:-1] < times[-1]], times[-1])
+    # Strictly increasing once shifted to the simulation's clock.
+    times = np.append(times[:-1][start_time + times[:-1] < start_time + times[-1]], times[-1])
     q = np.stack([timed.Position(t) for t in times], axis=1)
     v = np.stack([timed.Velocity(t) for t in times], axis=1)
     source = builder.AddNamedSystem("reach", TrajectorySource(

@@ -21,8 +21,7 @@ from pydrake.all import (
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.hand.hand_model import HandModel
-from mgdrake.robot import WRIST_JOINTS
-from mgdrake.station import ARM_INSTANCE, HAND_INSTANCE
+from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE, WRIST_JOINTS
 
 # The UR10e's published reach (1.3 m) plus the forearm and palm of the hand (0.29 m).
 ARM_REACH = 1.3 + 0.29

@@ -22,8 +22,8 @@ from pydrake.all import (
 )
 
 from mgdrake.objects import AddObject
+from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE, AddRobot
 from mgdrake.scene import TabletopScene
-from mgdrake.station import ARM_INSTANCE, HAND_INSTANCE, AddRobot
 
 
 def MakePlanningPlant(scene: TabletopScene, *, arm_range: float = np.pi,

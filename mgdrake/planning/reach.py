@@ -31,7 +31,7 @@ from pydrake.all import (
 
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.planning.ik import IkConfig, SolveArmIk, UnreachableError
-from mgdrake.station import HAND_INSTANCE
+from mgdrake.robot import HAND_INSTANCE
 
 
 @dataclass
