@@ -9,7 +9,7 @@ from mgdrake.planning.execute import ExecuteReach
 from mgdrake.planning.ik import UnreachableError
 from mgdrake.planning.planning_plant import MakePlanningPlant
 from mgdrake.planning.reach import PlanReach, ReachConfig
-from mgdrake.planning.timing import TimePath
+from mgdrake.planning.timing import TimedPath, TimePath
 from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE
 from mgdrake.scene import SampleTabletopScene
 from mgdrake.station import Scenario
@@ -120,3 +120,26 @@ def test_unreachable_pregrasp_raises(planning):
     plant, context, _ = planning
     with pytest.raises(UnreachableError):
         PlanReach(plant, context, RigidTransform(PALM_DOWN, [0.0, 0.0, -0.05]), np.zeros(22))
+
+
+def test_a_played_path_is_strictly_increasing_on_any_clock(planning):
+    # Short legs that start late (a closing leg after a 10 s reach) once crashed Drake's
+    # CubicHermite: a sample that rounding put next to the end coincided with it when
+    # shifted to the simulation clock.
+    from pydrake.all import DiagramBuilder, PiecewisePolynomial
+
+    from mgdrake.planning.execute import AddReachCommands
+    from mgdrake.station import MakeStation
+
+    plant, context, scene = planning
+    station_plant = MakeStation(Scenario(hand="arm", scene=scene)).GetSubsystemByName("plant")
+    q = plant.GetPositions(context)
+    path = PiecewisePolynomial.FirstOrderHold([0.0, 1.0], np.stack([q, q], axis=1))
+    # Timed legs last a whole number of the timing's 10 ms steps plus rounding (0.83 s came
+    # out as 0.8300000000000006): within a clock tick of 10.8 s of the sample before.
+    for duration in [0.0] + [k * 0.01 + 6e-16 for k in range(1, 120)]:
+        timed = TimedPath(path=path, t=np.array([0.0, duration]), s=np.array([0.0, 1.0]),
+                          s_dot=np.zeros(2))
+        ports = AddReachCommands(DiagramBuilder(), station_plant=station_plant, planning=plant,
+                                 timed=timed, start_time=10.818)
+        assert set(ports) == {"arm.desired_state", "hand.desired_state"}

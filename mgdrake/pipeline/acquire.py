@@ -30,6 +30,7 @@ from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.grasp.program import OptimizePreGrasp, ProgramConfig
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.perturbation import Perturbation
+from mgdrake.planning.execute import CopyJointPositions
 from mgdrake.planning.ik import SolveArmIk
 from mgdrake.planning.timing import TimedPath, TimePath
 from mgdrake.robot import ARM_INSTANCE
@@ -139,18 +140,6 @@ def CorrectPreGrasp(pregrasp: PreGrasp, X_WO: list[RigidTransform], *,
     return result.pregrasp, True
 
 
-def PlanningPositions(planning: MultibodyPlant, station_plant: MultibodyPlant,
-                      q_station: np.ndarray, q_planning: np.ndarray) -> np.ndarray:
-    """``q_planning`` with the robot joints set from a station configuration (by name)."""
-    q = np.array(q_planning, dtype=float)
-    for j in planning.GetJointIndices():
-        joint = planning.get_joint(j)
-        if joint.num_positions() == 1 and station_plant.HasJointNamed(joint.name()):
-            q[joint.position_start()] = q_station[
-                station_plant.GetJointByName(joint.name()).position_start()]
-    return q
-
-
 def PlanClosingLeg(*, planning: MultibodyPlant, station_plant: MultibodyPlant,
                    station_context, corrected: PreGrasp, q_planning_now: np.ndarray,
                    config: AcquisitionConfig, seed: int = 0) -> TimedPath:
@@ -172,7 +161,8 @@ def PlanClosingLeg(*, planning: MultibodyPlant, station_plant: MultibodyPlant,
     q_station = SolveArmIk(station_plant, station_context, corrected.X_WH,
                            corrected.finger_positions, seed=seed,
                            q_nominal=station_plant.GetPositions(station_context))
-    q_goal = PlanningPositions(planning, station_plant, q_station, q_planning_now)
+    q_goal = CopyJointPositions(source=station_plant, target=planning, q_source=q_station,
+                                q_target=q_planning_now)
     path = PiecewisePolynomial.FirstOrderHold([0.0, 1.0],
                                               np.stack([q_planning_now, q_goal], axis=1))
     n = planning.num_positions()
@@ -281,8 +271,8 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
     for body, X in zip(approach.object_bodies, X_WO):
         plant.SetFreeBodyPose(ik_plant_context, body, X)
     q_now = plant.GetPositions(plant_context)
-    q_planning_now = PlanningPositions(reach.planning, plant, q_now,
-                                       reach.timed.Position(reach.timed.duration))
+    q_planning_now = CopyJointPositions(source=plant, target=reach.planning, q_source=q_now,
+                                        q_target=reach.timed.Position(reach.timed.duration))
     closing = PlanClosingLeg(planning=reach.planning, station_plant=plant,
                              station_context=ik_plant_context, corrected=corrected,
                              q_planning_now=q_planning_now, config=config, seed=seed)

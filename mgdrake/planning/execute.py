@@ -86,16 +86,24 @@ def AddReachCommands(builder: DiagramBuilder, *, station_plant: MultibodyPlant,
     return ports
 
 
+def CopyJointPositions(*, source: MultibodyPlant, target: MultibodyPlant,
+                       q_source: np.ndarray, q_target: np.ndarray) -> np.ndarray:
+    """``q_target`` with every one-DoF joint the two plants share (by name) set from
+    ``q_source``: a planning-plant configuration into a station's, or back."""
+    q = np.array(q_target, dtype=float)
+    for j in source.GetJointIndices():
+        joint = source.get_joint(j)
+        if joint.num_positions() == 1 and target.HasJointNamed(joint.name()):
+            q[target.GetJointByName(joint.name()).position_start()] = (
+                q_source[joint.position_start()])
+    return q
+
+
 def StationPositions(planning: MultibodyPlant, station_plant: MultibodyPlant,
                      q_planning: np.ndarray, q_station: np.ndarray) -> np.ndarray:
     """``q_station`` with the robot joints set from a planning-plant configuration."""
-    q_station = np.array(q_station, dtype=float)
-    for j in planning.GetJointIndices():
-        joint = planning.get_joint(j)
-        if joint.num_positions() == 1 and station_plant.HasJointNamed(joint.name()):
-            start = station_plant.GetJointByName(joint.name()).position_start()
-            q_station[start] = q_planning[joint.position_start()]
-    return q_station
+    return CopyJointPositions(source=planning, target=station_plant, q_source=q_planning,
+                              q_target=q_station)
 
 
 def ExecuteReach(scenario: Scenario, planning: MultibodyPlant, timed: TimedPath,
