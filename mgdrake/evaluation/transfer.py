@@ -129,8 +129,8 @@ def RunTransferScene(task: TransferTask, progress=None) -> dict:
                 approach_end_s=0.0, lift_start_s=0.0, squeeze_s=floating.squeeze_s,
                 lift_s=floating.lift_s, end_s=episode.end_s)))}
         for variant in task.variants:
-            trial[variant] = ArmTrial(variant, reach, controller=arm, perturbation=perturbation,
-                                      seed=task.scene_seed)
+            trial[variant] = ArmTrial(variant, reach, controller=arm,
+                                      perturbation=perturbation)
         out["trials"].append(trial)
         quiet(f"scene {task.index}: " + ", ".join(
             f"{k} {trial[k]['success']}" for k in ("floating", *task.variants)))
@@ -138,7 +138,7 @@ def RunTransferScene(task: TransferTask, progress=None) -> dict:
     return out
 
 
-def ArmTrial(variant: str, reach, *, controller, perturbation, seed: int) -> dict:
+def ArmTrial(variant: str, reach, *, controller, perturbation) -> dict:
     """One arm execution (``ARM_VARIANTS``) of the reach's pre-grasp: its funnel, and for the
     acquisition variants what the acquisition did."""
     if variant not in ARM_VARIANTS:
@@ -160,7 +160,7 @@ def ArmTrial(variant: str, reach, *, controller, perturbation, seed: int) -> dic
         first = RecordEpisode(approach, until_s=approach.start_s)
         episode, info = AcquireGrasp(approach, reach=reach, controller=controller,
                                      config=config, perturbation=perturbation,
-                                     station_config=stations, seed=seed)
+                                     station_config=stations)
         record = ConcatenateRecords(first, RecordEpisode(episode))
         executed, acquisition = episode.pregrasp, dataclasses.asdict(info)
     funnel = PhaseFunnel(record, pregrasp, PhaseTimes(

@@ -8,10 +8,11 @@ where the objects were when the scene was observed. Before the fingers close:
    pose, with a warning.
 2. ``CorrectPreGrasp``: the Drake pre-grasp program is solved again for the estimated poses,
    warm-started from the planned pre-grasp moved with its objects (a second or two).
-3. ``PlanClosingLeg``: IK puts the palm at the corrected pre-grasp (objects at their
-   estimated poses), and a straight joint-space path from where the arm and fingers are now
-   to it, timed with jerk limits and a finger speed cap, closes every finger at once: the
-   fingers reach their contacts together, not one after another.
+3. ``PlanClosingLeg``: Newton steps on the palm's Jacobian move the arm from where it is to
+   the corrected palm pose (a small correction: no collision search), and a straight
+   joint-space path from where the arm and fingers are now to it, timed with jerk limits
+   and a finger speed cap, closes every finger at once: the fingers reach their contacts
+   together, not one after another.
 
 ``mgdrake.pipeline.simulate.SimulateReachAndLift`` runs the approach, these steps and the
 closing leg plus the lift (``AcquisitionConfig``).
@@ -23,7 +24,7 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.all import MultibodyPlant, PiecewisePolynomial, RigidTransform
+from pydrake.all import JacobianWrtVariable, MultibodyPlant, PiecewisePolynomial, RigidTransform
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp
@@ -31,9 +32,9 @@ from mgdrake.grasp.program import OptimizePreGrasp, ProgramConfig
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.perturbation import Perturbation
 from mgdrake.planning.execute import CopyJointPositions
-from mgdrake.planning.ik import SolveArmIk
+from mgdrake.planning.ik import UnreachableError
 from mgdrake.planning.timing import TimedPath, TimePath
-from mgdrake.robot import ARM_INSTANCE
+from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE, PALM_LINK, FingerJointNames
 from mgdrake.scene import SceneObject, TabletopScene
 from systems.lift_episode import BuildLiftEpisode, LiftEpisode, ReachPrefix
 from systems.lifting_station import LiftingStationConfig
@@ -140,29 +141,60 @@ def CorrectPreGrasp(pregrasp: PreGrasp, X_WO: list[RigidTransform], *,
     return result.pregrasp, True
 
 
-def PlanClosingLeg(*, planning: MultibodyPlant, station_plant: MultibodyPlant,
-                   station_context, corrected: PreGrasp, q_planning_now: np.ndarray,
-                   config: AcquisitionConfig, seed: int = 0) -> TimedPath:
+def ArmConfigurationFor(planning: MultibodyPlant, q_planning: np.ndarray,
+                        pregrasp: PreGrasp, *, iterations: int = 20,
+                        tolerance_m: float = 1e-5) -> np.ndarray:
+    """``q_planning`` with the pre-grasp's fingers, and the arm moved to put the palm at its
+    pose (Newton steps on the palm's spatial Jacobian, from ``q_planning``).
+
+    A correction is small (the program's trust region), so the arm's joints move little and
+    no collision search is needed: the program keeps the hand off the objects.
+
+    Raises:
+        UnreachableError: the steps do not reach the palm pose (to ``tolerance_m`` and 1e-4
+            rad).
+    """
+    context = planning.CreateDefaultContext()
+    q = np.array(q_planning, dtype=float)
+    hand = planning.GetModelInstanceByName(HAND_INSTANCE)
+    for name, value in zip(FingerJointNames(), pregrasp.finger_positions):
+        q[planning.GetJointByName(name, hand).position_start()] = value
+    arm = [planning.get_joint(i).position_start() for i in
+           planning.GetJointIndices(planning.GetModelInstanceByName(ARM_INSTANCE))
+           if planning.get_joint(i).num_positions() == 1]
+    palm = planning.GetBodyByName(PALM_LINK, hand).body_frame()
+    X_target = pregrasp.X_WH
+    for _ in range(iterations):
+        planning.SetPositions(context, q)
+        X = planning.CalcRelativeTransform(context, planning.world_frame(), palm)
+        R_error = (X_target.rotation() @ X.rotation().inverse()).ToAngleAxis()
+        error = np.concatenate([R_error.angle() * R_error.axis(),
+                                X_target.translation() - X.translation()])
+        if np.linalg.norm(error[3:]) < tolerance_m and np.linalg.norm(error[:3]) < 1e-4:
+            return q
+        J = planning.CalcJacobianSpatialVelocity(
+            context, JacobianWrtVariable.kQDot, palm, np.zeros(3), planning.world_frame(),
+            planning.world_frame())[:, arm]
+        q[arm] += np.linalg.lstsq(J, error, rcond=None)[0]
+    raise UnreachableError(f"the arm does not reach the corrected palm pose "
+                           f"({1000 * np.linalg.norm(error[3:]):.2f} mm, "
+                           f"{np.degrees(np.linalg.norm(error[:3])):.2f} deg off)")
+
+
+def PlanClosingLeg(*, planning: MultibodyPlant, corrected: PreGrasp,
+                   q_planning_now: np.ndarray, config: AcquisitionConfig) -> TimedPath:
     """The timed joint path from the current configuration to the corrected pre-grasp.
 
     Args:
         planning: the reach's planning plant (the path's coordinates).
-        station_plant: the station's plant (IK with its collision geometry).
-        station_context: a context of the station plant within its diagram, holding the
-            current configuration and the objects at their estimated poses.
         corrected: the corrected pre-grasp.
         q_planning_now: where the arm and hand are now, in planning coordinates.
         config: the closing leg's speeds.
-        seed: IK seed.
 
     Raises:
         UnreachableError: the arm cannot put the palm at the corrected pose.
     """
-    q_station = SolveArmIk(station_plant, station_context, corrected.X_WH,
-                           corrected.finger_positions, seed=seed,
-                           q_nominal=station_plant.GetPositions(station_context))
-    q_goal = CopyJointPositions(source=station_plant, target=planning, q_source=q_station,
-                                q_target=q_planning_now)
+    q_goal = ArmConfigurationFor(planning, q_planning_now, corrected)
     path = PiecewisePolynomial.FirstOrderHold([0.0, 1.0],
                                               np.stack([q_planning_now, q_goal], axis=1))
     n = planning.num_positions()
@@ -174,7 +206,6 @@ def PlanClosingLeg(*, planning: MultibodyPlant, station_plant: MultibodyPlant,
     limit = np.minimum(planning.GetVelocityUpperLimits(), speed)
     return TimePath(path, max_velocity=limit, max_acceleration=np.full(n, CLOSING_ACCELERATION),
                     max_jerk=np.full(n, CLOSING_JERK))
-
 
 
 @dataclass
@@ -223,8 +254,8 @@ def FrictionAndMassOnly(perturbation: Perturbation | None) -> Perturbation | Non
 def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConfig,
                  config: AcquisitionConfig, perturbation: Perturbation | None = None,
                  policy=None, station_config: LiftingStationConfig,
-                 meshcat=None, log_period_s: float | None = None,
-                 seed: int = 0) -> tuple[LiftEpisode, Acquisition]:
+                 meshcat=None, log_period_s: float | None = None
+                 ) -> tuple[LiftEpisode, Acquisition]:
     """After the approach, estimates, re-plans and builds the closing leg plus the lift.
 
     Args:
@@ -239,14 +270,15 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
         station_config: the station's cameras (the same as the approach's).
         meshcat: the second episode draws into it too.
         log_period_s: log ``lift_heights`` of the second episode.
-        seed: IK seed.
 
     Returns:
         (the second episode, continuing from the approach's state and time; what happened).
 
     Raises:
         AcquisitionError: the approach has no pose estimator (a station without cameras).
-        UnreachableError: the arm cannot reach the corrected pre-grasp.
+
+    A corrected palm pose the arm cannot reach falls back to closing on the plan, with an
+    ``AcquisitionWarning``.
     """
     if config.looks_again and approach.pose_estimator is None:
         raise AcquisitionError("closed-loop acquisition needs the approach's pose estimator "
@@ -264,18 +296,17 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
     else:
         X_WO = [o.X_WO for o in pregrasp.scene.objects]
         estimated, corrected, solved = [False] * len(X_WO), pregrasp, True
-    # IK sees the objects where the cameras put them, not where the simulation has them.
-    ik_context = approach.diagram.CreateDefaultContext()
-    ik_plant_context = plant.GetMyMutableContextFromRoot(ik_context)
-    plant.SetPositions(ik_plant_context, plant.GetPositions(plant_context))
-    for body, X in zip(approach.object_bodies, X_WO):
-        plant.SetFreeBodyPose(ik_plant_context, body, X)
     q_now = plant.GetPositions(plant_context)
     q_planning_now = CopyJointPositions(source=plant, target=reach.planning, q_source=q_now,
                                         q_target=reach.timed.Position(reach.timed.duration))
-    closing = PlanClosingLeg(planning=reach.planning, station_plant=plant,
-                             station_context=ik_plant_context, corrected=corrected,
-                             q_planning_now=q_planning_now, config=config, seed=seed)
+    try:
+        closing = PlanClosingLeg(planning=reach.planning, corrected=corrected,
+                                 q_planning_now=q_planning_now, config=config)
+    except UnreachableError as e:
+        warnings.warn(f"{e}; closing on the plan", AcquisitionWarning, stacklevel=2)
+        corrected, solved = pregrasp, False
+        closing = PlanClosingLeg(planning=reach.planning, corrected=corrected,
+                                 q_planning_now=q_planning_now, config=config)
     lift = BuildLiftEpisode(
         pregrasp=corrected, hand="arm", controller=controller,
         perturbation=FrictionAndMassOnly(perturbation), station_config=station_config,
