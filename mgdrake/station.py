@@ -71,9 +71,10 @@ class Scenario:
         arm_positions: initial UR10e joints [rad] (arm variant); the default is an IK
             solution that holds the open hand palm-down 25 cm above the table centre, fingers
             along +x.
-        wrist_kp: proportional gain [N m/rad] holding the wrist joints at zero in the floating
-            variant, where the base carries the palm pose (the model's own servo gain, 5,
-            lets the palm sag under load).
+        wrist_kp: proportional gain [N m/rad] of the wrist joints' servos, both variants (at
+            zero on the floating hand, where the base carries the palm pose; where the
+            reach's IK put them on the arm). The model's own servo gain, 5, lets the palm
+            sag under load and turn when the fingers squeeze.
         wrist_kd: the matching derivative gain [N m s/rad].
     """
 
@@ -199,11 +200,13 @@ def MakeStation(scenario: Scenario, *, meshcat: Meshcat | None = None) -> Diagra
     AddRobot(plant, hand=scenario.hand)
     AddSceneObjects(plant, scene=scenario.scene)
     hand = plant.GetModelInstanceByName(HAND_INSTANCE)
-    if scenario.hand == "floating":
-        for name in WRIST_JOINTS:
-            # Actuators carry their joint's name (the URDF transmissions say so).
-            plant.GetJointActuatorByName(name, hand).set_controller_gains(
-                PdControllerGains(p=scenario.wrist_kp, d=scenario.wrist_kd))
+    # Both variants hold the wrist with the same servo: on the arm the URDF's own gain (5)
+    # let the squeeze's reaction turn the palm, which pushed the objects out of the grasp
+    # (the transfer benchmark's funnel, benchmarks/RESULTS.md).
+    for name in WRIST_JOINTS:
+        # Actuators carry their joint's name (the URDF transmissions say so).
+        plant.GetJointActuatorByName(name, hand).set_controller_gains(
+            PdControllerGains(p=scenario.wrist_kp, d=scenario.wrist_kd))
     plant.Finalize()
     _SetDefaults(plant, scenario, hand)
 

@@ -70,10 +70,10 @@ class LiftController(LeafSystem):
         plant.SetPositions(self._context, q_start)
         self._act = HandActuation(plant)
         self._q_index = np.array([a.joint().position_start() for a in self._act.actuators])
+        # The wrist is held where the episode starts it: zero on the floating hand, where
+        # the reach's IK put it on the arm (commanding zero there turned the palm by up to
+        # 0.6 rad during the squeeze: the transfer benchmark's squeeze losses).
         self._q_pre = np.asarray(q_start)[self._q_index]
-        for k, name in enumerate(self._act.joint_names):
-            if name in WRIST_JOINTS:
-                self._q_pre[k] = 0.0
         self._actuated_fingers = [k for k, name in enumerate(self._act.joint_names)
                                   if name not in WRIST_JOINTS]
         if hand_variant == "floating":

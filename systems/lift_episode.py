@@ -50,6 +50,7 @@ from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.lifting.controller_config import POLICY, LiftControllerConfig
 from mgdrake.lifting.perturbation import ApplyPerturbation, Perturbation, PerturbScene
+from mgdrake.lifting.policy import LoadPolicyCheckpoint, PolicyCheckpointError
 from mgdrake.planning.execute import AddReachCommands, StationPositions
 from mgdrake.planning.timing import TimedPath
 from mgdrake.robot import HAND_INSTANCE, FingerJointNames
@@ -385,8 +386,6 @@ def LoadEpisodePolicy(checkpoint: str | None, *, cameras: bool):
         EpisodeConfigError: no checkpoint, a missing or corrupt one (the
             ``PolicyCheckpointError`` is its cause), or a student policy without cameras.
     """
-    # torch only where it is used
-    from mgdrake.lifting.policy import LoadPolicyCheckpoint, PolicyCheckpointError
     if not checkpoint:
         raise EpisodeConfigError("the 'policy' controller needs a checkpoint directory "
                                  "(EpisodeTask.policy_checkpoint, --policy-checkpoint DIR)")

@@ -163,10 +163,9 @@ class LiftPolicySystem(LeafSystem):
         act = HandActuation(plant)
         self._lower, self._upper = act.lower, act.upper
         q_start = np.asarray(q_start, float)
+        # The wrist is held where the episode starts it: zero on the floating hand, where
+        # the reach's IK put it on the arm (commanding zero there turned the palm).
         self._q_pre = q_start[[a.joint().position_start() for a in act.actuators]]
-        for k, name in enumerate(act.joint_names):
-            if name in WRIST_JOINTS:
-                self._q_pre[k] = 0.0
         self._fingers = np.array([k for k, name in enumerate(act.joint_names)
                                   if name not in WRIST_JOINTS])
         if len(self._fingers) + NUM_DRIVEN != ACTION_SIZE:

@@ -24,7 +24,12 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.all import JacobianWrtVariable, MultibodyPlant, PiecewisePolynomial, RigidTransform
+from pydrake.all import (
+    JacobianWrtVariable,
+    MultibodyPlant,
+    PiecewisePolynomial,
+    RigidTransform,
+)
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp

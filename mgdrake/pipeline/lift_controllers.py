@@ -26,6 +26,7 @@ from mgdrake.lifting.controller_config import (
     TEACHER,
     TEACHER_CHECKPOINT,
 )
+from systems.lift_episode import EpisodeConfigError, LoadEpisodePolicy
 
 STUDENT = POLICY  # the vision student is "the policy" of the app
 PIPELINE_CONTROLLERS = (*CONTROLLERS, TEACHER, STUDENT)
@@ -75,7 +76,6 @@ def ResolveLiftController(name: str, *, num_objects: int, cameras: bool,
     if name not in (TEACHER, STUDENT):
         raise LiftControllerError(f"unknown lifting controller '{name}': choose one of "
                                   f"{', '.join(PIPELINE_CONTROLLERS)}")
-    from systems.lift_episode import EpisodeConfigError, LoadEpisodePolicy
     default = TEACHER_CHECKPOINT if name == TEACHER else STUDENT_CHECKPOINT
     directory = Path(checkpoint) if checkpoint is not None else default
     if checkpoint is None and not directory.is_dir():

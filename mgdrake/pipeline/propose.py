@@ -15,13 +15,18 @@ from dataclasses import dataclass, field
 
 import torch
 
+from mgdrake.diffusion.sampler import DEFAULT_CHECKPOINT_DIR, sample
+from mgdrake.diffusion.warm_start import WarmStartedDfcSampler
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.grasp.program import OptimizePreGrasps, ProgramConfig
 from mgdrake.grasp.proposals import SynthesizePreGrasps
 from mgdrake.grasp.synthesis import SynthesisConfig
 from mgdrake.hand.hand_model import HandModel
+from mgdrake.lifting.controller_config import LiftControllerConfig
+from mgdrake.lifting.perturbation import Perturbation
 from mgdrake.scene import TabletopScene
+from systems.lift_episode import EpisodeTask, RunLiftEpisode
 
 SAMPLERS = ("dfc", "diffusion", "diffusion+dfc")
 # DFC starts with the fingers pointing away from the UR10e's base (at x = -0.75 m), within
@@ -116,12 +121,10 @@ def SampleCandidates(scene: TabletopScene, *, config: ProposalConfig, seed: int
         return sorted(SynthesizePreGrasps(HandModel(), scene, seed=seed,
                                           config=config.synthesis, method="dfc",
                                           task_key="plan_and_lift:" + names), key=RankKey)
-    from mgdrake.diffusion.sampler import DEFAULT_CHECKPOINT_DIR, sample
     checkpoint = config.diffusion_checkpoint or DEFAULT_CHECKPOINT_DIR
     if config.sampler == "diffusion":
         return sorted(sample(scene, config.num_samples, seed=seed, checkpoint_dir=checkpoint),
                       key=RankKey)
-    from mgdrake.diffusion.warm_start import WarmStartedDfcSampler
     sampler = WarmStartedDfcSampler(checkpoint, config=config.synthesis)
     return sorted(sampler.sample(scene, config.synthesis.batch_size, seed=seed), key=RankKey)
 
@@ -134,9 +137,6 @@ def RankBySimulatedLift(pregrasps: list[PreGrasp], *, controller: str = "model_b
     (its lowest object's rise); those that lift every object come first, then the highest
     lowest rise, then ``RankKey``.
     """
-    from mgdrake.lifting.controller_config import LiftControllerConfig
-    from mgdrake.lifting.perturbation import Perturbation
-    from systems.lift_episode import EpisodeTask, RunLiftEpisode
     for pregrasp in pregrasps:
         result = RunLiftEpisode(EpisodeTask(
             pregrasp=pregrasp, controller=LiftControllerConfig(controller=controller),
