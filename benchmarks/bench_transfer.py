@@ -25,7 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
-from mgdrake.evaluation.transfer import ARM_VARIANTS, RunTransferScene, TransferTasks
+from mgdrake.evaluation.transfer import (
+    ARM_VARIANTS,
+    RunTransferScene,
+    SceneKey,
+    TransferTasks,
+)
 from mgdrake.provenance import RunProvenance
 from mgdrake.worker_pool import SpawnedPool
 from systems.episode_funnel import PHASES
@@ -122,10 +127,10 @@ def main(argv: list[str] | None = None) -> int:
     records = args.out / "scenes"
     records.mkdir(parents=True, exist_ok=True)
 
-    def Path_(task) -> Path:
-        return records / f"scene_{task.index:03d}_{task.scene_seed}.json"
+    def RecordPath(task) -> Path:
+        return records / f"{SceneKey(task)}.json"
 
-    todo = [t for t in tasks if not Path_(t).exists()]
+    todo = [t for t in tasks if not RecordPath(t).exists()]
     print(f"{len(tasks) - len(todo)} of {len(tasks)} scenes done; running {len(todo)}",
           file=sys.stderr)
     with SpawnedPool(max_workers=args.workers) as pool:
@@ -138,14 +143,14 @@ def main(argv: list[str] | None = None) -> int:
                 scene = {"index": task.index, "objects": task.objects,
                          "scene_seed": task.scene_seed, "stage": "crash",
                          "error": f"{type(e).__name__}: {e}", "trials": [], "seconds": 0.0}
-            tmp = Path_(task).with_suffix(".tmp")
+            tmp = RecordPath(task).with_suffix(".tmp")
             tmp.write_text(json.dumps(scene, indent=1, default=_Plain))
-            tmp.replace(Path_(task))  # a scene's record is complete or absent
+            tmp.replace(RecordPath(task))  # a scene's record is complete or absent
             wins = ", ".join(f"{k} {sum(t[k]['success'] for t in scene['trials'])}/"
                              f"{len(scene['trials'])}" for k in ("floating", *task.variants))
             print(f"scene {task.index} ({'+'.join(task.objects)}): {scene['stage']}, {wins} "
                   f"({scene['seconds']:.0f} s)", file=sys.stderr)
-    scenes = [json.loads(Path_(t).read_text()) for t in tasks]
+    scenes = [json.loads(RecordPath(t).read_text()) for t in tasks]
     summary = Summarize(scenes)
     report = {"provenance": provenance, "protocol": {
         "scenes": args.num_scenes, "trials": args.trials, "seed": args.seed,

@@ -86,6 +86,12 @@ def TransferTasks(*, num_scenes: int, trials: int, seed: int, cache_dir: str,
             for i in range(num_scenes)]
 
 
+def SceneKey(task: TransferTask) -> str:
+    """The scene's file name stem: its index, seed and objects (another ``--seed`` draws
+    other objects for the same scene seed, so the objects are part of the key)."""
+    return f"scene_{task.index:03d}_{task.scene_seed}_{'+'.join(task.objects)}"
+
+
 def RunTransferScene(task: TransferTask, progress=None) -> dict:
     """Proposes and plans the first reachable pre-grasp, then executes it on the floating
     hand and on the arm, unperturbed and in ``task.trials`` perturbed trials.
@@ -103,7 +109,7 @@ def RunTransferScene(task: TransferTask, progress=None) -> dict:
     out = {"index": task.index, "objects": task.objects, "scene_seed": task.scene_seed,
            "stage": "scene", "error": "", "trials": []}
     scene = MakePipelineScene(scenario.scene, seed=scenario.seed, warn=quiet)
-    cache = Path(task.cache_dir) / f"scene_{task.index:03d}_{task.scene_seed}"
+    cache = Path(task.cache_dir) / SceneKey(task)
     propose = CachedProposer(ScenarioProposer(scenario, scene, progress=quiet),
                              cache=lambda round_: cache.with_name(f"{cache.name}_r{round_}.yaml"),
                              progress=quiet)

@@ -1,0 +1,41 @@
+"""The per-phase funnel (``systems.episode_funnel``): where a lift episode loses an object."""
+
+from pathlib import Path
+
+import pytest
+
+from mgdrake.grasp.pregrasp import LoadPreGrasps
+from mgdrake.lifting.controller_config import LiftControllerConfig
+from systems.episode_funnel import PhaseFunnel, PhaseTimes, RecordEpisode
+from systems.lift_episode import BuildLiftEpisode
+
+FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"
+CONTROLLER = LiftControllerConfig()
+
+
+def _Funnel(pregrasp):
+    episode = BuildLiftEpisode(pregrasp=pregrasp, hand="floating", controller=CONTROLLER)
+    record = RecordEpisode(episode)
+    phases = PhaseTimes(approach_end_s=0.0, lift_start_s=0.0, squeeze_s=CONTROLLER.squeeze_s,
+                        lift_s=CONTROLLER.lift_s, end_s=episode.end_s)
+    return record, PhaseFunnel(record, pregrasp, phases)
+
+
+def test_a_lifted_object_is_not_lost_and_the_record_spans_the_episode():
+    cube = LoadPreGrasps(FIXTURE)[0]
+    record, funnel = _Funnel(cube)
+    assert record.times_s[0] == 0.0 and record.times_s[-1] == pytest.approx(CONTROLLER.duration_s)
+    # The floating hand has no approach and no settle; the in-hand error stays small.
+    assert set(funnel.in_hand_mm) == {"squeeze", "lift", "hold"}
+    assert funnel.success and funnel.lost == [""]
+    assert funnel.in_hand_mm["hold"][0] < 15.0 and funnel.rise_m["hold"][0] > 0.10
+
+
+def test_an_object_left_on_the_table_is_lost_in_the_lift():
+    # The fixture's sixth pre-grasp (a cube and a cylinder) leaves the cube behind (measured).
+    pair = LoadPreGrasps(FIXTURE)[5]
+    record, funnel = _Funnel(pair)
+    assert not funnel.success
+    assert funnel.lost[0] == "lift" and funnel.lost[1] == ""
+    assert funnel.in_hand_mm["squeeze"][0] < 15.0 < funnel.in_hand_mm["lift"][0]
+    assert funnel.rise_m["hold"][0] < 0.01
