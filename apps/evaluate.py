@@ -208,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     end_to_end.add_argument("--finger-opening", type=float, default=None,
                             help="shorthand for the scenario's selection.finger_opening")
     end_to_end.add_argument(
-        "--num-objects", type=int, default=2,
+        "--num-objects", type=int, default=EndToEndConfig.num_objects,
         help="objects per scene (1-5; other than 2 only for the Syn-Pl and Gen-Pl rows)")
     end_to_end.add_argument("--robust-trials", type=int, default=None,
                             help="shorthand for the scenario's selection.robust_trials")

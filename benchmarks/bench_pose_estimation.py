@@ -35,10 +35,6 @@ import argparse
 import datetime
 import glob
 import json
-import os
-import platform
-import shlex
-import subprocess
 import sys
 import time
 import warnings
@@ -56,6 +52,7 @@ from mgdrake.lifting.perturbation import (
     SamplePerturbation,
 )
 from mgdrake.objects import GetObjectSpec, ObjectNames, ObjectSpec
+from mgdrake.provenance import RunProvenance
 from mgdrake.scene import SampleTabletopScene, TabletopScene
 from mgdrake.station import Scenario
 from systems.lift_episode import EpisodeScenario
@@ -296,15 +293,6 @@ def Summary(records: list[dict]) -> dict:
     }
 
 
-def _GitState() -> dict:
-    def Git(*args: str) -> str:
-        return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True,
-                              check=False).stdout.strip()
-    porcelain = Git("status", "--porcelain")
-    return {"commit": Git("rev-parse", "HEAD"), "dirty": bool(porcelain),
-            "dirty_files": len(porcelain.splitlines())}
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=5, help="perturbations per pre-grasp")
@@ -322,7 +310,7 @@ def main() -> None:
                         help="JSON file (default benchmarks/bench_pose_estimation_<date>.json)")
     args = parser.parse_args()
     started = time.perf_counter()
-    load_start = os.getloadavg()
+    provenance = RunProvenance()  # the machine's load at the start, the commit, the command
     today = datetime.date.today().isoformat()
     out = args.out or ROOT / "benchmarks" / f"bench_pose_estimation_{today}.json"
     protocol = PerturbationConfig(position_noise_m=args.position_noise_m,
@@ -382,10 +370,7 @@ def main() -> None:
     report = {
         "benchmark": "bench_pose_estimation",
         "date": today,
-        "command": shlex.join(sys.orig_argv),
-        **_GitState(),
-        "machine": {"platform": platform.platform(), "processor": platform.machine(),
-                    "cpu_count": os.cpu_count(), "loadavg_at_start": list(load_start)},
+        "provenance": provenance,
         "wall_s": round(time.perf_counter() - started, 1),
         "protocol": {"perturbation": asdict(protocol), "trials_per_pregrasp": args.trials,
                      "seed": args.seed, "depth_noise_mm": args.depth_noise_mm,
