@@ -144,6 +144,8 @@ def main(argv: list[str] | None = None) -> int:
                          "scene_seed": task.scene_seed, "stage": "crash",
                          "error": f"{type(e).__name__}: {e}", "trials": [], "seconds": 0.0}
             tmp = RecordPath(task).with_suffix(".tmp")
+            # Each record says which code made it (a resumed run may span commits).
+            scene["provenance"] = {k: provenance[k] for k in ("commit", "dirty", "date")}
             tmp.write_text(json.dumps(scene, indent=1, default=_Plain))
             tmp.replace(RecordPath(task))  # a scene's record is complete or absent
             wins = ", ".join(f"{k} {sum(t[k]['success'] for t in scene['trials'])}/"
