@@ -219,8 +219,9 @@ class Acquisition:
 
     Attributes:
         estimated: per object, whether the cameras saw it (else its planned pose was used).
-        estimation_error_mm: per object, the estimate's distance from the simulated truth
-            (simulation only: a real cell cannot know it) [mm].
+        estimation_error_mm: per object, the distance of the pose it closed on (the
+            estimate, or the plan when not estimated) from the simulated truth (simulation
+            only: a real cell cannot know it) [mm].
         solved: whether the corrected pre-grasp's program solved.
         palm_shift_mm: how far the corrected palm pose is from the planned one [mm].
         closing_s: the closing leg's duration [s].
