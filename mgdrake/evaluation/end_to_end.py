@@ -22,7 +22,6 @@ Grasp'Em dataset was synthesised with (unseen placements).
 ``WriteEndToEndReport`` writes ``end_to_end.json``, ``end_to_end.md`` and ``end_to_end.png``.
 """
 
-import copy
 import hashlib
 import json
 import time
@@ -44,6 +43,7 @@ from mgdrake.pipeline.run import (
     MakePipelineScene,
     PipelineScenario,
     RunPipeline,
+    ScenarioForScene,
     ScenarioProposer,
 )
 from mgdrake.torch_threads import UseTorchThreads
@@ -159,9 +159,8 @@ def _CachePath(task: SceneTask, scenario: PipelineScenario, round_: int = 0) -> 
 def SceneScenario(task: SceneTask) -> PipelineScenario:
     """The pipeline scenario of one scene: the config's, with this scene's objects, seed and
     sampler."""
-    scenario = copy.deepcopy(task.config.pipeline)
-    scenario.scene.objects, scenario.scene.num_objects = list(task.objects), None
-    scenario.seed = task.scene_seed
+    scenario = ScenarioForScene(task.config.pipeline, objects=task.objects,
+                                seed=task.scene_seed)
     scenario.proposal.sampler = "dfc" if task.setting.startswith("Syn") else "diffusion"
     return scenario
 

@@ -22,6 +22,7 @@ from mgdrake.pipeline.run import (
     LoadPipelineScenario,
     MakePipelineScene,
     RunPipeline,
+    ScenarioForScene,
     ScenarioProposer,
 )
 from mgdrake.torch_threads import UseTorchThreads
@@ -103,9 +104,9 @@ def RunTransferScene(task: TransferTask, progress=None) -> dict:
     UseTorchThreads()
     start = time.perf_counter()
     quiet = progress or (lambda line: None)
-    scenario = LoadPipelineScenario(task.scenario_name, text=task.scenario_text)
-    scenario.scene.objects, scenario.scene.num_objects = list(task.objects), None
-    scenario.seed = task.scene_seed
+    scenario = ScenarioForScene(
+        LoadPipelineScenario(task.scenario_name, text=task.scenario_text),
+        objects=task.objects, seed=task.scene_seed)
     out = {"index": task.index, "objects": task.objects, "scene_seed": task.scene_seed,
            "stage": "scene", "error": "", "trials": []}
     scene = MakePipelineScene(scenario.scene, seed=scenario.seed, warn=quiet)

@@ -20,6 +20,7 @@ pre-grasp, no reachable one) is not raised: the report says at which stage it st
 why.
 """
 
+import copy
 import dataclasses
 import json
 import time
@@ -202,6 +203,15 @@ class PipelineScenario:
         except MgdrakeError as e:
             raise ScenarioError(str(e)) from e
         return self
+
+
+def ScenarioForScene(scenario: PipelineScenario, *, objects: list[str],
+                     seed: int) -> PipelineScenario:
+    """A copy of ``scenario`` for one scene of an evaluation: these objects, this seed."""
+    scenario = copy.deepcopy(scenario)
+    scenario.scene.objects, scenario.scene.num_objects = list(objects), None
+    scenario.seed = seed
+    return scenario
 
 
 def LoadPipelineScenario(name: str = "Default", *, filename: Path = SCENARIOS_FILE,
