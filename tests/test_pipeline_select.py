@@ -25,6 +25,7 @@ from mgdrake.pipeline.propose import NoPreGraspError
 from mgdrake.pipeline.reach import PlanFirstReachable
 from mgdrake.pipeline.run import CachedProposer, LoadPipelineScenario, SelectionRequest
 from mgdrake.pipeline.select import PlanByArmTrial, ProposalClock, ProposeAndChoose
+from mgdrake.scene import SampleTabletopScene
 from mgdrake.pipeline.simulate import SimulateReachAndLift
 
 FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"
@@ -196,9 +197,17 @@ def test_the_proposal_cache_is_reused_and_keyed_by_the_proposal_settings(pairs, 
         raise AssertionError("the cached proposals must be used")
 
     candidates, info = CachedProposer(NeverCalled, cache=lambda round_: path,
-                                      progress=lambda line: None)(0)
+                                      scene=pairs[0].scene, progress=lambda line: None)(0)
     assert info["sample"] == 12.0 and len(candidates) == 2
     assert candidates[0].X_WH.IsExactlyEqualTo(pairs[0].X_WH)
+    # Proposals saved for another placement of the objects are proposed again, and replaced.
+    moved = SampleTabletopScene(objects, seed=6)
+    assert moved.to_yaml() != pairs[0].scene.to_yaml()
+    fresh, fresh_info = CachedProposer(lambda round_: (pairs[2:3], {"sample": 1.0}),
+                                       cache=lambda round_: path, scene=moved,
+                                       progress=lambda line: None)(0)
+    assert len(fresh) == 1 and fresh_info["sample"] == 1.0
+    assert len(LoadPreGrasps(path)) == 1
     other = SceneTask(setting="Syn-Pl", index=0, objects=objects, scene_seed=5,
                       config=Config(20))
     assert _CachePath(other, SceneScenario(other)) != path

@@ -8,6 +8,7 @@ from pydrake.all import Simulator
 
 from mgdrake.errors import MgdrakeError, PlacementError
 from mgdrake.objects import ObjectNames
+from mgdrake.objects.resting import HOLD_TIME_S
 from mgdrake.scene import SampleTabletopScene, SceneObject, TabletopScene
 from mgdrake.station import FixDesiredStatesToDefaults, MakeStation, Scenario
 
@@ -87,3 +88,24 @@ def test_scene_object_pose_accessor():
                       quaternion_wxyz=[2.0, 0.0, 0.0, 0.0])  # normalised on use
     assert obj.X_WO.translation() == pytest.approx([0.1, 0.0, 0.02])
     assert obj.X_WO.rotation().IsExactlyIdentity()
+
+
+@pytest.mark.parametrize("seed", [500_006, 600_003, 600_004])
+def test_round_objects_stay_put_while_the_arm_reaches(seed):
+    """A bulb on its side rocks for seconds and may then roll away (the simulation has no
+    rolling resistance): sampled placements must hold for as long as a reach and a lift
+    take, not just the first second."""
+    scene = SampleTabletopScene(["bulb", "bulb"], seed=seed)
+    station = MakeStation(Scenario(hand="floating", scene=scene))
+    context = station.CreateDefaultContext()
+    FixDesiredStatesToDefaults(station, context)
+    plant = station.GetSubsystemByName("plant")
+    plant_context = plant.GetMyContextFromRoot(context)
+    bodies = [plant.GetBodyByName(name) for name in scene.InstanceNames()]
+    simulator = Simulator(station, context)
+    simulator.AdvanceTo(1.0)  # settled
+    X1 = [plant.EvalBodyPoseInWorld(plant_context, b).translation() for b in bodies]
+    simulator.AdvanceTo(HOLD_TIME_S)
+    for body, p in zip(bodies, X1):
+        drift = np.linalg.norm(plant.EvalBodyPoseInWorld(plant_context, body).translation() - p)
+        assert drift < 0.002, (body.name(), drift)

@@ -189,6 +189,7 @@ def RunScene(task: SceneTask, progress=None) -> dict:
     propose = None
     if config.pregrasp_cache:
         propose = CachedProposer(ScenarioProposer(scenario, scene, progress=quiet),
+                                 scene=scene,
                                  cache=lambda round_: _CachePath(task, scenario, round_),
                                  progress=quiet)
     perturbations = [SamplePerturbation(scenario.perturbation, len(task.objects),

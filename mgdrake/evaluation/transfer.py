@@ -112,6 +112,7 @@ def RunTransferScene(task: TransferTask, progress=None) -> dict:
     scene = MakePipelineScene(scenario.scene, seed=scenario.seed, warn=quiet)
     cache = Path(task.cache_dir) / SceneKey(task)
     propose = CachedProposer(ScenarioProposer(scenario, scene, progress=quiet),
+                             scene=scene,
                              cache=lambda round_: cache.with_name(f"{cache.name}_r{round_}.yaml"),
                              progress=quiet)
     report = RunPipeline(scenario, scene=scene, propose=propose, perturbations=[],

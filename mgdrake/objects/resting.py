@@ -1,12 +1,20 @@
-"""Resting poses of an object on the table, checked by a short Drake drop.
+"""Resting poses of an object on the table, checked by a Drake drop as long as a reach.
 
 ``trimesh`` finds the quasi-static stable poses of the mesh (faces of its convex hull the
 centre of mass projects into). Some of them are only marginally stable, and the simulated
-object, with its convex pieces and point contact, rolls off them. Each candidate is
-therefore simulated alone on the table for ``drop_time`` with the station's contact
-settings, and only the poses it holds are kept.
+object, with its convex pieces and point contact, rolls off them; the simulation has no
+rolling resistance, so a round object on its side (a bulb) may rock for seconds and then
+roll away. The objects wait on the table while the arm reaches (the measured reaches take
+9-13 s), so each candidate is simulated alone on the table for ``hold_time`` with the
+station's contact settings, and only the poses it settles into and then holds the whole
+time are kept. The check
+is cached on disk by the object's geometry and physics (``DefaultCacheDir()/resting``).
 """
 
+import hashlib
+import json
+import os
+import tempfile
 from functools import lru_cache
 
 import numpy as np
@@ -19,14 +27,33 @@ from pydrake.all import (
 )
 
 from mgdrake.errors import PlacementError
+from mgdrake.objects.decompose import DefaultCacheDir
 from mgdrake.objects.drake_object import AddObject
+from mgdrake.objects.mesh import MeshHash
 from mgdrake.objects.registry import ObjectSpec
 from mgdrake.robot import AddTable
 
+# Bump when the check changes, so old cache entries are not reused.
+_CACHE_VERSION = 2
+# How long a resting pose must hold [s]: the objects wait while the arm reaches (9-13 s
+# measured) and the fingers squeeze.
+HOLD_TIME_S = 20.0
+# How often the drop is checked against the bounds (it stops at the first miss) [s].
+_CHECK_PERIOD_S = 0.5
 
-def _Drift(spec: ObjectSpec, X_TO: np.ndarray, config: MultibodyPlantConfig,
-           drop_time: float) -> tuple[float, float]:
-    """(translation [m], rotation [rad]) the object moves in ``drop_time`` from X_TO."""
+
+def _Drift(X: RigidTransform, X0: RigidTransform) -> tuple[float, float]:
+    """(translation [m], rotation [rad]) from X0 to X."""
+    return (float(np.linalg.norm(X.translation() - X0.translation())),
+            float(X.rotation().InvertAndCompose(X0.rotation()).ToAngleAxis().angle()))
+
+
+def _Holds(spec: ObjectSpec, X_TO: np.ndarray, config: MultibodyPlantConfig, *,
+           settle_time: float, hold_time: float, max_drift: float, max_tilt: float) -> bool:
+    """Whether the object dropped at X_TO settles within the bounds by ``settle_time`` and
+    then stays within them of its settled pose until ``hold_time`` (checked every
+    ``_CHECK_PERIOD_S``; it stops at the first miss). Settling may rock the object by a
+    few degrees for a moment; a pose that holds does not move on afterwards."""
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlant(config, builder)
     AddTable(plant)
@@ -36,14 +63,35 @@ def _Drift(spec: ObjectSpec, X_TO: np.ndarray, config: MultibodyPlantConfig,
     plant.SetDefaultFloatingBaseBodyPose(body, X0)
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
-    Simulator(diagram, context).AdvanceTo(drop_time)
-    X = plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(context), body)
-    return (float(np.linalg.norm(X.translation() - X0.translation())),
-            float(X.rotation().InvertAndCompose(X0.rotation()).ToAngleAxis().angle()))
+    plant_context = plant.GetMyContextFromRoot(context)
+    simulator = Simulator(diagram, context)
+    simulator.AdvanceTo(settle_time)
+    X_settled = plant.EvalBodyPoseInWorld(plant_context, body)
+    reference = X0
+    for t in [settle_time, *np.arange(settle_time + _CHECK_PERIOD_S, hold_time + 1e-9,
+                                      _CHECK_PERIOD_S)]:
+        simulator.AdvanceTo(float(t))
+        drift, tilt = _Drift(plant.EvalBodyPoseInWorld(plant_context, body), reference)
+        if drift > max_drift or tilt > max_tilt:
+            return False
+        reference = X_settled
+    return True
+
+
+def _CacheKey(spec: ObjectSpec, parameters: dict) -> str:
+    """The object's geometry (visual mesh and collision pieces) and physics, with the
+    check's parameters."""
+    pieces = hashlib.sha256()
+    for path in spec.collision_meshes:
+        pieces.update(path.read_bytes())
+    return MeshHash(spec.LoadMesh(), parameters={
+        **parameters, "version": _CACHE_VERSION, "pieces": pieces.hexdigest(),
+        "scale": spec.scale, "mass": spec.mass, "friction": spec.friction})
 
 
 @lru_cache(maxsize=64)
-def RestingPoses(spec: ObjectSpec, *, min_probability: float = 0.02, drop_time: float = 1.0,
+def RestingPoses(spec: ObjectSpec, *, min_probability: float = 0.02, settle_time: float = 1.0,
+                 hold_time: float = HOLD_TIME_S,
                  max_drift: float = 1.5e-3, max_tilt: float = np.radians(3.0),
                  time_step: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
     """Poses X_TO (object on the plane z = 0, origin at its COM) that the object holds.
@@ -51,9 +99,10 @@ def RestingPoses(spec: ObjectSpec, *, min_probability: float = 0.02, drop_time: 
     Args:
         spec: the object.
         min_probability: trimesh stable poses less likely than this are not tried.
-        drop_time: simulated time of the drop check [s].
-        max_drift: largest allowed displacement during the drop [m].
-        max_tilt: largest allowed rotation during the drop [rad].
+        settle_time: when the dropped object must have settled within the bounds [s].
+        hold_time: until when it must then stay within them of its settled pose [s].
+        max_drift: largest allowed displacement while settling, and after it [m].
+        max_tilt: largest allowed rotation while settling, and after it [rad].
         time_step: the plant's step (SAP, point contact, as in the station).
 
     Returns:
@@ -63,15 +112,36 @@ def RestingPoses(spec: ObjectSpec, *, min_probability: float = 0.02, drop_time: 
         PlacementError: the object holds none of its candidate poses.
     """
     transforms, probs = spec.LoadMesh().compute_stable_poses(n_samples=1)
-    config = MultibodyPlantConfig(time_step=time_step, discrete_contact_approximation="sap",
-                                  contact_model="point")
-    keep = []
-    for i in np.flatnonzero(probs >= min_probability):
-        drift, tilt = _Drift(spec, transforms[i], config, drop_time)
-        if drift <= max_drift and tilt <= max_tilt:
-            keep.append(i)
+    candidates = np.flatnonzero(probs >= min_probability)
+    parameters = {"min_probability": min_probability, "settle_time": settle_time,
+                  "hold_time": hold_time,
+                  "max_drift": max_drift, "max_tilt": max_tilt, "time_step": time_step}
+    entry = DefaultCacheDir() / "resting" / f"{_CacheKey(spec, parameters)}.json"
+    if entry.is_file():
+        keep = json.loads(entry.read_text())["kept"]
+    else:
+        config = MultibodyPlantConfig(time_step=time_step, discrete_contact_approximation="sap",
+                                      contact_model="point")
+        keep = []
+        for i in candidates:
+            if _Holds(spec, transforms[i], config, settle_time=settle_time,
+                      hold_time=hold_time, max_drift=max_drift, max_tilt=max_tilt):
+                keep.append(int(i))
+        _WriteAtomically(entry, {"object": spec.name, "parameters": parameters,
+                                 "candidates": candidates.tolist(), "kept": keep})
     if not keep:
-        raise PlacementError(f"'{spec.name}' holds none of its {len(probs)} stable resting "
-                             f"poses in simulation; check its mesh and convex pieces")
+        raise PlacementError(f"'{spec.name}' holds none of its {len(candidates)} stable "
+                             f"resting poses for {hold_time:.0f} s in simulation; check its "
+                             f"mesh and convex pieces")
     kept = probs[keep]
     return transforms[keep], kept / kept.sum()
+
+
+def _WriteAtomically(path, record: dict) -> None:
+    """Writes a cache entry by renaming a finished file into place (concurrent processes
+    write identical entries)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        json.dump(record, f)
+    os.replace(tmp, path)

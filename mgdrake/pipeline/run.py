@@ -384,7 +384,7 @@ def ScenarioProposer(scenario: PipelineScenario, scene: TabletopScene, *, progre
     return Propose
 
 
-def CachedProposer(propose, *, cache, progress=print):
+def CachedProposer(propose, *, cache, scene: TabletopScene | None = None, progress=print):
     """``propose`` with each round's proposals saved to, and read back from, files.
 
     Args:
@@ -392,6 +392,8 @@ def CachedProposer(propose, *, cache, progress=print):
         cache: ``cache(round) -> Path``: the round's PreGrasp YAML; a JSON beside it (same
             stem) holds its timings, or the error of a round that proposed nothing, and is
             written last, so a round is cached only once complete.
+        scene: the scene being proposed for: cached proposals made for another scene (the
+            scene sampler changed since they were saved) are proposed again and replaced.
         progress: called with one line of text when a round comes from the cache.
     """
     def Propose(round_: int) -> tuple[list, dict]:
@@ -399,10 +401,14 @@ def CachedProposer(propose, *, cache, progress=print):
         info_path = path.with_suffix(".json")
         if info_path.exists():
             info = json.loads(info_path.read_text())
-            if "error" in info:
-                raise NoPreGraspError(info["error"])
-            progress(f"proposals from {path}")
-            return LoadPreGrasps(path), info
+            cached = [] if "error" in info else LoadPreGrasps(path)
+            if scene is None or all(c.scene.to_yaml() == scene.to_yaml() for c in cached):
+                if "error" in info:
+                    raise NoPreGraspError(info["error"])
+                progress(f"proposals from {path}")
+                return cached, info
+            progress(f"the proposals in {path} are for another placement of the objects; "
+                     f"proposing again")
         path.parent.mkdir(parents=True, exist_ok=True)
         try:
             candidates, info = propose(round_)
