@@ -15,11 +15,11 @@ from pydrake.all import MultibodyPlant
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.hand.hand_model import HandModel
-from mgdrake.planning.ik import UnreachableError
+from mgdrake.planning.ik import SolveArmIk, UnreachableError
 from mgdrake.planning.planning_plant import MakePlanningPlant
 from mgdrake.planning.reach import PlanReach, ReachConfig, ReachPlan
 from mgdrake.planning.timing import TimedPath, TimePath
-from mgdrake.robot import ARM_INSTANCE
+from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE
 from mgdrake.station import Scenario
 
 # Our choice; the UR10e's data sheet gives speeds only (see benchmarks/RESULTS.md, reach).
@@ -60,6 +60,42 @@ def OpenedFingers(finger_positions: np.ndarray, opening: float) -> np.ndarray:
     return np.asarray(finger_positions) + opening * (q_open - np.asarray(finger_positions))
 
 
+def FreeFingersOpened(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
+                      finger_positions: np.ndarray, opening: float) -> np.ndarray:
+    """The pre-grasp's fingers with each finger opened by ``opening`` where that finger,
+    opened alone, stays clear of the objects and the table; the others keep their contacts.
+
+    Args:
+        planning: the planning plant.
+        context: its context (changed: left at ``q_pregrasp``).
+        q_pregrasp: the plant's positions at the pre-grasp (the grasp's own fingers).
+        finger_positions: the pre-grasp's 22 finger joints (HandModel order).
+        opening: how far each free finger opens (``OpenedFingers``).
+    """
+    hand_model = HandModel()
+    hand = planning.GetModelInstanceByName(HAND_INSTANCE)
+    opened = OpenedFingers(finger_positions, opening)
+    fingers = np.array(finger_positions, dtype=float)
+    for prefix in dict.fromkeys(name[:2] for name in hand_model.finger_joints):
+        rows = [i for i, name in enumerate(hand_model.finger_joints) if name.startswith(prefix)]
+        joints = [planning.GetJointByName(hand_model.finger_joints[i], hand) for i in rows]
+        q = np.array(q_pregrasp, dtype=float)
+        for i, joint in zip(rows, joints):
+            q[joint.position_start()] = opened[i]
+        planning.SetPositions(context, q)
+        bodies = {joint.child_body().index() for joint in joints}
+        query = planning.get_geometry_query_input_port().Eval(context)
+        inspector = query.inspector()
+        clear = all(
+            pair.distance > 0.0 for pair in query.ComputeSignedDistancePairwiseClosestPoints(0.01)
+            if bodies & {planning.GetBodyFromFrameId(inspector.GetFrameId(g)).index()
+                         for g in (pair.id_A, pair.id_B)})
+        if clear:
+            fingers[rows] = opened[rows]
+    planning.SetPositions(context, q_pregrasp)
+    return fingers
+
+
 def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
                         arm_positions: list[float] | None = None,
                         max_attempts: int = 5, config: ReachConfig = ReachConfig(),
@@ -71,7 +107,8 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
     open: pre-grasp contacts sit on the surfaces, and fingers that close while the palm
     still moves push the objects; the lifting controller closes them from there. Where the
     opened fingers would collide (they can swing into a neighbouring object), the grasp's
-    own fingers are tried before the next candidate.
+    fingers that stay clear alone are opened (``FreeFingersOpened``), and last the grasp's
+    own are tried, before the next candidate.
 
     Args:
         pregrasps: candidates, best first (all of one scene).
@@ -95,20 +132,37 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
     home = Scenario().arm_positions if arm_positions is None else arm_positions
     reasons = [] if reasons is None else reasons
     for attempt, pregrasp in enumerate(pregrasps[:max_attempts], start=1):
-        # Opened fingers can swing into a neighbouring object; then try the grasp's own.
-        for opening in dict.fromkeys((finger_opening, 0.0)):
+        # Opened fingers can swing into a neighbouring object or the table; then open only
+        # the fingers that stay clear, and last arrive on the grasp's own fingers (whose
+        # closing leg ends in contact, and drags a fingertip over the object while the
+        # palm still moves).
+        tries = ("all fingers", "free fingers", "no finger") if finger_opening else ("no finger",)
+        for label in tries:
             planning.SetPositions(context, planning.GetModelInstanceByName(ARM_INSTANCE), home)
             try:
-                plan = PlanReach(planning, context, pregrasp.X_WH,
-                                 OpenedFingers(pregrasp.finger_positions, opening),
-                                 config=config, seed=seed)
+                if label == "all fingers":
+                    fingers = OpenedFingers(pregrasp.finger_positions, finger_opening)
+                elif label == "free fingers":
+                    q_pregrasp = SolveArmIk(planning, context, pregrasp.X_WH,
+                                            pregrasp.finger_positions, config=config.ik,
+                                            seed=seed)
+                    fingers = FreeFingersOpened(planning, context, q_pregrasp,
+                                                pregrasp.finger_positions, finger_opening)
+                    planning.SetPositions(context, planning.GetModelInstanceByName(
+                        ARM_INSTANCE), home)
+                    if np.array_equal(fingers, pregrasp.finger_positions):
+                        continue  # no finger is free: the next try is the same
+                else:
+                    fingers = np.asarray(pregrasp.finger_positions)
+                plan = PlanReach(planning, context, pregrasp.X_WH, fingers, config=config,
+                                 seed=seed)
             except UnreachableError as e:
                 reasons.append(str(e))
-                progress(f"reach: candidate {attempt}, fingers {opening:.0%} open: "
+                progress(f"reach: candidate {attempt}, {label} {finger_opening:.0%} open: "
                          f"unreachable ({str(e)[:200]})")
                 continue
-            progress(f"reach: candidate {attempt}, fingers {opening:.0%} open: planned in "
-                     f"{plan.plan_time_s:.2f} s")
+            progress(f"reach: candidate {attempt}, {label} {finger_opening:.0%} open: "
+                     f"planned in {plan.plan_time_s:.2f} s")
             yield Reach(pregrasp, planning, plan, TimeReach(planning, plan), attempt,
                         time.perf_counter() - start)
             break

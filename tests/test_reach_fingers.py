@@ -1,0 +1,70 @@
+"""Where the reach leaves the fingers: opened where they stay clear, on their contacts where not."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mgdrake.grasp.pregrasp import LoadPreGrasps
+from mgdrake.hand.hand_model import HandModel
+from mgdrake.planning.ik import SolveArmIk, UnreachableError
+from mgdrake.planning.planning_plant import MakePlanningPlant
+from mgdrake.pipeline.reach import FreeFingersOpened, OpenedFingers
+from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE
+from mgdrake.station import Scenario
+
+FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"
+
+
+@pytest.fixture(scope="module")
+def at_pregrasp():
+    """The first fixture pair the arm reaches, with the arm's configuration at it."""
+    for pregrasp in [p for p in LoadPreGrasps(FIXTURE) if len(p.scene.objects) == 2]:
+        diagram, planning = MakePlanningPlant(pregrasp.scene)
+        context = planning.GetMyContextFromRoot(diagram.CreateDefaultContext())
+        planning.SetPositions(context, planning.GetModelInstanceByName(ARM_INSTANCE),
+                              Scenario().arm_positions)
+        try:
+            q = SolveArmIk(planning, context, pregrasp.X_WH, pregrasp.finger_positions)
+        except UnreachableError:
+            continue
+        return pregrasp, planning, context, q
+    raise AssertionError("no fixture pre-grasp is reachable")
+
+
+def _Fingers(planning, q, fingers):
+    """The plant's positions at ``q`` with the 22 finger joints set."""
+    hand = planning.GetModelInstanceByName(HAND_INSTANCE)
+    q = np.array(q)
+    for name, value in zip(HandModel().finger_joints, fingers):
+        q[planning.GetJointByName(name, hand).position_start()] = value
+    return q
+
+
+def _Distance(planning, context, q) -> float:
+    planning.SetPositions(context, q)
+    query = planning.get_geometry_query_input_port().Eval(context)
+    return min(p.distance for p in query.ComputeSignedDistancePairwiseClosestPoints(0.01))
+
+
+def test_free_fingers_open_and_stay_clear(at_pregrasp):
+    pregrasp, planning, context, q = at_pregrasp
+    own = np.asarray(pregrasp.finger_positions)
+    fingers = FreeFingersOpened(planning, context, q, own, 0.2)
+    opened = OpenedFingers(own, 0.2)
+    # Each joint is either opened or the grasp's own, and opened joints came in whole fingers.
+    moved = ~np.isclose(fingers, own)
+    assert np.allclose(fingers[moved], opened[moved])
+    assert moved.any()
+    # All the opened fingers together keep clear of everything the closed ones did not touch.
+    assert _Distance(planning, context, _Fingers(planning, q, fingers)) >= min(
+        0.0, _Distance(planning, context, _Fingers(planning, q, own)))
+
+
+def test_fingers_that_would_push_into_an_object_keep_their_contacts(at_pregrasp):
+    pregrasp, planning, context, q = at_pregrasp
+    own = np.asarray(pregrasp.finger_positions)
+    # "Opening" by a negative share closes every finger further, into the objects.
+    fingers = FreeFingersOpened(planning, context, q, own, -0.5)
+    assert not np.allclose(fingers, OpenedFingers(own, -0.5))
+    assert np.isclose(fingers, own).sum() >= 4  # at least one whole finger stayed
