@@ -80,6 +80,20 @@ class TabletopScene:
             names.append(spec.name if count == 0 else f"{spec.name}_{count}")
         return names
 
+    def SamePlacement(self, other: "TabletopScene", *, tolerance: float = 1e-6) -> bool:
+        """Whether ``other`` holds the same objects (names and sizes) at the same poses,
+        to ``tolerance`` (m, and rad of rotation); the seed does not count."""
+        if [s.name for s in self.Specs()] != [s.name for s in other.Specs()]:
+            return False
+        for a, b, spec_a, spec_b in zip(self.objects, other.objects, self.Specs(),
+                                        other.Specs()):
+            X_AB = a.X_WO.InvertAndCompose(b.X_WO)
+            if (abs(spec_a.scale - spec_b.scale) > tolerance
+                    or np.linalg.norm(X_AB.translation()) > tolerance
+                    or X_AB.rotation().ToAngleAxis().angle() > tolerance):
+                return False
+        return True
+
     def to_yaml(self) -> str:
         return yaml_dump_typed(self)
 

@@ -59,6 +59,8 @@ def test_fixture_reach_respects_limits_coupling_and_clearance(planning):
     # Collision clearance at samples between the optimiser's (a small allowance for the
     # spline between constrained samples): the approach leg's and the closing leg's funnel
     # bound, then the final one.
+    # The fingers arrive clear of the cube, so the closing leg's tail may not touch it.
+    assert plan.tail_clearance > 0.0
     closing = plan.trajectory.segment(1)
     start, duration = closing.start_time(), closing.end_time() - closing.start_time()
     tolerance = config.path_check_tolerance
@@ -72,7 +74,7 @@ def test_fixture_reach_respects_limits_coupling_and_clearance(planning):
         elif t < start + config.closing_funnel * duration:
             bound = config.closing_clearance
         else:
-            bound = config.final_clearance
+            bound = plan.tail_clearance
         assert worst > bound - tolerance, (t, worst, bound)
     plant.SetPositions(context, plan.q_home)
 

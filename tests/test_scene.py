@@ -109,3 +109,15 @@ def test_round_objects_stay_put_while_the_arm_reaches(seed):
     for body, p in zip(bodies, X1):
         drift = np.linalg.norm(plant.EvalBodyPoseInWorld(plant_context, body).translation() - p)
         assert drift < 0.002, (body.name(), drift)
+
+
+def test_same_placement_ignores_the_seed_and_rounding_but_not_a_move():
+    scene = SampleTabletopScene(["cube", "duck"], seed=3)
+    copy = TabletopScene.from_yaml(scene.to_yaml())
+    copy.seed = None
+    copy.objects[0].scale = 1.0  # the registry's own scale, written out
+    copy.objects[1].quaternion_wxyz = [q + 1e-12 for q in copy.objects[1].quaternion_wxyz]
+    assert scene.SamePlacement(copy)
+    copy.objects[1].translation[0] += 0.001
+    assert not scene.SamePlacement(copy)
+    assert not scene.SamePlacement(SampleTabletopScene(["cube", "pear"], seed=3))

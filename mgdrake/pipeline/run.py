@@ -402,7 +402,7 @@ def CachedProposer(propose, *, cache, scene: TabletopScene | None = None, progre
         if info_path.exists():
             info = json.loads(info_path.read_text())
             cached = [] if "error" in info else LoadPreGrasps(path)
-            if scene is None or all(c.scene.to_yaml() == scene.to_yaml() for c in cached):
+            if scene is None or all(c.scene.SamePlacement(scene) for c in cached):
                 if "error" in info:
                     raise NoPreGraspError(info["error"])
                 progress(f"proposals from {path}")

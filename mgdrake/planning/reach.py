@@ -7,9 +7,10 @@ a Drake ``KinematicTrajectoryOptimization`` (a B-spline over the 30 arm and hand
 with position and velocity limits, the J0 = J1 couplings as linear constraints on the
 control points, and ``MinimumDistanceLowerBoundConstraint`` at sample points along the path.
 The closing leg keeps ``closing_clearance`` from everything over its first
-``closing_funnel`` and may touch only after that: the objects can lie a few millimetres
-from where they were planned, and an end-to-end diagnosis (``benchmarks/RESULTS.md``) found
-fingers that grazed them on the way in pushing them 20-36 mm.
+``closing_funnel`` and after that comes no closer than its end configuration does (fingers
+that end on their contacts may touch; fingers that arrive open may not): the objects can lie
+a few millimetres from where they were planned, and diagnoses (``benchmarks/RESULTS.md``)
+found fingers that grazed them on the way in pushing them 20-60 mm.
 """
 
 import time
@@ -49,8 +50,13 @@ class ReachConfig:
             closing leg's path [m]: the objects may lie a few millimetres from where they
             were planned, and fingers that graze them on the way in push them away.
         closing_funnel: the share of the closing leg held at ``closing_clearance``.
-        final_clearance: minimum signed distance over the rest of the closing leg; negative
-            so the fingers may touch their objects within 1 mm at the pre-grasp [m].
+        final_clearance: the lowest minimum signed distance over the rest of the closing
+            leg; negative so the fingers may touch their objects within 1 mm at the
+            pre-grasp [m]. The rest of the leg comes no closer than its end configuration
+            does, less ``goal_margin`` (``TailClearance``): fingers that arrive open do not
+            touch on the way in.
+        goal_margin: how far below the end configuration's own clearance the rest of the
+            closing leg may dip [m].
         min_duration, max_duration: bounds on each leg's duration [s].
         path_check_tolerance: how far below the clearance the densely checked path may dip
             between the optimiser's collision samples [m].
@@ -62,8 +68,9 @@ class ReachConfig:
     collision_samples: int = 20
     clearance: float = 0.004
     closing_clearance: float = 0.004
-    closing_funnel: float = 0.6
+    closing_funnel: float = 0.8
     final_clearance: float = -0.001
+    goal_margin: float = 0.001
     min_duration: float = 0.5
     max_duration: float = 8.0
     path_check_tolerance: float = 0.002
@@ -79,6 +86,7 @@ class ReachPlan:
     q_approach: np.ndarray
     q_goal: np.ndarray
     plan_time_s: float
+    tail_clearance: float  # the bound over the closing leg after its funnel [m]
 
 
 def _Leg(plant: MultibodyPlant, context, q_start: np.ndarray, q_end: np.ndarray,
@@ -178,8 +186,10 @@ def PlanReach(plant: MultibodyPlant, context, X_WH: RigidTransform,
     # Seeded from the pre-grasp solution, so both lie on the same arm configuration branch.
     q_approach = SolveArmIk(plant, context, X_WA, np.zeros(len(index)), config=approach_ik,
                             seed=seed, q_nominal=q_goal)
+    tail = TailClearance(plant, context, q_goal, config)
+    plant.SetPositions(context, q_home)
     first = _Leg(plant, context, q_home, q_approach, config.clearance, config, couplings)
-    second = _Leg(plant, context, q_approach, q_goal, config.final_clearance, config, couplings,
+    second = _Leg(plant, context, q_approach, q_goal, tail, config, couplings,
                   funnel=(config.closing_funnel, config.closing_clearance))
     plant.SetPositions(context, q_home)
     basis = second.basis()
@@ -187,4 +197,22 @@ def PlanReach(plant: MultibodyPlant, context, X_WH: RigidTransform,
         BsplineBasis(basis.order(), np.asarray(basis.knots()) + first.end_time()),
         second.control_points())
     trajectory = CompositeTrajectory([first, shifted])
-    return ReachPlan(trajectory, q_home, q_approach, q_goal, time.perf_counter() - start)
+    return ReachPlan(trajectory, q_home, q_approach, q_goal, time.perf_counter() - start, tail)
+
+
+def TailClearance(plant: MultibodyPlant, context, q_goal: np.ndarray,
+                  config: ReachConfig) -> float:
+    """The closing leg's bound after its funnel: as close as its end configuration comes
+    (less ``goal_margin``), between ``final_clearance`` and ``closing_clearance`` [m].
+
+    A fingertip that the path lets touch an object while the palm still moves drags it
+    (20-60 mm measured, ``benchmarks/RESULTS.md``); only fingers that end on their contacts
+    need to come that close. Leaves ``context`` at ``q_goal``.
+    """
+    plant.SetPositions(context, q_goal)
+    query = plant.get_geometry_query_input_port().Eval(context)
+    reach = config.closing_clearance + config.goal_margin
+    closest = min([reach] + [p.distance for p in
+                             query.ComputeSignedDistancePairwiseClosestPoints(reach)])
+    return float(np.clip(closest - config.goal_margin, config.final_clearance,
+                         config.closing_clearance))
