@@ -9,7 +9,7 @@ from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.planning.ik import SolveArmIk, UnreachableError
 from mgdrake.planning.planning_plant import MakePlanningPlant
-from mgdrake.pipeline.reach import FreeFingersOpened, OpenedFingers
+from mgdrake.pipeline.reach import FallbackOpenings, FreeFingersOpened, OpenedFingers
 from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE
 from mgdrake.station import Scenario
 
@@ -50,12 +50,16 @@ def _Distance(planning, context, q) -> float:
 def test_free_fingers_open_and_stay_clear(at_pregrasp):
     pregrasp, planning, context, q = at_pregrasp
     own = np.asarray(pregrasp.finger_positions)
-    fingers = FreeFingersOpened(planning, context, q, own, 0.2)
-    opened = OpenedFingers(own, 0.2)
-    # Each joint is either opened or the grasp's own, and opened joints came in whole fingers.
-    moved = ~np.isclose(fingers, own)
-    assert np.allclose(fingers[moved], opened[moved])
-    assert moved.any()
+    fingers = FreeFingersOpened(planning, context, q, own, FallbackOpenings(0.2))
+    # Each finger is the grasp's own or opened by one of the shares, as a whole.
+    share = np.zeros(len(own))
+    for k, name in enumerate(HandModel().finger_joints):
+        same = [j for j, other in enumerate(HandModel().finger_joints) if other[:2] == name[:2]]
+        candidates = [s for s in (0.0, *FallbackOpenings(0.2))
+                      if np.allclose(fingers[same], OpenedFingers(own, s)[same])]
+        assert candidates, name
+        share[k] = max(candidates)
+    assert (share > 0).any()
     # All the opened fingers together keep clear of everything the closed ones did not touch.
     assert _Distance(planning, context, _Fingers(planning, q, fingers)) >= min(
         0.0, _Distance(planning, context, _Fingers(planning, q, own)))
@@ -65,6 +69,6 @@ def test_fingers_that_would_push_into_an_object_keep_their_contacts(at_pregrasp)
     pregrasp, planning, context, q = at_pregrasp
     own = np.asarray(pregrasp.finger_positions)
     # "Opening" by a negative share closes every finger further, into the objects.
-    fingers = FreeFingersOpened(planning, context, q, own, -0.5)
+    fingers = FreeFingersOpened(planning, context, q, own, (-0.5,))
     assert not np.allclose(fingers, OpenedFingers(own, -0.5))
     assert np.isclose(fingers, own).sum() >= 4  # at least one whole finger stayed

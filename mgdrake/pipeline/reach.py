@@ -60,40 +60,58 @@ def OpenedFingers(finger_positions: np.ndarray, opening: float) -> np.ndarray:
     return np.asarray(finger_positions) + opening * (q_open - np.asarray(finger_positions))
 
 
+def FallbackOpenings(finger_opening: float) -> tuple[float, ...]:
+    """The openings a finger tries when the hand's full opening collides: the requested
+    one, then half, a quarter and a tenth of it (a tenth of 0.2 still lifts a fingertip
+    about a millimetre off its contact)."""
+    return (finger_opening, finger_opening / 2, finger_opening / 4, finger_opening / 10)
+
+
 def FreeFingersOpened(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
-                      finger_positions: np.ndarray, opening: float) -> np.ndarray:
-    """The pre-grasp's fingers with each finger opened by ``opening`` where that finger,
-    opened alone, stays clear of the objects and the table; the others keep their contacts.
+                      finger_positions: np.ndarray, openings: tuple[float, ...], *,
+                      min_gap: float = 0.001) -> np.ndarray:
+    """The pre-grasp's fingers, each opened by the largest of ``openings`` at which that
+    finger alone stays ``min_gap`` clear of the objects and the table; a finger clear at
+    none of them keeps its contacts.
 
     Args:
         planning: the planning plant.
         context: its context (changed: left at ``q_pregrasp``).
         q_pregrasp: the plant's positions at the pre-grasp (the grasp's own fingers).
         finger_positions: the pre-grasp's 22 finger joints (HandModel order).
-        opening: how far each free finger opens (``OpenedFingers``).
+        openings: the shares to try, largest first (``OpenedFingers``).
+        min_gap: the clearance a finger needs to count as clear [m].
     """
     hand_model = HandModel()
     hand = planning.GetModelInstanceByName(HAND_INSTANCE)
-    opened = OpenedFingers(finger_positions, opening)
     fingers = np.array(finger_positions, dtype=float)
     for prefix in dict.fromkeys(name[:2] for name in hand_model.finger_joints):
         rows = [i for i, name in enumerate(hand_model.finger_joints) if name.startswith(prefix)]
         joints = [planning.GetJointByName(hand_model.finger_joints[i], hand) for i in rows]
-        q = np.array(q_pregrasp, dtype=float)
-        for i, joint in zip(rows, joints):
-            q[joint.position_start()] = opened[i]
-        planning.SetPositions(context, q)
         bodies = {joint.child_body().index() for joint in joints}
-        query = planning.get_geometry_query_input_port().Eval(context)
-        inspector = query.inspector()
-        clear = all(
-            pair.distance > 0.0 for pair in query.ComputeSignedDistancePairwiseClosestPoints(0.01)
-            if bodies & {planning.GetBodyFromFrameId(inspector.GetFrameId(g)).index()
-                         for g in (pair.id_A, pair.id_B)})
-        if clear:
-            fingers[rows] = opened[rows]
+        for opening in openings:
+            opened = OpenedFingers(finger_positions, opening)
+            q = np.array(q_pregrasp, dtype=float)
+            for i, joint in zip(rows, joints):
+                q[joint.position_start()] = opened[i]
+            if _BodiesClearance(planning, context, q, bodies, min_gap) >= min_gap:
+                fingers[rows] = opened[rows]
+                break
     planning.SetPositions(context, q_pregrasp)
     return fingers
+
+
+def _BodiesClearance(planning: MultibodyPlant, context, q: np.ndarray, bodies: set,
+                     horizon: float) -> float:
+    """The smallest signed distance from ``bodies`` to anything at ``q`` (``horizon`` and
+    above count as ``horizon``) [m]."""
+    planning.SetPositions(context, q)
+    query = planning.get_geometry_query_input_port().Eval(context)
+    inspector = query.inspector()
+    return min([horizon] + [
+        pair.distance for pair in query.ComputeSignedDistancePairwiseClosestPoints(horizon)
+        if bodies & {planning.GetBodyFromFrameId(inspector.GetFrameId(g)).index()
+                     for g in (pair.id_A, pair.id_B)}])
 
 
 def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
@@ -103,12 +121,11 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
                         reasons: list[str] | None = None) -> Iterator[Reach]:
     """Plans reaches to the ranked pre-grasps in order, yielding each one the arm can reach.
 
-    The reach ends at the pre-grasp's palm pose with the fingers ``finger_opening`` of the way
-    open: pre-grasp contacts sit on the surfaces, and fingers that close while the palm
-    still moves push the objects; the lifting controller closes them from there. Where the
-    opened fingers would collide (they can swing into a neighbouring object), the grasp's
-    fingers that stay clear alone are opened (``FreeFingersOpened``), and last the grasp's
-    own are tried, before the next candidate.
+    The reach ends at the pre-grasp's palm pose with each finger opened as far as it stays
+    clear, up to ``finger_opening`` of the way open (``FreeFingersOpened``): pre-grasp
+    contacts sit on the surfaces, and fingers that close while the palm still moves push
+    the objects; the lifting controller closes them from there. Where no such reach is
+    found, the grasp's own fingers are tried before the next candidate.
 
     Args:
         pregrasps: candidates, best first (all of one scene).
@@ -132,37 +149,31 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
     home = Scenario().arm_positions if arm_positions is None else arm_positions
     reasons = [] if reasons is None else reasons
     for attempt, pregrasp in enumerate(pregrasps[:max_attempts], start=1):
-        # Opened fingers can swing into a neighbouring object or the table; then open only
-        # the fingers that stay clear, and last arrive on the grasp's own fingers (whose
-        # closing leg ends in contact, and drags a fingertip over the object while the
-        # palm still moves).
-        tries = ("all fingers", "free fingers", "no finger") if finger_opening else ("no finger",)
+        # Each finger opens as far as it stays clear: an opened finger can swing into a
+        # neighbouring object or the table, and one that opens along its contact's surface
+        # stays on it. Last the grasp's own fingers are tried. A reach that ends in contact
+        # drags a fingertip over the object while the palm still moves.
+        tries = ("opened fingers", "own fingers") if finger_opening else ("own fingers",)
         for label in tries:
             planning.SetPositions(context, planning.GetModelInstanceByName(ARM_INSTANCE), home)
             try:
-                if label == "all fingers":
-                    fingers = OpenedFingers(pregrasp.finger_positions, finger_opening)
-                elif label == "free fingers":
-                    q_pregrasp = SolveArmIk(planning, context, pregrasp.X_WH,
-                                            pregrasp.finger_positions, config=config.ik,
-                                            seed=seed)
-                    fingers = FreeFingersOpened(planning, context, q_pregrasp,
-                                                pregrasp.finger_positions, finger_opening)
+                fingers = np.asarray(pregrasp.finger_positions)
+                if label == "opened fingers":
+                    q_pregrasp = SolveArmIk(planning, context, pregrasp.X_WH, fingers,
+                                            config=config.ik, seed=seed)
+                    fingers = FreeFingersOpened(planning, context, q_pregrasp, fingers,
+                                                FallbackOpenings(finger_opening))
                     planning.SetPositions(context, planning.GetModelInstanceByName(
                         ARM_INSTANCE), home)
-                    if np.array_equal(fingers, pregrasp.finger_positions):
-                        continue  # no finger is free: the next try is the same
-                else:
-                    fingers = np.asarray(pregrasp.finger_positions)
                 plan = PlanReach(planning, context, pregrasp.X_WH, fingers, config=config,
                                  seed=seed)
             except UnreachableError as e:
                 reasons.append(str(e))
-                progress(f"reach: candidate {attempt}, {label} {finger_opening:.0%} open: "
-                         f"unreachable ({str(e)[:200]})")
+                progress(f"reach: candidate {attempt}, {label}: unreachable "
+                         f"({str(e)[:200]})")
                 continue
-            progress(f"reach: candidate {attempt}, {label} {finger_opening:.0%} open: "
-                     f"planned in {plan.plan_time_s:.2f} s")
+            progress(f"reach: candidate {attempt}, {label}: planned in "
+                     f"{plan.plan_time_s:.2f} s")
             yield Reach(pregrasp, planning, plan, TimeReach(planning, plan), attempt,
                         time.perf_counter() - start)
             break

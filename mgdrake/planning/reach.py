@@ -70,7 +70,7 @@ class ReachConfig:
     closing_clearance: float = 0.004
     closing_funnel: float = 0.8
     final_clearance: float = -0.001
-    goal_margin: float = 0.001
+    goal_margin: float = 0.0005
     min_duration: float = 0.5
     max_duration: float = 8.0
     path_check_tolerance: float = 0.002
