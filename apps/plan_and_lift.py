@@ -63,7 +63,8 @@ def _Parser() -> argparse.ArgumentParser:
                            help="lift.controller")
     shorthand.add_argument("--policy-checkpoint", help="lift.policy_checkpoint")
     shorthand.add_argument("--no-cameras", action="store_true",
-                           help="lift.cameras: false (faster)")
+                           help="lift.cameras: false and lift.object_poses: privileged "
+                                "(faster; the controller reads the simulation's poses)")
     outputs = parser.add_argument_group("outputs")
     outputs.add_argument("--html", type=Path, help="Meshcat recording (HTML)")
     outputs.add_argument("--report", type=Path, help="JSON report")
@@ -90,6 +91,7 @@ def _Scenario(args: argparse.Namespace):
         (args.controller, scenario.lift, "controller", None),
         (args.policy_checkpoint, scenario.lift, "policy_checkpoint", None),
         (False if args.no_cameras else None, scenario.lift, "cameras", None),
+        ("privileged" if args.no_cameras else None, scenario.lift, "object_poses", None),
     ]
     for value, owner, name, convert in shorthands:
         if value is not None:

@@ -22,7 +22,12 @@ not once per step). Three behaviours, chosen by ``LiftControllerConfig.controlle
   the QP forces alone lifted fewer pre-grasps than the plain squeeze). All ramp in over
   ``squeeze_s``; then the palm rises while the QP keeps holding.
 
-Ports: input ``state`` (the plant state); outputs ``hand.desired_state`` (20 hand actuators,
+The model-based QP reads the objects' poses from the plant state (``object_poses:
+privileged``) or from the ``object_poses`` input (``estimated``: a list of X_WO in scene order,
+an ``ObjectPoseEstimator``'s), the hand's own configuration always from the state.
+
+Ports: input ``state`` (the plant state) and ``object_poses`` (abstract, list of
+``RigidTransform``; only read with ``object_poses: estimated``); outputs ``hand.desired_state`` (20 hand actuators,
 [q_d, v_d]), ``base.desired_state`` (floating) or ``arm.desired_state`` (arm) (6 joints,
 [q_d, v_d]), and ``action`` (the last command: the 18 actuated finger targets then the 6
 driven-joint targets), all read from the discrete state.
@@ -30,12 +35,14 @@ driven-joint targets), all read from the discrete state.
 
 import numpy as np
 from pydrake.all import (
+    AbstractValue,
     BasicVector,
     Context,
     DiscreteValues,
     EventStatus,
     LeafSystem,
     MultibodyPlant,
+    RigidTransform,
 )
 
 from mgdrake.grasp.pregrasp import PreGrasp
@@ -102,6 +109,10 @@ class LiftController(LeafSystem):
         self._gap_offset = self._GapOffsets()
 
         self._state_port = self.DeclareVectorInputPort("state", plant.num_multibody_states())
+        self._scene_bodies = [plant.GetBodyByName(name).index()
+                              for name in pregrasp.scene.InstanceNames()]
+        self._poses_port = self.DeclareAbstractInputPort(
+            "object_poses", AbstractValue.Make([RigidTransform()] * len(self._scene_bodies)))
         initial = np.concatenate([self._q_pre, np.zeros(NUM_HAND),
                                   *self._lift.Targets(0.0)])
         self._command = self.DeclareDiscreteState(initial)
@@ -155,14 +166,27 @@ class LiftController(LeafSystem):
         if config.controller == "squeeze":
             q_hand = self._q_pre + ramp * config.squeeze_offset_rad * self._closing
         elif config.controller == "model_based":
-            q_hand = self._ModelBasedTargets(x, t, ramp)
+            q_hand = self._ModelBasedTargets(context, x, t, ramp)
         q_hand = np.clip(q_hand, self._act.lower, self._act.upper)
         discrete_state.set_value(np.concatenate([q_hand, np.zeros(NUM_HAND), q_drv, v_drv]))
         return EventStatus.Succeeded()
 
-    def _ModelBasedTargets(self, x: np.ndarray, t: float, ramp: float) -> np.ndarray:
-        config = self._config
+    def _SetModelState(self, context: Context, x: np.ndarray) -> None:
+        """The controller's model at the plant state, with the objects where the configured
+        source says they are."""
         self._plant.SetPositionsAndVelocities(self._context, x)
+        if self._config.object_poses != "estimated":
+            return
+        if not self._poses_port.HasValue(context):
+            raise RuntimeError("LiftController with object_poses 'estimated' needs its "
+                               "object_poses input connected (an ObjectPoseEstimator)")
+        for body, X_WO in zip(self._scene_bodies, self._poses_port.Eval(context)):
+            self._plant.SetFreeBodyPose(self._context, self._plant.get_body(body), X_WO)
+
+    def _ModelBasedTargets(self, context: Context, x: np.ndarray, t: float,
+                           ramp: float) -> np.ndarray:
+        config = self._config
+        self._SetModelState(context, x)
         _, _, a_z = MinimumJerk(t - config.squeeze_s, config.lift_s)
         a_z *= config.lift_height_m
         forces = []

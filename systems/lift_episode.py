@@ -252,13 +252,16 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
         meshcat: the station draws into it.
         log_period_s: log ``lift_heights`` at this period (None: no log).
         pose_estimator: add an ``ObjectPoseEstimator`` on the station's cameras, seeded by
-            the pre-grasp's (planned) object poses; needs cameras.
+            the pre-grasp's (planned) object poses; needs cameras. A controller with
+            ``object_poses: estimated`` gets a tracker of its own ("object_pose_tracker",
+            with these settings or the defaults, updating every ``pose_update_period_s``
+            from the lift's start).
         q_start: the plant's positions at the start (e.g. the state an earlier simulation
             ended in); None: the reach's first configuration, or the pre-grasp.
 
     Raises:
-        EpisodeConfigError: a reach for the floating hand, or a student policy in a station
-            without cameras.
+        EpisodeConfigError: a reach for the floating hand, or a student policy or a
+            controller on estimated object poses in a station without cameras.
         MgdrakeError: the arm cannot reach the pre-grasp (``UnreachableError``).
     """
     if reach is not None and hand != "arm":
@@ -268,6 +271,10 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
     if policy is not None and policy.config.sees_point_cloud and not config.cameras:
         raise EpisodeConfigError("the vision policy needs the cameras' point cloud: build "
                                  "the episode with cameras")
+    if policy is None and controller.object_poses == "estimated" and not config.cameras:
+        raise EpisodeConfigError("a controller on estimated object poses needs the cameras: "
+                                 "build the episode with cameras (LoadLiftingStationConfig("
+                                 "'WithCameras')), or use object_poses: privileged")
     builder = DiagramBuilder()
     station = builder.AddNamedSystem("lifting_station",
                                      MakeLiftingStation(config, meshcat=meshcat))
@@ -322,6 +329,16 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
         estimator = AddObjectPoseEstimator(builder, lifting_station=station, config=config,
                                            scene=pregrasp.scene,
                                            estimator_config=pose_estimator)
+    if policy is None and controller.object_poses == "estimated":
+        # The controller's own tracker: from the squeeze's start, seeded by the planned poses.
+        tracker = AddObjectPoseEstimator(
+            builder, lifting_station=station, config=config, scene=pregrasp.scene,
+            estimator_config=replace(pose_estimator or ObjectPoseEstimatorConfig(),
+                                     update_period_s=controller.pose_update_period_s,
+                                     start_time_s=start_s),
+            name="object_pose_tracker")
+        builder.Connect(tracker.GetOutputPort("object_poses"),
+                        lifter.GetInputPort("object_poses"))
     logger = None
     if log_period_s is not None:
         logger = LogVectorOutput(station.GetOutputPort("lift_heights"), builder,

@@ -100,6 +100,9 @@ class ObjectPoseEstimatorConfig:
         max_iterations: ICP iterations per stage.
         update_period_s: 0: estimate when an output is evaluated; > 0: estimate in a periodic
             update of this period, seeded by the previous estimate [s].
+        start_time_s: periodic updates start at this simulation time (before it the outputs
+            report the seeds, as not estimated; a tracker for the lift need not render
+            during the reach) [s].
         sample_seed: seed of the mesh sample (so estimates are repeatable).
     """
 
@@ -111,6 +114,7 @@ class ObjectPoseEstimatorConfig:
         default_factory=lambda: [0.012, 0.006, 0.003, 0.0015])
     max_iterations: int = 30
     update_period_s: float = 0.0
+    start_time_s: float = 0.0
     sample_seed: int = 0
 
     def Validate(self) -> "ObjectPoseEstimatorConfig":
@@ -435,6 +439,8 @@ class ObjectPoseEstimator(LeafSystem):
         output.set_value([e.X_WO for e in self._estimates_port.Eval(context)])
 
     def _Update(self, context: Context, state: State) -> EventStatus:
+        if context.get_time() < self._config.start_time_s - 1e-9:
+            return EventStatus.DidNothing()
         seeds = context.get_abstract_state(self._seeds).get_value()
         estimates = self.Estimate(self._ReadImages(context), seeds)
         state.get_mutable_abstract_state(self._stored).set_value(estimates)

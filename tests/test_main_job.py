@@ -1,8 +1,8 @@
 """A regression guard on the product's headline: the default main job lifts every object.
 
-``apps/plan_and_lift.py`` with no arguments runs the ``Default`` scenario (seed 0). This runs
-the same scenario through ``RunPipeline`` (without rendering the cameras' final picture,
-which changes nothing physical) and fails if the lift drops an object.
+``apps/plan_and_lift.py`` with no arguments runs the ``Default`` scenario (seed 0): the
+model-based controller on the objects' poses as the cameras estimate them. This runs the
+same scenario through ``RunPipeline`` and fails if the lift drops an object.
 """
 
 from mgdrake.pipeline.run import LoadPipelineScenario, RunPipeline
@@ -10,7 +10,7 @@ from systems.success_monitor import SUCCESS_HEIGHT
 
 
 def test_the_default_main_job_lifts_every_object():
-    scenario = LoadPipelineScenario("Default", text="{lift: {cameras: false}}")
+    scenario = LoadPipelineScenario("Default")
     report = RunPipeline(scenario, progress=lambda line: None)
     assert report.stage == "done", report.error
     assert report.success, f"dropped: {report.trials[0].lost}"

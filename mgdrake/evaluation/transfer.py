@@ -125,7 +125,9 @@ def RunTransferScene(task: TransferTask, progress=None) -> dict:
     out["reach_s"] = reach.timed.duration
     pregrasp = reach.pregrasp
     floating = LiftControllerConfig()
-    arm = dataclasses.replace(floating, lift_height_m=scenario.lift.lift_height_m)
+    # The arm's lift is the pipeline's: its height, and where it reads the object poses.
+    arm = dataclasses.replace(floating, lift_height_m=scenario.lift.lift_height_m,
+                              object_poses=scenario.lift.object_poses)
     perturbations = [None] + [
         SamplePerturbation(scenario.perturbation, len(scene.objects),
                            seed=[task.seed, task.scene_seed, k]) for k in range(task.trials)]
@@ -153,14 +155,18 @@ def ArmTrial(variant: str, reach, *, controller, perturbation) -> dict:
         raise ValueError(f"unknown arm variant '{variant}': use {', '.join(ARM_VARIANTS)}")
     pregrasp = reach.pregrasp
     prefix = ReachPrefix(planning=reach.planning, timed=reach.timed)
+    config = AcquisitionConfig(mode={"arm": "off", "arm_close": "close",
+                                     "arm_acquire": "look_again"}[variant])
+    # Cameras where something looks: the acquisition, or a controller on estimated poses.
+    stations = (LoadLiftingStationConfig("WithCameras")
+                if config.looks_again or controller.object_poses == "estimated"
+                else LiftingStationConfig())
     if variant == "arm":
         episode = BuildLiftEpisode(pregrasp=pregrasp, hand="arm", controller=controller,
-                                   perturbation=perturbation, reach=prefix)
+                                   perturbation=perturbation, reach=prefix,
+                                   station_config=stations)
         record, executed, acquisition = RecordEpisode(episode), pregrasp, None
     else:
-        config = AcquisitionConfig(mode="look_again" if variant == "arm_acquire" else "close")
-        stations = (LoadLiftingStationConfig("WithCameras") if config.looks_again
-                    else LiftingStationConfig())
         approach = BuildLiftEpisode(
             pregrasp=pregrasp, hand="arm", controller=controller, perturbation=perturbation,
             reach=prefix, station_config=stations,

@@ -35,6 +35,10 @@ class ControllerConfigError(MgdrakeError, ValueError):
     """A lifting-controller configuration is invalid."""
 
 
+# Where the model-based controller reads the objects' poses (LiftControllerConfig.object_poses).
+OBJECT_POSE_SOURCES = ("privileged", "estimated")
+
+
 @dataclass
 class LiftControllerConfig:
     """Parameters of the lifting controllers.
@@ -61,6 +65,12 @@ class LiftControllerConfig:
         max_offset_rad: model_based: joint targets stay within this of the pre-grasp [rad].
         start_time_s: simulation time at which the squeeze starts; before it the controller
             holds the pre-grasp (``apps/plan_and_lift.py`` starts it after the reach) [s].
+        object_poses: model_based: where the grasp-force QP reads the objects' poses:
+            "privileged" (the plant's true state) or "estimated" (the ``object_poses`` input,
+            an ``ObjectPoseEstimator`` tracking the objects in the cameras; a real cell has
+            only this).
+        pose_update_period_s: "estimated": the estimator's tracking period, from the
+            squeeze's start [s].
     """
 
     controller: str = "model_based"
@@ -77,6 +87,8 @@ class LiftControllerConfig:
     torque_margin: float = 0.95
     max_offset_rad: float = 0.8
     start_time_s: float = 0.0
+    object_poses: str = "privileged"
+    pose_update_period_s: float = 0.1
 
     @property
     def duration_s(self) -> float:
@@ -95,6 +107,12 @@ class LiftControllerConfig:
         if self.rate_hz <= 0 or self.squeeze_s <= 0 or self.lift_s <= 0 or self.hold_s < 0:
             raise ControllerConfigError("rate_hz, squeeze_s and lift_s must be positive and "
                                         "hold_s non-negative")
+        if self.object_poses not in OBJECT_POSE_SOURCES:
+            raise ControllerConfigError(f"object_poses must be one of "
+                                        f"{', '.join(OBJECT_POSE_SOURCES)}, got "
+                                        f"'{self.object_poses}'")
+        if self.pose_update_period_s <= 0:
+            raise ControllerConfigError("pose_update_period_s must be positive")
         return self
 
     def to_yaml(self) -> str:

@@ -101,6 +101,21 @@ def FreeFingersOpened(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
     return fingers
 
 
+def _PerFingerOpening(planning: MultibodyPlant, context, pregrasp: PreGrasp,
+                      all_opened: np.ndarray, finger_opening: float, *, config: ReachConfig,
+                      seed: int) -> np.ndarray:
+    """``FreeFingersOpened`` at an arm configuration that puts the palm at the pre-grasp
+    (solved with every finger opened, or else with the grasp's own)."""
+    try:
+        q = SolveArmIk(planning, context, pregrasp.X_WH, all_opened, config=config.ik,
+                       seed=seed)
+    except UnreachableError:
+        q = SolveArmIk(planning, context, pregrasp.X_WH, pregrasp.finger_positions,
+                       config=config.ik, seed=seed)
+    return FreeFingersOpened(planning, context, q, pregrasp.finger_positions,
+                             FallbackOpenings(finger_opening))
+
+
 def _BodiesClearance(planning: MultibodyPlant, context, q: np.ndarray, bodies: set,
                      horizon: float) -> float:
     """The smallest signed distance from ``bodies`` to anything at ``q`` (``horizon`` and
@@ -125,7 +140,8 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
     clear, up to ``finger_opening`` of the way open (``FreeFingersOpened``): pre-grasp
     contacts sit on the surfaces, and fingers that close while the palm still moves push
     the objects; the lifting controller closes them from there. Where no such reach is
-    found, the grasp's own fingers are tried before the next candidate.
+    found, every finger opened and then the grasp's own fingers are tried before the next
+    candidate.
 
     Args:
         pregrasps: candidates, best first (all of one scene).
@@ -151,18 +167,27 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
     for attempt, pregrasp in enumerate(pregrasps[:max_attempts], start=1):
         # Each finger opens as far as it stays clear: an opened finger can swing into a
         # neighbouring object or the table, and one that opens along its contact's surface
-        # stays on it. Last the grasp's own fingers are tried. A reach that ends in contact
-        # drags a fingertip over the object while the palm still moves.
-        tries = ("opened fingers", "own fingers") if finger_opening else ("own fingers",)
+        # stays on it. Then every finger opened (where a finger penetrates at the grasp's
+        # own joints, the per-finger arm configuration may not exist), and last the grasp's
+        # own fingers. A reach that ends in contact drags a fingertip over the object while
+        # the palm still moves.
+        tries = (("per finger", "all fingers", "own fingers") if finger_opening
+                 else ("own fingers",))
+        all_opened = OpenedFingers(pregrasp.finger_positions, finger_opening)
         for label in tries:
             planning.SetPositions(context, planning.GetModelInstanceByName(ARM_INSTANCE), home)
             try:
-                fingers = np.asarray(pregrasp.finger_positions)
-                if label == "opened fingers":
-                    q_pregrasp = SolveArmIk(planning, context, pregrasp.X_WH, fingers,
-                                            config=config.ik, seed=seed)
-                    fingers = FreeFingersOpened(planning, context, q_pregrasp, fingers,
-                                                FallbackOpenings(finger_opening))
+                fingers = {"all fingers": all_opened,
+                           "own fingers": np.asarray(pregrasp.finger_positions)}.get(label)
+                if label == "per finger":
+                    try:
+                        fingers = _PerFingerOpening(planning, context, pregrasp, all_opened,
+                                                    finger_opening, config=config, seed=seed)
+                    except UnreachableError as e:
+                        # Neither hand has an arm configuration: the others' IK would fail too.
+                        reasons.append(str(e))
+                        progress(f"reach: candidate {attempt}: unreachable ({str(e)[:200]})")
+                        break
                     planning.SetPositions(context, planning.GetModelInstanceByName(
                         ARM_INSTANCE), home)
                 plan = PlanReach(planning, context, pregrasp.X_WH, fingers, config=config,

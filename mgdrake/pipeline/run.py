@@ -33,7 +33,11 @@ from pydrake.common.yaml import yaml_load_typed
 
 from mgdrake.errors import MgdrakeError, ObjectTooLargeError, ScenarioError
 from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
-from mgdrake.lifting.controller_config import LiftControllerConfig
+from mgdrake.lifting.controller_config import (
+    CONTROLLERS,
+    OBJECT_POSE_SOURCES,
+    LiftControllerConfig,
+)
 from mgdrake.lifting.perturbation import Perturbation, PerturbationConfig
 from mgdrake.objects import GetObjectSpec, ObjectNames
 from mgdrake.pipeline.acquire import AcquisitionConfig
@@ -137,13 +141,19 @@ class LiftRequest:
         lift_height_m: commanded palm rise [m]. On the default scene the objects rose
             11.1 / 10.0 cm for 0.15 m and 16.2 / 15.0 cm for 0.20 m: the arm's PD tracking
             falls short.
-        cameras: simulate the three RGB-D cameras (needed by the vision policy).
+        cameras: simulate the three RGB-D cameras (needed by the vision policy and by
+            estimated object poses).
+        object_poses: where the model-based controllers read the objects' poses:
+            "estimated" (the cameras' ``ObjectPoseEstimator``, as on a real cell) or
+            "privileged" (the simulation's true state; for comparison, and for runs
+            without cameras).
     """
 
     controller: str = "model_based"
     policy_checkpoint: str = ""
     lift_height_m: float = 0.20
     cameras: bool = True
+    object_poses: str = "estimated"
 
 
 @dataclass
@@ -186,6 +196,13 @@ class PipelineScenario:
             (self.lift.controller in PIPELINE_CONTROLLERS,
              f"lift.controller must be one of {', '.join(PIPELINE_CONTROLLERS)}, got "
              f"'{self.lift.controller}'"),
+            (self.lift.object_poses in OBJECT_POSE_SOURCES,
+             f"lift.object_poses must be one of {', '.join(OBJECT_POSE_SOURCES)}, got "
+             f"'{self.lift.object_poses}'"),
+            (self.lift.cameras or self.lift.object_poses != "estimated"
+             or self.lift.controller not in CONTROLLERS,
+             "lift.object_poses: estimated needs lift.cameras: true (or use object_poses: "
+             "privileged)"),
             (0.0 <= self.selection.finger_opening <= 1.0,
              f"selection.finger_opening must be in [0, 1], got "
              f"{self.selection.finger_opening}"),
@@ -471,7 +488,8 @@ def RunPipeline(scenario: PipelineScenario, *, scene: TabletopScene | None = Non
             checkpoint=scenario.lift.policy_checkpoint or None, warn=progress)
         report.controller, report.policy_checkpoint = lifter.name, lifter.checkpoint
         controller = LiftControllerConfig(controller=lifter.controller,
-                                          lift_height_m=scenario.lift.lift_height_m)
+                                          lift_height_m=scenario.lift.lift_height_m,
+                                          object_poses=scenario.lift.object_poses)
         clock = ProposalClock(propose or ScenarioProposer(scenario, scene, progress=progress))
         report.stage = "propose"
         chosen = time.perf_counter()

@@ -4,7 +4,7 @@
 # dataclasses' defaults, which are the only place a default is defined.
 
 # The main job: a cube and a cylinder, DFC proposals, arm trials, the model-based lift with
-# the three RGB-D cameras.
+# the three RGB-D cameras, on the objects' poses as the cameras estimate them.
 Default: {}
 
 # Three random training objects (DFC gets the larger budget for more than two objects).
@@ -18,13 +18,15 @@ Vision:
     controller: policy
     cameras: true
 
-# The end-to-end evaluation's pipeline (apps/evaluate.py --end-to-end): no cameras (the
-# model-based controller does not need them; 10x faster) and up to three proposal rounds.
+# The end-to-end evaluation's pipeline (apps/evaluate.py --end-to-end): no cameras (10x
+# faster), so the controller reads the simulation's object poses, and up to three proposal
+# rounds.
 EndToEnd:
   selection:
     rounds: 3
   lift:
     cameras: false
+    object_poses: privileged
 
 # The first reachable candidate, executed untried: no arm trials, one proposal round, no
 # cameras (the transfer benchmark, benchmarks/bench_transfer.py).
@@ -34,3 +36,4 @@ FirstReachable:
     rounds: 1
   lift:
     cameras: false
+    object_poses: privileged

@@ -47,9 +47,12 @@ def _Key(reach: Reach) -> tuple[float, float, float]:
             m.get("arm_trial_min_m", float("-inf")))
 
 
-def _Sees(policy) -> bool:
-    """Trials render the cameras only for a vision policy (they cost 10x the simulation)."""
-    return policy is not None and policy.config.sees_point_cloud
+def _Sees(policy, controller: LiftControllerConfig) -> bool:
+    """Trials render the cameras only for what looks: a vision policy (every step: 10x the
+    simulation) or a controller on estimated poses (its tracker, 10 times a second)."""
+    if policy is not None:
+        return policy.config.sees_point_cloud
+    return controller.object_poses == "estimated"
 
 
 def _LiftsAlways(reach: Reach) -> bool:
@@ -92,8 +95,9 @@ def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_tri
     for trial, reach in enumerate(ReachableCandidates(
             pregrasps, max_attempts=max_attempts, seed=seed, progress=progress,
             reasons=reasons, finger_opening=finger_opening), start=1):
-        outcome = SimulateReachAndLift(reach, controller=controller, cameras=_Sees(policy),
-                                       policy=policy, acquisition=acquisition)
+        outcome = SimulateReachAndLift(reach, controller=controller,
+                                       cameras=_Sees(policy, controller), policy=policy,
+                                       acquisition=acquisition)
         lowest = min(outcome.object_heights_m)
         metrics = reach.pregrasp.metrics
         metrics["arm_trial_success"] = float(outcome.success)
@@ -128,7 +132,7 @@ def _RobustTrials(reach: Reach, *, count: int, controller: LiftControllerConfig,
     """Whether each of ``count`` perturbed reach-and-lift simulations lifts every object."""
     n = len(reach.pregrasp.scene.objects)
     return [SimulateReachAndLift(
-        reach, controller=controller, cameras=_Sees(policy), policy=policy,
+        reach, controller=controller, cameras=_Sees(policy, controller), policy=policy,
         perturbation=SamplePerturbation(perturbation, n, seed=[*seed, k]),
         acquisition=acquisition).success
         for k in range(count)]

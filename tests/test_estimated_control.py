@@ -1,0 +1,93 @@
+"""The model-based controller on the objects' poses as the cameras estimate them."""
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydrake.all import RigidTransform, Simulator
+
+from mgdrake.grasp.pregrasp import LoadPreGrasps
+from mgdrake.lifting.controller_config import LiftControllerConfig
+from mgdrake.lifting.perturbation import Perturbation
+from mgdrake.pipeline.run import LoadPipelineScenario
+from mgdrake.scene import ScenarioError
+from systems.episode_funnel import RecordEpisode
+from systems.lift_controller import LiftController
+from systems.lift_episode import BuildLiftEpisode, EpisodeConfigError
+from systems.lifting_station import LoadLiftingStationConfig
+
+FIXTURE = Path(__file__).parent / "data" / "pregrasps_small.yaml"
+CUBE_AND_CYLINDER = 4  # fixture record
+
+
+@pytest.fixture(scope="module")
+def pregrasp():
+    return LoadPreGrasps(FIXTURE)[CUBE_AND_CYLINDER]
+
+
+def _Moved(pregrasp) -> Perturbation:
+    """Both objects 4 mm off their planned places and the cube turned by 8 degrees (a
+    placement error the plan never saw)."""
+    moved = Perturbation.Identity(len(pregrasp.scene.objects))
+    return dataclasses.replace(moved, offsets_m=[[0.004, 0.0], [0.0, -0.004]],
+                               yaws_deg=[8.0, 0.0])
+
+
+def _Episode(pregrasp, object_poses: str, estimator=None):
+    return BuildLiftEpisode(pregrasp=pregrasp, hand="floating",
+                            controller=LiftControllerConfig(object_poses=object_poses),
+                            perturbation=_Moved(pregrasp), pose_estimator=estimator,
+                            station_config=LoadLiftingStationConfig("WithCameras"))
+
+
+def test_estimated_poses_track_the_moved_objects_and_lift_like_the_true_ones(pregrasp):
+    privileged = RecordEpisode(_Episode(pregrasp, "privileged"), period_s=0.1)
+    episode = _Episode(pregrasp, "estimated")
+    estimated = RecordEpisode(episode, period_s=0.1)
+    assert privileged.success and estimated.success
+    # The tracker saw where the objects are (what the plan did not know of).
+    tracker = episode.diagram.GetSubsystemByName("object_pose_tracker")
+    estimates = tracker.GetOutputPort("object_pose_estimates").Eval(
+        tracker.GetMyContextFromRoot(episode.context))
+    for estimate, X_true in zip(estimates, estimated.X_WO[-1]):
+        assert estimate.estimable
+        assert np.linalg.norm(estimate.X_WO.translation() - X_true.translation()) < 1e-3
+
+
+def test_the_controller_reads_the_estimates(pregrasp):
+    """One update of the controller, 0.1 s into the squeeze, at the same plant state: on the
+    true poses given as estimates it commands exactly what the privileged controller does;
+    on poses 2 cm off, something else."""
+    episode = _Episode(pregrasp, "privileged")
+    Simulator(episode.diagram, episode.context).AdvanceTo(0.1)
+    plant = episode.plant
+    x = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(episode.context))
+    X_true = [plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(episode.context), b)
+              for b in episode.object_bodies]
+    q_start = episode.lifter._plant.GetPositions(episode.lifter._context)
+
+    def Targets(object_poses: str, X_WO) -> np.ndarray:
+        controller = LiftController(plant, pregrasp=pregrasp, hand_variant="floating",
+                                    config=LiftControllerConfig(object_poses=object_poses),
+                                    q_start=q_start)
+        context = controller.CreateDefaultContext()
+        context.SetTime(0.1)
+        controller.GetInputPort("state").FixValue(context, x)
+        controller.GetInputPort("object_poses").FixValue(context, X_WO)
+        return controller.EvalUniquePeriodicDiscreteUpdate(context).get_vector().value()
+
+    privileged = Targets("privileged", X_true)
+    np.testing.assert_allclose(Targets("estimated", X_true), privileged, atol=1e-9)
+    off = [X.multiply(RigidTransform([0.02, 0.0, 0.0])) for X in X_true]
+    assert np.abs(Targets("estimated", off) - privileged).max() > 1e-3
+    assert np.abs(Targets("privileged", off) - privileged).max() == 0.0
+
+
+def test_estimated_poses_need_the_cameras(pregrasp):
+    with pytest.raises(EpisodeConfigError, match="cameras"):
+        BuildLiftEpisode(pregrasp=pregrasp, hand="floating",
+                         controller=LiftControllerConfig(object_poses="estimated"))
+    with pytest.raises(ScenarioError, match="object_poses"):
+        LoadPipelineScenario("Default", text="{lift: {cameras: false}}").Validate()
+    assert LoadPipelineScenario("Default").lift.object_poses == "estimated"
