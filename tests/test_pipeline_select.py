@@ -18,15 +18,22 @@ from mgdrake.evaluation.end_to_end import (
 )
 from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
 from mgdrake.lifting.controller_config import LiftControllerConfig
+from mgdrake.lifting.perturbation import Perturbation
 from mgdrake.lifting.policy import LiftPolicy, PolicyConfig, SavePolicyCheckpoint
 from mgdrake.pipeline import lift_controllers, select
+from mgdrake.pipeline import run as run_module
 from mgdrake.pipeline.lift_controllers import LiftControllerError, ResolveLiftController
 from mgdrake.pipeline.propose import NoPreGraspError
 from mgdrake.pipeline.reach import PlanFirstReachable
-from mgdrake.pipeline.run import CachedProposer, LoadPipelineScenario, SelectionRequest
+from mgdrake.pipeline.run import (
+    CachedProposer,
+    LoadPipelineScenario,
+    RunPipeline,
+    SelectionRequest,
+)
 from mgdrake.pipeline.select import PlanByArmTrial, ProposalClock, ProposeAndChoose
-from mgdrake.scene import SampleTabletopScene
 from mgdrake.pipeline.simulate import SimulateReachAndLift
+from mgdrake.scene import SampleTabletopScene
 
 FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"
 OPENING = SelectionRequest().finger_opening  # the pipeline's default
@@ -211,3 +218,27 @@ def test_the_proposal_cache_is_reused_and_keyed_by_the_proposal_settings(pairs, 
     other = SceneTask(setting="Syn-Pl", index=0, objects=objects, scene_seed=5,
                       config=Config(20))
     assert _CachePath(other, SceneScenario(other)) != path
+
+
+def test_the_execution_reuses_the_unperturbed_arm_trial(monkeypatch):
+    """The chosen candidate's arm trial is the execution's simulation (same reach, controller
+    and cameras, deterministic): the pipeline does not simulate it twice; perturbed trials
+    are simulated."""
+    scenario = LoadPipelineScenario("Default", text=f"""{{
+        proposal: {{pregrasps: {FIXTURE}}}, selection: {{arm_trials: 1}},
+        lift: {{cameras: false, object_poses: privileged}}}}""")
+    calls = []
+    real = run_module.SimulateReachAndLift
+
+    def Counted(*args, **kwargs):
+        calls.append(kwargs.get("perturbation"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(run_module, "SimulateReachAndLift", Counted)
+    moved = Perturbation.Identity(1)
+    report = RunPipeline(scenario, perturbations=[None, moved], progress=lambda line: None)
+    assert report.stage == "done", report.error
+    assert calls == [moved]  # only the perturbed trial; the arm trial was the first
+    trial = report.executed.trial_outcome
+    assert report.outcome is trial and report.trials[0].success == trial.success
+    assert report.executed.pregrasp.metrics["arm_trial_success"] == float(trial.success)

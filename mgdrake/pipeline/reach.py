@@ -41,6 +41,10 @@ class Reach:
     timed: TimedPath
     attempts: int
     plan_time_s: float
+    # The unperturbed arm trial's ``EpisodeOutcome`` (mgdrake.pipeline.simulate), and whether
+    # it rendered the cameras: an execution with the same settings is that simulation again.
+    trial_outcome: object | None = None
+    trial_cameras: bool = False
 
 
 def TimeReach(planning: MultibodyPlant, plan: ReachPlan) -> TimedPath:

@@ -519,11 +519,16 @@ def RunPipeline(scenario: PipelineScenario, *, scene: TabletopScene | None = Non
                  f"lift")
     simulate = time.perf_counter()
     for k, perturbation in enumerate(perturbations):
-        outcome = SimulateReachAndLift(reach, controller=controller,
-                                       cameras=scenario.lift.cameras,
-                                       meshcat=meshcat if k == 0 else None,
-                                       perturbation=perturbation, policy=lifter.policy,
-                                       acquisition=scenario.acquisition)
+        if (perturbation is None and (meshcat is None or k > 0) and reach.trial_outcome
+                is not None and reach.trial_cameras == scenario.lift.cameras):
+            # The arm trial was this simulation (deterministic, same settings): reuse it.
+            outcome = reach.trial_outcome
+        else:
+            outcome = SimulateReachAndLift(reach, controller=controller,
+                                           cameras=scenario.lift.cameras,
+                                           meshcat=meshcat if k == 0 else None,
+                                           perturbation=perturbation, policy=lifter.policy,
+                                           acquisition=scenario.acquisition)
         report.outcome = report.outcome or outcome
         report.trials.append(TrialOutcome(
             success=outcome.success, object_heights_m=outcome.object_heights_m,

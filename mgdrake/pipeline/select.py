@@ -95,9 +95,10 @@ def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_tri
     for trial, reach in enumerate(ReachableCandidates(
             pregrasps, max_attempts=max_attempts, seed=seed, progress=progress,
             reasons=reasons, finger_opening=finger_opening), start=1):
-        outcome = SimulateReachAndLift(reach, controller=controller,
-                                       cameras=_Sees(policy, controller), policy=policy,
-                                       acquisition=acquisition)
+        cameras = _Sees(policy, controller)
+        outcome = SimulateReachAndLift(reach, controller=controller, cameras=cameras,
+                                       policy=policy, acquisition=acquisition)
+        reach.trial_outcome, reach.trial_cameras = outcome, cameras
         lowest = min(outcome.object_heights_m)
         metrics = reach.pregrasp.metrics
         metrics["arm_trial_success"] = float(outcome.success)
