@@ -1,6 +1,7 @@
 """The model-based controller on the objects' poses as the cameras estimate them."""
 
 import dataclasses
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,10 @@ from systems.episode_funnel import RecordEpisode
 from systems.lift_controller import LiftController
 from systems.lift_episode import BuildLiftEpisode, EpisodeConfigError
 from systems.lifting_station import LoadLiftingStationConfig
+from systems.object_pose_estimator import (
+    ObjectNotEstimableWarning,
+    ObjectPoseEstimatorConfig,
+)
 
 FIXTURE = Path(__file__).parent / "data" / "pregrasps_small.yaml"
 CUBE_AND_CYLINDER = 4  # fixture record
@@ -82,6 +87,28 @@ def test_the_controller_reads_the_estimates(pregrasp):
     off = [X.multiply(RigidTransform([0.02, 0.0, 0.0])) for X in X_true]
     assert np.abs(Targets("estimated", off) - privileged).max() > 1e-3
     assert np.abs(Targets("privileged", off) - privileged).max() == 0.0
+
+
+def test_objects_the_tracker_cannot_see_fall_back_to_their_planned_poses(pregrasp):
+    """Not estimable (here: a tracker that needs more points than any camera gives): a
+    warning, the planned poses, and the episode runs to its end."""
+    episode = BuildLiftEpisode(
+        pregrasp=pregrasp, hand="floating",
+        controller=LiftControllerConfig(object_poses="estimated"),
+        perturbation=_Moved(pregrasp),
+        pose_estimator=ObjectPoseEstimatorConfig(min_points=10**9),
+        station_config=LoadLiftingStationConfig("WithCameras"))
+    with pytest.warns(ObjectNotEstimableWarning, match="not estimable"):
+        record = RecordEpisode(episode, period_s=0.1)
+    assert record.times_s[-1] == pytest.approx(episode.end_s)
+    tracker = episode.diagram.GetSubsystemByName("object_pose_tracker")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        estimates = tracker.GetOutputPort("object_pose_estimates").Eval(
+            tracker.GetMyContextFromRoot(episode.context))
+    assert not any(e.estimable for e in estimates)
+    for estimate, planned in zip(estimates, pregrasp.scene.objects):
+        assert estimate.X_WO.IsExactlyEqualTo(planned.X_WO)
 
 
 def test_estimated_poses_need_the_cameras(pregrasp):
