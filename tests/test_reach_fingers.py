@@ -1,5 +1,6 @@
-"""Where the reach leaves the fingers: opened where they stay clear, on their contacts where not."""
+"""Where the reach leaves the fingers: off their contacts where they stay clear, on them where not."""
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -7,9 +8,15 @@ import pytest
 
 from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.hand.hand_model import HandModel
+from mgdrake.lifting.contacts import LinkFinger, PreGraspContactGeometry
 from mgdrake.planning.ik import SolveArmIk, UnreachableError
 from mgdrake.planning.planning_plant import MakePlanningPlant
-from mgdrake.pipeline.reach import FallbackOpenings, FreeFingersOpened, OpenedFingers
+from mgdrake.pipeline.arrival import (
+    FallbackOpenings,
+    FreeFingers,
+    OpenedFingers,
+    RetractedFingers,
+)
 from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE
 from mgdrake.station import Scenario
 
@@ -50,7 +57,8 @@ def _Distance(planning, context, q) -> float:
 def test_free_fingers_open_and_stay_clear(at_pregrasp):
     pregrasp, planning, context, q = at_pregrasp
     own = np.asarray(pregrasp.finger_positions)
-    fingers = FreeFingersOpened(planning, context, q, own, FallbackOpenings(0.2))
+    fingers = FreeFingers(planning, context, q, own,
+                          [OpenedFingers(own, s) for s in FallbackOpenings(0.2)])
     # Each finger is the grasp's own or opened by one of the shares, as a whole.
     share = np.zeros(len(own))
     for k, name in enumerate(HandModel().finger_joints):
@@ -69,6 +77,25 @@ def test_fingers_that_would_push_into_an_object_keep_their_contacts(at_pregrasp)
     pregrasp, planning, context, q = at_pregrasp
     own = np.asarray(pregrasp.finger_positions)
     # "Opening" by a negative share closes every finger further, into the objects.
-    fingers = FreeFingersOpened(planning, context, q, own, (-0.5,))
+    fingers = FreeFingers(planning, context, q, own, [OpenedFingers(own, -0.5)])
     assert not np.allclose(fingers, OpenedFingers(own, -0.5))
     assert np.isclose(fingers, own).sum() >= 4  # at least one whole finger stayed
+
+
+def test_retracted_fingers_back_their_contacts_off_along_the_normals(at_pregrasp):
+    pregrasp, planning, context, q = at_pregrasp
+    own = np.asarray(pregrasp.finger_positions)
+    geometry = PreGraspContactGeometry(planning, pregrasp)
+    retracted = RetractedFingers(planning, context, q, pregrasp, 0.003)
+    moved = dataclasses.replace(pregrasp, q=retracted.tolist())
+    fingers = np.concatenate([[LinkFinger(link) is not None for link in g.links]
+                              for g in geometry])
+    before = np.concatenate([g.gap for g in geometry])[fingers]
+    after = np.concatenate([g.gap for g in PreGraspContactGeometry(planning, moved)])[fingers]
+    # Every finger contact leaves its surface by about the 3 mm asked (the damped solve and the
+    # surface's curvature take a little off), and the couplings hold.
+    assert len(before) >= 2
+    np.testing.assert_allclose(after - before, 0.003, atol=0.0012)
+    for follower, leader, ratio, _ in HandModel().couplings:
+        assert retracted[follower] == pytest.approx(ratio * retracted[leader])
+    assert not np.allclose(retracted, own)

@@ -9,17 +9,16 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 from pydrake.all import MultibodyPlant
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp
-from mgdrake.hand.hand_model import HandModel
+from mgdrake.pipeline.arrival import ArrivalCandidates, FreeFingers, OpenedFingers
 from mgdrake.planning.ik import SolveArmIk, UnreachableError
 from mgdrake.planning.planning_plant import MakePlanningPlant
 from mgdrake.planning.reach import PlanReach, ReachConfig, ReachPlan
 from mgdrake.planning.timing import TimedPath, TimePath
-from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE
+from mgdrake.robot import ARM_INSTANCE
 from mgdrake.station import Scenario
 
 # Our choice; the UR10e's data sheet gives speeds only (see benchmarks/RESULTS.md, reach).
@@ -55,60 +54,10 @@ def TimeReach(planning: MultibodyPlant, plan: ReachPlan) -> TimedPath:
                     max_jerk=np.full(nq, MAX_JERK))
 
 
-def OpenedFingers(finger_positions: np.ndarray, opening: float) -> np.ndarray:
-    """The pre-grasp's finger joints moved ``opening`` of the way to the open hand.
-
-    A linear blend keeps the J0 = J1 couplings.
-    """
-    q_open = HandModel(dtype=torch.float64).OpenHand()[0].numpy()
-    return np.asarray(finger_positions) + opening * (q_open - np.asarray(finger_positions))
-
-
-def FallbackOpenings(finger_opening: float) -> tuple[float, ...]:
-    """The openings a finger tries when the hand's full opening collides: the requested
-    one, then half, a quarter and a tenth of it (a tenth of 0.2 still lifts a fingertip
-    about a millimetre off its contact)."""
-    return (finger_opening, finger_opening / 2, finger_opening / 4, finger_opening / 10)
-
-
-def FreeFingersOpened(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
-                      finger_positions: np.ndarray, openings: tuple[float, ...], *,
-                      min_gap: float = 0.001) -> np.ndarray:
-    """The pre-grasp's fingers, each opened by the largest of ``openings`` at which that
-    finger alone stays ``min_gap`` clear of the objects and the table; a finger clear at
-    none of them keeps its contacts.
-
-    Args:
-        planning: the planning plant.
-        context: its context (changed: left at ``q_pregrasp``).
-        q_pregrasp: the plant's positions at the pre-grasp (the grasp's own fingers).
-        finger_positions: the pre-grasp's 22 finger joints (HandModel order).
-        openings: the shares to try, largest first (``OpenedFingers``).
-        min_gap: the clearance a finger needs to count as clear [m].
-    """
-    hand_model = HandModel()
-    hand = planning.GetModelInstanceByName(HAND_INSTANCE)
-    fingers = np.array(finger_positions, dtype=float)
-    for prefix in dict.fromkeys(name[:2] for name in hand_model.finger_joints):
-        rows = [i for i, name in enumerate(hand_model.finger_joints) if name.startswith(prefix)]
-        joints = [planning.GetJointByName(hand_model.finger_joints[i], hand) for i in rows]
-        bodies = {joint.child_body().index() for joint in joints}
-        for opening in openings:
-            opened = OpenedFingers(finger_positions, opening)
-            q = np.array(q_pregrasp, dtype=float)
-            for i, joint in zip(rows, joints):
-                q[joint.position_start()] = opened[i]
-            if _BodiesClearance(planning, context, q, bodies, min_gap) >= min_gap:
-                fingers[rows] = opened[rows]
-                break
-    planning.SetPositions(context, q_pregrasp)
-    return fingers
-
-
 def _PerFingerOpening(planning: MultibodyPlant, context, pregrasp: PreGrasp,
                       all_opened: np.ndarray, finger_opening: float, *, config: ReachConfig,
                       seed: int) -> np.ndarray:
-    """``FreeFingersOpened`` at an arm configuration that puts the palm at the pre-grasp
+    """``FreeFingers`` at an arm configuration that puts the palm at the pre-grasp
     (solved with every finger opened, or else with the grasp's own)."""
     try:
         q = SolveArmIk(planning, context, pregrasp.X_WH, all_opened, config=config.ik,
@@ -116,21 +65,8 @@ def _PerFingerOpening(planning: MultibodyPlant, context, pregrasp: PreGrasp,
     except UnreachableError:
         q = SolveArmIk(planning, context, pregrasp.X_WH, pregrasp.finger_positions,
                        config=config.ik, seed=seed)
-    return FreeFingersOpened(planning, context, q, pregrasp.finger_positions,
-                             FallbackOpenings(finger_opening))
-
-
-def _BodiesClearance(planning: MultibodyPlant, context, q: np.ndarray, bodies: set,
-                     horizon: float) -> float:
-    """The smallest signed distance from ``bodies`` to anything at ``q`` (``horizon`` and
-    above count as ``horizon``) [m]."""
-    planning.SetPositions(context, q)
-    query = planning.get_geometry_query_input_port().Eval(context)
-    inspector = query.inspector()
-    return min([horizon] + [
-        pair.distance for pair in query.ComputeSignedDistancePairwiseClosestPoints(horizon)
-        if bodies & {planning.GetBodyFromFrameId(inspector.GetFrameId(g)).index()
-                     for g in (pair.id_A, pair.id_B)}])
+    return FreeFingers(planning, context, q, pregrasp.finger_positions,
+                       ArrivalCandidates(planning, context, q, pregrasp, finger_opening))
 
 
 def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
@@ -141,7 +77,7 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
     """Plans reaches to the ranked pre-grasps in order, yielding each one the arm can reach.
 
     The reach ends at the pre-grasp's palm pose with each finger opened as far as it stays
-    clear, up to ``finger_opening`` of the way open (``FreeFingersOpened``): pre-grasp
+    clear, up to ``finger_opening`` of the way open (``mgdrake.pipeline.arrival``): pre-grasp
     contacts sit on the surfaces, and fingers that close while the palm still moves push
     the objects; the lifting controller closes them from there. Where no such reach is
     found, every finger opened and then the grasp's own fingers are tried before the next

@@ -1,0 +1,145 @@
+"""Where the fingers arrive at the end of a reach: off their contacts, each as far as it can.
+
+The reach ends at the pre-grasp's palm pose; its fingers should end just off their contacts.
+A fingertip that touches its object while the palm still moves drags it (a pear 47 mm, a toy
+mouse turned by 23 degrees, measured in ``benchmarks/RESULTS.md``); fingers opened too far
+close late in the squeeze. Each finger picks, in order, the first of a list of candidate
+configurations at which it alone stays ``min_gap`` clear of the objects and the table:
+
+- the joint-space blend towards the open hand (``OpenedFingers``) by the requested share,
+  then a half, a quarter and a tenth of it;
+- its contacts backed off their objects' surfaces along the normals (``RetractedFingers``,
+  3 mm, then 1.5 mm): a finger whose opening slides along the surface, or swings into a
+  neighbour, still leaves its contact this way.
+
+A finger clear at none of them keeps the grasp's own joints.
+"""
+
+import numpy as np
+import torch
+from pydrake.all import JacobianWrtVariable, MultibodyPlant
+
+from mgdrake.grasp.pregrasp import PreGrasp
+from mgdrake.hand.hand_model import HandModel
+from mgdrake.lifting.contacts import LinkFinger, PreGraspContactGeometry
+from mgdrake.robot import HAND_INSTANCE
+
+RETRACTS_M = (0.003, 0.0015)  # normal back-offs tried after the openings [m]
+
+
+def OpenedFingers(finger_positions: np.ndarray, opening: float) -> np.ndarray:
+    """The pre-grasp's finger joints moved ``opening`` of the way to the open hand.
+
+    A linear blend keeps the J0 = J1 couplings.
+    """
+    q_open = HandModel(dtype=torch.float64).OpenHand()[0].numpy()
+    return np.asarray(finger_positions) + opening * (q_open - np.asarray(finger_positions))
+
+
+def FallbackOpenings(finger_opening: float) -> tuple[float, ...]:
+    """The openings a finger tries: the requested one, then half, a quarter and a tenth of
+    it (a tenth of 0.2 still lifts a fingertip about a millimetre off its contact)."""
+    return (finger_opening, finger_opening / 2, finger_opening / 4, finger_opening / 10)
+
+
+def RetractedFingers(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
+                     pregrasp: PreGrasp, retract_m: float, *,
+                     damping: float = 1e-6) -> np.ndarray:
+    """The pre-grasp's fingers moved so that each contact backs off its object's surface by
+    ``retract_m`` along the surface normal (damped least squares on the rows n_c^T J_c over
+    the finger joints, each coupled J0 moving with its J1; the palm's contacts stay).
+
+    Args:
+        planning: the planning plant.
+        context: its context (changed: left at ``q_pregrasp``).
+        q_pregrasp: the plant's positions at the pre-grasp.
+        pregrasp: the pre-grasp (its contacts and object poses).
+        retract_m: how far each contact backs off [m].
+        damping: the least-squares damping [m^2].
+    """
+    hand_model = HandModel()
+    hand = planning.GetModelInstanceByName(HAND_INSTANCE)
+    columns = [planning.GetJointByName(n, hand).position_start()
+               for n in hand_model.finger_joints]
+    planning.SetPositions(context, q_pregrasp)
+    world = planning.world_frame()
+    rows = []
+    for geometry, obj in zip(PreGraspContactGeometry(planning, pregrasp),
+                             pregrasp.scene.objects):
+        R_WO = obj.X_WO.rotation()
+        for link, p_L, n_O in zip(geometry.links, geometry.p_L, geometry.n_O):
+            if LinkFinger(link) is None:
+                continue  # the palm's contacts do not move with the fingers
+            frame = planning.GetBodyByName(link, hand).body_frame()
+            J = planning.CalcJacobianTranslationalVelocity(
+                context, JacobianWrtVariable.kQDot, frame, p_L, world, world)[:, columns]
+            rows.append(-(R_WO @ n_O) @ J)  # along the outward normal
+    fingers = np.array(pregrasp.finger_positions, dtype=float)
+    if not rows:
+        return fingers
+    A = np.array(rows)
+    for follower, leader, ratio, _ in hand_model.couplings:
+        A[:, leader] += ratio * A[:, follower]
+        A[:, follower] = 0.0
+    b = np.full(len(rows), retract_m)
+    dq = A.T @ np.linalg.solve(A @ A.T + damping * np.eye(len(b)), b)
+    for follower, leader, ratio, _ in hand_model.couplings:
+        dq[follower] = ratio * dq[leader]
+    lower = planning.GetPositionLowerLimits()[columns]
+    upper = planning.GetPositionUpperLimits()[columns]
+    return np.clip(fingers + dq, lower, upper)
+
+
+def ArrivalCandidates(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
+                      pregrasp: PreGrasp, finger_opening: float) -> list[np.ndarray]:
+    """The finger configurations each finger tries, in order (see the module docstring)."""
+    return ([OpenedFingers(pregrasp.finger_positions, s)
+             for s in FallbackOpenings(finger_opening)]
+            + [RetractedFingers(planning, context, q_pregrasp, pregrasp, r)
+               for r in RETRACTS_M])
+
+
+def FreeFingers(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
+                finger_positions: np.ndarray, candidates: list[np.ndarray], *,
+                min_gap: float = 0.001) -> np.ndarray:
+    """The pre-grasp's fingers, each taken from the first of ``candidates`` at which that
+    finger alone stays ``min_gap`` clear of the objects and the table; a finger clear at
+    none of them keeps the pre-grasp's joints.
+
+    Args:
+        planning: the planning plant.
+        context: its context (changed: left at ``q_pregrasp``).
+        q_pregrasp: the plant's positions at the pre-grasp (any fingers).
+        finger_positions: the pre-grasp's 22 finger joints (HandModel order).
+        candidates: 22-joint finger configurations, preferred first.
+        min_gap: the clearance a finger needs to count as clear [m].
+    """
+    hand_model = HandModel()
+    hand = planning.GetModelInstanceByName(HAND_INSTANCE)
+    fingers = np.array(finger_positions, dtype=float)
+    for prefix in dict.fromkeys(name[:2] for name in hand_model.finger_joints):
+        rows = [i for i, name in enumerate(hand_model.finger_joints) if name.startswith(prefix)]
+        joints = [planning.GetJointByName(hand_model.finger_joints[i], hand) for i in rows]
+        bodies = {joint.child_body().index() for joint in joints}
+        for candidate in candidates:
+            q = np.array(q_pregrasp, dtype=float)
+            for i, joint in zip(rows, joints):
+                q[joint.position_start()] = candidate[i]
+            if _BodiesClearance(planning, context, q, bodies, min_gap) >= min_gap:
+                fingers[rows] = candidate[rows]
+                break
+    planning.SetPositions(context, q_pregrasp)
+    return fingers
+
+
+def _BodiesClearance(planning: MultibodyPlant, context, q: np.ndarray, bodies: set,
+                     horizon: float) -> float:
+    """The smallest signed distance from ``bodies`` to anything at ``q`` (``horizon`` and
+    above count as ``horizon``) [m]."""
+    planning.SetPositions(context, q)
+    query = planning.get_geometry_query_input_port().Eval(context)
+    inspector = query.inspector()
+    return min([horizon] + [
+        pair.distance for pair in query.ComputeSignedDistancePairwiseClosestPoints(horizon)
+        if bodies & {planning.GetBodyFromFrameId(inspector.GetFrameId(g)).index()
+                     for g in (pair.id_A, pair.id_B)}])
