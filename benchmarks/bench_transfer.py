@@ -61,10 +61,15 @@ def Summarize(scenes: list[dict]) -> dict:
             lost = {p: sum(1 for f, o in objects if f["lost"][o] == p) for p in PHASES}
             in_hand = {p: float(np.median([f["in_hand_mm"][p][o] for f, o in objects]))
                        for p in PHASES if objects and p in objects[0][0]["in_hand_mm"]}
+            # Records made before the funnel measured rotations have none.
+            turned = {p: float(np.median([f["in_hand_deg"][p][o] for f, o in objects]))
+                      for p in PHASES if objects and all(
+                          p in f.get("in_hand_deg", {}) for f, _ in objects)}
             entry[hand] = {
                 "success_rate": _Rate(trials, hand), "objects": len(objects),
                 "objects_lost_by_phase": lost,
                 "median_in_hand_mm_at_phase_end": in_hand,
+                "median_in_hand_deg_at_phase_end": turned,
                 "palm_error_mm_mean": float(np.mean([t[hand]["palm_error_mm"]["mean"]
                                                      for t in trials])) if trials else None,
                 "palm_rise_m_median": float(np.median([t[hand]["palm_rise_m"]

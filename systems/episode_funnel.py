@@ -4,8 +4,8 @@
 and the objects at the control rate; ``PhaseFunnel`` turns the samples into, per phase
 (approach, settle, squeeze, lift, hold; the floating hand has no approach or settle):
 
-- each object's displacement from where the pre-grasp expects it in the palm frame, at the
-  end of the phase [mm] (so the approach's entry says how far from their planned places in
+- each object's displacement (and rotation) from where the pre-grasp expects it in the palm
+  frame, at the end of the phase [mm, deg] (so the approach's entry says how far from their planned places in
   the hand the objects are when the fingers start to close);
 - each object's world displacement and rise at the end of the phase;
 - the phase in which each dropped object was lost: the first whose end finds the object
@@ -131,6 +131,8 @@ class Funnel:
         success: every object rose at least the success height.
         heights_m: each object's final rise [m].
         in_hand_mm: phase -> each object's distance from its planned place in the palm [mm].
+        in_hand_deg: phase -> each object's rotation from its planned pose in the palm [deg]
+            (a fingertip can turn an object by tens of degrees and move it only millimetres).
         world_mm: phase -> each object's displacement from its start [mm].
         rise_m: phase -> each object's rise [m].
         lost: per object, the phase it was lost in ("" when it was lifted).
@@ -142,6 +144,7 @@ class Funnel:
     success: bool
     heights_m: list[float]
     in_hand_mm: dict = field(default_factory=dict)
+    in_hand_deg: dict = field(default_factory=dict)
     world_mm: dict = field(default_factory=dict)
     rise_m: dict = field(default_factory=dict)
     lost: list[str] = field(default_factory=list)
@@ -176,10 +179,13 @@ def PhaseFunnel(record: EpisodeRecord, pregrasp: PreGrasp, phases: PhaseTimes, *
         k = min(index[name], len(record.times_s) - 1)
         X_WH = record.X_WH[k]
         X_HO_goal = X_HO_planned if name == "approach" else X_HO_executed
+        X_HO_now = [X_WH.InvertAndCompose(X_WO) for X_WO in record.X_WO[k]]
         funnel.in_hand_mm[name] = [
-            1000.0 * float(np.linalg.norm((X_WH.InvertAndCompose(X_WO).translation()
-                                           - X_HO.translation())))
-            for X_WO, X_HO in zip(record.X_WO[k], X_HO_goal)]
+            1000.0 * float(np.linalg.norm(X.translation() - X_HO.translation()))
+            for X, X_HO in zip(X_HO_now, X_HO_goal)]
+        funnel.in_hand_deg[name] = [
+            float(np.degrees(X.rotation().InvertAndCompose(X_HO.rotation()).ToAngleAxis()
+                             .angle())) for X, X_HO in zip(X_HO_now, X_HO_goal)]
         funnel.world_mm[name] = [
             1000.0 * float(np.linalg.norm(X_WO.translation() - X0.translation()))
             for X_WO, X0 in zip(record.X_WO[k], start)]

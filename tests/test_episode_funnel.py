@@ -2,11 +2,13 @@
 
 from pathlib import Path
 
+import numpy as np
 import pytest
+from pydrake.all import RigidTransform, RotationMatrix
 
 from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.lifting.controller_config import LiftControllerConfig
-from systems.episode_funnel import PhaseFunnel, PhaseTimes, RecordEpisode
+from systems.episode_funnel import EpisodeRecord, PhaseFunnel, PhaseTimes, RecordEpisode
 from systems.lift_episode import BuildLiftEpisode
 
 FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"
@@ -39,3 +41,19 @@ def test_an_object_left_on_the_table_is_lost_in_the_lift():
     assert funnel.lost[0] == "lift" and funnel.lost[1] == ""
     assert funnel.in_hand_mm["squeeze"][0] < 15.0 < funnel.in_hand_mm["lift"][0]
     assert funnel.rise_m["hold"][0] < 0.01
+
+
+def test_an_object_turned_in_place_shows_in_the_rotation_not_the_distance():
+    """A synthetic record: the palm and the cube where planned, the cube turned 30 degrees
+    about its own vertical at the end."""
+    cube = LoadPreGrasps(FIXTURE)[0]
+    X_WO = cube.scene.objects[0].X_WO
+    turned = X_WO @ RigidTransform(RotationMatrix.MakeZRotation(np.radians(30.0)))
+    times = np.array([0.0, 1.0, 2.0])
+    record = EpisodeRecord(times_s=times, X_WH=[cube.X_WH] * 3, X_WO=[[X_WO], [X_WO], [turned]],
+                           X_WH_commanded=[None] * 3, success=False, heights_m=[0.0])
+    funnel = PhaseFunnel(record, cube, PhaseTimes(approach_end_s=0.0, lift_start_s=0.0,
+                                                  squeeze_s=0.5, lift_s=1.0, end_s=2.0))
+    assert funnel.in_hand_deg["squeeze"][0] == pytest.approx(0.0, abs=1e-6)
+    assert funnel.in_hand_deg["hold"][0] == pytest.approx(30.0, abs=1e-6)
+    assert funnel.in_hand_mm["hold"][0] == pytest.approx(0.0, abs=1e-6)
