@@ -7,8 +7,8 @@ rolling resistance, so a round object on its side (a bulb) may rock for seconds 
 roll away. The objects wait on the table while the arm reaches (the measured reaches take
 9-13 s), so each candidate is simulated alone on the table for ``hold_time`` with the
 station's contact settings, and only the poses it settles into and then holds the whole
-time are kept. The check
-is cached on disk by the object's geometry and physics (``DefaultCacheDir()/resting``).
+time are kept. The check is cached on disk by the object's geometry and physics
+(``DefaultCacheDir()/resting``).
 """
 
 import hashlib

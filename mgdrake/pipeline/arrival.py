@@ -22,6 +22,7 @@ from pydrake.all import JacobianWrtVariable, MultibodyPlant
 from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.lifting.contacts import LinkFinger, PreGraspContactGeometry
+from mgdrake.planning.ik import IkConfig, SolveArmIk, UnreachableError
 from mgdrake.robot import HAND_INSTANCE
 
 RETRACTS_M = (0.003, 0.0015)  # normal back-offs tried after the openings [m]
@@ -130,6 +131,25 @@ def FreeFingers(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
                 break
     planning.SetPositions(context, q_pregrasp)
     return fingers
+
+
+def ArrivalFingers(planning: MultibodyPlant, context, pregrasp: PreGrasp,
+                   finger_opening: float, *, ik: IkConfig, seed: int) -> np.ndarray:
+    """Where a reach to ``pregrasp`` leaves the fingers: ``FreeFingers`` over
+    ``ArrivalCandidates``, at an arm configuration that puts the palm at the pre-grasp
+    (solved with every finger opened, or else with the grasp's own).
+
+    Raises:
+        UnreachableError: no arm configuration puts the palm there with either hand.
+    """
+    opened = OpenedFingers(pregrasp.finger_positions, finger_opening)
+    try:
+        q = SolveArmIk(planning, context, pregrasp.X_WH, opened, config=ik, seed=seed)
+    except UnreachableError:
+        q = SolveArmIk(planning, context, pregrasp.X_WH, pregrasp.finger_positions,
+                       config=ik, seed=seed)
+    return FreeFingers(planning, context, q, pregrasp.finger_positions,
+                       ArrivalCandidates(planning, context, q, pregrasp, finger_opening))
 
 
 def _BodiesClearance(planning: MultibodyPlant, context, q: np.ndarray, bodies: set,

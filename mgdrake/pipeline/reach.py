@@ -13,8 +13,8 @@ from pydrake.all import MultibodyPlant
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp
-from mgdrake.pipeline.arrival import ArrivalCandidates, FreeFingers, OpenedFingers
-from mgdrake.planning.ik import SolveArmIk, UnreachableError
+from mgdrake.pipeline.arrival import ArrivalFingers, OpenedFingers
+from mgdrake.planning.ik import UnreachableError
 from mgdrake.planning.planning_plant import MakePlanningPlant
 from mgdrake.planning.reach import PlanReach, ReachConfig, ReachPlan
 from mgdrake.planning.timing import TimedPath, TimePath
@@ -52,21 +52,6 @@ def TimeReach(planning: MultibodyPlant, plan: ReachPlan) -> TimedPath:
     return TimePath(plan.trajectory, max_velocity=planning.GetVelocityUpperLimits(),
                     max_acceleration=np.full(nq, MAX_ACCELERATION),
                     max_jerk=np.full(nq, MAX_JERK))
-
-
-def _PerFingerOpening(planning: MultibodyPlant, context, pregrasp: PreGrasp,
-                      all_opened: np.ndarray, finger_opening: float, *, config: ReachConfig,
-                      seed: int) -> np.ndarray:
-    """``FreeFingers`` at an arm configuration that puts the palm at the pre-grasp
-    (solved with every finger opened, or else with the grasp's own)."""
-    try:
-        q = SolveArmIk(planning, context, pregrasp.X_WH, all_opened, config=config.ik,
-                       seed=seed)
-    except UnreachableError:
-        q = SolveArmIk(planning, context, pregrasp.X_WH, pregrasp.finger_positions,
-                       config=config.ik, seed=seed)
-    return FreeFingers(planning, context, q, pregrasp.finger_positions,
-                       ArrivalCandidates(planning, context, q, pregrasp, finger_opening))
 
 
 def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
@@ -121,8 +106,8 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
                            "own fingers": np.asarray(pregrasp.finger_positions)}.get(label)
                 if label == "per finger":
                     try:
-                        fingers = _PerFingerOpening(planning, context, pregrasp, all_opened,
-                                                    finger_opening, config=config, seed=seed)
+                        fingers = ArrivalFingers(planning, context, pregrasp, finger_opening,
+                                                 ik=config.ik, seed=seed)
                     except UnreachableError as e:
                         # Neither hand has an arm configuration: the others' IK would fail too.
                         reasons.append(str(e))
