@@ -255,7 +255,7 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
             the pre-grasp's (planned) object poses; needs cameras. A controller with
             ``object_poses: estimated`` gets a tracker of its own ("object_pose_tracker",
             with these settings or the defaults, updating every ``pose_update_period_s``
-            from the lift's start).
+            over the squeeze).
         q_start: the plant's positions at the start (e.g. the state an earlier simulation
             ended in); None: the reach's first configuration, or the pre-grasp.
 
@@ -330,12 +330,15 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
                                            scene=pregrasp.scene,
                                            estimator_config=pose_estimator)
     if policy is None and controller.object_poses == "estimated":
-        # The controller's own tracker: from the squeeze's start, seeded by the planned poses.
+        # The controller's own tracker, seeded by the planned poses: it estimates during the
+        # squeeze only (the controller then carries the estimates with the palm; see
+        # LiftController).
         tracker = AddObjectPoseEstimator(
             builder, lifting_station=station, config=config, scene=pregrasp.scene,
             estimator_config=replace(pose_estimator or ObjectPoseEstimatorConfig(),
                                      update_period_s=controller.pose_update_period_s,
-                                     start_time_s=start_s),
+                                     start_time_s=start_s,
+                                     stop_time_s=start_s + controller.squeeze_s),
             name="object_pose_tracker")
         builder.Connect(tracker.GetOutputPort("object_poses"),
                         lifter.GetInputPort("object_poses"))

@@ -103,6 +103,8 @@ class ObjectPoseEstimatorConfig:
         start_time_s: periodic updates start at this simulation time (before it the outputs
             report the seeds, as not estimated; a tracker for the lift need not render
             during the reach) [s].
+        stop_time_s: periodic updates stop at this simulation time (None: never); the
+            outputs then keep the last estimate [s].
         sample_seed: seed of the mesh sample (so estimates are repeatable).
     """
 
@@ -115,6 +117,7 @@ class ObjectPoseEstimatorConfig:
     max_iterations: int = 30
     update_period_s: float = 0.0
     start_time_s: float = 0.0
+    stop_time_s: float | None = None
     sample_seed: int = 0
 
     def Validate(self) -> "ObjectPoseEstimatorConfig":
@@ -439,7 +442,8 @@ class ObjectPoseEstimator(LeafSystem):
         output.set_value([e.X_WO for e in self._estimates_port.Eval(context)])
 
     def _Update(self, context: Context, state: State) -> EventStatus:
-        if context.get_time() < self._config.start_time_s - 1e-9:
+        t, stop = context.get_time(), self._config.stop_time_s
+        if t < self._config.start_time_s - 1e-9 or (stop is not None and t > stop + 1e-9):
             return EventStatus.DidNothing()
         seeds = context.get_abstract_state(self._seeds).get_value()
         estimates = self.Estimate(self._ReadImages(context), seeds)

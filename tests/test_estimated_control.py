@@ -51,11 +51,13 @@ def test_estimated_poses_track_the_moved_objects_and_lift_like_the_true_ones(pre
     episode = _Episode(pregrasp, "estimated")
     estimated = RecordEpisode(episode, period_s=0.1)
     assert privileged.success and estimated.success
-    # The tracker saw where the objects are (what the plan did not know of).
+    # The tracker saw where the objects were at the squeeze's end, its last estimate (what
+    # the plan did not know of).
     tracker = episode.diagram.GetSubsystemByName("object_pose_tracker")
     estimates = tracker.GetOutputPort("object_pose_estimates").Eval(
         tracker.GetMyContextFromRoot(episode.context))
-    for estimate, X_true in zip(estimates, estimated.X_WO[-1]):
+    squeezed = int(np.searchsorted(estimated.times_s, LiftControllerConfig().squeeze_s - 1e-9))
+    for estimate, X_true in zip(estimates, estimated.X_WO[squeezed]):
         assert estimate.estimable
         assert np.linalg.norm(estimate.X_WO.translation() - X_true.translation()) < 1e-3
 
