@@ -215,6 +215,7 @@ def test_the_proposal_cache_is_reused_and_keyed_by_the_proposal_settings(pairs, 
                                        progress=lambda line: None)(0)
     assert len(fresh) == 1 and fresh_info["sample"] == 1.0
     assert len(LoadPreGrasps(path)) == 1
+    assert json.loads(path.with_suffix(".json").read_text())["commit"]  # provenance
     other = SceneTask(setting="Syn-Pl", index=0, objects=objects, scene_seed=5,
                       config=Config(20))
     assert _CachePath(other, SceneScenario(other)) != path

@@ -33,6 +33,7 @@ from pydrake.common.yaml import yaml_load_typed
 
 from mgdrake.errors import MgdrakeError, ObjectTooLargeError, ScenarioError
 from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
+from mgdrake.grasp.provenance import ProcessStamp
 from mgdrake.lifting.controller_config import (
     CONTROLLERS,
     OBJECT_POSE_SOURCES,
@@ -407,8 +408,9 @@ def CachedProposer(propose, *, cache, scene: TabletopScene | None = None, progre
     Args:
         propose: ``propose(round) -> (candidates, timings)``.
         cache: ``cache(round) -> Path``: the round's PreGrasp YAML; a JSON beside it (same
-            stem) holds its timings, or the error of a round that proposed nothing, and is
-            written last, so a round is cached only once complete.
+            stem) holds its timings, or the error of a round that proposed nothing, and the
+            code version (``commit``), and is written last, so a round is cached only once
+            complete.
         scene: the scene being proposed for: cached proposals made for another scene (the
             scene sampler changed since they were saved) are proposed again and replaced.
         progress: called with one line of text when a round comes from the cache.
@@ -430,10 +432,11 @@ def CachedProposer(propose, *, cache, scene: TabletopScene | None = None, progre
         try:
             candidates, info = propose(round_)
         except NoPreGraspError as e:
-            info_path.write_text(json.dumps({"error": str(e)}))
+            info_path.write_text(json.dumps({"error": str(e), "commit": ProcessStamp()[1]}))
             raise
         SavePreGrasps(path, candidates)
-        info_path.write_text(json.dumps(info))
+        # The code that proposed them (the process's, as in every PreGrasp's provenance).
+        info_path.write_text(json.dumps({**info, "commit": ProcessStamp()[1]}))
         return candidates, info
 
     return Propose
