@@ -83,10 +83,10 @@ class TabletopScene:
     def SamePlacement(self, other: "TabletopScene", *, tolerance: float = 1e-6) -> bool:
         """Whether ``other`` holds the same objects (names and sizes) at the same poses,
         to ``tolerance`` (m, and rad of rotation); the seed does not count."""
-        if [s.name for s in self.Specs()] != [s.name for s in other.Specs()]:
+        specs, other_specs = self.Specs(), other.Specs()
+        if [s.name for s in specs] != [s.name for s in other_specs]:
             return False
-        for a, b, spec_a, spec_b in zip(self.objects, other.objects, self.Specs(),
-                                        other.Specs()):
+        for a, b, spec_a, spec_b in zip(self.objects, other.objects, specs, other_specs):
             X_AB = a.X_WO.InvertAndCompose(b.X_WO)
             if (abs(spec_a.scale - spec_b.scale) > tolerance
                     or np.linalg.norm(X_AB.translation()) > tolerance

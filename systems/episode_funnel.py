@@ -5,8 +5,8 @@ and the objects at the control rate; ``PhaseFunnel`` turns the samples into, per
 (approach, settle, squeeze, lift, hold; the floating hand has no approach or settle):
 
 - each object's displacement (and rotation) from where the pre-grasp expects it in the palm
-  frame, at the end of the phase [mm, deg] (so the approach's entry says how far from their planned places in
-  the hand the objects are when the fingers start to close);
+  frame, at the end of the phase [mm, deg] (so the approach's entry says how far from their
+  planned places in the hand the objects are when the fingers start to close);
 - each object's world displacement and rise at the end of the phase;
 - the phase in which each dropped object was lost: the first whose end finds the object
   more than ``LOST_MM`` from its planned place in the palm frame (an object that never

@@ -28,10 +28,10 @@ an ``ObjectPoseEstimator``'s, read during the squeeze and then carried with the 
 hand's own configuration always from the state.
 
 Ports: input ``state`` (the plant state) and ``object_poses`` (abstract, list of
-``RigidTransform``; only read with ``object_poses: estimated``); outputs ``hand.desired_state`` (20 hand actuators,
-[q_d, v_d]), ``base.desired_state`` (floating) or ``arm.desired_state`` (arm) (6 joints,
-[q_d, v_d]), and ``action`` (the last command: the 18 actuated finger targets then the 6
-driven-joint targets), all read from the discrete state.
+``RigidTransform``; only read with ``object_poses: estimated``); outputs
+``hand.desired_state`` (20 hand actuators, [q_d, v_d]), ``base.desired_state`` (floating) or
+``arm.desired_state`` (arm) (6 joints, [q_d, v_d]), and ``action`` (the last command: the 18
+actuated finger targets then the 6 driven-joint targets), all read from the discrete state.
 """
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""Where the reach leaves the fingers: off their contacts where they stay clear, on them where not."""
+"""Where the reach leaves the fingers: off their contacts where they stay clear, else on them."""
 
 import dataclasses
 from pathlib import Path

@@ -15,17 +15,27 @@ configurations at which it alone stays ``min_gap`` clear of the objects and the 
 A finger clear at none of them keeps the grasp's own joints.
 """
 
+import functools
+
 import numpy as np
 import torch
 from pydrake.all import JacobianWrtVariable, MultibodyPlant
 
 from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.hand.hand_model import HandModel
-from mgdrake.lifting.contacts import LinkFinger, PreGraspContactGeometry
+from mgdrake.lifting.contacts import CachedHandModel, LinkFinger, PreGraspContactGeometry
 from mgdrake.planning.ik import IkConfig, SolveArmIk, UnreachableError
 from mgdrake.robot import HAND_INSTANCE
 
 RETRACTS_M = (0.003, 0.0015)  # normal back-offs tried after the openings [m]
+
+
+@functools.lru_cache(maxsize=1)
+def _OpenHand() -> np.ndarray:
+    """The open hand's 22 finger joints (built once: a HandModel costs about 40 ms)."""
+    q_open = HandModel(dtype=torch.float64).OpenHand()[0].numpy()
+    q_open.flags.writeable = False
+    return q_open
 
 
 def OpenedFingers(finger_positions: np.ndarray, opening: float) -> np.ndarray:
@@ -33,8 +43,7 @@ def OpenedFingers(finger_positions: np.ndarray, opening: float) -> np.ndarray:
 
     A linear blend keeps the J0 = J1 couplings.
     """
-    q_open = HandModel(dtype=torch.float64).OpenHand()[0].numpy()
-    return np.asarray(finger_positions) + opening * (q_open - np.asarray(finger_positions))
+    return np.asarray(finger_positions) + opening * (_OpenHand() - np.asarray(finger_positions))
 
 
 def FallbackOpenings(finger_opening: float) -> tuple[float, ...]:
@@ -58,10 +67,23 @@ def RetractedFingers(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
         retract_m: how far each contact backs off [m].
         damping: the least-squares damping [m^2].
     """
-    hand_model = HandModel()
+    step, lower, upper = _RetractStep(planning, context, q_pregrasp, pregrasp, damping)
+    return np.clip(np.asarray(pregrasp.finger_positions, dtype=float) + retract_m * step,
+                   lower, upper)
+
+
+def _RetractStep(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
+                 pregrasp: PreGrasp, damping: float
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(the finger-joint step per metre of back-off, the finger joints' lower and upper
+    limits); the damped least-squares step is linear in the back-off, so one solve serves
+    every distance."""
+    hand_model = CachedHandModel()
     hand = planning.GetModelInstanceByName(HAND_INSTANCE)
     columns = [planning.GetJointByName(n, hand).position_start()
                for n in hand_model.finger_joints]
+    lower = planning.GetPositionLowerLimits()[columns]
+    upper = planning.GetPositionUpperLimits()[columns]
     planning.SetPositions(context, q_pregrasp)
     world = planning.world_frame()
     rows = []
@@ -75,29 +97,26 @@ def RetractedFingers(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
             J = planning.CalcJacobianTranslationalVelocity(
                 context, JacobianWrtVariable.kQDot, frame, p_L, world, world)[:, columns]
             rows.append(-(R_WO @ n_O) @ J)  # along the outward normal
-    fingers = np.array(pregrasp.finger_positions, dtype=float)
     if not rows:
-        return fingers
+        return np.zeros(len(columns)), lower, upper
     A = np.array(rows)
     for follower, leader, ratio, _ in hand_model.couplings:
         A[:, leader] += ratio * A[:, follower]
         A[:, follower] = 0.0
-    b = np.full(len(rows), retract_m)
-    dq = A.T @ np.linalg.solve(A @ A.T + damping * np.eye(len(b)), b)
+    step = A.T @ np.linalg.solve(A @ A.T + damping * np.eye(len(rows)), np.ones(len(rows)))
     for follower, leader, ratio, _ in hand_model.couplings:
-        dq[follower] = ratio * dq[leader]
-    lower = planning.GetPositionLowerLimits()[columns]
-    upper = planning.GetPositionUpperLimits()[columns]
-    return np.clip(fingers + dq, lower, upper)
+        step[follower] = ratio * step[leader]
+    return step, lower, upper
 
 
 def ArrivalCandidates(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
-                      pregrasp: PreGrasp, finger_opening: float) -> list[np.ndarray]:
+                      pregrasp: PreGrasp, finger_opening: float, *,
+                      damping: float = 1e-6) -> list[np.ndarray]:
     """The finger configurations each finger tries, in order (see the module docstring)."""
-    return ([OpenedFingers(pregrasp.finger_positions, s)
-             for s in FallbackOpenings(finger_opening)]
-            + [RetractedFingers(planning, context, q_pregrasp, pregrasp, r)
-               for r in RETRACTS_M])
+    step, lower, upper = _RetractStep(planning, context, q_pregrasp, pregrasp, damping)
+    fingers = np.asarray(pregrasp.finger_positions, dtype=float)
+    return ([OpenedFingers(fingers, s) for s in FallbackOpenings(finger_opening)]
+            + [np.clip(fingers + r * step, lower, upper) for r in RETRACTS_M])
 
 
 def FreeFingers(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
@@ -115,7 +134,7 @@ def FreeFingers(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
         candidates: 22-joint finger configurations, preferred first.
         min_gap: the clearance a finger needs to count as clear [m].
     """
-    hand_model = HandModel()
+    hand_model = CachedHandModel()
     hand = planning.GetModelInstanceByName(HAND_INSTANCE)
     fingers = np.array(finger_positions, dtype=float)
     for prefix in dict.fromkeys(name[:2] for name in hand_model.finger_joints):
