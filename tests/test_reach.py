@@ -9,7 +9,7 @@ from mgdrake.planning.execute import ExecuteReach
 from mgdrake.planning.ik import UnreachableError
 from mgdrake.planning.planning_plant import MakePlanningPlant
 from mgdrake.planning.reach import PlanReach, ReachConfig
-from mgdrake.planning.timing import TimedPath, TimePath
+from mgdrake.planning.timing import TimedPath, TimeLegs
 from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE
 from mgdrake.scene import SampleTabletopScene
 from mgdrake.station import Scenario
@@ -56,11 +56,18 @@ def test_fixture_reach_respects_limits_coupling_and_clearance(planning):
     X = plant.EvalBodyPoseInWorld(check, plant.GetBodyByName("palm"))
     assert np.linalg.norm(X.translation() - X_WH.translation()) < 1e-3
     np.testing.assert_allclose(q[-1, index], fingers, atol=1e-6)
+    # The last leg moves the palm the contact offset straight in, the fingers still.
+    plant.SetPositions(check, plan.q_contact)
+    X_HC = X_WH.InvertAndCompose(plant.EvalBodyPoseInWorld(check, plant.GetBodyByName("palm")))
+    np.testing.assert_allclose(X_HC.translation(), [0.0, config.contact_offset, 0.0], atol=1e-3)
+    last = plan.trajectory.segment(2)
+    for t in np.linspace(last.start_time(), last.end_time(), 20):
+        np.testing.assert_allclose(last.value(t)[index, 0], fingers, atol=1e-4)
     # Collision clearance at samples between the optimiser's (a small allowance for the
-    # spline between constrained samples): the approach leg's and the closing leg's funnel
-    # bound, then the final one.
-    # The fingers arrive clear of the cube, so the closing leg's tail may not touch it.
-    assert plan.tail_clearance > 0.0
+    # spline between constrained samples): the approach leg's bound, the closing leg's funnel
+    # bound and then the contact pose's, and the last leg's.
+    # The fingers arrive clear of the cube, so no leg may touch it.
+    assert plan.tail_clearance > 0.0 and plan.contact_clearance > 0.0
     closing = plan.trajectory.segment(1)
     start, duration = closing.start_time(), closing.end_time() - closing.start_time()
     tolerance = config.path_check_tolerance
@@ -73,6 +80,11 @@ def test_fixture_reach_respects_limits_coupling_and_clearance(planning):
             bound = config.clearance
         elif t < start + config.closing_funnel * duration:
             bound = config.closing_clearance
+        elif t < last.start_time():
+            # Falling linearly to the contact pose's bound at the leg's end.
+            rest = (last.start_time() - t) / ((1 - config.closing_funnel) * duration)
+            bound = plan.contact_clearance + rest * (config.closing_clearance
+                                                     - plan.contact_clearance)
         else:
             bound = plan.tail_clearance
         assert worst > bound - tolerance, (t, worst, bound)
@@ -100,7 +112,12 @@ def test_timed_reach_is_jerk_limited_and_arrives_in_simulation(planning):
     nq = plant.num_positions()
     limits = dict(max_velocity=plant.GetVelocityUpperLimits(),
                   max_acceleration=np.full(nq, 3.0), max_jerk=np.full(nq, 30.0))
-    timed = TimePath(plan.trajectory, **limits)
+    timed = TimeLegs(plan.trajectory, **limits)
+    # Each leg on its own profile: the last (the palm's few millimetres) takes a fraction of
+    # the first (one profile over the whole path gave every leg the same time).
+    ends = [plan.trajectory.segment(i).end_time() for i in range(3)]
+    t_ends = [float(np.interp(s, timed.s, timed.t)) for s in ends[:2]] + [timed.duration]
+    assert t_ends[2] - t_ends[1] < 0.5 * t_ends[0], t_ends
     times = np.linspace(0.0, timed.duration, 3000)
     dt = times[1] - times[0]
     q = np.stack([timed.Position(t) for t in times])

@@ -17,7 +17,7 @@ from mgdrake.pipeline.arrival import ArrivalFingers, OpenedFingers
 from mgdrake.planning.ik import UnreachableError
 from mgdrake.planning.planning_plant import MakePlanningPlant
 from mgdrake.planning.reach import PlanReach, ReachConfig, ReachPlan
-from mgdrake.planning.timing import TimedPath, TimePath
+from mgdrake.planning.timing import TimedPath, TimeLegs
 from mgdrake.robot import ARM_INSTANCE
 from mgdrake.station import Scenario
 
@@ -47,9 +47,9 @@ class Reach:
 
 
 def TimeReach(planning: MultibodyPlant, plan: ReachPlan) -> TimedPath:
-    """Jerk-limited timing of a planned path within the plant's velocity limits."""
+    """Jerk-limited timing of a planned path, leg by leg, within the plant's velocity limits."""
     nq = planning.num_positions()
-    return TimePath(plan.trajectory, max_velocity=planning.GetVelocityUpperLimits(),
+    return TimeLegs(plan.trajectory, max_velocity=planning.GetVelocityUpperLimits(),
                     max_acceleration=np.full(nq, MAX_ACCELERATION),
                     max_jerk=np.full(nq, MAX_JERK))
 

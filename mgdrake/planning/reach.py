@@ -2,15 +2,21 @@
 
 From the home configuration (the open hand flat above the table) the hand moves to an
 approach pose, backed off from the pre-grasp along the back of the hand, with its fingers
-open, then on to the pre-grasp while the fingers close to the pre-grasp joints. Each leg is
+open; then to a contact pose, ``contact_offset`` short of the pre-grasp along the same axis,
+while the fingers close to their arrival joints; and last straight on to the pre-grasp with
+the fingers still (the palm's last few millimetres are the only motion that may touch: a
+closing leg that let a finger touch over its last fifth dragged a pear 13 mm while the palm
+still had 30 mm to go, ``benchmarks/RESULTS.md``). Each leg is
 a Drake ``KinematicTrajectoryOptimization`` (a B-spline over the 30 arm and hand joints)
 with position and velocity limits, the J0 = J1 couplings as linear constraints on the
 control points, and ``MinimumDistanceLowerBoundConstraint`` at sample points along the path.
 The closing leg keeps ``closing_clearance`` from everything over its first
-``closing_funnel`` and after that comes no closer than its end configuration does (fingers
-that end on their contacts may touch; fingers that arrive open may not): the objects can lie
-a few millimetres from where they were planned, and diagnoses (``benchmarks/RESULTS.md``)
-found fingers that grazed them on the way in pushing them 20-60 mm.
+``closing_funnel``, and after that a bound that falls linearly to the contact pose's own
+clearance at its end; the last leg
+no closer than the pre-grasp does (fingers that end on their contacts may touch; fingers
+that arrive open may not): the objects can lie a few millimetres from where they were
+planned, and diagnoses (``benchmarks/RESULTS.md``) found fingers that grazed them on the way
+in pushing them 20-60 mm.
 """
 
 import time
@@ -41,6 +47,9 @@ class ReachConfig:
 
     Attributes:
         approach_offset: how far the approach pose backs off along the back of the hand [m].
+        contact_offset: how far the contact pose (the closing leg's end, fingers at their
+            arrival joints) backs off along the back of the hand; the last leg moves the palm
+            this far with the fingers still [m].
         num_control_points: B-spline control points per leg.
         collision_samples: path samples with a collision constraint, per leg.
         clearance: minimum signed distance on the way to the approach pose, and at it [m]
@@ -49,7 +58,8 @@ class ReachConfig:
         closing_clearance: minimum signed distance over the first ``closing_funnel`` of the
             closing leg's path [m]: the objects may lie a few millimetres from where they
             were planned, and fingers that graze them on the way in push them away.
-        closing_funnel: the share of the closing leg held at ``closing_clearance``.
+        closing_funnel: the share of the closing leg held at ``closing_clearance``; over the
+            rest the bound falls linearly to the contact pose's (``TailClearance``).
         final_clearance: the lowest minimum signed distance over the rest of the closing
             leg; negative so the fingers may touch their objects within 1 mm at the
             pre-grasp [m]. The rest of the leg comes no closer than its end configuration
@@ -64,6 +74,7 @@ class ReachConfig:
     """
 
     approach_offset: float = 0.06
+    contact_offset: float = 0.005
     num_control_points: int = 10
     collision_samples: int = 20
     clearance: float = 0.004
@@ -84,15 +95,18 @@ class ReachPlan:
     trajectory: CompositeTrajectory  # q(t) over the plant's positions
     q_home: np.ndarray
     q_approach: np.ndarray
+    q_contact: np.ndarray
     q_goal: np.ndarray
     plan_time_s: float
-    tail_clearance: float  # the bound over the closing leg after its funnel [m]
+    contact_clearance: float  # the closing leg's bound after its funnel [m]
+    tail_clearance: float  # the bound over the last leg, from the contact pose on [m]
 
 
 def _Leg(plant: MultibodyPlant, context, q_start: np.ndarray, q_end: np.ndarray,
          clearance: float, config: ReachConfig, couplings: list[tuple[int, int, float]],
          funnel: tuple[float, float] | None = None):
-    """One B-spline leg; ``funnel`` (share, bound): a different bound over its first share."""
+    """One B-spline leg; ``funnel`` (share, bound): a different bound over its first share,
+    falling to ``clearance`` over the rest (``_SampleBound``)."""
     nq = plant.num_positions()
     trajopt = KinematicTrajectoryOptimization(nq, config.num_control_points)
     prog = trajopt.get_mutable_prog()
@@ -111,15 +125,11 @@ def _Leg(plant: MultibodyPlant, context, q_start: np.ndarray, q_end: np.ndarray,
         # Linear in the control points, so it holds along the whole spline.
         for k in range(control.shape[1]):
             prog.AddLinearEqualityConstraint(control[follower, k] - ratio * control[leader, k], 0)
-    collision = MinimumDistanceLowerBoundConstraint(plant, clearance, context, None, 0.02)
-    bounds = [clearance]
-    if funnel is not None:
-        funnel_collision = MinimumDistanceLowerBoundConstraint(plant, funnel[1], context, None,
-                                                               0.02)
-        bounds.append(funnel[1])
     for s in np.linspace(0, 1, config.collision_samples)[1:-1]:
-        in_funnel = funnel is not None and s < funnel[0]
-        trajopt.AddPathPositionConstraint(funnel_collision if in_funnel else collision, s)
+        bound = _SampleBound(s, clearance, funnel)
+        trajopt.AddPathPositionConstraint(
+            MinimumDistanceLowerBoundConstraint(plant, bound, context, None, 0.02), s)
+    bounds = [clearance] if funnel is None else [clearance, funnel[1]]
     guess = BsplineTrajectory(trajopt.basis(),
                               np.linspace(q_start, q_end, config.num_control_points).T)
     trajopt.SetInitialGuess(guess)
@@ -140,6 +150,21 @@ def _Leg(plant: MultibodyPlant, context, q_start: np.ndarray, q_end: np.ndarray,
         raise UnreachableError(f"the optimised path passes {-worst * 1000:.1f} mm into an "
                                f"obstacle between its collision samples")
     return trajectory
+
+
+def _SampleBound(s: float, clearance: float, funnel: tuple[float, float] | None) -> float:
+    """A leg's clearance bound at path parameter ``s`` in [0, 1].
+
+    Over the funnel's share the funnel's bound; after it the bound falls linearly to
+    ``clearance`` at the leg's end, so the leg comes near its objects only as it arrives (a
+    bound that fell at once let a finger touch a pear over the palm's last 30 mm).
+    """
+    if funnel is None:
+        return clearance
+    share, funnel_bound = funnel
+    if s < share:
+        return funnel_bound
+    return clearance + (funnel_bound - clearance) * (1.0 - s) / (1.0 - share)
 
 
 def _MinimumDistanceAlong(plant: MultibodyPlant, context, trajectory, samples: int) -> float:
@@ -182,34 +207,58 @@ def PlanReach(plant: MultibodyPlant, context, X_WH: RigidTransform,
     q_goal = SolveArmIk(plant, context, X_WH, finger_positions, config=config.ik, seed=seed)
     # Back off along the back of the hand (+y of the palm frame; the palm faces -y).
     X_WA = X_WH @ RigidTransform([0.0, config.approach_offset, 0.0])
+    X_WC = X_WH @ RigidTransform([0.0, config.contact_offset, 0.0])
     approach_ik = IkConfig(**{**config.ik.__dict__, "min_distance": config.clearance})
-    # Seeded from the pre-grasp solution, so both lie on the same arm configuration branch.
-    q_approach = SolveArmIk(plant, context, X_WA, np.zeros(len(index)), config=approach_ik,
-                            seed=seed, q_nominal=q_goal)
+    q_approach = _IkNear(plant, context, X_WA, np.zeros(len(index)), approach_ik, seed, q_goal)
+    q_contact = _IkNear(plant, context, X_WC, finger_positions, config.ik, seed, q_goal)
+    contact_bound = TailClearance(plant, context, q_contact, config)
     tail = TailClearance(plant, context, q_goal, config)
     plant.SetPositions(context, q_home)
-    first = _Leg(plant, context, q_home, q_approach, config.clearance, config, couplings)
-    second = _Leg(plant, context, q_approach, q_goal, tail, config, couplings,
-                  funnel=(config.closing_funnel, config.closing_clearance))
+    legs = [_Leg(plant, context, q_home, q_approach, config.clearance, config, couplings),
+            _Leg(plant, context, q_approach, q_contact, contact_bound, config, couplings,
+                 funnel=(config.closing_funnel, config.closing_clearance)),
+            _Leg(plant, context, q_contact, q_goal, tail, config, couplings)]
     plant.SetPositions(context, q_home)
-    basis = second.basis()
-    shifted = BsplineTrajectory(
-        BsplineBasis(basis.order(), np.asarray(basis.knots()) + first.end_time()),
-        second.control_points())
-    trajectory = CompositeTrajectory([first, shifted])
-    return ReachPlan(trajectory, q_home, q_approach, q_goal, time.perf_counter() - start, tail)
+    trajectory = CompositeTrajectory(_Consecutive(legs))
+    return ReachPlan(trajectory, q_home, q_approach, q_contact, q_goal,
+                     time.perf_counter() - start, contact_bound, tail)
 
 
-def TailClearance(plant: MultibodyPlant, context, q_goal: np.ndarray,
+def _IkNear(plant: MultibodyPlant, context, X_WH: RigidTransform, finger_positions: np.ndarray,
+            config: IkConfig, seed: int, q_near: np.ndarray) -> np.ndarray:
+    """IK for a palm pose a few centimetres from ``q_near``'s: one start from ``q_near``
+    (the same arm configuration branch, and one solve), then all of ``config``'s seeds."""
+    try:
+        return SolveArmIk(plant, context, X_WH, finger_positions,
+                          config=IkConfig(**{**config.__dict__, "seeds": 1}), seed=seed,
+                          q_nominal=q_near)
+    except UnreachableError:
+        return SolveArmIk(plant, context, X_WH, finger_positions, config=config, seed=seed,
+                          q_nominal=q_near)
+
+
+def _Consecutive(legs: list[BsplineTrajectory]) -> list[BsplineTrajectory]:
+    """The legs shifted in time so that each starts where the one before ends."""
+    shifted, end = [], 0.0
+    for leg in legs:
+        basis = leg.basis()
+        shifted.append(BsplineTrajectory(
+            BsplineBasis(basis.order(), np.asarray(basis.knots()) - leg.start_time() + end),
+            leg.control_points()))
+        end = shifted[-1].end_time()
+    return shifted
+
+
+def TailClearance(plant: MultibodyPlant, context, q_end: np.ndarray,
                   config: ReachConfig) -> float:
-    """The closing leg's bound after its funnel: as close as its end configuration comes
-    (less ``goal_margin``), between ``final_clearance`` and ``closing_clearance`` [m].
+    """A closing leg's bound after its funnel: as close as its end configuration comes (less
+    ``goal_margin``), between ``final_clearance`` and ``closing_clearance`` [m].
 
     A fingertip that the path lets touch an object while the palm still moves drags it
     (20-60 mm measured, ``benchmarks/RESULTS.md``); only fingers that end on their contacts
-    need to come that close. Leaves ``context`` at ``q_goal``.
+    need to come that close. Leaves ``context`` at ``q_end``.
     """
-    plant.SetPositions(context, q_goal)
+    plant.SetPositions(context, q_end)
     query = plant.get_geometry_query_input_port().Eval(context)
     reach = config.closing_clearance + config.goal_margin
     closest = min([reach] + [p.distance for p in

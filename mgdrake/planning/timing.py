@@ -79,3 +79,26 @@ def TimePath(path, *, max_velocity: np.ndarray, max_acceleration: np.ndarray,
     if result != Result.Finished:
         raise RuntimeError(f"ruckig failed to time the path: {result}")
     return TimedPath(path, np.array(t), np.clip(np.array(s), s0, s1), np.array(s_dot))
+
+
+def TimeLegs(path, **limits) -> TimedPath:
+    """Times each segment of a composite path on its own (``TimePath``), one after another.
+
+    For paths whose segments rest at both ends, as the reach's legs do. One profile over the
+    whole path moves its parameter at one rate, so every leg took as long as the longest:
+    the reach's 5 mm last leg took 6 s.
+
+    Args:
+        path: a Drake ``CompositeTrajectory`` whose segments are consecutive in time.
+        **limits: ``TimePath``'s limits and settings.
+    """
+    parts = [TimePath(path.segment(i), **limits) for i in range(path.get_number_of_segments())]
+    t, s, s_dot, end = [], [], [], 0.0
+    for k, part in enumerate(parts):
+        # Each part starts where the one before ended; drop the repeated sample.
+        first = 0 if k == 0 else 1
+        t.append(part.t[first:] + end)
+        s.append(part.s[first:])
+        s_dot.append(part.s_dot[first:])
+        end += part.duration
+    return TimedPath(path, np.concatenate(t), np.concatenate(s), np.concatenate(s_dot))
