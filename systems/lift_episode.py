@@ -271,7 +271,7 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
     if policy is not None and policy.config.sees_point_cloud and not config.cameras:
         raise EpisodeConfigError("the vision policy needs the cameras' point cloud: build "
                                  "the episode with cameras")
-    if policy is None and controller.object_poses == "estimated" and not config.cameras:
+    if policy is None and controller.needs_cameras and not config.cameras:
         raise EpisodeConfigError("a controller on estimated object poses needs the cameras: "
                                  "build the episode with cameras (LoadLiftingStationConfig("
                                  "'WithCameras')), or use object_poses: privileged")
@@ -329,7 +329,7 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
         estimator = AddObjectPoseEstimator(builder, lifting_station=station, config=config,
                                            scene=pregrasp.scene,
                                            estimator_config=pose_estimator)
-    if policy is None and controller.object_poses == "estimated":
+    if policy is None and controller.needs_cameras:
         # The controller's own tracker, seeded by the planned poses: it estimates during the
         # squeeze only (the controller then carries the estimates with the palm; see
         # LiftController).

@@ -159,7 +159,7 @@ def ArmTrial(variant: str, reach, *, controller, perturbation) -> dict:
                                      "arm_acquire": "look_again"}[variant])
     # Cameras where something looks: the acquisition, or a controller on estimated poses.
     stations = (LoadLiftingStationConfig("WithCameras")
-                if config.looks_again or controller.object_poses == "estimated"
+                if config.looks_again or controller.needs_cameras
                 else LiftingStationConfig())
     if variant == "arm":
         episode = BuildLiftEpisode(pregrasp=pregrasp, hand="arm", controller=controller,

@@ -95,6 +95,11 @@ class LiftControllerConfig:
         """The episode's length: squeeze, lift, hold."""
         return self.squeeze_s + self.lift_s + self.hold_s
 
+    @property
+    def needs_cameras(self) -> bool:
+        """Whether the controller reads the cameras (its object poses estimated from them)."""
+        return self.object_poses == "estimated"
+
     def Validate(self) -> "LiftControllerConfig":
         """Checks the values; returns self.
 

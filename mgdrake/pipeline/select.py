@@ -52,7 +52,7 @@ def _Sees(policy, controller: LiftControllerConfig) -> bool:
     simulation) or a controller on estimated poses (its tracker, 10 times a second)."""
     if policy is not None:
         return policy.config.sees_point_cloud
-    return controller.object_poses == "estimated"
+    return controller.needs_cameras
 
 
 def _LiftsAlways(reach: Reach) -> bool:
