@@ -12,7 +12,8 @@ SIGTERM (then with ``"interrupted": true`` and exit status 130).
 With ``--optimize``, the pre-grasp program (``mgdrake.grasp.program``) then refines every
 accepted grasp: the solved ones go to ``DIR/optimized``, a Grasp'Em dataset of its own in
 the same shard format (``mgdrake.dataset.program_tasks``), so ``DIR``'s shards are untouched,
-and ``summary.json`` gains a "program" entry (solved fraction, PN and Q1 before and after,
+and ``summary.json`` gains a "program" entry (solved fraction, PN, Q1 and Liu et al.'s Q1
+``Q1_ddg`` before and after,
 median seconds per grasp).
 
     .venv/bin/python apps/synthesize.py --objects duck,cube --num 20 --out data/graspem --optimize
@@ -60,6 +61,10 @@ def Summary(out_dir: Path, seconds: float) -> dict:
               for entry in ReadManifest(out_dir)["shards"].values()) if batches else 0
     q1 = np.concatenate([b.metrics["Q1"] for b in batches]) if batches else np.zeros(0)
     pn = np.concatenate([b.metrics["PN_mm"] for b in batches]) if batches else np.zeros(0)
+    # Liu et al.'s Q1, over the grasps measured with it (NaN in shards written before it).
+    q1_ddg = np.concatenate([b.metrics.get("Q1_ddg", np.full(len(b), np.nan))
+                             for b in batches]) if batches else np.zeros(0)
+    q1_ddg = q1_ddg[~np.isnan(q1_ddg)]
     joints = np.concatenate([b.q for b in batches]) if batches else np.zeros((0, 22))
 
     def Mean(x):
@@ -67,6 +72,7 @@ def Summary(out_dir: Path, seconds: float) -> dict:
 
     return {"accepted": accepted, "raw": raw, "seconds": round(seconds, 2),
             "accept_rate": accepted / raw if raw else 0.0, "Q1_mean": Mean(q1),
+            "Q1_ddg_mean": Mean(q1_ddg), "Q1_ddg_measured": int(len(q1_ddg)),
             "PN_mm_mean": Mean(pn), "PN_mm_max": float(pn.max()) if len(pn) else None,
             "div_deg": DiversityDeg(joints) if len(joints) > 1 else None,
             "combinations": {"+".join(b.object_names): len(b) for b in batches}}

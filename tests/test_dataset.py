@@ -159,6 +159,15 @@ def test_select_and_concatenate():
         GraspBatch.Concatenate([a, RandomBatch(2, ["duck"])])
     with pytest.raises(DatasetError, match="contacts per object"):
         GraspBatch.Concatenate([a, GraspBatch.Empty(["cube"], a.object_scales, 3)])
+    # A shard written before a metric was measured: NaN (not computed) in its records.
+    newer = GraspBatch(**{**vars(b), "metrics": {**b.metrics, "Q1_ddg": np.full(3, 0.3)}})
+    mixed = GraspBatch.Concatenate([a, newer])
+    assert list(mixed.metrics) == ["Q1", "PN_mm", "contact_ratio", "Q1_ddg"]
+    np.testing.assert_array_equal(mixed.metrics["Q1_ddg"], [np.nan] * 4 + [0.3] * 3)
+    np.testing.assert_array_equal(mixed.metrics["Q1"], np.concatenate([a.metrics["Q1"],
+                                                                       b.metrics["Q1"]]))
+    with pytest.raises(DatasetError, match="different energy names"):
+        GraspBatch.Concatenate([a, GraspBatch(**{**vars(b), "energies": {"total": np.zeros(3)}})])
 
 
 def _Corrupt(path: Path) -> None:

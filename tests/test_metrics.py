@@ -345,6 +345,8 @@ def test_grasp_metrics_of_a_constructed_grasp(hand):
     assert out["Q1_per_object"].shape == (1, 1)
     # The paper's Q1 takes the hand's links, all far above: no contact, 0.
     assert out["Q1_paper"][0] == 0.0 and out["Q1_paper_per_object"].shape == (1, 1)
+    # So does Liu et al.'s, with every contact candidate out of range.
+    assert out["Q1_ddg"][0] == 0.0 and out["Q1_ddg_per_object"].shape == (1, 1)
     given = GraspMetrics(hand, R_WH[None], (p_WH + [0, 0, 1])[None], Q_OPEN[None],
                          [points[None]], [spec], [X_WO.GetAsMatrix4()],
                          contact_normals_W=[np.concatenate([n, [[0, 0, 1.0]]])[None]],

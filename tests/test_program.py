@@ -244,6 +244,8 @@ def test_optimize_dataset_writes_solved_grasps_and_resumes(tmp_path, start, prog
     summary = ProgramSummary(tmp_path)
     assert summary["attempted"] == 2 and summary["solved_fraction"] == 1.0
     assert summary["PN_mm_max_after"] <= 0.5 and summary["seconds_per_grasp_median"] > 0
+    # The program measures Liu et al.'s Q1; the source shard was written without it.
+    assert 0.0 < summary["Q1_ddg_mean_after"] < 0.37 and summary["Q1_ddg_mean_before"] is None
     OptimizeDataset(tmp_path, config=config)  # resumes: nothing left to do
     assert ProgramSummary(tmp_path)["attempted"] == 2
     # The source dataset is untouched.

@@ -7,8 +7,9 @@ the grasps the program solved. The source is never modified, so its shards, mani
 summary stay exactly as synthesis wrote them. Each optimised shard holds:
 
 - the refined palm pose, joints and contacts (stored where they touch, as synthesis does);
-- metrics ``Q1``, ``PN_mm``, ``contact_ratio`` after the program, the same three measured on
-  the warm start as ``Q1_before``, ``PN_mm_before``, ``contact_ratio_before``, and
+- metrics ``Q1``, ``Q1_ddg`` (Liu et al.'s Q1), ``PN_mm``, ``contact_ratio`` after the
+  program, the same four measured on the warm start as ``Q1_before``, ``Q1_ddg_before``,
+  ``PN_mm_before``, ``contact_ratio_before``, and
   ``program_seconds`` (setup and solve, per grasp);
 - the program's energies (``force_closure``, ``contact_attraction``, ``total``);
 - provenance: the source shard's, with ``method`` "<source method>+program",
@@ -37,7 +38,7 @@ from mgdrake.grasp.program import OptimizePreGrasps, ProgramConfig, ProgramResul
 from mgdrake.hand.hand_model import HandModel
 
 OPTIMIZED_DIR = "optimized"
-_METRICS = ("Q1", "PN_mm", "contact_ratio")
+_METRICS = ("Q1", "Q1_ddg", "PN_mm", "contact_ratio")
 
 
 def _Pose7(X) -> np.ndarray:
@@ -115,12 +116,13 @@ def ProgramSummary(source_dir: Path, target_dir: Path | None = None) -> dict:
     Returns:
         {"attempted", "solved_fraction", "PN_mm_mean_before", "PN_mm_mean_after",
         "PN_mm_max_after", "PN_mm_fraction_le_0.5_after", "Q1_mean_before", "Q1_mean_after",
+        "Q1_ddg_mean_before", "Q1_ddg_mean_after" (over the grasps measured with it),
         "seconds_per_grasp_median"} (None where there is nothing to average).
     """
     source_dir = Path(source_dir)
     target_dir = Path(target_dir) if target_dir is not None else source_dir / OPTIMIZED_DIR
-    before = {m: [] for m in ("Q1", "PN_mm")}
-    after = {m: [] for m in ("Q1", "PN_mm")}
+    before = {m: [] for m in ("Q1", "Q1_ddg", "PN_mm")}
+    after = {m: [] for m in ("Q1", "Q1_ddg", "PN_mm")}
     attempted, solved, seconds = 0, 0, []
     source = ReadManifest(source_dir)["shards"]
     target = ReadManifest(target_dir)["shards"] if (target_dir / "manifest.json").exists() else {}
@@ -128,14 +130,16 @@ def ProgramSummary(source_dir: Path, target_dir: Path | None = None) -> dict:
         batch = ReadShard(target_dir / entry["file"])
         original = ReadShard(source_dir / source[key]["file"])
         for m in before:
-            before[m].append(original.metrics[m])
-            after[m].append(batch.metrics[m])
+            # Q1_ddg is NaN (not computed) in shards written before it was measured.
+            before[m].append(original.metrics.get(m, np.full(len(original), np.nan)))
+            after[m].append(batch.metrics.get(m, np.full(len(batch), np.nan)))
         attempted += int(batch.provenance["program_attempted"])
         solved += int(batch.provenance["program_solved"])
         seconds += json.loads(str(batch.provenance["program_seconds_all"]))
 
     def Reduce(values, op):
         values = np.concatenate(values) if values else np.zeros(0)
+        values = values[~np.isnan(values)]
         return float(op(values)) if len(values) else None
 
     return {"attempted": attempted, "solved_fraction": solved / attempted if attempted else None,
@@ -145,6 +149,8 @@ def ProgramSummary(source_dir: Path, target_dir: Path | None = None) -> dict:
             "PN_mm_fraction_le_0.5_after": Reduce(after["PN_mm"], lambda v: np.mean(v <= 0.5)),
             "Q1_mean_before": Reduce(before["Q1"], np.mean),
             "Q1_mean_after": Reduce(after["Q1"], np.mean),
+            "Q1_ddg_mean_before": Reduce(before["Q1_ddg"], np.mean),
+            "Q1_ddg_mean_after": Reduce(after["Q1_ddg"], np.mean),
             "seconds_per_grasp_median": float(np.median(seconds)) if seconds else None}
 
 

@@ -273,9 +273,10 @@ class GraspBatch:
     def Concatenate(batches: Sequence[GraspBatch]) -> GraspBatch:
         """The records of several batches of the same objects (names, scales) and K.
 
-        Empty batches add no records and are exempt from the energy/metric key check (a task
-        that accepted nothing may not know them). The provenance keeps the entries on which
-        all batches agree; per-task provenance stays in each shard.
+        Empty batches add no records and are exempt from the energy key check (a task that
+        accepted nothing may not know them). A metric that some batches lack (shards written
+        before it was measured) is NaN in their records, "not computed". The provenance keeps
+        the entries on which all batches agree; per-task provenance stays in each shard.
 
         Args:
             batches: one or more batches.
@@ -295,12 +296,12 @@ class GraspBatch:
                 raise DatasetError(f"cannot concatenate batches with {first.num_contacts} and "
                                    f"{b.num_contacts} contacts per object")
         full = [b for b in batches if len(b)] or [first]
-        keys = (set(full[0].energies), set(full[0].metrics))
+        energy_names = set(full[0].energies)
         for b in full[1:]:
-            if (set(b.energies), set(b.metrics)) != keys:
-                raise DatasetError(f"cannot concatenate batches with different energy/metric "
-                                   f"names: {sorted(keys[0])}/{sorted(keys[1])} vs "
-                                   f"{sorted(b.energies)}/{sorted(b.metrics)}")
+            if set(b.energies) != energy_names:
+                raise DatasetError(f"cannot concatenate batches with different energy names: "
+                                   f"{sorted(energy_names)} vs {sorted(b.energies)}")
+        metric_names = list(dict.fromkeys(k for b in full for k in b.metrics))
         provenance = {k: v for k, v in first.provenance.items()
                       if all(k in b.provenance and b.provenance[k] == v for b in batches)}
         return GraspBatch(
@@ -308,7 +309,8 @@ class GraspBatch:
             **{f: np.concatenate([getattr(b, f) for b in full]) for f in
                _FLOAT_FIELDS + _INT_FIELDS},
             energies={k: np.concatenate([b.energies[k] for b in full]) for k in full[0].energies},
-            metrics={k: np.concatenate([b.metrics[k] for b in full]) for k in full[0].metrics},
+            metrics={k: np.concatenate([b.metrics.get(k, np.full(len(b), np.nan)) for b in full])
+                     for k in metric_names},
             provenance=provenance)
 
     def Equals(self, other: GraspBatch) -> bool:

@@ -77,7 +77,8 @@ def AcceptedBatch(hand: HandModel, objects: GraspObjects, scene: TabletopScene,
     Raises:
         DatasetError: a grasp is not a valid record (``GraspBatch`` checks every field).
     """
-    accepted = MeasureAccepted(hand, objects, scene, result, provenance, max_pn_mm=max_pn_mm)
+    accepted = MeasureAccepted(hand, objects, scene, result, provenance, max_pn_mm=max_pn_mm,
+                               ddg_q1=True)
     return GraspBatch(**vars(accepted))
 
 

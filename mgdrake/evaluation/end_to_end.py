@@ -227,8 +227,9 @@ def SummarizeSetting(scenes: list[dict], trials: int) -> dict:
         "success_rate_of_reached": (successes / (len(done) * trials)) if done else 0.0,
         "stages": stages,
         "Q1_mean": float(np.mean([s["pregrasp"]["Q1"] for s in done])) if done else None,
-        "Q1_paper_mean": (float(np.mean([s["pregrasp"]["Q1_paper"] for s in done]))
-                          if done and all("Q1_paper" in s["pregrasp"] for s in done) else None),
+        **{f"{k}_mean": (float(np.mean([s["pregrasp"][k] for s in done]))
+                         if done and all(k in s["pregrasp"] for s in done) else None)
+           for k in ("Q1_paper", "Q1_ddg")},
         "PN_mm_mean": float(np.mean([s["pregrasp"]["PN_mm"] for s in done])) if done else None,
         "div_deg": float(DiversityDeg(np.array(q))) if len(q) > 1 else None,
         "max_object_displacement_mm_mean": float(np.mean(
@@ -281,8 +282,9 @@ def WriteEndToEndReport(out_dir: Path, report: dict) -> Path:
     # The paper's rates are for pairs (Table II); Sec. IV-E gives none for more objects.
     objects = config.get("num_objects", 2)
     rows = ["| setting | success (%) | of reached (%) | scenes x trials | pipeline failures | "
-            "Q1 | Q1 (paper's convention) | PN [mm] | Div [deg] | paper success (%) |",
-            "|" + "---|" * 10]
+            "Q1 | Q1 (paper's convention) | Q1 (Liu et al.) | PN [mm] | Div [deg] | "
+            "paper success (%) |",
+            "|" + "---|" * 11]
 
     def Fmt(x, spec):
         return "—" if x is None else format(x, spec)
@@ -293,6 +295,7 @@ def WriteEndToEndReport(out_dir: Path, report: dict) -> Path:
                     f"{100 * s['success_rate_of_reached']:.1f} | {s['scenes']} x "
                     f"{config['trials']} | {failures} | {Fmt(s['Q1_mean'], '.3f')} | "
                     f"{Fmt(s.get('Q1_paper_mean'), '.3f')} | "
+                    f"{Fmt(s.get('Q1_ddg_mean'), '.3f')} | "
                     f"{Fmt(s['PN_mm_mean'], '.2f')} | {Fmt(s['div_deg'], '.1f')} | "
                     f"{PAPER_SUCCESS[setting] if objects == 2 else '—'} |")
     (out_dir / "end_to_end.md").write_text(

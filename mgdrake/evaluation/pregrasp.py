@@ -7,8 +7,8 @@ from ``SampleTabletopScene`` with seeds far from the synthesis tasks'), proposes
 exactly, and, when the pre-grasp program is available, refines them and measures again. It
 writes ``out_dir/pregrasp.json``::
 
-    {"Gen-Pl": {"before": {"Q1", "Q1_paper", "PN_mm", "div_deg", "contact_ratio",
-                           "num_grasps"},
+    {"Gen-Pl": {"before": {"Q1", "Q1_paper", "Q1_ddg", "PN_mm", "div_deg",
+                           "contact_ratio", "num_grasps"},
                 "after": {... , "success_rate"} or null, "after_solved": {...} or null,
                 "after_reason": str or null,
                 "seconds_per_256": float, "seconds_per_256_method": str, "scenes": [...]},
@@ -18,8 +18,9 @@ and ``out_dir/pregrasp.md`` with the same numbers as a table. Definitions (``met
 Q1 is the mean over grasps of the minimum over objects; PN_mm the mean over grasps of the
 deepest penetration; div_deg the paper's Div over all grasps of the setting (std of each of
 the 22 joints, averaged, degrees). Q1 uses each record's assigned contacts; Q1_paper is the
-paper's convention (``metrics.PaperQ1``: every link within 1 cm, friction 1, torque length
-0.1 m), the one that compares with the paper's Table II.
+convention of the paper's lineage (``metrics.PaperQ1``: every link within 1 cm, friction 1,
+torque length 0.1 m); Q1_ddg is Liu et al.'s generalised Q1, the one the paper cites and
+that compares with its Table II (``generalized_q1.GeneralizedQ1``).
 
 ``seconds_per_256``: the wall time of one call sampling 256 pre-grasps on the setting's first
 scene (``timing_batch``); with ``timing_batch=0`` it is extrapolated from the evaluation
@@ -151,11 +152,11 @@ def ContactPointsW(hand: HandModel, pregrasps: list[PreGrasp]) -> np.ndarray:
     return out
 
 
-_MEASURED = ("Q1", "Q1_paper", "PN_mm", "contact_ratio")
+_MEASURED = ("Q1", "Q1_paper", "Q1_ddg", "PN_mm", "contact_ratio")
 
 
 def MeasurePreGrasps(hand: HandModel, pregrasps: list[PreGrasp]) -> dict[str, np.ndarray]:
-    """Exact Q1, Q1_paper, PN_mm and contact ratio of pre-grasps of one scene
+    """Exact Q1, Q1_paper, Q1_ddg, PN_mm and contact ratio of pre-grasps of one scene
     (``GraspMetrics``)."""
     if not pregrasps:
         return {k: np.zeros(0) for k in _MEASURED}
@@ -172,7 +173,8 @@ def _Summary(measured: list[dict[str, np.ndarray]], q: list[np.ndarray]) -> dict
         return float(values.mean()) if values.size else None
 
     joints = np.concatenate(q) if q else np.zeros((0, 22))
-    return {"Q1": Mean("Q1"), "Q1_paper": Mean("Q1_paper"), "PN_mm": Mean("PN_mm"),
+    return {"Q1": Mean("Q1"), "Q1_paper": Mean("Q1_paper"), "Q1_ddg": Mean("Q1_ddg"),
+            "PN_mm": Mean("PN_mm"),
             "div_deg": DiversityDeg(joints) if len(joints) else None,
             "contact_ratio": Mean("contact_ratio"), "num_grasps": int(len(joints))}
 
@@ -297,7 +299,9 @@ def EvaluatePregrasp(sampler_kind: str, num_scenes: int, seed: int, out_dir: Pat
 def _SolvedCell(entry: dict | None) -> str:
     if not entry or entry.get("PN_mm") is None:
         return "n/a"
-    return f"{entry['Q1_paper']:.3f} / {entry['PN_mm']:.2f}"
+    ddg = entry.get("Q1_ddg")  # absent from reports written before it was measured
+    return (f"{entry['Q1_paper']:.3f} / {'n/a' if ddg is None else f'{ddg:.3f}'} / "
+            f"{entry['PN_mm']:.2f}")
 
 
 def MarkdownTable(report: dict) -> str:
@@ -313,9 +317,10 @@ def MarkdownTable(report: dict) -> str:
     lines = [f"Pre-grasp evaluation: sampler `{config['sampler_kind']}`, "
              f"{config['num_scenes']} scenes x {config['grasps_per_scene']} grasps per "
              f"setting, seed {config['seed']}. Cells: before -> after the program.", "",
-             "| setting | Q1 | Q1 (paper's convention) | PN (mm) | Div (deg) | contact ratio "
-             "| s / 256 | after | solved only: Q1 (paper's) / PN (mm) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| setting | Q1 | Q1 (paper's convention) | Q1 (Liu et al.) | PN (mm) | Div (deg) "
+             "| contact ratio | s / 256 | after | solved only: Q1 (paper's) / Q1 (Liu et al.) / "
+             "PN (mm) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for setting in SETTINGS:
         if setting not in report:
             continue
@@ -324,6 +329,7 @@ def MarkdownTable(report: dict) -> str:
                  e["after"].get("success_rate") is not None else e.get("after_reason") or "")
         t = e["seconds_per_256"]
         lines.append(f"| {setting} | {Cell(e, 'Q1', 3)} | {Cell(e, 'Q1_paper', 3)} | "
+                     f"{Cell(e, 'Q1_ddg', 3)} | "
                      f"{Cell(e, 'PN_mm', 2)} | "
                      f"{Cell(e, 'div_deg', 2)} | {Cell(e, 'contact_ratio', 2)} | "
                      f"{'n/a' if t is None else f'{t:.1f}'} | {after} | "

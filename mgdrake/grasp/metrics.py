@@ -19,13 +19,17 @@ inside; only the reported names ``PN_mm`` and ``DiversityDeg`` carry mm and degr
 - ``DiversityDeg``: mean over joints of the joint angle's standard deviation across grasps.
 - ``ContactRatio``: the fraction of assigned contact points within ``threshold`` of their
   object's surface (the paper discards pre-grasps with an insufficient contact ratio).
-- ``PaperQ1``: Q1 in the convention the paper reports (it follows Liu et al. [57]; the
-  constants are those of the released evaluation code of the paper's lineage): the
+- ``PaperQ1`` (``Q1_paper``): Q1 in the convention of the released evaluation code of the
+  paper's lineage (UniDexGrasp and its successors): the
   contacts are every hand link's point nearest the object when it lies within 1 cm
   (``PAPER_Q1_CONTACT_THRESHOLD``), not the optimiser's assigned contacts; friction 1.0;
   torques weighted by 10 / m (torque length 0.1 m); capped at 1. It is more generous than
   ``Q1`` (more contacts, twice the friction, a torque length 2-4 times our objects' half
-  extents) and is what compares with the paper's Table II values (Syn 0.30).
+  extents).
+- ``Q1_ddg``: Liu et al.'s own generalised Q1, the metric the paper cites, with the constants
+  of that group's released code (``mgdrake/grasp/generalized_q1.py``: every hand contact
+  candidate weighted by its distance, friction 0.7, torques scaled by 0.01 / m, a fixed grid
+  of wrench directions). It is what compares with the paper's Table II values (Syn 0.30).
 - ``GraspMetrics``: all of the above that apply to one batch of grasps of one scene.
 """
 
@@ -37,6 +41,7 @@ import numpy as np
 import torch
 from scipy.spatial import ConvexHull, QhullError
 
+from mgdrake.grasp.generalized_q1 import GeneralizedQ1
 from mgdrake.grasp.penetration import AsArray, BatchPenetrationDepth, MeshDistanceField
 from mgdrake.hand.hand_model import HandModel
 
@@ -405,8 +410,8 @@ def GraspMetrics(hand: HandModel, R_WH, p_WH, q, contact_points_W, specs: Sequen
                  friction: float | None = Q1_FRICTION, num_edges: int = Q1_NUM_EDGES,
                  table_z: float = 0.0,
                  contact_threshold: float = CONTACT_THRESHOLD,
-                 paper_q1: bool = True) -> dict[str, np.ndarray]:
-    """Q1, PN and contact ratio of a batch of grasps of one scene.
+                 paper_q1: bool = True, ddg_q1: bool = True) -> dict[str, np.ndarray]:
+    """Q1, PN, contact ratio and Liu et al.'s Q1 of a batch of grasps of one scene.
 
     For each object, the assigned contact points are measured against its exact mesh: those
     within ``contact_threshold`` count as touching (``contact_ratio``), and only they enter
@@ -429,13 +434,16 @@ def GraspMetrics(hand: HandModel, R_WH, p_WH, q, contact_points_W, specs: Sequen
         num_edges: edges per friction cone.
         table_z: height of the table top [m].
         contact_threshold: contact tolerance [m].
-        paper_q1: also compute Q1 in the paper's convention (about 30 ms per grasp and
+        paper_q1: also compute Q1 in the lineage's convention (about 30 ms per grasp and
             object, most of it the 6-D hull).
+        ddg_q1: also compute Liu et al.'s generalised Q1 (``GeneralizedQ1``, 25-50 ms per
+            grasp and object on a loaded machine).
 
     Returns:
         {"Q1": (B,) minimum over objects, "Q1_per_object": (B, O), "PN_mm": (B,),
         "contact_ratio": (B,) over all assigned points}, and with ``paper_q1`` "Q1_paper"
-        (B,) and "Q1_paper_per_object" (B, O) in the paper's convention (``PaperQ1``).
+        (B,) and "Q1_paper_per_object" (B, O) in the lineage's convention (``PaperQ1``),
+        with ``ddg_q1`` "Q1_ddg" (B,) and "Q1_ddg_per_object" (B, O) (``GeneralizedQ1``).
     """
     O = len(specs)
     if len(X_WO) != O:
@@ -468,4 +476,7 @@ def GraspMetrics(hand: HandModel, R_WH, p_WH, q, contact_points_W, specs: Sequen
     if paper_q1:
         out["Q1_paper"], out["Q1_paper_per_object"] = PaperQ1(hand, R_WH, p_WH, q, fields,
                                                               [x[:3, 3] for x in X])
+    if ddg_q1:
+        out["Q1_ddg"], out["Q1_ddg_per_object"] = GeneralizedQ1(hand, R_WH, p_WH, q, fields,
+                                                                [x[:3, 3] for x in X])
     return out

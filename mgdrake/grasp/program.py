@@ -409,7 +409,7 @@ class PreGraspProgram:
         m = GraspMetrics(self.hand, X.rotation().matrix()[None], X.translation()[None],
                          np.asarray(pregrasp.q, float)[None],
                          [p[None] for p in np.split(x_W.numpy(), split)], self.specs, self.X_WO)
-        return {k: float(m[k][0]) for k in ("Q1", "Q1_paper", "PN_mm", "contact_ratio")}
+        return {k: float(m[k][0]) for k in ("Q1", "Q1_paper", "Q1_ddg", "PN_mm", "contact_ratio")}
 
     def Solve(self, start: PreGrasp) -> ProgramResult:
         """Refines one warm start; never raises for an unsolvable start, reports it.

@@ -70,7 +70,7 @@ def _Pose7(R: np.ndarray, p: np.ndarray) -> np.ndarray:
 
 def MeasureAccepted(hand: HandModel, objects: GraspObjects, scene: TabletopScene,
                     result: SynthesisResult, provenance: dict, *,
-                    max_pn_mm: float = MAX_EXACT_PN_MM) -> AcceptedGrasps:
+                    max_pn_mm: float = MAX_EXACT_PN_MM, ddg_q1: bool = False) -> AcceptedGrasps:
     """The accepted grasps of a synthesis result, measured exactly.
 
     Contacts are stored where they touch (rolled on their capsules, ``RolledContacts``), in
@@ -87,6 +87,9 @@ def MeasureAccepted(hand: HandModel, objects: GraspObjects, scene: TabletopScene
         result: what ``Synthesize`` returned.
         provenance: the batch's provenance (``MakeProvenance``).
         max_pn_mm: the largest exact penetration kept [mm].
+        ddg_q1: also measure Liu et al.'s Q1 (``Q1_ddg``, 25-50 ms per grasp and object):
+            the dataset's shards keep it; the main job's proposals leave it to the program,
+            which measures it on what it refines.
 
     Returns:
         The kept grasps with metrics ``Q1``, ``PN_mm`` and ``contact_ratio`` and the
@@ -102,6 +105,7 @@ def MeasureAccepted(hand: HandModel, objects: GraspObjects, scene: TabletopScene
     candidates = hand.contact_candidates_L
     link_index = np.array([hand.kinematics.link_index[l] for l in candidates.link])
     contact_p_L = np.zeros((N, O, K, 3))
+    kept = ("Q1", "PN_mm", "contact_ratio") + (("Q1_ddg",) if ddg_q1 else ())
     if N:
         with torch.no_grad():
             R_WL, p_WL = hand.LinkPoses(result.R_WH[keep], result.p_WH[keep], result.q[keep])
@@ -110,16 +114,17 @@ def MeasureAccepted(hand: HandModel, objects: GraspObjects, scene: TabletopScene
             rows = torch.arange(N)[:, None, None]
             contact_p_L = torch.einsum("nokji,nokj->noki", R_WL[rows, links],
                                        x - p_WL[rows, links]).double().numpy()
-        # The shards keep Q1, PN and the contact ratio (benchmarks/measure_dataset.py
-        # measures Q1 in the paper's convention from the records).
-        metrics = GraspMetrics(hand, R, p, q, x.double().numpy(), specs, X_WO, paper_q1=False)
+        # The shards keep Q1, PN, the contact ratio and, with ddg_q1, Q1_ddg
+        # (benchmarks/measure_dataset.py measures Q1_paper from the records).
+        metrics = GraspMetrics(hand, R, p, q, x.double().numpy(), specs, X_WO, paper_q1=False,
+                               ddg_q1=ddg_q1)
     else:
-        metrics = {"Q1": np.zeros(0), "PN_mm": np.zeros(0), "contact_ratio": np.zeros(0)}
+        metrics = {k: np.zeros(0) for k in kept}
     ok = np.asarray(metrics["PN_mm"], float) <= max_pn_mm
     provenance = dict(provenance, rejected_exact_pn=int((~ok).sum()))
     keep = keep[torch.as_tensor(ok)]
     R, p, q, contacts, contact_p_L = R[ok], p[ok], q[ok], contacts[ok], contact_p_L[ok]
-    metrics = {k: np.asarray(metrics[k], float)[ok] for k in ("Q1", "PN_mm", "contact_ratio")}
+    metrics = {k: np.asarray(metrics[k], float)[ok] for k in kept}
     N = len(keep)
     object_pose = _Pose7(np.stack([X.rotation().matrix() for X in X_WO]),
                          np.stack([X.translation() for X in X_WO]))

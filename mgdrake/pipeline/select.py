@@ -32,7 +32,7 @@ from mgdrake.pipeline.reach import NoReachError, Reach, ReachableCandidates
 from mgdrake.pipeline.simulate import SimulateReachAndLift
 
 # The candidate metrics that reports show: the proposal's and the selection's.
-REPORTED_METRICS = ("Q1", "Q1_paper", "PN_mm", "contact_ratio", "trial_lift_success",
+REPORTED_METRICS = ("Q1", "Q1_paper", "Q1_ddg", "PN_mm", "contact_ratio", "trial_lift_success",
                     "arm_trial_success", "arm_trial_rate")
 
 # Tags the robustness trials' perturbation seeds apart from the evaluation's.
