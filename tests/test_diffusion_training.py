@@ -305,7 +305,7 @@ def test_evaluation_writes_the_settings_table(trained_checkpoint, tmp_path):
                               timing_batch=0, refine=False, checkpoint_dir=trained_checkpoint,
                               settings=("Gen-Geo",))
     entry = report["Gen-Geo"]
-    assert set(entry["before"]) >= {"Q1", "Q1_paper", "PN_mm", "div_deg"}
+    assert set(entry["before"]) >= {"Q1", "Q1_paper", "Q1_ddg", "PN_mm", "div_deg"}
     assert entry["before"]["num_grasps"] == 2 and entry["before"]["PN_mm"] >= 0
     assert entry["after"] is None and "not requested" in entry["after_reason"]
     assert entry["seconds_per_256"] > 0

@@ -17,9 +17,11 @@ def test_pregrasp_mode_writes_the_settings_table(tmp_path):
     assert code == 0
     report = json.loads((tmp_path / "pregrasp.json").read_text())
     before = report["Gen-Pl"]["before"]
-    assert set(before) >= {"Q1", "Q1_paper", "PN_mm", "div_deg"} and before["num_grasps"] == 2
+    assert set(before) >= {"Q1", "Q1_paper", "Q1_ddg", "PN_mm", "div_deg"}
+    assert before["num_grasps"] == 2 and 0.0 <= before["Q1_ddg"] < 0.37
     assert report["Gen-Pl"]["after"] is None and report["Gen-Pl"]["seconds_per_256"] > 0
     assert "Gen-Pl" in (tmp_path / "pregrasp.md").read_text()
+    assert "Q1 (Liu et al.)" in (tmp_path / "pregrasp.md").read_text()
 
 
 def test_pregrasp_mode_without_a_checkpoint_fails_clearly(tmp_path, capsys):

@@ -74,19 +74,22 @@ def test_a_failed_pipeline_counts_its_trials_as_failures_and_is_reported(tmp_pat
     assert result["stage"] == "propose" and "no feasible pre-grasp" in result["error"]
     done = dict(result, stage="done", trials=[{"success": True, "object_heights_m": [0.2, 0.2],
                                                "max_object_displacement_mm": 1.0}] * 3,
-                pregrasp={"Q1": 0.1, "PN_mm": 0.2, "finger_positions": [0.0] * 22})
+                pregrasp={"Q1": 0.1, "Q1_ddg": 0.3, "PN_mm": 0.2,
+                          "finger_positions": [0.0] * 22})
     summary = SummarizeSetting([result, done], trials=3)
     assert summary["trials"] == 6 and summary["successes"] == 3
     assert summary["success_rate"] == pytest.approx(0.5)
     assert summary["success_rate_of_reached"] == pytest.approx(1.0)
     assert summary["stages"] == {"propose": 1, "done": 1}
+    # Liu et al.'s Q1 where the pre-grasps report it; the lineage's is absent here.
+    assert summary["Q1_ddg_mean"] == pytest.approx(0.3) and summary["Q1_paper_mean"] is None
     report = {"config": {"pipeline": {"lift": {"controller": "model_based"}}, "seed": 0,
                          "trials": 3},
               "settings": {"Syn-Pl": summary}, "seconds": 1.0, "scenes": [result, done]}
     path = WriteEndToEndReport(tmp_path, report)
     assert json.loads(path.read_text())["settings"]["Syn-Pl"]["successes"] == 3
     table = (tmp_path / "end_to_end.md").read_text()
-    assert "| Syn-Pl | 50.0 | 100.0 | 2 x 3 | propose 1 |" in table
+    assert "| Syn-Pl | 50.0 | 100.0 | 2 x 3 | propose 1 | 0.100 | — | 0.300 | 0.20 |" in table
     assert (tmp_path / "end_to_end.png").stat().st_size > 0
 
 
