@@ -72,7 +72,7 @@ def Summary(out_dir: Path, seconds: float) -> dict:
 
     return {"accepted": accepted, "raw": raw, "seconds": round(seconds, 2),
             "accept_rate": accepted / raw if raw else 0.0, "Q1_mean": Mean(q1),
-            "Q1_ddg_mean": Mean(q1_ddg), "Q1_ddg_measured": int(len(q1_ddg)),
+            "Q1_ddg_mean": Mean(q1_ddg), "Q1_ddg_measured": len(q1_ddg),
             "PN_mm_mean": Mean(pn), "PN_mm_max": float(pn.max()) if len(pn) else None,
             "div_deg": DiversityDeg(joints) if len(joints) > 1 else None,
             "combinations": {"+".join(b.object_names): len(b) for b in batches}}

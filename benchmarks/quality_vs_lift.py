@@ -7,7 +7,8 @@ pre-grasps lift?
 
 It measures every pre-grasp exactly (Q1, Q1 in the lineage's convention, Liu et al.'s Q1
 ``Q1_ddg``, PN), with ``--hold`` runs the six-direction hold test (``systems/hold_test.py``:
-``hold_count`` 0-6 and ``hold``), with ``--trial-lift`` the pipeline's unperturbed trial
+``hold_count`` 0-6 and ``hold``; its fingers' controller ``--hold-controller``), with
+``--trial-lift`` the pipeline's unperturbed trial
 lift (``pipeline.propose.RankBySimulatedLift``: ``trial_lift_success`` and
 ``trial_lift_min_m``), takes each controller's per-pre-grasp success rate from a lift report
 of ``apps/evaluate.py --lift`` on the same pre-grasps (``episodes_detail``), and prints one
@@ -29,20 +30,22 @@ from scipy.stats import spearmanr
 from mgdrake.dataset.sources import LoadPreGraspsFrom
 from mgdrake.evaluation.pregrasp import MeasurePreGrasps
 from mgdrake.hand.hand_model import HandModel
+from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.pipeline.propose import RankBySimulatedLift
 from mgdrake.provenance import RunProvenance
-from systems.hold_test import RunHoldTests
+from systems.hold_test import HoldTestConfig, RunHoldTests
 
 _METRICS = ("Q1", "Q1_paper", "Q1_ddg", "PN_mm")
 
 
-def _Simulated(pregrasps, *, hold: bool, trial_lift: bool, workers: int
+def _Simulated(pregrasps, *, hold: bool, hold_controller: str, trial_lift: bool, workers: int
                ) -> tuple[dict[str, np.ndarray], dict[str, float]]:
     """The simulated predictors of each pre-grasp, and their wall seconds per pre-grasp."""
     values, seconds = {}, {}
     if hold:
         start = time.perf_counter()
-        results = RunHoldTests(pregrasps, workers=workers)
+        config = HoldTestConfig(controller=LiftControllerConfig(controller=hold_controller))
+        results = RunHoldTests(pregrasps, config=config, workers=workers)
         seconds["hold_test"] = (time.perf_counter() - start) / len(pregrasps)
         values["hold_count"] = np.array([r.directions_held for r in results], float)
         values["hold"] = np.array([r.hold for r in results], float)
@@ -74,6 +77,8 @@ def main() -> None:
     parser.add_argument("--hold", action="store_true", help="run the six-direction hold test")
     parser.add_argument("--trial-lift", action="store_true",
                         help="run the pipeline's unperturbed trial lift")
+    parser.add_argument("--hold-controller", default=HoldTestConfig().controller.controller,
+                        help="the hold test's finger controller (squeeze, model_based)")
     parser.add_argument("--workers", type=int, default=1, help="hold-test worker processes")
     parser.add_argument("--out", type=Path, help="also write the JSON here")
     args = parser.parse_args()
@@ -83,12 +88,14 @@ def main() -> None:
     hand = HandModel()
     measured = [MeasurePreGrasps(hand, [g]) for g in pregrasps]
     values = {k: np.array([float(m[k][0]) for m in measured]) for k in _METRICS}
-    simulated, seconds = _Simulated(pregrasps, hold=args.hold, trial_lift=args.trial_lift,
-                                    workers=args.workers)
+    simulated, seconds = _Simulated(pregrasps, hold=args.hold,
+                                    hold_controller=args.hold_controller,
+                                    trial_lift=args.trial_lift, workers=args.workers)
     values.update(simulated)
     report = json.loads(args.lift_report.read_text())
     out = {"provenance": provenance, "pregrasps_dir": str(args.pregrasps),
            "lift_report": str(args.lift_report), "pregrasps": len(pregrasps),
+           "hold_controller": args.hold_controller if args.hold else None,
            **{f"{k}_mean": float(v.mean()) for k, v in values.items()},
            "seconds_per_pregrasp": seconds}
     median = np.median(values["Q1_ddg"])

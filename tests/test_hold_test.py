@@ -5,6 +5,7 @@ import copy
 from dataclasses import asdict
 
 import pytest
+from conftest import PREGRASPS_SMALL
 
 from mgdrake.errors import UnknownObjectError
 from mgdrake.grasp.pregrasp import LoadPreGrasps
@@ -16,7 +17,6 @@ from systems.hold_test import (
     RunHoldTest,
     RunHoldTests,
 )
-from conftest import PREGRASPS_SMALL
 
 # In tests/data/pregrasps_small.yaml: a single-cube grasp that the squeeze keeps within 2 mm
 # and 3 deg from every side, and a cube + cylinder grasp that loses its cube.
