@@ -13,7 +13,8 @@ lift (``pipeline.propose.RankBySimulatedLift``: ``trial_lift_success`` and
 ``trial_lift_min_m``), takes each controller's per-pre-grasp success rate from a lift report
 of ``apps/evaluate.py --lift`` on the same pre-grasps (``episodes_detail``), and prints one
 JSON object (written to ``--out`` too, with the run's provenance): the predictors' means,
-the wall seconds per pre-grasp of the two simulations, and per controller and predictor the
+the paper's Div over the set (``metrics.DiversityDeg``, 22 joints), the wall seconds per
+pre-grasp of the two simulations, and per controller and predictor the
 Spearman correlation with the success rate (and its p-value; null for a constant predictor),
 and the success rates above and below the median of Q1_ddg.
 """
@@ -29,6 +30,7 @@ from scipy.stats import spearmanr
 
 from mgdrake.dataset.sources import LoadPreGraspsFrom
 from mgdrake.evaluation.pregrasp import MeasurePreGrasps
+from mgdrake.grasp.metrics import DiversityDeg
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.pipeline.propose import RankBySimulatedLift
@@ -97,6 +99,7 @@ def main() -> None:
            "lift_report": str(args.lift_report), "pregrasps": len(pregrasps),
            "hold_controller": args.hold_controller if args.hold else None,
            **{f"{k}_mean": float(v.mean()) for k, v in values.items()},
+           "div_deg": DiversityDeg(np.array([g.q for g in pregrasps])),
            "seconds_per_pregrasp": seconds}
     median = np.median(values["Q1_ddg"])
     for controller in sorted({e["controller"] for e in report["episodes_detail"]}):
