@@ -47,6 +47,8 @@ def _Stats(results, before, after) -> dict:
         "Q1_mean_after": Mean([a["Q1"] for a in after]),
         "Q1_paper_mean_before": Mean([b["Q1_paper"] for b in before]),
         "Q1_paper_mean_after": Mean([a["Q1_paper"] for a in after]),
+        "Q1_ddg_mean_before": Mean([b["Q1_ddg"] for b in before]),
+        "Q1_ddg_mean_after": Mean([a["Q1_ddg"] for a in after]),
         "Q1_positive_fraction_before": Mean([b["Q1"] > 0 for b in before]),
         "Q1_positive_fraction_after": Mean([a["Q1"] > 0 for a in after]),
         "contact_ratio_mean_before": Mean([b["contact_ratio"] for b in before]),

@@ -54,7 +54,7 @@ def main() -> None:
     diffusion = None
     if args.warm_start:
         diffusion = DiffusionSampler(args.checkpoint)
-    rows, q1, q1_paper, pn, joints = [], [], [], [], []
+    rows, q1, q1_paper, q1_ddg, pn, joints = [], [], [], [], [], []
     wall = cpu = accepted = raw = 0.0
     for pair in args.pairs.split(","):
         names = pair.split("+")
@@ -76,6 +76,7 @@ def main() -> None:
                              x.detach().double().numpy(), specs, X_WO)
             q1.append(m["Q1"])
             q1_paper.append(m["Q1_paper"])
+            q1_ddg.append(m["Q1_ddg"])
             pn.append(m["PN_mm"])
             joints.append(result.q[keep].numpy())
         rows.append({"pair": pair, "accepted": n, "raw": len(keep), "seconds": round(dt, 1),
@@ -83,6 +84,7 @@ def main() -> None:
         wall, cpu, accepted, raw = wall + dt, cpu + dc, accepted + n, raw + len(keep)
     q1 = np.concatenate(q1) if q1 else np.zeros(0)
     q1_paper = np.concatenate(q1_paper) if q1_paper else np.zeros(0)
+    q1_ddg = np.concatenate(q1_ddg) if q1_ddg else np.zeros(0)
     pn = np.concatenate(pn) if pn else np.zeros(0)
     out = {
         "machine": f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} torch threads",
@@ -95,6 +97,7 @@ def main() -> None:
         "accepted_per_wall_second": accepted / wall, "accepted_per_cpu_second": accepted / cpu,
         "Q1_mean": float(q1.mean()) if len(q1) else None,
         "Q1_paper_mean": float(q1_paper.mean()) if len(q1_paper) else None,
+        "Q1_ddg_mean": float(q1_ddg.mean()) if len(q1_ddg) else None,
         "PN_mm_mean": float(pn.mean()) if len(pn) else None,
         "PN_mm_max": float(pn.max()) if len(pn) else None,
         "PN_mm_fraction_below_1": float((pn <= 1.0).mean()) if len(pn) else None,

@@ -24,7 +24,7 @@ from mgdrake.grasp.metrics import DiversityDeg
 from mgdrake.grasp.pregrasp import PreGraspsFromBatch
 from mgdrake.hand.hand_model import HandModel
 
-_KEYS = ("Q1", "Q1_paper", "PN_mm")
+_KEYS = ("Q1", "Q1_paper", "Q1_ddg", "PN_mm")
 
 
 def main() -> None:
