@@ -93,9 +93,11 @@ def test_app_writes_a_resumable_dataset_and_summary(tmp_path, capsys):
             "--batch-size", "8", "--steps", "20", "--refine-steps", "5", "--max-batches", "2"]
     assert synthesize_app.main(args) == 0
     summary = json.loads((out / "summary.json").read_text())
-    for key in ("accepted", "raw", "seconds", "accept_rate", "Q1_mean", "PN_mm_mean",
-                "PN_mm_max", "div_deg"):
+    for key in ("accepted", "raw", "seconds", "accept_rate", "Q1_mean", "Q1_ddg_mean",
+                "PN_mm_mean", "PN_mm_max", "div_deg"):
         assert key in summary
+    # The shards of this run carry Liu et al.'s Q1 for every accepted grasp.
+    assert summary["Q1_ddg_measured"] == summary["accepted"]
     assert summary["raw"] > 0 and VerifyDataset(out)["tasks"] >= 1
     tasks_before = VerifyDataset(out)["tasks"]
     # Running the same command again repeats no task, and its progress bar starts at what
