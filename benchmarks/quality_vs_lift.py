@@ -16,7 +16,7 @@ JSON object (written to ``--out`` too, with the run's provenance): the predictor
 the paper's Div over the set (``metrics.DiversityDeg``, 22 joints), the wall seconds per
 pre-grasp of the two simulations, and per controller and predictor the
 Spearman correlation with the success rate (and its p-value; null for a constant predictor),
-and the success rates above and below the median of Q1_ddg.
+and the success rates above and below the medians of Q1_paper and Q1_ddg.
 """
 
 import argparse
@@ -101,7 +101,6 @@ def main() -> None:
            **{f"{k}_mean": float(v.mean()) for k, v in values.items()},
            "div_deg": DiversityDeg(np.array([g.q for g in pregrasps])),
            "seconds_per_pregrasp": seconds}
-    median = np.median(values["Q1_ddg"])
     for controller in sorted({e["controller"] for e in report["episodes_detail"]}):
         wins, trials = np.zeros(len(pregrasps)), np.zeros(len(pregrasps))
         for e in report["episodes_detail"]:
@@ -111,8 +110,10 @@ def main() -> None:
         rate = wins / np.maximum(trials, 1)
         entry = {"success_rate": float(rate.mean())}
         entry.update({k: _Spearman(v, rate) for k, v in values.items()})
-        entry["success_above_median_Q1_ddg"] = _Mean(rate, values["Q1_ddg"] > median)
-        entry["success_at_or_below_median_Q1_ddg"] = _Mean(rate, values["Q1_ddg"] <= median)
+        for k in ("Q1_paper", "Q1_ddg"):
+            median = np.median(values[k])
+            entry[f"success_above_median_{k}"] = _Mean(rate, values[k] > median)
+            entry[f"success_at_or_below_median_{k}"] = _Mean(rate, values[k] <= median)
         if "hold" in values:
             entry["success_held"] = _Mean(rate, values["hold"] == 1)
             entry["success_not_held"] = _Mean(rate, values["hold"] == 0)
