@@ -91,10 +91,13 @@ def WrenchDirections(levels: int) -> np.ndarray:
 
 
 @cache
-def _DirectionParts(levels: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The grid's force parts, torque parts and their cross products, each (D, 3)."""
+def _DirectionParts(levels: int) -> tuple[np.ndarray, ...]:
+    """The grid's force parts, torque parts and their cross products, each (D, 3), and the
+    squared lengths of the force and torque parts, each (D, 1)."""
     s = WrenchDirections(levels)
-    return s[:, :3], s[:, 3:], np.cross(s[:, :3], s[:, 3:])
+    s_f, s_t = s[:, :3], s[:, 3:]
+    return (s_f, s_t, np.cross(s_f, s_t), (s_f ** 2).sum(axis=1, keepdims=True),
+            (s_t ** 2).sum(axis=1, keepdims=True))
 
 
 def ConeSupport(a: np.ndarray, b: np.ndarray, *, friction: float) -> np.ndarray:
@@ -110,9 +113,10 @@ def ConeSupport(a: np.ndarray, b: np.ndarray, *, friction: float) -> np.ndarray:
         cone (``mu a > b``), else ``max(0, a + mu b)`` (the cone's edge, or its apex); the
         two agree on the cone. Same shape as ``a``.
     """
+    support = np.maximum(a + friction * b, 0.0)
     inside = friction * a > b  # implies a > 0
-    return np.where(inside, a + b ** 2 / np.where(inside, a, 1.0),
-                    np.maximum(0.0, a + friction * b))
+    support[inside] = a[inside] + b[inside] ** 2 / a[inside]
+    return support
 
 
 def ContactsQ1(contact_points_W, inward_normals_W, distances, com_W, *,
@@ -141,15 +145,14 @@ def ContactsQ1(contact_points_W, inward_normals_W, distances, com_W, *,
     if not near.any():
         return 0.0
     x, n, d = x[near], n[near], d[near]
-    s_f, s_t, s_ft = _DirectionParts(config.grid_levels)
+    s_f, s_t, s_ft, s_f2, s_t2 = _DirectionParts(config.grid_levels)
     # r = G^T s with G = [I; S [p]x]: r = s_f + S (s_t x p). Its parts along the normal,
     # a = r.n, and squared, |r|^2, expanded into products with the directions' fixed parts
     # (one matrix product each, not a (K, D, 3) array).
     p = x - AsArray(com_W).reshape(3)
     S = config.torque_scale
     a = s_f @ n.T + S * (s_t @ np.cross(p, n).T)
-    r2 = ((s_f ** 2).sum(axis=1)[:, None] + 2 * S * (s_ft @ p.T)
-          + S ** 2 * ((s_t ** 2).sum(axis=1)[:, None] * (p ** 2).sum(axis=1) - (s_t @ p.T) ** 2))
+    r2 = s_f2 + 2 * S * (s_ft @ p.T) + S ** 2 * (s_t2 * (p ** 2).sum(axis=1) - (s_t @ p.T) ** 2)
     b = np.sqrt(np.maximum(r2 - a ** 2, 0.0))
     support = ConeSupport(a, b, friction=config.friction)
     weight = np.exp(-config.distance_decay * np.abs(d))
