@@ -27,7 +27,7 @@ the cone (``mu a > b``) and ``max(0, a + mu b)`` outside it; the two agree on th
 The metric sees almost no torque: a two-finger antipodal pinch of a sphere scores about
 0.36, like three or four enclosing contacts. It is for comparison with the paper; our
 ``metrics.Q1`` stays the stability figure, and whether a grasp holds is simulated
-(``mgdrake/evaluation/hold_test.py``).
+(``systems/hold_test.py``).
 """
 
 from __future__ import annotations
