@@ -40,13 +40,14 @@ from systems.hold_test import HoldTestConfig, RunHoldTests
 _METRICS = ("Q1", "Q1_paper", "Q1_ddg", "PN_mm")
 
 
-def _Simulated(pregrasps, *, hold: bool, hold_controller: str, trial_lift: bool, workers: int
-               ) -> tuple[dict[str, np.ndarray], dict[str, float]]:
+def _Simulated(pregrasps, *, hold: bool, hold_controller: str, hold_gravity_scale: float,
+               trial_lift: bool, workers: int) -> tuple[dict[str, np.ndarray], dict[str, float]]:
     """The simulated predictors of each pre-grasp, and their wall seconds per pre-grasp."""
     values, seconds = {}, {}
     if hold:
         start = time.perf_counter()
-        config = HoldTestConfig(controller=LiftControllerConfig(controller=hold_controller))
+        config = HoldTestConfig(controller=LiftControllerConfig(controller=hold_controller),
+                                gravity_scale=hold_gravity_scale)
         results = RunHoldTests(pregrasps, config=config, workers=workers)
         seconds["hold_test"] = (time.perf_counter() - start) / len(pregrasps)
         values["hold_count"] = np.array([r.directions_held for r in results], float)
@@ -81,6 +82,10 @@ def main() -> None:
                         help="run the pipeline's unperturbed trial lift")
     parser.add_argument("--hold-controller", default=HoldTestConfig().controller.controller,
                         help="the hold test's finger controller (squeeze, model_based)")
+    parser.add_argument("--hold-gravity-scale", type=float,
+                        default=HoldTestConfig().gravity_scale,
+                        help="the hold test's gravity as a fraction of the usual (0: a check "
+                             "that the hand keeps the objects without the table)")
     parser.add_argument("--workers", type=int, default=1, help="hold-test worker processes")
     parser.add_argument("--out", type=Path, help="also write the JSON here")
     args = parser.parse_args()
@@ -92,12 +97,14 @@ def main() -> None:
     values = {k: np.array([float(m[k][0]) for m in measured]) for k in _METRICS}
     simulated, seconds = _Simulated(pregrasps, hold=args.hold,
                                     hold_controller=args.hold_controller,
+                                    hold_gravity_scale=args.hold_gravity_scale,
                                     trial_lift=args.trial_lift, workers=args.workers)
     values.update(simulated)
     report = json.loads(args.lift_report.read_text())
     out = {"provenance": provenance, "pregrasps_dir": str(args.pregrasps),
            "lift_report": str(args.lift_report), "pregrasps": len(pregrasps),
            "hold_controller": args.hold_controller if args.hold else None,
+           "hold_gravity_scale": args.hold_gravity_scale if args.hold else None,
            **{f"{k}_mean": float(v.mean()) for k, v in values.items()},
            "div_deg": DiversityDeg(np.array([g.q for g in pregrasps])),
            "seconds_per_pregrasp": seconds}

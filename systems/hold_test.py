@@ -68,6 +68,9 @@ class HoldTestConfig:
         max_rotation_deg: how far it may turn in the palm's frame [deg].
         directions: the directions tried, keys of ``DIRECTIONS`` (all six by default; fewer
             only for quick checks: ``hold`` then means all of these).
+        gravity_scale: gravity's strength in the test as a fraction of the plant's (1; 0
+            asks only whether the hand keeps the objects once the table is gone, a
+            diagnostic).
     """
 
     controller: LiftControllerConfig = field(default_factory=_SqueezeController)
@@ -75,6 +78,7 @@ class HoldTestConfig:
     max_translation_m: float = 0.02
     max_rotation_deg: float = 15.0
     directions: list[str] = field(default_factory=lambda: list(DIRECTIONS))
+    gravity_scale: float = 1.0
 
     def Validate(self) -> "HoldTestConfig":
         """Checks the values; returns self.
@@ -82,9 +86,10 @@ class HoldTestConfig:
         Raises:
             HoldTestError: a non-positive duration or tolerance, or an unknown direction.
         """
-        if not (self.gravity_s > 0 and self.max_translation_m > 0 and self.max_rotation_deg > 0):
+        if not (self.gravity_s > 0 and self.max_translation_m > 0 and self.max_rotation_deg > 0
+                and self.gravity_scale >= 0):
             raise HoldTestError("gravity_s, max_translation_m and max_rotation_deg must be "
-                                "positive")
+                                "positive and gravity_scale non-negative")
         unknown = [d for d in self.directions if d not in DIRECTIONS]
         if unknown or not self.directions:
             raise HoldTestError(f"directions must be a non-empty list of "
@@ -146,7 +151,7 @@ def RunHoldTest(task: HoldTask) -> HoldResult:
     controller = replace(config.controller, lift_height_m=0.0)
     episode = BuildLiftEpisode(pregrasp=task.pregrasp, hand="floating", controller=controller)
     plant, diagram = episode.plant, episode.diagram
-    gravity = float(np.linalg.norm(plant.gravity_field().gravity_vector()))
+    gravity = config.gravity_scale * float(np.linalg.norm(plant.gravity_field().gravity_vector()))
     palm = plant.GetBodyByName(PALM_LINK)
     scene_graph = episode.station.GetSubsystemByName("station").GetSubsystemByName(
         "scene_graph")

@@ -46,6 +46,11 @@ def test_a_grasp_that_drops_its_cube_holds_from_no_side(pregrasps):
     assert all(t[0] > 0.02 or r[0] > 15.0 for t, r in zip(result.translation_m.values(),
                                                           result.rotation_deg.values()))
     assert sum(t[0] > 1.0 for t in result.translation_m.values()) >= 3
+    # Without gravity the squeeze alone still pushes the cube out once the table is gone,
+    # but it stays within a metre: the falls above are gravity's.
+    weightless = RunHoldTest(HoldTask(pregrasp=pregrasps[DROPS], config=HoldTestConfig(
+        directions=["-z"], gravity_scale=0.0)))
+    assert not weightless.hold and 0.02 < weightless.translation_m["-z"][0] < 1.0
 
 
 def test_batched_in_a_worker_pool_like_in_process(pregrasps):
@@ -61,6 +66,8 @@ def test_bad_settings_and_unknown_objects_are_clear_errors(pregrasps):
         HoldTestConfig(directions=["up"]).Validate()
     with pytest.raises(HoldTestError, match="must be positive"):
         RunHoldTests(pregrasps[:1], config=HoldTestConfig(gravity_s=0.0))
+    with pytest.raises(HoldTestError, match="gravity_scale non-negative"):
+        HoldTestConfig(gravity_scale=-1.0).Validate()
     unknown = copy.deepcopy(pregrasps[HOLDS])
     unknown.scene.objects[0].name = "teapot_that_is_not_there"
     with pytest.raises(UnknownObjectError, match="teapot_that_is_not_there"):
