@@ -46,7 +46,6 @@ controllers. A clear failure (bad input, a checkpoint that cannot run) prints on
 import argparse
 import json
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 from mgdrake.dataset.sources import LoadPreGraspsFrom
@@ -70,16 +69,13 @@ from mgdrake.lifting.controller_config import (
     LiftControllerConfig,
 )
 from mgdrake.lifting.perturbation import PerturbationConfig
+from mgdrake.lifting.perturbation_arguments import (
+    AddPerturbationArguments,
+    PerturbationFromArguments,
+)
 from mgdrake.pipeline.run import LoadPipelineScenario
 from mgdrake.torch_threads import UseTorchThreads
 from mgdrake.typed_yaml import ReadConfigFile
-
-
-def _Range(text: str) -> list[float]:
-    values = [float(v) for v in text.split(",")]
-    if len(values) != 2 or values[0] > values[1]:
-        raise argparse.ArgumentTypeError(f"expected LOW,HIGH with LOW <= HIGH, got '{text}'")
-    return values
 
 
 def _AddLiftArguments(parser: argparse.ArgumentParser) -> None:
@@ -104,21 +100,7 @@ def _AddLiftArguments(parser: argparse.ArgumentParser) -> None:
     lift.add_argument("--hand", choices=("floating", "arm"), default="floating")
     lift.add_argument("--controller-config", type=Path,
                       help="LiftControllerConfig YAML (the controller field is overridden)")
-    lift.add_argument("--pose-noise-mm", type=float, default=None,
-                      help="largest horizontal object displacement [mm] (default: "
-                           "PerturbationConfig's)")
-    lift.add_argument("--friction", type=_Range, default=None,
-                      help="object friction range LOW,HIGH (default: PerturbationConfig's)")
-    lift.add_argument("--mass-scale", type=_Range, default=None,
-                      help="object mass factor range LOW,HIGH (default: PerturbationConfig's)")
-
-
-def _Perturbation(args: argparse.Namespace, base):
-    """``base`` (a ``PerturbationConfig``) with the ranges given on the command line."""
-    given = {"position_noise_m": None if args.pose_noise_mm is None
-             else args.pose_noise_mm / 1000, "friction_range": args.friction,
-             "mass_scale_range": args.mass_scale}
-    return replace(base, **{k: v for k, v in given.items() if v is not None})
+    AddPerturbationArguments(lift)
 
 
 def RunLift(args: argparse.Namespace) -> dict:
@@ -135,7 +117,7 @@ def RunLift(args: argparse.Namespace) -> dict:
         workers=args.workers, controller=controller, cameras=args.cameras,
         policy_checkpoint=args.policy_checkpoint or EvaluationConfig.policy_checkpoint,
         teacher_checkpoint=args.teacher_checkpoint,
-        perturbation=_Perturbation(args, PerturbationConfig()))
+        perturbation=PerturbationFromArguments(args, PerturbationConfig()))
     pregrasps = LoadPreGraspsFrom(args.pregrasps, limit=args.limit)
     report = Evaluate(pregrasps, config)
     path = WriteReport(args.out, report)
@@ -161,7 +143,7 @@ def RunEndToEnd(args: argparse.Namespace) -> dict:
     for value, owner, name in shorthands:
         if value is not None:
             setattr(owner, name, value)
-    pipeline.perturbation = _Perturbation(args, pipeline.perturbation)
+    pipeline.perturbation = PerturbationFromArguments(args, pipeline.perturbation)
     config = EndToEndConfig(
         settings=[r for r in args.rows.split(",") if r], num_scenes=args.num_scenes,
         num_objects=args.num_objects, trials=args.trials, seed=args.seed, workers=args.workers,

@@ -3,7 +3,7 @@
 
     .venv/bin/python apps/plan_and_lift.py                       # the Default scenario
     .venv/bin/python apps/plan_and_lift.py --objects duck,cube --seed 3 --html run.html \
-        --report run.json --png run.png
+        --report run.json --png run.png --trajectory run_trajectory.json
     .venv/bin/python apps/plan_and_lift.py --scenario_name ThreeObjects \
         --scenario_text '{selection: {arm_trials: 0}}'
 
@@ -16,8 +16,13 @@ UR10e's reach is planned to the best reachable ones and each is tried once in si
 reach and lift, until one lifts every object (``--arm-trials``) -> one simulation of the
 chosen reach and the lift (three RGB-D cameras, lifting controller or learned policy).
 
+``--trajectory FILE`` exports the executed run as timed joint trajectories for the real
+robots' drivers (``mgdrake.pipeline.export``, ``docs/TRAJECTORY_FORMAT.md``);
+``apps/replay.py FILE`` plays it back open-loop in simulation.
+
 Exit status: 0 when every object was lifted, 1 when the pipeline ran but the lift dropped
-an object, 2 when it could not run (bad input, no feasible pre-grasp, no reachable one).
+an object, 2 when it could not run (bad input, no feasible pre-grasp, no reachable one) or
+its trajectory could not be exported (a joint past its limit).
 """
 
 import argparse
@@ -69,6 +74,10 @@ def _Parser() -> argparse.ArgumentParser:
     outputs.add_argument("--html", type=Path, help="Meshcat recording (HTML)")
     outputs.add_argument("--report", type=Path, help="JSON report")
     outputs.add_argument("--png", type=Path, help="summary picture")
+    outputs.add_argument("--trajectory", type=Path,
+                         help="write the executed run as timed joint trajectories: FILE "
+                              "(JSON, docs/TRAJECTORY_FORMAT.md) and FILE with .csv; play "
+                              "it back with apps/replay.py FILE")
     outputs.add_argument("--save-pregrasps", type=Path,
                          help="write the ranked candidates as YAML (replay with --pregrasps)")
     return parser
@@ -115,7 +124,11 @@ def main(argv: list[str] | None = None) -> int:
             args.report.write_text(json.dumps({"success": False, "stage": "scenario",
                                                "error": str(e)}, indent=1))
         return EXIT_ERROR
-    report = RunPipeline(scenario, meshcat=meshcat)
+    report = RunPipeline(scenario, meshcat=meshcat, export_trajectory=bool(args.trajectory))
+    if report.trajectory is not None:
+        report.trajectory_info["files"] = [str(p) for p in report.trajectory.Save(
+            args.trajectory)]
+        print(f"wrote {' and '.join(report.trajectory_info['files'])}")
     if args.save_pregrasps and report.candidates:
         SavePreGrasps(args.save_pregrasps, report.candidates)
         print(f"wrote {len(report.candidates)} ranked pre-grasps to {args.save_pregrasps}")
@@ -125,6 +138,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {args.report}")
     if report.stage != "done":
         print(f"plan_and_lift: error: {report.error}", file=sys.stderr)
+        return EXIT_ERROR
+    if "error" in report.trajectory_info:
+        print(f"plan_and_lift: error: {report.trajectory_info['error']}", file=sys.stderr)
         return EXIT_ERROR
     if args.html:
         args.html.parent.mkdir(parents=True, exist_ok=True)

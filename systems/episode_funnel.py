@@ -84,9 +84,11 @@ def _CommandedPalm(episode: LiftEpisode, plant_context, scratch) -> RigidTransfo
 
 
 def RecordEpisode(episode: LiftEpisode, *, period_s: float = 0.02,
-                  until_s: float | None = None) -> EpisodeRecord:
+                  until_s: float | None = None,
+                  commanded_from_s: float | None = None) -> EpisodeRecord:
     """Simulates ``episode`` from its context's time to ``until_s`` (default: its end),
-    sampling the palm and objects every ``period_s``.
+    sampling the palm and objects every ``period_s``, and the commanded palm pose from
+    ``commanded_from_s`` (default: the lift's start).
 
     Stepping the simulator to the sample times does not change the result: the plant and the
     controllers are discrete with periods that divide ``period_s``.
@@ -100,13 +102,14 @@ def RecordEpisode(episode: LiftEpisode, *, period_s: float = 0.02,
     start = episode.context.get_time()
     times = np.append(np.arange(start, until_s - 1e-9, period_s), until_s)  # ends at until_s
     X_WH, X_WO, commanded = [], [], []
+    from_s = episode.start_s if commanded_from_s is None else commanded_from_s
     for k, t in enumerate(times):
         if k:  # the first sample is the start itself: AdvanceTo(start) would take a step
             simulator.AdvanceTo(float(t))
         X_WH.append(plant.EvalBodyPoseInWorld(plant_context, palm))
         X_WO.append([plant.EvalBodyPoseInWorld(plant_context, b) for b in episode.object_bodies])
         commanded.append(_CommandedPalm(episode, plant_context, scratch)
-                         if t >= episode.start_s else None)
+                         if t >= from_s else None)
     success = bool(episode.diagram.GetOutputPort("success").Eval(episode.context)[0])
     heights = episode.diagram.GetOutputPort("lift_heights").Eval(episode.context)
     return EpisodeRecord(times_s=times, X_WH=X_WH, X_WO=X_WO, X_WH_commanded=commanded,

@@ -204,6 +204,9 @@ class LiftEpisode:
         heights_logger: the ``lift_heights`` logger (with ``log_period_s``), or None.
         pose_estimator: the ``ObjectPoseEstimator`` on the station's cameras, or None.
         pregrasp: the pre-grasp the lifter starts from.
+        command_loggers: the lifter's commands as it issued them (``hand.desired_state``
+            and ``arm.desired_state`` or ``base.desired_state``, logged every
+            ``command_log_period_s`` from the start), by port name; empty without a period.
     """
 
     diagram: Diagram
@@ -217,6 +220,7 @@ class LiftEpisode:
     heights_logger: VectorLogSink | None = None
     pose_estimator: ObjectPoseEstimator | None = None
     pregrasp: PreGrasp | None = None
+    command_loggers: dict[str, VectorLogSink] = field(default_factory=dict)
 
 
 def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControllerConfig,
@@ -228,7 +232,9 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
                      reach: ReachPrefix | None = None, meshcat: Meshcat | None = None,
                      log_period_s: float | None = None,
                      pose_estimator: ObjectPoseEstimatorConfig | None = None,
-                     q_start: np.ndarray | None = None) -> LiftEpisode:
+                     q_start: np.ndarray | None = None,
+                     command_log_period_s: float | None = None,
+                     player: LeafSystem | None = None) -> LiftEpisode:
     """Builds a lift episode: the one builder of every episode Diagram in the project.
 
     The lifting station holds the pre-grasp's scene (moved by ``perturbation``). Without a
@@ -258,6 +264,12 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
             over the squeeze).
         q_start: the plant's positions at the start (e.g. the state an earlier simulation
             ended in); None: the reach's first configuration, or the pre-grasp.
+        command_log_period_s: log the lifter's commands at this period (its control
+            period: each sample is then one command it issued); None: no log.
+        player: a system that plays recorded commands instead of a controller (a
+            ``systems.command_player.CommandPlayer``: the same command ports, its own
+            ``duration_s`` from ``start_s``); ``controller`` then only sets the
+            pose-estimator settings.
 
     Raises:
         EpisodeConfigError: a reach for the floating hand, or a student policy or a
@@ -271,7 +283,8 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
     if policy is not None and policy.config.sees_point_cloud and not config.cameras:
         raise EpisodeConfigError("the vision policy needs the cameras' point cloud: build "
                                  "the episode with cameras")
-    if policy is None and controller.object_poses == "estimated" and not config.cameras:
+    if (policy is None and player is None and controller.object_poses == "estimated"
+            and not config.cameras):
         raise EpisodeConfigError("a controller on estimated object poses needs the cameras: "
                                  "build the episode with cameras (LoadLiftingStationConfig("
                                  "'WithCameras')), or use object_poses: privileged")
@@ -296,7 +309,10 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
         q_lift = q_start
         start_s = controller.start_time_s
     duration = controller.duration_s
-    if policy is not None:
+    if player is not None:
+        lifter = builder.AddNamedSystem("player", player)
+        duration = player.duration_s
+    elif policy is not None:
         lifter = AddLiftPolicy(builder, station=station, policy=policy, pregrasp=pregrasp,
                                q_start=q_lift, hand_variant=hand, reference=controller,
                                start_time_s=start_s, seed=policy_seed, step_hook=step_hook,
@@ -309,6 +325,9 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
         builder.Connect(station.GetOutputPort("state"), lifter.GetInputPort("state"))
     commands = {name: lifter.GetOutputPort(name) for name in DESIRED_STATE_PORTS
                 if station.HasInputPort(name)}
+    command_loggers = {} if command_log_period_s is None else {
+        name: LogVectorOutput(port, builder, publish_period=command_log_period_s)
+        for name, port in commands.items()}
     if reach is not None:
         played = AddReachCommands(builder, station_plant=plant, planning=reach.planning,
                                   timed=reach.timed, start_time=reach.start_s)
@@ -329,7 +348,7 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
         estimator = AddObjectPoseEstimator(builder, lifting_station=station, config=config,
                                            scene=pregrasp.scene,
                                            estimator_config=pose_estimator)
-    if policy is None and controller.object_poses == "estimated":
+    if policy is None and player is None and controller.object_poses == "estimated":
         # The controller's own tracker, seeded by the planned poses: it estimates during the
         # squeeze only (the controller then carries the estimates with the palm; see
         # LiftController).
@@ -357,7 +376,8 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
     return LiftEpisode(diagram=diagram, context=context, station=station, plant=plant,
                        lifter=lifter, object_bodies=bodies, start_s=start_s,
                        end_s=start_s + duration, heights_logger=logger,
-                       pose_estimator=estimator, pregrasp=pregrasp)
+                       pose_estimator=estimator, pregrasp=pregrasp,
+                       command_loggers=command_loggers)
 
 
 def BuildEpisode(task: EpisodeTask, *, meshcat: Meshcat | None = None,

@@ -42,6 +42,7 @@ from mgdrake.lifting.controller_config import (
 from mgdrake.lifting.perturbation import Perturbation, PerturbationConfig
 from mgdrake.objects import GetObjectSpec, ObjectNames
 from mgdrake.pipeline.acquire import AcquisitionConfig
+from mgdrake.pipeline.export import ExportTrajectory
 from mgdrake.pipeline.lift_controllers import (
     PIPELINE_CONTROLLERS,
     ResolveLiftController,
@@ -302,6 +303,10 @@ class PipelineReport:
         candidates: every proposed candidate, ranked per round (not serialised).
         executed: the executed ``Reach`` (not serialised).
         outcome: the first trial's ``EpisodeOutcome`` (time series, camera image).
+        trajectory: the first trial as an exported ``JointTrajectory`` (not serialised;
+            ``RunPipeline(export_trajectory=True)``), or None.
+        trajectory_info: its summary (points, duration, export time) or the reason it could
+            not be exported ({"error": ...}); serialised as ``trajectory`` when present.
     """
 
     stage: str = "scene"
@@ -320,6 +325,8 @@ class PipelineReport:
     candidates: list = field(default_factory=list)
     executed: object = None
     outcome: object = None
+    trajectory: object = None
+    trajectory_info: dict = field(default_factory=dict)
 
     @property
     def success(self) -> bool:
@@ -349,6 +356,7 @@ class PipelineReport:
             "objects": self.objects,
             "rounds": self.rounds,
             "trials": [vars(t) for t in self.trials],
+            **({"trajectory": self.trajectory_info} if self.trajectory_info else {}),
         }
 
 
@@ -453,7 +461,8 @@ def _SavedProposals(path: str, progress) -> tuple[TabletopScene, object]:
 
 def RunPipeline(scenario: PipelineScenario, *, scene: TabletopScene | None = None,
                 propose=None, perturbations: list[Perturbation | None] | None = None,
-                meshcat: Meshcat | None = None, progress=print) -> PipelineReport:
+                meshcat: Meshcat | None = None, progress=print,
+                export_trajectory: bool = False) -> PipelineReport:
     """Runs the pipeline (see the module docstring).
 
     Args:
@@ -465,6 +474,9 @@ def RunPipeline(scenario: PipelineScenario, *, scene: TabletopScene | None = Non
             planned scene); default: one unperturbed trial; empty: plan only.
         meshcat: record the first trial into it.
         progress: called with one line of text per step.
+        export_trajectory: export the first trial as timed joint trajectories
+            (``report.trajectory``, ``mgdrake.pipeline.export``); a run that cannot be
+            exported (a joint past its limit) says why in ``report.trajectory_info``.
 
     Returns:
         The report; ``stage`` says where a run that could not finish stopped.
@@ -539,6 +551,16 @@ def RunPipeline(scenario: PipelineScenario, *, scene: TabletopScene | None = Non
             lost=outcome.funnel.lost,
             acquisition=dataclasses.asdict(outcome.acquisition) if outcome.acquisition else {}))
     report.timings_s["simulate"] = time.perf_counter() - simulate
+    if export_trajectory and report.outcome is not None:
+        exported = time.perf_counter()
+        try:
+            report.trajectory = ExportTrajectory(reach, report.outcome,
+                                                 control_rate_hz=controller.rate_hz)
+            report.trajectory_info = {"points": len(report.trajectory.times_s),
+                                      "duration_s": report.trajectory.duration_s}
+        except MgdrakeError as e:
+            report.trajectory_info = {"error": str(e)}
+        report.timings_s["export"] = time.perf_counter() - exported
     report.timings_s["total"] = time.perf_counter() - start
     return report
 

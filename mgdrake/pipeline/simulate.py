@@ -11,7 +11,8 @@ The palm and the objects are sampled at the control rate (``systems.episode_funn
 gives the heights over time and the per-phase funnel of where an object was lost. With
 closed-loop acquisition (``mgdrake.pipeline.acquire``) a second diagram continues the first
 after the reach: the closing leg and the lift. With a Meshcat, the whole episode is
-recorded for an offline HTML page.
+recorded for an offline HTML page. The lifter's commands are logged as it issued them
+(``IssuedCommands``), for the exported trajectory (``mgdrake.pipeline.export``).
 """
 
 import time
@@ -31,8 +32,39 @@ from systems.episode_funnel import (
     PhaseTimes,
     RecordEpisode,
 )
-from systems.lift_episode import BuildLiftEpisode, ReachPrefix
+from systems.lift_episode import BuildLiftEpisode, LiftEpisode, ReachPrefix
 from systems.lifting_station import LiftingStationConfig, LoadLiftingStationConfig
+
+
+@dataclass
+class IssuedCommands:
+    """The lifter's commands, one per control period, as it issued them.
+
+    Attributes:
+        times_s: (N,) when each was issued [s].
+        arm: (N, 12) the arm's [q_d, v_d] (actuator order).
+        hand: (N, 40) the hand's [q_d, v_d] (actuator order).
+    """
+
+    times_s: np.ndarray
+    arm: np.ndarray
+    hand: np.ndarray
+
+
+def ReadIssuedCommands(episode: LiftEpisode, *, period_s: float) -> IssuedCommands:
+    """The commands an episode built with ``command_log_period_s=period_s`` logged.
+
+    A periodic publish at t sees the discrete state before the update at t: each sample is
+    the command issued one period earlier (the last sample at or before ``end_s`` so gives
+    the command issued one period before it).
+    """
+    logs = {name: logger.FindLog(episode.context)
+            for name, logger in episode.command_loggers.items()}
+    arm, hand = logs["arm.desired_state"], logs["hand.desired_state"]
+    times = arm.sample_times() - period_s
+    keep = times >= 0.0
+    return IssuedCommands(times_s=times[keep], arm=arm.data().T[keep],
+                          hand=hand.data().T[keep])
 
 
 @dataclass
@@ -54,6 +86,8 @@ class EpisodeOutcome:
         camera_image: an RGB frame at the end, from the station's overview camera (the
             first camera if it has none; None without cameras).
         seconds: wall time of the simulation [s].
+        commands: the lifter's issued commands (``IssuedCommands``), or None where the run
+            had a closing leg (closed-loop acquisition), which the export does not cover.
     """
 
     success: bool
@@ -67,6 +101,7 @@ class EpisodeOutcome:
     acquisition: Acquisition | None = None
     camera_image: np.ndarray | None = None
     seconds: float = 0.0
+    commands: IssuedCommands | None = None
 
 
 def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
@@ -100,7 +135,8 @@ def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
         pregrasp=reach.pregrasp, hand="arm", controller=controller, perturbation=perturbation,
         station_config=config, policy=policy, meshcat=meshcat,
         reach=ReachPrefix(planning=reach.planning, timed=reach.timed, settle_s=settle_s),
-        pose_estimator=acquisition.estimator if acquisition.looks_again else None)
+        pose_estimator=acquisition.estimator if acquisition.looks_again else None,
+        command_log_period_s=period)
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=False)
     start = time.perf_counter()
@@ -137,4 +173,5 @@ def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
         # At the switch to the lift: the reach's settle ends (an acquisition's closing leg
         # comes after it).
         max_object_displacement_mm=float(max(funnel.world_mm["settle"])), funnel=funnel,
-        phase_ends_s=phases.Ends(), acquisition=info, camera_image=image, seconds=seconds)
+        phase_ends_s=phases.Ends(), acquisition=info, camera_image=image, seconds=seconds,
+        commands=None if acquisition.closes else ReadIssuedCommands(first, period_s=period))

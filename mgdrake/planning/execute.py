@@ -24,6 +24,8 @@ from mgdrake.planning.timing import TimedPath
 from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE
 from mgdrake.station import MakeStation, Scenario
 
+PLAYBACK_RATE_HZ = 100.0  # the played reach's samples (cubic Hermite in between)
+
 
 @dataclass
 class ExecutionResult:
@@ -47,8 +49,23 @@ def _Selector(planning: MultibodyPlant, station_plant: MultibodyPlant, instance)
     return S
 
 
+def PlaybackTimes(duration: float, *, rate: float = PLAYBACK_RATE_HZ,
+                  start_time: float = 0.0) -> np.ndarray:
+    """The times (from the path's start) at which a timed path is sampled to be played.
+
+    Every 1/rate, and the path's end exactly (dropping a sample that rounding puts at the
+    end too; a very short path still gets two samples), strictly increasing once shifted to
+    the simulation's clock by ``start_time``.
+    """
+    duration = max(duration, 1e-6)
+    times = np.arange(0.0, duration + 1.0 / rate, 1.0 / rate)
+    times[-1] = min(times[-1], duration)
+    return np.append(times[:-1][start_time + times[:-1] < start_time + times[-1]], times[-1])
+
+
 def AddReachCommands(builder: DiagramBuilder, *, station_plant: MultibodyPlant,
-                     planning: MultibodyPlant, timed: TimedPath, rate: float = 100.0,
+                     planning: MultibodyPlant, timed: TimedPath,
+                     rate: float = PLAYBACK_RATE_HZ,
                      start_time: float = 0.0) -> dict[str, OutputPort]:
     """Adds the played reach (a TrajectorySource and selector gains) to a diagram.
 
@@ -64,13 +81,7 @@ def AddReachCommands(builder: DiagramBuilder, *, station_plant: MultibodyPlant,
     Returns:
         {"arm.desired_state": port, "hand.desired_state": port}: the reach's commands.
     """
-    # Samples every 1/rate, and the path's end exactly (dropping a sample that rounding puts
-    # at the end too; a very short path still gets two samples).
-    duration = max(timed.duration, 1e-6)
-    times = np.arange(0.0, duration + 1.0 / rate, 1.0 / rate)
-    times[-1] = min(times[-1], duration)
-    # Strictly increasing once shifted to the simulation's clock.
-    times = np.append(times[:-1][start_time + times[:-1] < start_time + times[-1]], times[-1])
+    times = PlaybackTimes(timed.duration, rate=rate, start_time=start_time)
     q = np.stack([timed.Position(t) for t in times], axis=1)
     v = np.stack([timed.Velocity(t) for t in times], axis=1)
     source = builder.AddNamedSystem("reach", TrajectorySource(
@@ -107,7 +118,8 @@ def StationPositions(planning: MultibodyPlant, station_plant: MultibodyPlant,
 
 
 def ExecuteReach(scenario: Scenario, planning: MultibodyPlant, timed: TimedPath,
-                 X_WH_target, *, settle: float = 0.5, rate: float = 100.0) -> ExecutionResult:
+                 X_WH_target, *, settle: float = 0.5,
+                 rate: float = PLAYBACK_RATE_HZ) -> ExecutionResult:
     """Simulates the timed reach from the path's first configuration.
 
     Args:
