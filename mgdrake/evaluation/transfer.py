@@ -93,6 +93,28 @@ def SceneKey(task: TransferTask) -> str:
     return f"scene_{task.index:03d}_{task.scene_seed}_{'+'.join(task.objects)}"
 
 
+def TransferScene(task: TransferTask, *, progress) -> tuple:
+    """(the pipeline scenario, the placed scene, its cached proposer) of one scene: the
+    proposals are saved under ``task.cache_dir`` and reused by a later run."""
+    scenario = ScenarioForScene(
+        LoadPipelineScenario(task.scenario_name, text=task.scenario_text),
+        objects=task.objects, seed=task.scene_seed)
+    scene = MakePipelineScene(scenario.scene, seed=scenario.seed, warn=progress)
+    cache = Path(task.cache_dir) / SceneKey(task)
+    propose = CachedProposer(ScenarioProposer(scenario, scene, progress=progress),
+                             scene=scene,
+                             cache=lambda round_: cache.with_name(f"{cache.name}_r{round_}.yaml"),
+                             progress=progress)
+    return scenario, scene, propose
+
+
+def TrialPerturbations(task: TransferTask, scenario) -> list:
+    """None (the unperturbed trial), then ``task.trials`` draws of the lifting protocol."""
+    return [None] + [
+        SamplePerturbation(scenario.perturbation, len(task.objects),
+                           seed=[task.seed, task.scene_seed, k]) for k in range(task.trials)]
+
+
 def RunTransferScene(task: TransferTask, progress=None) -> dict:
     """Proposes and plans the first reachable pre-grasp, then executes it on the floating
     hand and on the arm, unperturbed and in ``task.trials`` perturbed trials.
@@ -104,17 +126,9 @@ def RunTransferScene(task: TransferTask, progress=None) -> dict:
     UseTorchThreads()
     start = time.perf_counter()
     quiet = progress or (lambda line: None)
-    scenario = ScenarioForScene(
-        LoadPipelineScenario(task.scenario_name, text=task.scenario_text),
-        objects=task.objects, seed=task.scene_seed)
+    scenario, scene, propose = TransferScene(task, progress=quiet)
     out = {"index": task.index, "objects": task.objects, "scene_seed": task.scene_seed,
            "stage": "scene", "error": "", "trials": []}
-    scene = MakePipelineScene(scenario.scene, seed=scenario.seed, warn=quiet)
-    cache = Path(task.cache_dir) / SceneKey(task)
-    propose = CachedProposer(ScenarioProposer(scenario, scene, progress=quiet),
-                             scene=scene,
-                             cache=lambda round_: cache.with_name(f"{cache.name}_r{round_}.yaml"),
-                             progress=quiet)
     report = RunPipeline(scenario, scene=scene, propose=propose, perturbations=[],
                          progress=quiet)
     out.update(stage=report.stage, error=report.error, pregrasp=report.pregrasp)
@@ -128,10 +142,7 @@ def RunTransferScene(task: TransferTask, progress=None) -> dict:
     # The arm's lift is the pipeline's: its height, and where it reads the object poses.
     arm = dataclasses.replace(floating, lift_height_m=scenario.lift.lift_height_m,
                               object_poses=scenario.lift.object_poses)
-    perturbations = [None] + [
-        SamplePerturbation(scenario.perturbation, len(scene.objects),
-                           seed=[task.seed, task.scene_seed, k]) for k in range(task.trials)]
-    for perturbation in perturbations:
+    for perturbation in TrialPerturbations(task, scenario):
         episode = BuildLiftEpisode(pregrasp=pregrasp, hand="floating", controller=floating,
                                    perturbation=perturbation)
         trial = {"perturbed": perturbation is not None, "floating": dataclasses.asdict(
