@@ -28,6 +28,7 @@ its trajectory could not be exported (a joint past its limit).
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 from pydrake.all import Meshcat, MeshcatParams
@@ -126,8 +127,10 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_ERROR
     report = RunPipeline(scenario, meshcat=meshcat, export_trajectory=bool(args.trajectory))
     if report.trajectory is not None:
+        start = time.perf_counter()
         report.trajectory_info["files"] = [str(p) for p in report.trajectory.Save(
             args.trajectory)]
+        report.trajectory_info["write_s"] = time.perf_counter() - start
         print(f"wrote {' and '.join(report.trajectory_info['files'])}")
     if args.save_pregrasps and report.candidates:
         SavePreGrasps(args.save_pregrasps, report.candidates)

@@ -21,6 +21,10 @@ model-based ``LiftController`` (named "controller", the task's controller config
 ``controller="model_based"``) as its reference: the controller's commands feed the policy's
 ``reference.*`` inputs and the policy's corrected commands drive the station.
 
+An open-loop replay of an exported trajectory (``mgdrake.pipeline.replay``) builds its
+episode here too, with a ``systems.command_player.CommandPlayer`` in the lifter's place
+(``player``); ``command_log_period_s`` logs the lifter's commands for the export.
+
 PPO rollouts (``mgdrake.learning.rollout``) build their episodes here too, passing the
 network in memory (``BuildEpisode(task, policy=..., policy_seed=..., step_hook=...)``)
 instead of a checkpoint directory, so a residual policy is trained on exactly the wiring it

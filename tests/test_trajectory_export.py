@@ -55,10 +55,17 @@ def test_the_default_runs_export_round_trips_through_replay_to_a_lift(exported, 
     trajectory, run = exported
     info = run["trajectory"]
     assert info["files"] == [str(trajectory), str(trajectory.with_suffix(".csv"))]
-    assert run["timings_s"]["export"] < 1.0
-    report = tmp_path / "replay.json"
-    assert replay.main([str(trajectory), "--report", str(report)]) == 0
+    # Exporting adds under a second: the conversion and checks, and writing both files.
+    assert run["timings_s"]["export"] + info["write_s"] < 1.0
+    report, html = tmp_path / "replay.json", tmp_path / "replay.html"
+    assert replay.main([str(trajectory), "--report", str(report), "--html", str(html),
+                        "--trials", "1", "--friction", "1.0,1.0", "--pose-noise-mm", "2"]) == 0
+    assert html.read_text().startswith("<!DOCTYPE html>")
     data = json.loads(report.read_text())
+    # The perturbed trial is evaluate.py's protocol with the ranges given.
+    moved = data["trials"][0]["perturbation"]
+    assert moved["friction"] == [1.0, 1.0]
+    assert 0 < max(np.hypot(*offset) for offset in moved["offsets_m"]) <= 0.002
     assert data["success"]
     heights = data["object_heights_m"]
     assert min(heights.values()) >= SUCCESS_HEIGHT

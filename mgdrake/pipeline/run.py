@@ -560,7 +560,8 @@ def RunPipeline(scenario: PipelineScenario, *, scene: TabletopScene | None = Non
                                       "duration_s": report.trajectory.duration_s}
         except MgdrakeError as e:
             report.trajectory_info = {"error": str(e)}
-        report.timings_s["export"] = time.perf_counter() - exported
+        report.timings_s["export"] = report.trajectory_info["export_s"] = (
+            time.perf_counter() - exported)
     report.timings_s["total"] = time.perf_counter() - start
     return report
 

@@ -55,8 +55,9 @@ def ReadIssuedCommands(episode: LiftEpisode, *, period_s: float) -> IssuedComman
     """The commands an episode built with ``command_log_period_s=period_s`` logged.
 
     A periodic publish at t sees the discrete state before the update at t: each sample is
-    the command issued one period earlier (the last sample at or before ``end_s`` so gives
-    the command issued one period before it).
+    the command issued one period earlier (exact for the model-based controllers, whose
+    updates fall on the same multiples of the period; a learned policy's updates are
+    offset to its start, so its samples may lag by less than a period).
     """
     logs = {name: logger.FindLog(episode.context)
             for name, logger in episode.command_loggers.items()}

@@ -148,8 +148,8 @@ class JointTrajectory:
                     i = int(np.argmax(bad))
                     raise JointLimitError(
                         f"{joint.name} at t = {self.times_s[i]:.3f} s: {what} "
-                        f"{values[i]:.4g} {unit} is {limit} (mgdrake/planning/"
-                        f"driver_joints.yaml); the trajectory is not exported")
+                        f"{values[i]:.4g} {unit} is {limit} (the limits: "
+                        f"mgdrake/planning/driver_joints.yaml)")
 
     def Save(self, path: Path) -> tuple[Path, Path]:
         """Writes ``path`` (JSON) and the same points as CSV beside it (``.csv``).
