@@ -97,6 +97,20 @@ def test_the_file_validates_against_its_documented_schema(exported):
     np.testing.assert_allclose(loaded.positions[:, names.index("rh_FFJ0")], 2 * hand[:, ff_j1])
 
 
+def test_resampling_for_servoj_passes_through_every_point_within_the_speed_limits(exported):
+    loaded = LoadJointTrajectory(exported[0])
+    rate = 500.0  # UR RTDE servoJ
+    times, positions = loaded.Resample(rate)
+    assert times[0] == 0.0 and times[-1] == pytest.approx(loaded.duration_s, abs=1e-6)
+    k = np.round(loaded.times_s * rate).astype(int)
+    on_grid = np.abs(times[k] - loaded.times_s) < 1e-9
+    assert on_grid.sum() > len(k) // 2  # the reach's 10 ms points and the 20 ms ones
+    np.testing.assert_allclose(positions[k[on_grid]], loaded.positions[on_grid], atol=1e-9)
+    speeds = np.abs(np.diff(positions[:, :6], axis=0)) * rate
+    limits = [j.max_velocity for j in LoadDriverJointsConfig().arm]
+    assert (speeds.max(axis=0) <= limits).all()
+
+
 def test_a_trajectory_past_a_joint_limit_is_refused_with_the_joint_time_and_limit(
         exported, tmp_path, capsys):
     trajectory, _ = exported

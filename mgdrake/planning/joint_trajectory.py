@@ -151,6 +151,33 @@ class JointTrajectory:
                         f"{values[i]:.4g} {unit} is {limit} (the limits: "
                         f"mgdrake/planning/driver_joints.yaml)")
 
+    def Resample(self, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
+        """The targets every 1/rate_hz seconds, interpolated as each phase says (e.g. 500 Hz
+        for UR RTDE ``servoJ``).
+
+        The approach is a cubic Hermite spline through its points' positions and velocities
+        (its last point held to the close phase's start); the close and lift points are
+        joined linearly: held at a higher rate, their targets would step every control
+        period (at 500 Hz, ten times the speeds the limits were checked at).
+
+        Returns:
+            (times (M,) [s], positions (M, J) [rad]), from 0 to the lift phase's end.
+        """
+        from scipy.interpolate import CubicHermiteSpline  # deferred: only for resampling
+        times = np.arange(0.0, self.duration_s + 0.5 / rate_hz, 1.0 / rate_hz)
+        close_start = self.PhaseOf("close").start_s
+        approach = self.times_s < close_start - 1e-9
+        spline = CubicHermiteSpline(self.times_s[approach], self.positions[approach],
+                                    self.velocities[approach])
+        reaching = times < close_start - 1e-9
+        positions = np.empty((len(times), len(self.joint_names)))
+        positions[reaching] = spline(np.minimum(times[reaching], self.times_s[approach][-1]))
+        lifting = ~approach
+        for k in range(positions.shape[1]):
+            positions[~reaching, k] = np.interp(times[~reaching], self.times_s[lifting],
+                                                self.positions[lifting, k])
+        return times, positions
+
     def Save(self, path: Path) -> tuple[Path, Path]:
         """Writes ``path`` (JSON) and the same points as CSV beside it (``.csv``).
 
