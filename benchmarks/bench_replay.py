@@ -28,7 +28,8 @@ from mgdrake.run_dir import AtomicWrite
 
 
 def _Count(trials: list[dict], key: str) -> str:
-    return f"{sum(t[key]['success'] for t in trials)} / {len(trials)}"
+    played = [t for t in trials if t[key] is not None]
+    return f"{sum(t[key]['success'] for t in played)} / {len(played)}"
 
 
 def Summarize(scenes: list[dict]) -> dict:
@@ -42,6 +43,14 @@ def Summarize(scenes: list[dict]) -> dict:
         trials = [t for s in done for t in s["trials"] if t["perturbed"] == perturbed]
         summary[condition] = {"closed_loop": _Count(trials, "closed_loop"),
                               "replay": _Count(trials, "replay")}
+    # A run whose export was refused (a joint past its limit) has closed-loop trials only.
+    refused = [s for s in scenes if s["stage"] == "export"]
+    summary["export_refused"] = {
+        "scenes": [s["index"] for s in refused], "errors": [s["error"] for s in refused],
+        **{condition: _Count([t for s in refused for t in s["trials"]
+                              if t["perturbed"] == perturbed], "closed_loop")
+           for condition, perturbed in (("closed_loop_unperturbed", False),
+                                        ("closed_loop_protocol", True))}}
     successful = [s for s in done if s["trials"][0]["closed_loop"]["success"]]
     summary["successful_runs"] = {
         "scenes": len(successful),

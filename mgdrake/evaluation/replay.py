@@ -22,7 +22,8 @@ def RunReplayScene(task: TransferTask, progress=None) -> dict:
 
     Returns:
         {"index", "objects", "scene_seed", "stage" ("done", or where the run or the export
-        stopped), "error", "export" (the trajectory's summary), "trials": [{"perturbed",
+        stopped: a refused export keeps the closed-loop trials, each with "replay": None),
+        "error", "export" (the trajectory's summary), "trials": [{"perturbed",
         "closed_loop": {"success", "object_heights_m"}, "replay": {"success",
         "object_heights_m", "palm_tracking_error_mm"}}], "seconds"}.
     """
@@ -38,17 +39,17 @@ def RunReplayScene(task: TransferTask, progress=None) -> dict:
            "trials": []}
     if report.stage == "done" and report.trajectory is None:
         out.update(stage="export", error=report.trajectory_info.get("error", ""))
-    if out["stage"] != "done":
-        out["seconds"] = time.perf_counter() - start
-        return out
     for perturbation, closed in zip(perturbations, report.trials):
-        replayed = ReplayTrajectory(report.trajectory, perturbation=perturbation)
+        replayed = (None if report.trajectory is None
+                    else ReplayTrajectory(report.trajectory, perturbation=perturbation))
         out["trials"].append({
             "perturbed": perturbation is not None,
             "closed_loop": {"success": closed.success,
                             "object_heights_m": closed.object_heights_m},
-            "replay": {k: v for k, v in dataclasses.asdict(replayed).items()
-                       if k in ("success", "object_heights_m", "palm_tracking_error_mm")}})
-        quiet(f"scene {task.index}: closed loop {closed.success}, replay {replayed.success}")
+            "replay": None if replayed is None else {
+                k: v for k, v in dataclasses.asdict(replayed).items()
+                if k in ("success", "object_heights_m", "palm_tracking_error_mm")}})
+        quiet(f"scene {task.index}: closed loop {closed.success}, replay "
+              f"{replayed.success if replayed else 'not exported'}")
     out["seconds"] = time.perf_counter() - start
     return out
