@@ -27,13 +27,23 @@ def planning():
     return plant, context, scene
 
 
+def _BesideTheCube(scene) -> RigidTransform:
+    """A palm-down pre-grasp pose beside and above the fixture's cube."""
+    cube = scene.objects[0].translation
+    return RigidTransform(PALM_DOWN, [cube[0] - 0.04, cube[1], cube[2] + 0.07])
+
+
+def _Fingers(hand_model: HandModel, share: float) -> np.ndarray:
+    """The 22 finger joints ``share`` of the way to their upper limits, coupled."""
+    return hand_model.ApplyCoupling(
+        hand_model.ClampToLimits(share * hand_model.upper[None]))[0].double().numpy()
+
+
 def test_fixture_reach_respects_limits_coupling_and_clearance(planning):
     plant, context, scene = planning
     hand_model = HandModel()
-    cube = scene.objects[0].translation
-    X_WH = RigidTransform(PALM_DOWN, [cube[0] - 0.04, cube[1], cube[2] + 0.07])
-    fingers = hand_model.ApplyCoupling(
-        hand_model.ClampToLimits(0.2 * hand_model.upper[None]))[0].double().numpy()
+    X_WH = _BesideTheCube(scene)
+    fingers = _Fingers(hand_model, 0.2)
     config = ReachConfig()
     plan = PlanReach(plant, context, X_WH, fingers, config=config)
     trajectory = plan.trajectory
@@ -106,8 +116,7 @@ def test_the_planning_plant_ignores_the_hands_contacts_with_itself(planning):
 
 def test_timed_reach_is_jerk_limited_and_arrives_in_simulation(planning):
     plant, context, scene = planning
-    cube = scene.objects[0].translation
-    X_WH = RigidTransform(PALM_DOWN, [cube[0] - 0.04, cube[1], cube[2] + 0.07])
+    X_WH = _BesideTheCube(scene)
     plan = PlanReach(plant, context, X_WH, np.zeros(22))
     nq = plant.num_positions()
     limits = dict(max_velocity=plant.GetVelocityUpperLimits(),
@@ -167,10 +176,8 @@ def test_a_played_path_is_strictly_increasing_on_any_clock(planning):
 def test_a_hand_that_arrives_open_closes_every_finger_together_with_the_palm_still(planning):
     plant, context, scene = planning
     hand_model = HandModel()
-    cube = scene.objects[0].translation
-    X_WH = RigidTransform(PALM_DOWN, [cube[0] - 0.04, cube[1], cube[2] + 0.07])
-    closed = hand_model.ApplyCoupling(
-        hand_model.ClampToLimits(0.3 * hand_model.upper[None]))[0].double().numpy()
+    X_WH = _BesideTheCube(scene)
+    closed = _Fingers(hand_model, 0.3)
     opened = 0.5 * closed
     plan = PlanReach(plant, context, X_WH, opened, closed_fingers=closed)
     hand = plant.GetModelInstanceByName(HAND_INSTANCE)
