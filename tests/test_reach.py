@@ -172,26 +172,3 @@ def test_a_played_path_is_strictly_increasing_on_any_clock(planning):
                                  timed=timed, start_time=10.818)
         assert set(ports) == {"arm.desired_state", "hand.desired_state"}
 
-
-def test_a_hand_that_arrives_open_closes_every_finger_together_with_the_palm_still(planning):
-    plant, context, scene = planning
-    hand_model = HandModel()
-    X_WH = _BesideTheCube(scene)
-    closed = _Fingers(hand_model, 0.3)
-    opened = 0.5 * closed
-    plan = PlanReach(plant, context, X_WH, opened, closed_fingers=closed)
-    hand = plant.GetModelInstanceByName(HAND_INSTANCE)
-    index = [plant.GetJointByName(n, hand).position_start() for n in hand_model.finger_joints]
-    arm = [i for i in range(plant.num_positions()) if i not in index]
-    np.testing.assert_allclose(plan.q_goal[index], opened, atol=1e-6)
-    np.testing.assert_allclose(plan.q_end[index], closed, atol=1e-6)
-    np.testing.assert_allclose(plan.q_end[arm], plan.q_goal[arm], atol=1e-12)
-    last = plan.trajectory.segment(plan.trajectory.get_number_of_segments() - 1)
-    step = plan.q_end - plan.q_goal
-    for t in np.linspace(last.start_time(), last.end_time(), 11):
-        q = last.value(t)[:, 0]
-        # One share of the way for every joint at every instant: the fingers close together.
-        share = (t - last.start_time()) / (last.end_time() - last.start_time())
-        np.testing.assert_allclose(q, plan.q_goal + share * step, atol=1e-9)
-    np.testing.assert_allclose(plan.trajectory.value(plan.trajectory.end_time())[:, 0],
-                               plan.q_end, atol=1e-9)

@@ -64,8 +64,7 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
     The reach ends at the pre-grasp's palm pose with each finger opened as far as it stays
     clear, up to ``finger_opening`` of the way open (``mgdrake.pipeline.arrival``): pre-grasp
     contacts sit on the surfaces, and fingers that close while the palm still moves push
-    the objects. Its last leg then closes them onto the grasp's own joints, all together
-    (``PlanReach``'s ``closed_fingers``). Where no such reach is
+    the objects; the lifting controller closes them from there. Where no such reach is
     found, every finger opened and then the grasp's own fingers are tried before the next
     candidate.
 
@@ -100,11 +99,11 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
         tries = (("per finger", "all fingers", "own fingers") if finger_opening
                  else ("own fingers",))
         all_opened = OpenedFingers(pregrasp.finger_positions, finger_opening)
-        own = np.asarray(pregrasp.finger_positions)
         for label in tries:
             planning.SetPositions(context, planning.GetModelInstanceByName(ARM_INSTANCE), home)
             try:
-                fingers = {"all fingers": all_opened, "own fingers": own}.get(label)
+                fingers = {"all fingers": all_opened,
+                           "own fingers": np.asarray(pregrasp.finger_positions)}.get(label)
                 if label == "per finger":
                     try:
                         fingers = ArrivalFingers(planning, context, pregrasp, finger_opening,
@@ -117,8 +116,7 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
                     planning.SetPositions(context, planning.GetModelInstanceByName(
                         ARM_INSTANCE), home)
                 plan = PlanReach(planning, context, pregrasp.X_WH, fingers, config=config,
-                                 seed=seed, closed_fingers=None if label == "own fingers"
-                                 else own)
+                                 seed=seed)
             except UnreachableError as e:
                 reasons.append(str(e))
                 progress(f"reach: candidate {attempt}, {label}: unreachable "

@@ -96,8 +96,7 @@ class ReachPlan:
     q_home: np.ndarray
     q_approach: np.ndarray
     q_contact: np.ndarray
-    q_goal: np.ndarray  # the arrival: the palm at the pre-grasp
-    q_end: np.ndarray  # where the path ends: q_goal, or with the fingers closed on it
+    q_goal: np.ndarray
     plan_time_s: float
     contact_clearance: float  # the closing leg's bound after its funnel [m]
     tail_clearance: float  # the bound over the last leg, from the contact pose on [m]
@@ -180,23 +179,16 @@ def _MinimumDistanceAlong(plant: MultibodyPlant, context, trajectory, samples: i
 
 def PlanReach(plant: MultibodyPlant, context, X_WH: RigidTransform,
               finger_positions: np.ndarray, *, config: ReachConfig = ReachConfig(),
-              seed: int = 0, closed_fingers: np.ndarray | None = None) -> ReachPlan:
+              seed: int = 0) -> ReachPlan:
     """Plans home -> approach -> pre-grasp for a planning plant (objects welded).
 
     Args:
         plant: ``MakePlanningPlant``'s plant (positions: arm and hand joints only).
         context: its context at the home configuration.
         X_WH: the pre-grasp palm pose.
-        finger_positions: the 22 finger joints (HandModel order) the hand arrives with.
+        finger_positions: the pre-grasp's 22 finger joints (HandModel order).
         config: planner settings.
         seed: IK seed.
-        closed_fingers: if given (the grasp's own joints, where the hand arrives open), a
-            last leg closes the fingers to them with the palm still, every joint along one
-            straight line in joint space: timed as one motion, all fingertips reach their
-            contacts together (a controller's step to them let the widest-open finger
-            strike first, and a floating hand started open lost the objects it lifted
-            started closed, ``benchmarks/RESULTS.md``). The leg ends on the contacts, so it
-            has no clearance bound.
 
     Returns:
         The plan.
@@ -226,17 +218,9 @@ def PlanReach(plant: MultibodyPlant, context, X_WH: RigidTransform,
             _Leg(plant, context, q_approach, q_contact, contact_bound, config, couplings,
                  funnel=(config.closing_funnel, config.closing_clearance)),
             _Leg(plant, context, q_contact, q_goal, tail, config, couplings)]
-    q_end = q_goal
-    if closed_fingers is not None:
-        q_end = q_goal.copy()
-        q_end[list(index.values())] = closed_fingers
-        # Order 2: linear between its two control points (the couplings are linear too).
-        legs.append(BsplineTrajectory(BsplineBasis(2, [0.0, 0.0, config.min_duration,
-                                                       config.min_duration]),
-                                      np.stack([q_goal, q_end], axis=1)))
     plant.SetPositions(context, q_home)
     trajectory = CompositeTrajectory(_Consecutive(legs))
-    return ReachPlan(trajectory, q_home, q_approach, q_contact, q_goal, q_end,
+    return ReachPlan(trajectory, q_home, q_approach, q_contact, q_goal,
                      time.perf_counter() - start, contact_bound, tail)
 
 
