@@ -12,11 +12,10 @@ with position and velocity limits, the J0 = J1 couplings as linear constraints o
 control points, and ``MinimumDistanceLowerBoundConstraint`` at sample points along the path.
 The closing leg keeps ``closing_clearance`` from everything over its first
 ``closing_funnel``, and after that a bound that falls linearly to the contact pose's own
-clearance at its end; the last leg
-no closer than the pre-grasp does (fingers that end on their contacts may touch; fingers
-that arrive open may not): the objects can lie a few millimetres from where they were
-planned, and diagnoses (``benchmarks/RESULTS.md``) found fingers that grazed them on the way
-in pushing them 20-60 mm.
+clearance at its end; the last leg comes no closer than the pre-grasp does (fingers that end
+on their contacts may touch; fingers that arrive open may not): the objects can lie a few
+millimetres from where they were planned, and diagnoses (``benchmarks/RESULTS.md``) found
+fingers that grazed them on the way in pushing them 20-60 mm.
 """
 
 import time
