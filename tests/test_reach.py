@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from pydrake.all import RigidTransform, RollPitchYaw
 
+from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.planning.execute import ExecuteReach
 from mgdrake.planning.ik import UnreachableError
@@ -172,3 +173,18 @@ def test_a_played_path_is_strictly_increasing_on_any_clock(planning):
                                  timed=timed, start_time=10.818)
         assert set(ports) == {"arm.desired_state", "hand.desired_state"}
 
+
+
+def test_fingers_that_wrap_their_object_close_onto_the_pregrasp_itself():
+    # This cube grasp's fingers cannot back off 5 mm with the palm: no contact pose.
+    pregrasp = LoadPreGrasps("tests/data/pregrasps_small.yaml")[0]
+    diagram, plant = MakePlanningPlant(pregrasp.scene)
+    context = plant.GetMyContextFromRoot(diagram.CreateDefaultContext())
+    plant.SetPositions(context, plant.GetModelInstanceByName(ARM_INSTANCE),
+                       Scenario().arm_positions)
+    plan = PlanReach(plant, context, pregrasp.X_WH, pregrasp.finger_positions)
+    assert plan.q_contact is None
+    assert plan.trajectory.get_number_of_segments() == 2
+    assert plan.contact_clearance == plan.tail_clearance
+    np.testing.assert_allclose(plan.trajectory.value(plan.trajectory.end_time())[:, 0],
+                               plan.q_goal, atol=1e-6)

@@ -4,9 +4,10 @@ From the home configuration (the open hand flat above the table) the hand moves 
 approach pose, backed off from the pre-grasp along the back of the hand, with its fingers
 open; then to a contact pose, ``contact_offset`` short of the pre-grasp along the same axis,
 while the fingers close to their arrival joints; and last straight on to the pre-grasp with
-the fingers still (the palm's last few millimetres are the only motion that may touch: a
+the fingers still. The palm's last few millimetres are the only motion that may touch: a
 closing leg that let a finger touch over its last fifth dragged a pear 13 mm while the palm
-still had 30 mm to go, ``benchmarks/RESULTS.md``). Each leg is
+still had 30 mm to go (``benchmarks/RESULTS.md``). Where fingers that wrap an object leave
+no contact pose, the closing leg ends at the pre-grasp. Each leg is
 a Drake ``KinematicTrajectoryOptimization`` (a B-spline over the 30 arm and hand joints)
 with position and velocity limits, the J0 = J1 couplings as linear constraints on the
 control points, and ``MinimumDistanceLowerBoundConstraint`` at sample points along the path.
@@ -94,7 +95,7 @@ class ReachPlan:
     trajectory: CompositeTrajectory  # q(t) over the plant's positions
     q_home: np.ndarray
     q_approach: np.ndarray
-    q_contact: np.ndarray
+    q_contact: np.ndarray | None  # None: no contact pose (the closing leg ends at q_goal)
     q_goal: np.ndarray
     plan_time_s: float
     contact_clearance: float  # the closing leg's bound after its funnel [m]
@@ -209,14 +210,24 @@ def PlanReach(plant: MultibodyPlant, context, X_WH: RigidTransform,
     X_WC = X_WH @ RigidTransform([0.0, config.contact_offset, 0.0])
     approach_ik = IkConfig(**{**config.ik.__dict__, "min_distance": config.clearance})
     q_approach = _IkNear(plant, context, X_WA, np.zeros(len(index)), approach_ik, seed, q_goal)
-    q_contact = _IkNear(plant, context, X_WC, finger_positions, config.ik, seed, q_goal)
-    contact_bound = TailClearance(plant, context, q_contact, config)
     tail = TailClearance(plant, context, q_goal, config)
+    try:
+        q_contact = _IkNear(plant, context, X_WC, finger_positions, config.ik, seed, q_goal)
+        contact_bound = TailClearance(plant, context, q_contact, config)
+    except UnreachableError:
+        # Fingers that wrap an object cannot back off with the palm: close onto the
+        # pre-grasp itself.
+        q_contact, contact_bound = None, tail
     plant.SetPositions(context, q_home)
-    legs = [_Leg(plant, context, q_home, q_approach, config.clearance, config, couplings),
-            _Leg(plant, context, q_approach, q_contact, contact_bound, config, couplings,
-                 funnel=(config.closing_funnel, config.closing_clearance)),
-            _Leg(plant, context, q_contact, q_goal, tail, config, couplings)]
+    funnel = (config.closing_funnel, config.closing_clearance)
+    legs = [_Leg(plant, context, q_home, q_approach, config.clearance, config, couplings)]
+    if q_contact is None:
+        legs.append(_Leg(plant, context, q_approach, q_goal, tail, config, couplings,
+                         funnel=funnel))
+    else:
+        legs += [_Leg(plant, context, q_approach, q_contact, contact_bound, config, couplings,
+                      funnel=funnel),
+                 _Leg(plant, context, q_contact, q_goal, tail, config, couplings)]
     plant.SetPositions(context, q_home)
     trajectory = CompositeTrajectory(_Consecutive(legs))
     return ReachPlan(trajectory, q_home, q_approach, q_contact, q_goal,
