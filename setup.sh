@@ -21,14 +21,15 @@ if [ ${#missing[@]} -gt 0 ]; then
   $SUDO apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
 fi
-# Headless Chromium opens the Meshcat HTML recordings in the browser test. Optional: without
-# it only that test is skipped (with its reason).
+# Headless Chromium opens the Meshcat HTML recordings in the browser test. Optional on a
+# workstation, where only that test is then skipped (with its reason); in CI (CI=1, as .ci/run
+# sets) that test fails without it.
 if ! command -v chromium >/dev/null 2>&1; then
   echo "setup: installing chromium (for the browser test)"
   SUDO=""
   [ "$(id -u)" -ne 0 ] && SUDO="sudo"
   { $SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq \
-      --no-install-recommends chromium; } || echo "setup: warning: chromium not installed; the browser test will be skipped"
+      --no-install-recommends chromium; } || echo "setup: warning: chromium not installed; the browser test will be skipped (and fail in CI)"
 fi
 
 # Drake 1.58 needs Python >= 3.12 (on 3.11 pip silently picks drake 1.51).

@@ -44,3 +44,7 @@ class ModelError(MgdrakeError, ValueError):
 
 class ScenarioError(MgdrakeError, ValueError):
     """A scenario configuration is invalid."""
+
+
+class RenderingUnavailableError(MgdrakeError, RuntimeError):
+    """The cameras cannot render on this machine (the headless EGL library is missing)."""

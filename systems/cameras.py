@@ -8,6 +8,7 @@ station's ``query_object`` output. A sensor renders only when one of its outputs
 evaluated, so a diagram with cameras that nobody reads costs nothing per step.
 """
 
+import ctypes
 import importlib.util
 
 import numpy as np
@@ -25,7 +26,7 @@ from pydrake.all import (
 )
 from pydrake.systems.sensors import CameraConfig as _CameraConfig
 
-from mgdrake.errors import ScenarioError
+from mgdrake.errors import RenderingUnavailableError, ScenarioError
 
 
 def LookAtCameraConfig(*, name: str, p_WC: list[float], p_WTarget: list[float], width: int = 160,
@@ -83,6 +84,25 @@ def _LoadTritonBeforeMesa() -> None:
         import triton  # noqa: F401  (deferred on purpose: only before the first render)
 
 
+# The library VTK renders through headless; ./setup.sh installs it (libegl1, libegl-mesa0).
+EGL_LIBRARY = "libEGL.so.1"
+
+
+def CheckHeadlessRendering() -> None:
+    """Raises RenderingUnavailableError when the EGL library cannot be loaded.
+
+    Without it VTK cannot open a headless context; checked before the first renderer is added,
+    so a machine without EGL gets this error rather than a failure deep inside the renderer.
+    """
+    try:
+        ctypes.CDLL(EGL_LIBRARY)
+    except OSError as error:
+        raise RenderingUnavailableError(
+            f"the cameras render headless through EGL, and {EGL_LIBRARY} cannot be loaded "
+            f"({error}); run ./setup.sh (it installs libegl1 libegl-mesa0 libgl1-mesa-dri), "
+            f"or run without cameras") from None
+
+
 def AddRgbdCameras(builder: DiagramBuilder, *, station: Diagram,
                    cameras: list[CameraConfig]) -> list[RgbdSensor]:
     """Adds one RgbdSensor per camera, named ``config.name``, rendering the station's scene.
@@ -95,7 +115,12 @@ def AddRgbdCameras(builder: DiagramBuilder, *, station: Diagram,
 
     Returns:
         The sensors, in the order given.
+
+    Raises:
+        RenderingUnavailableError: the machine cannot render headless (no EGL).
     """
+    if cameras:
+        CheckHeadlessRendering()
     _LoadTritonBeforeMesa()
     scene_graph: SceneGraph = station.GetSubsystemByName("scene_graph")
     sensors = []

@@ -9,6 +9,8 @@ from pydrake.all import AddMultibodyPlant, DiagramBuilder, MultibodyPlantConfig
 
 from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.robot import AddRobot
+# Hooks: a test whose cameras cannot render (no EGL) is skipped with the reason, or fails in CI.
+from system_requirements import pytest_runtest_call, pytest_runtest_setup  # noqa: F401
 
 PREGRASPS_SMALL = Path(__file__).parent / "data" / "pregrasps_small.yaml"
 APPS_DIR = Path(__file__).resolve().parents[1] / "apps"
