@@ -22,6 +22,10 @@ class ObjectTooLargeError(MgdrakeError, ValueError):
     """An object does not fit in the hand."""
 
 
+class ObjectTooSmallError(MgdrakeError, ValueError):
+    """An object is smaller than the hand can grasp."""
+
+
 class UnknownObjectError(MgdrakeError, KeyError):
     """A name is neither in the object registry nor a path to a mesh."""
 

@@ -21,9 +21,11 @@ from mgdrake.errors import (
     MeshNotFoundError,
     MgdrakeError,
     ObjectTooLargeError,
+    ObjectTooSmallError,
     UnknownObjectError,
 )
 from mgdrake.objects import (
+    MIN_EXTENT,
     GetObjectSpec,
     LoadRegistry,
     ObjectNames,
@@ -185,21 +187,31 @@ def test_open_mesh_is_rejected(cache: Path, tmp_path: Path) -> None:
     assert "close its holes" in str(info.value)
 
 
-def test_too_large_object(cache: Path, tmp_path: Path) -> None:
-    path = _Box(tmp_path / "mug.stl", 0.30)
-    with pytest.raises(ObjectTooLargeError) as info:
+@pytest.mark.parametrize("stem, size, error, says, scaled, scaled_says", [
+    ("mug", 0.30, ObjectTooLargeError, ["'mug' is 30.0 cm across", "max 10.0 cm"],
+     ("duck", 3.0), "'duck'"),
+    ("bead", 0.001, ObjectTooSmallError, ["'bead' is 1.0 mm across", "at least 2.0 cm"],
+     ("cube", 0.25), "'cube' is 10.1 mm across")])
+def test_an_object_the_hand_cannot_grasp_is_refused(cache: Path, tmp_path: Path, stem, size,
+                                                   error, says, scaled, scaled_says) -> None:
+    path = _Box(tmp_path / f"{stem}.stl", size)
+    with pytest.raises(error) as info:
         GetObjectSpec(path)
     assert isinstance(info.value, MgdrakeError)
     message = str(info.value)
-    assert "'mug' is 30.0 cm across" in message
-    assert "max 10.0 cm" in message and "--scale" in message and "target_size" in message
-    # Nothing was decomposed for a rejected object.
+    assert all(part in message for part in says), message
+    assert "--scale" in message and "target_size" in message
+    # Nothing was decomposed for a rejected object (for a tiny one that took minutes).
     assert not (cache / "convex").exists()
-    with pytest.raises(ObjectTooLargeError, match="'duck'"):
-        GetObjectSpec("duck", scale=3.0)
+    with pytest.raises(error, match=scaled_says):
+        GetObjectSpec(scaled[0], scale=scaled[1])
     # Rescaling fixes it.
     rescaled = GetObjectSpec(path, target_size=0.06, max_pieces=4)
     assert rescaled.extent == pytest.approx(0.06, abs=1e-6)
+
+
+def test_an_object_just_above_the_smallest_size_is_accepted() -> None:
+    assert MIN_EXTENT < GetObjectSpec("cube", scale=0.5).extent < 1.1 * MIN_EXTENT
 
 
 def test_unknown_object_name(registry: dict[str, ObjectSpec]) -> None:

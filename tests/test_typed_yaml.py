@@ -1,5 +1,7 @@
 """Every typed config and record rejects bad YAML with its own clear error."""
 
+import re
+
 import pytest
 
 from mgdrake.diffusion.config import DiffusionConfig, DiffusionError
@@ -8,7 +10,9 @@ from mgdrake.lifting.controller_config import (
     ControllerConfigError,
     LiftControllerConfig,
 )
+from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
 from mgdrake.lifting.policy import PolicyCheckpointError, PolicyConfig
+from mgdrake.pipeline.run import LoadPipelineScenario
 from mgdrake.scene import ScenarioError, TabletopScene
 from mgdrake.typed_yaml import ConfigFileError, ReadConfigFile
 
@@ -32,6 +36,38 @@ def test_bad_yaml_raises_the_modules_error(schema, error, message, kind):
                 TabletopScene: "objects: 3"}[schema]
     with pytest.raises(error, match=message):
         schema.from_yaml(text)
+
+
+# One NaN or infinity per loader, where the program or the simulation would only meet it later.
+NON_FINITE = {PolicyConfig: ("rate_hz: .nan", "rate_hz is nan"),
+              LiftControllerConfig: ("rate_hz: .inf", "rate_hz is inf"),
+              DiffusionConfig: ("train: {learning_rate: -.inf}", "train.learning_rate is -inf"),
+              PreGrasp: ("palm_translation: [0, .nan, 0]", r"palm_translation\[1\] is nan"),
+              TabletopScene: ("objects: [{name: cube, translation: [0, 0, .inf]}]",
+                              r"objects\[0\].translation\[2\] is inf")}
+
+
+@pytest.mark.parametrize("schema, error, message", LOADERS,
+                         ids=lambda x: getattr(x, "__name__", ""))
+def test_nan_or_infinity_is_refused_at_load(schema, error, message):
+    text, place = NON_FINITE[schema]
+    with pytest.raises(error, match=f"{message}: {place}: every number must be finite"):
+        schema.from_yaml(text)
+
+
+def test_a_pregrasp_file_with_nan_is_refused_at_load(pregrasp, tmp_path):
+    path = tmp_path / "pregrasps.yaml"
+    SavePreGrasps(path, [pregrasp])
+    assert LoadPreGrasps(path)  # the saved file loads, and with one NaN it does not
+    path.write_text(re.sub(r"q: \[[^,]+,", "q: [.nan,", path.read_text(), count=1))
+    with pytest.raises(PreGraspError, match=r"pregrasps.yaml: invalid pre-grasp YAML: "
+                                            r"pregrasps\[0\].q\[0\] is nan"):
+        LoadPreGrasps(path)
+
+
+def test_a_pipeline_scenario_with_an_infinity_is_refused_at_load():
+    with pytest.raises(ScenarioError, match=r"lift.lift_height_m is inf: every number"):
+        LoadPipelineScenario("Default", text="{lift: {lift_height_m: .inf}}")
 
 
 def test_a_valid_config_round_trips():

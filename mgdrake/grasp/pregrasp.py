@@ -20,7 +20,7 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 from mgdrake.errors import MgdrakeError
 from mgdrake.run_dir import AtomicWrite
 from mgdrake.scene import SceneObject, TabletopScene
-from mgdrake.typed_yaml import YAML_ERRORS, LoadTypedYaml
+from mgdrake.typed_yaml import YAML_ERRORS, LoadTypedYaml, NonFiniteProblem
 
 NUM_FINGER_JOINTS = 22
 
@@ -142,8 +142,11 @@ def LoadPreGrasps(path: Path) -> list[PreGrasp]:
             pregrasps = yaml_load_typed(schema=PreGraspList, data=text).pregrasps
         else:
             pregrasps = [yaml_load_typed(schema=PreGrasp, data=text)]
+        problem = NonFiniteProblem(pregrasps, where="pregrasps")
+        if problem:
+            raise PreGraspError(problem)
         return [p.Validate() for p in pregrasps]
-    except YAML_ERRORS as e:
+    except YAML_ERRORS as e:  # PreGraspError is a ValueError: it gets the path too
         raise PreGraspError(f"{path}: invalid pre-grasp YAML: {e}") from e
 
 

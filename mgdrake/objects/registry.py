@@ -23,6 +23,7 @@ from mgdrake.errors import (
     MeshNotFoundError,
     MgdrakeError,
     ObjectTooLargeError,
+    ObjectTooSmallError,
     RegistryError,
     UnknownObjectError,
 )
@@ -38,6 +39,11 @@ DEFAULT_DENSITY = 500.0  # kg/m^3
 DEFAULT_FRICTION = 0.9
 # The largest object that fits in the Shadow Hand's grasp.
 DEFAULT_MAX_EXTENT = 0.10  # m
+# The smallest object the hand can grasp. The fingertips are 14 mm capsules (the URDF's distal
+# collisions): an object under 2 cm has no room for the several contacts force closure needs,
+# and synthesis on it only burns time (a 1 mm cube ran DFC for minutes with no candidate).
+# The library's smallest object, the cube, is 4 cm across.
+MIN_EXTENT = 0.02  # m
 
 
 @dataclass(frozen=True)
@@ -332,6 +338,7 @@ def GetObjectSpec(
         MeshNotFoundError: A mesh path does not exist or is not a supported format.
         InvalidMeshError: The mesh is empty, not watertight or degenerate.
         ObjectTooLargeError: The object is wider than ``max_extent`` after scaling.
+        ObjectTooSmallError: The object is smaller than ``MIN_EXTENT`` after scaling.
         MgdrakeError: ``scale``, ``target_size``, ``density``, ``mass`` or ``friction`` is
             not a positive number, or exclusive options are combined.
     """
@@ -377,12 +384,17 @@ def GetObjectSpec(
 
 
 def _CheckExtent(spec: ObjectSpec, max_extent: float) -> None:
-    """Raises ObjectTooLargeError if ``spec`` is wider than ``max_extent``."""
-    _RaiseIfTooLarge(spec.name, spec.extent, max_extent)
+    """Raises if ``spec`` is wider than ``max_extent`` or smaller than ``MIN_EXTENT``."""
+    _RaiseIfNotGraspable(spec.name, spec.extent, max_extent)
 
 
-def _RaiseIfTooLarge(name: str, extent: float, max_extent: float) -> None:
-    """Raises ObjectTooLargeError naming the object, its size and the fix."""
+def _RaiseIfNotGraspable(name: str, extent: float, max_extent: float) -> None:
+    """Raises ObjectTooLargeError or ObjectTooSmallError naming the object, its size and
+    the fix."""
+    if extent < MIN_EXTENT:
+        raise ObjectTooSmallError(
+            f"'{name}' is {1000 * extent:.1f} mm across; the hand grasps objects of at least "
+            f"{100 * MIN_EXTENT:.1f} cm: rescale it with --scale or target_size")
     if extent <= max_extent:
         return
     hint = ""
@@ -413,7 +425,7 @@ def _UserMeshSpec(
         mesh.apply_scale(scale)
     mesh = CentreAtCom(mesh)
     # Check before decomposing: CoACD on a wrongly scaled mesh is wasted time.
-    _RaiseIfTooLarge(name, float(np.max(mesh.extents)), max_extent)
+    _RaiseIfNotGraspable(name, float(np.max(mesh.extents)), max_extent)
     visual, pieces = CachedConvexDecomposition(mesh, threshold=threshold, max_pieces=max_pieces)
     spec = ObjectSpec(
         name=name, visual_mesh=visual, collision_meshes=pieces, scale=1.0, mass=1.0,

@@ -62,7 +62,7 @@ from mgdrake.pipeline.select import (
 )
 from mgdrake.pipeline.simulate import SimulateReachAndLift
 from mgdrake.scene import SampleTabletopScene, TabletopScene
-from mgdrake.typed_yaml import YAML_ERRORS
+from mgdrake.typed_yaml import YAML_ERRORS, NonFiniteProblem
 
 SCENARIOS_FILE = Path(__file__).with_name("scenarios.yaml")
 # Report stages, in pipeline order: where a run stopped ("done": it simulated).
@@ -243,8 +243,8 @@ def LoadPipelineScenario(name: str = "Default", *, filename: Path = SCENARIOS_FI
         text: YAML overrides, e.g. ``"{selection: {arm_trials: 0}, seed: 3}"``.
 
     Raises:
-        ScenarioError: no such file or scenario, or a field that does not match the schema
-            (the message names the scenarios the file has).
+        ScenarioError: no such file or scenario, a field that does not match the schema
+            (the message names the scenarios the file has), or NaN or an infinity.
     """
     if not Path(filename).is_file():
         raise ScenarioError(f"no pipeline scenarios file {filename}")
@@ -260,6 +260,9 @@ def LoadPipelineScenario(name: str = "Default", *, filename: Path = SCENARIOS_FI
                             f"{names})") from e
     except YAML_ERRORS as e:
         raise ScenarioError(f"pipeline scenario '{name}' of {filename}: {e}") from e
+    problem = NonFiniteProblem(scenario)
+    if problem:
+        raise ScenarioError(f"pipeline scenario '{name}' of {filename}: {problem}")
     return scenario.Validate()
 
 
