@@ -1,7 +1,7 @@
 """Distils the state-based lifting teacher into the vision-based student with DAgger, resumably.
 
-    .venv/bin/python apps/distill_policy.py --teacher checkpoints/lift_policy/teacher \\
-        --out checkpoints/lift_policy/student --pregrasps tests/data/pregrasps_small.yaml \\
+    .venv/bin/python apps/distill_policy.py --teacher checkpoints/lift_policy/teacher_residual \\
+        --out out/student --pregrasps tests/data/pregrasps_small.yaml \\
         --iterations 10 --episodes-per-iteration 8 --seed 0 --workers 2
 
 Episodes render the lifting station's three RGB-D cameras (``WithCameras``) for the

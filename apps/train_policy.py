@@ -4,7 +4,7 @@ Re-running the same command continues from the last completed iteration in ``--o
 (the saved ``train_config.yaml`` is used; only ``--iterations`` may change on resume). It
 can run in the background::
 
-    nohup .venv/bin/python apps/train_policy.py --out checkpoints/lift_policy/teacher \\
+    nohup .venv/bin/python apps/train_policy.py --out out/teacher \\
         --pregrasps data/pregrasps.yaml --iterations 500 --workers 2 > /tmp/ppo.log 2>&1 &
 
 A residual teacher with the curriculum, on the program-refined pairs (a Grasp'Em

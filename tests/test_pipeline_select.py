@@ -162,7 +162,7 @@ def test_arm_trials_of_a_vision_student_render_its_cameras(pairs, tmp_path):
 def test_learned_controllers_fall_back_or_fail_clearly(tmp_path, monkeypatch):
     warnings = []
     assert ResolveLiftController("squeeze", num_objects=2, cameras=False).policy is None
-    monkeypatch.setattr(lift_controllers, "STUDENT_CHECKPOINT", tmp_path / "no_student")
+    monkeypatch.setitem(lift_controllers.LEARNED_CHECKPOINTS, "policy", tmp_path / "no_student")
     fallback = ResolveLiftController("policy", num_objects=2, cameras=True,
                                      warn=warnings.append)
     assert fallback.name == "model_based" and fallback.policy is None

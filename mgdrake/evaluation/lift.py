@@ -27,10 +27,9 @@ from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.lifting.controller_config import (
     CONTROLLERS,
+    LEARNED_CHECKPOINTS,
     POLICY,
-    STUDENT_CHECKPOINT,
     TEACHER,
-    TEACHER_CHECKPOINT,
     LiftControllerConfig,
 )
 from mgdrake.lifting.perturbation import PerturbationConfig, SamplePerturbation
@@ -80,8 +79,8 @@ class EvaluationConfig:
     controller: LiftControllerConfig = field(default_factory=LiftControllerConfig)
     hand: str = "floating"
     workers: int = 2
-    policy_checkpoint: str = str(STUDENT_CHECKPOINT)
-    teacher_checkpoint: str = str(TEACHER_CHECKPOINT)
+    policy_checkpoint: str = str(LEARNED_CHECKPOINTS[POLICY])
+    teacher_checkpoint: str = str(LEARNED_CHECKPOINTS[TEACHER])
     cameras: bool = False
 
 

@@ -27,7 +27,11 @@ TEACHER = "teacher"  # a policy run from the state-based teacher's checkpoint, b
 POLICY_CHECKPOINTS = mgdrake.CHECKPOINTS_DIR / "lift_policy"
 TEACHER_CHECKPOINT = POLICY_CHECKPOINTS / "teacher_residual"  # the trained state-based teacher
 STUDENT_CHECKPOINT = POLICY_CHECKPOINTS / "student"  # the vision student (DAgger): ``policy``
-# An untrained state-based policy: a small, fast checkpoint for tests, never a default.
+# The checkpoint each learned controller's name runs unless another is named, in every app
+# (plan_and_lift, evaluate --lift and --end-to-end): ``policy`` is the vision student.
+LEARNED_CHECKPOINTS = {POLICY: STUDENT_CHECKPOINT, TEACHER: TEACHER_CHECKPOINT}
+# An untrained state-based policy: a small, fast checkpoint for tests, reached only by naming
+# it (never a default; tests/test_learned_controllers.py checks that no code names it).
 SMOKE_TEST_CHECKPOINT = POLICY_CHECKPOINTS / "teacher"
 
 

@@ -21,10 +21,9 @@ from pathlib import Path
 from mgdrake.errors import MgdrakeError
 from mgdrake.lifting.controller_config import (
     CONTROLLERS,
+    LEARNED_CHECKPOINTS,
     POLICY,
-    STUDENT_CHECKPOINT,
     TEACHER,
-    TEACHER_CHECKPOINT,
 )
 from systems.lift_episode import EpisodeConfigError, LoadEpisodePolicy
 
@@ -76,8 +75,7 @@ def ResolveLiftController(name: str, *, num_objects: int, cameras: bool,
     if name not in (TEACHER, STUDENT):
         raise LiftControllerError(f"unknown lifting controller '{name}': choose one of "
                                   f"{', '.join(PIPELINE_CONTROLLERS)}")
-    default = TEACHER_CHECKPOINT if name == TEACHER else STUDENT_CHECKPOINT
-    directory = Path(checkpoint) if checkpoint is not None else default
+    directory = Path(checkpoint) if checkpoint is not None else LEARNED_CHECKPOINTS[name]
     if checkpoint is None and not directory.is_dir():
         train = ("apps/train_policy.py" if name == TEACHER else "apps/distill_policy.py")
         warn(f"warning: no '{name}' checkpoint at {directory} (train one with {train}); "
