@@ -50,6 +50,17 @@ def reach(pairs):
     return PlanFirstReachable(pairs, finger_opening=OPENING, progress=lambda line: None)
 
 
+@pytest.fixture(scope="module")
+def model_based(reach):
+    """The model-based controller's unperturbed arm trial of ``reach``, without cameras.
+
+    Measured (deterministic): it drops the cube (which stays at the table) and raises the
+    cylinder 9.7 cm, so it does not succeed; the tests below check that the selection records
+    and acts on exactly this outcome.
+    """
+    return SimulateReachAndLift(reach, controller=SHORT, cameras=False)
+
+
 def _ZeroResidual(tmp_path: Path) -> Path:
     policy = LiftPolicy(PolicyConfig(hidden_sizes=[16], residual=True))
     with torch.no_grad():
@@ -58,13 +69,13 @@ def _ZeroResidual(tmp_path: Path) -> Path:
     return tmp_path / "residual"
 
 
-def test_a_zero_residual_policy_on_the_arm_lifts_as_its_reference(reach, tmp_path):
+def test_a_zero_residual_policy_on_the_arm_lifts_as_its_reference(reach, model_based,
+                                                                  tmp_path):
     # The policy starts after the reach and maps its (zero) base rates through the arm's
     # differential IK: it must reproduce the model-based controller's lift.
     lifter = ResolveLiftController("teacher", num_objects=2, cameras=False,
                                    checkpoint=_ZeroResidual(tmp_path))
     assert lifter.name == "teacher" and lifter.policy is not None
-    model_based = SimulateReachAndLift(reach, controller=SHORT, cameras=False)
     residual = SimulateReachAndLift(reach, controller=SHORT, cameras=False,
                                     policy=lifter.policy)
     assert residual.reach_end_s == model_based.reach_end_s
@@ -73,8 +84,8 @@ def test_a_zero_residual_policy_on_the_arm_lifts_as_its_reference(reach, tmp_pat
     assert residual.success == model_based.success
 
 
-def test_arm_trials_record_their_outcome_and_an_empty_round_is_followed_by_another(pairs,
-                                                                                   reach):
+def test_arm_trials_record_their_outcome_and_an_empty_round_is_followed_by_another(
+        pairs, reach, model_based):
     lines, rounds = [], []
 
     def Propose(round_):
@@ -88,9 +99,13 @@ def test_arm_trials_record_their_outcome_and_an_empty_round_is_followed_by_anoth
                               finger_opening=OPENING, progress=lines.append)
     # One trial: the first reachable candidate of round 1, simulated for its metrics.
     assert chosen.pregrasp.X_WH.IsExactlyEqualTo(reach.pregrasp.X_WH)
-    lifted = chosen.pregrasp.metrics["arm_trial_success"]
-    assert lifted in (0.0, 1.0) and "arm trial 1" in "\n".join(lines)
-    assert rounds == ([0, 1] if lifted else [0, 1, 2])  # a lifting trial ends the rounds
+    # The recorded trial is that reach's simulation, which drops an object: so every round
+    # is proposed (a lifting trial ends them: test_a_lifting_trial_ends_the_rounds).
+    assert not model_based.success
+    assert chosen.pregrasp.metrics["arm_trial_success"] == 0.0
+    assert chosen.pregrasp.metrics["arm_trial_min_m"] == min(model_based.object_heights_m)
+    assert f"arm trial 1: candidate {reach.attempts} drops an object" in "\n".join(lines)
+    assert rounds == [0, 1, 2]
     # The clock counts every round asked for, and the time of those that proposed.
     assert clock.rounds == len(rounds) and len(clock.candidates) == len(pairs) * (len(rounds) - 1)
     assert clock.sample_s == 1.5 * (len(rounds) - 1) and clock.wall_s > 0
@@ -99,17 +114,16 @@ def test_arm_trials_record_their_outcome_and_an_empty_round_is_followed_by_anoth
                          max_trials=3, finger_opening=OPENING)
 
 
-def test_robust_trials_perturb_a_lifting_candidate_and_record_the_share_that_lifts(pairs):
+def test_a_candidate_that_drops_an_object_unperturbed_is_not_perturbed_further(pairs,
+                                                                               model_based):
     lines = []
     chosen = PlanByArmTrial(pairs, controller=SHORT, finger_opening=OPENING,
                             max_trials=1, robust_trials=1,
                             progress=lines.append)
     m = chosen.pregrasp.metrics
-    log = "\n".join(lines)
-    if m["arm_trial_success"]:
-        assert "of 1 perturbed trials lift" in log and m["arm_trial_rate"] in (0.5, 1.0)
-    else:  # a candidate that drops an object unperturbed is not perturbed further
-        assert "perturbed" not in log and m["arm_trial_rate"] == 0.0
+    assert not model_based.success and m["arm_trial_success"] == 0.0
+    assert "perturbed" not in "\n".join(lines) and m["arm_trial_rate"] == 0.0
+    # A lifting candidate's perturbed trials: test_the_most_robust_candidate_is_chosen_...
 
 
 def test_the_most_robust_candidate_is_chosen_and_one_that_always_lifts_ends_the_search(
@@ -132,11 +146,13 @@ def test_the_most_robust_candidate_is_chosen_and_one_that_always_lifts_ends_the_
 
     monkeypatch.setattr(select, "ReachableCandidates", Candidates)
     monkeypatch.setattr(select, "SimulateReachAndLift", Simulate)
-    four = [pairs[0]] * 4
+    four, lines = [pairs[0]] * 4, []
     chosen = PlanByArmTrial(four, controller=SHORT, finger_opening=OPENING,
-                            max_trials=4, robust_trials=2,
-                            progress=lambda line: None)
+                            max_trials=4, robust_trials=2, progress=lines.append)
     assert chosen.attempts == 2 and chosen.pregrasp.metrics["arm_trial_rate"] == 1.0
+    assert [line for line in lines if "perturbed" in line] == [
+        f"arm trial {k}: {lifted} of 2 perturbed trials lift every object"
+        for k, lifted in ((1, 0), (2, 1), (3, 2))]
     assert [k for k, _ in simulated] == [0] * 3 + [1] * 3 + [2] * 3  # 3 is never tried
     assert [perturbed for _, perturbed in simulated[:3]] == [False, True, True]
     simulated.clear()
@@ -146,7 +162,21 @@ def test_the_most_robust_candidate_is_chosen_and_one_that_always_lifts_ends_the_
     assert chosen.attempts == 1 and chosen.pregrasp.metrics["arm_trial_rate"] == 2 / 3
 
 
-def test_arm_trials_of_a_vision_student_render_its_cameras(pairs, tmp_path):
+def test_a_lifting_trial_ends_the_rounds(pairs, monkeypatch):
+    # Selection logic only: every reachable candidate's simulation lifts.
+    monkeypatch.setattr(select, "ReachableCandidates", lambda pregrasps, **kwargs: iter(
+        [SimpleNamespace(pregrasp=dataclasses.replace(pregrasps[0], metrics={}),
+                         attempts=0, plan_time_s=0.0)]))
+    monkeypatch.setattr(select, "SimulateReachAndLift", lambda reach, **kwargs: SimpleNamespace(
+        success=True, object_heights_m=[0.12, 0.15], max_object_displacement_mm=0.0))
+    rounds = []
+    chosen = ProposeAndChoose(lambda round_: rounds.append(round_) or pairs, rounds=3,
+                              controller=SHORT, max_trials=1, finger_opening=OPENING,
+                              progress=lambda line: None)
+    assert rounds == [0] and chosen.pregrasp.metrics["arm_trial_success"] == 1.0
+
+
+def test_arm_trials_of_a_vision_student_render_its_cameras(pairs, model_based, tmp_path):
     student = LiftPolicy(PolicyConfig(variant="student", hidden_sizes=[8], residual=True))
     with torch.no_grad():
         student.actor[-1].weight.zero_()
@@ -156,7 +186,11 @@ def test_arm_trials_of_a_vision_student_render_its_cameras(pairs, tmp_path):
     chosen = PlanByArmTrial(pairs, controller=SHORT, finger_opening=OPENING,
                             max_trials=1, policy=lifter.policy,
                             progress=lambda line: None)
-    assert chosen.pregrasp.metrics["arm_trial_success"] in (0.0, 1.0)
+    # The zero residual lifts as its reference, the model-based controller, while the
+    # cameras render for the student's point cloud.
+    assert chosen.trial_cameras and chosen.trial_outcome.success == model_based.success
+    np.testing.assert_allclose(chosen.trial_outcome.object_heights_m,
+                               model_based.object_heights_m, atol=0.01)
 
 
 def test_learned_controllers_fall_back_or_fail_clearly(tmp_path, monkeypatch):
