@@ -24,6 +24,7 @@ PACKAGE_DIR = MODELS_DIR / PACKAGE_NAME
 HAND_INSTANCE = "shadow_hand"
 BASE_INSTANCE = "floating_base"
 ARM_INSTANCE = "ur10e"
+TABLE_INSTANCE = "table"
 BASE_JOINTS = ("base_x", "base_y", "base_z", "base_roll", "base_pitch", "base_yaw")
 TABLE_DIRECTIVE = "table.dmd.yaml"
 WRIST_JOINTS = ("WRJ1", "WRJ0")  # held at zero: the hand configuration excludes the wrist
@@ -69,7 +70,7 @@ def AddRobot(plant: MultibodyPlant, *, hand: str) -> dict[str, object]:
 
 def AddTable(plant: MultibodyPlant):
     """Adds the table (top at z = 0) to an unfinalized plant; returns its model instance."""
-    return _AddDirectives(plant, [TABLE_DIRECTIVE])["table"]
+    return _AddDirectives(plant, [TABLE_DIRECTIVE])[TABLE_INSTANCE]
 
 
 def _AddDirectives(plant: MultibodyPlant, names: list[str]) -> dict[str, object]:

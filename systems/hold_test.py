@@ -37,7 +37,7 @@ from pydrake.all import CollisionFilterDeclaration, GeometrySet, Simulator
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.lifting.controller_config import LiftControllerConfig
-from mgdrake.robot import PALM_LINK
+from mgdrake.robot import PALM_LINK, TABLE_INSTANCE
 from mgdrake.torch_threads import UseTorchThreads
 from mgdrake.worker_pool import SpawnedPool
 from systems.lift_episode import BuildLiftEpisode
@@ -45,7 +45,6 @@ from systems.lift_episode import BuildLiftEpisode
 # The six gravity directions, in the order they are tried and reported.
 DIRECTIONS = {"+x": (1.0, 0.0, 0.0), "-x": (-1.0, 0.0, 0.0), "+y": (0.0, 1.0, 0.0),
               "-y": (0.0, -1.0, 0.0), "+z": (0.0, 0.0, 1.0), "-z": (0.0, 0.0, -1.0)}
-TABLE_INSTANCE = "table"  # mgdrake.robot.AddTable's model instance
 
 
 class HoldTestError(MgdrakeError, ValueError):
