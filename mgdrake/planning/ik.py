@@ -68,7 +68,8 @@ def _CheckWorkspace(plant: MultibodyPlant, context, X_WH: RigidTransform) -> Non
 
 def SolveArmIk(plant: MultibodyPlant, context, X_WH: RigidTransform,
                finger_positions: np.ndarray, *, config: IkConfig = IkConfig(),
-               seed: int = 0, q_nominal: np.ndarray | None = None) -> np.ndarray:
+               seed: int = 0, q_nominal: np.ndarray | None = None,
+               accept_first: bool = False) -> np.ndarray:
     """Joint positions of the whole plant that put the palm at ``X_WH``.
 
     Args:
@@ -81,6 +82,8 @@ def SolveArmIk(plant: MultibodyPlant, context, X_WH: RigidTransform,
         seed: seed of the perturbed IK starts.
         q_nominal: the configuration the solution should stay close to (the cost's target and
             the first start); default: ``context``'s positions.
+        accept_first: return the first start's solution when it succeeds, without the other
+            seeds (for a ``q_nominal`` next to the answer: one solve).
 
     Returns:
         The plant's full position vector (arm, hand, objects as in ``context``).
@@ -134,6 +137,8 @@ def SolveArmIk(plant: MultibodyPlant, context, X_WH: RigidTransform,
             cost = result.get_optimal_cost()
             if cost < best_cost:
                 best, best_cost = result.GetSolution(q), cost
+            if accept_first and attempt == 0:
+                break
         else:
             failures += _ViolatedKinds(result.GetInfeasibleConstraintNames(prog)) or [
                 str(result.get_solution_result())]

@@ -125,10 +125,13 @@ def _Leg(plant: MultibodyPlant, context, q_start: np.ndarray, q_end: np.ndarray,
         # Linear in the control points, so it holds along the whole spline.
         for k in range(control.shape[1]):
             prog.AddLinearEqualityConstraint(control[follower, k] - ratio * control[leader, k], 0)
+    constraints = {}  # one per distinct bound: the funnel's samples share theirs
     for s in np.linspace(0, 1, config.collision_samples)[1:-1]:
         bound = _SampleBound(s, clearance, funnel)
-        trajopt.AddPathPositionConstraint(
-            MinimumDistanceLowerBoundConstraint(plant, bound, context, None, 0.02), s)
+        if bound not in constraints:
+            constraints[bound] = MinimumDistanceLowerBoundConstraint(plant, bound, context,
+                                                                     None, 0.02)
+        trajopt.AddPathPositionConstraint(constraints[bound], s)
     bounds = [clearance] if funnel is None else [clearance, funnel[1]]
     guess = BsplineTrajectory(trajopt.basis(),
                               np.linspace(q_start, q_end, config.num_control_points).T)
@@ -209,10 +212,13 @@ def PlanReach(plant: MultibodyPlant, context, X_WH: RigidTransform,
     X_WA = X_WH @ RigidTransform([0.0, config.approach_offset, 0.0])
     X_WC = X_WH @ RigidTransform([0.0, config.contact_offset, 0.0])
     approach_ik = IkConfig(**{**config.ik.__dict__, "min_distance": config.clearance})
-    q_approach = _IkNear(plant, context, X_WA, np.zeros(len(index)), approach_ik, seed, q_goal)
+    # Started from the pre-grasp's solution: the same arm configuration branch, one solve.
+    q_approach = SolveArmIk(plant, context, X_WA, np.zeros(len(index)), config=approach_ik,
+                            seed=seed, q_nominal=q_goal, accept_first=True)
     tail = TailClearance(plant, context, q_goal, config)
     try:
-        q_contact = _IkNear(plant, context, X_WC, finger_positions, config.ik, seed, q_goal)
+        q_contact = SolveArmIk(plant, context, X_WC, finger_positions, config=config.ik,
+                               seed=seed, q_nominal=q_goal, accept_first=True)
         contact_bound = TailClearance(plant, context, q_contact, config)
     except UnreachableError:
         # Fingers that wrap an object cannot back off with the palm: close onto the
@@ -232,19 +238,6 @@ def PlanReach(plant: MultibodyPlant, context, X_WH: RigidTransform,
     trajectory = CompositeTrajectory(_Consecutive(legs))
     return ReachPlan(trajectory, q_home, q_approach, q_contact, q_goal,
                      time.perf_counter() - start, contact_bound, tail)
-
-
-def _IkNear(plant: MultibodyPlant, context, X_WH: RigidTransform, finger_positions: np.ndarray,
-            config: IkConfig, seed: int, q_near: np.ndarray) -> np.ndarray:
-    """IK for a palm pose a few centimetres from ``q_near``'s: one start from ``q_near``
-    (the same arm configuration branch, and one solve), then all of ``config``'s seeds."""
-    try:
-        return SolveArmIk(plant, context, X_WH, finger_positions,
-                          config=IkConfig(**{**config.__dict__, "seeds": 1}), seed=seed,
-                          q_nominal=q_near)
-    except UnreachableError:
-        return SolveArmIk(plant, context, X_WH, finger_positions, config=config, seed=seed,
-                          q_nominal=q_near)
 
 
 def _Consecutive(legs: list[BsplineTrajectory]) -> list[BsplineTrajectory]:
