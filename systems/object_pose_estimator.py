@@ -34,6 +34,13 @@ estimate; nothing is rendered or fitted unless something evaluates them. With
 ``update_period_s > 0`` a periodic update estimates, stores the result and seeds the next
 update with it (tracking); the outputs then report the last update's estimate.
 
+Determinism: open3d's ICP gathers its correspondences in a parallel loop and appends each
+thread's share in whichever order the threads finish, so with more than one open3d thread
+the sums of its normal equations run in a varying order and a fit differs in the last bits
+from run to run (on a loaded 2-core machine, 3-7 distinct results of 200 fits of the same
+frames); in a closed-loop lift the difference grows to micrometres. The fit therefore runs
+with one open3d thread (``SingleOpen3dThread``), which costs nothing measurable here.
+
 Cost at 160x120 with three cameras (``benchmarks/bench_pose_estimation.py``, 2-core CPU):
 a median 0.05 s per estimate of two objects without the hand in view, 0.22 s with the hand at
 a pre-grasp, almost all of it rendering the six images (the hand's meshes); the fit itself
@@ -41,6 +48,8 @@ takes 10-13 ms for both objects.
 """
 
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -244,6 +253,20 @@ class ObjectModel:
         return plane
 
 
+@contextmanager
+def SingleOpen3dThread() -> Iterator[None]:
+    """Runs the enclosed open3d calls on one thread, then restores open3d's thread count.
+
+    One thread makes open3d's ICP repeat bit for bit (see the module docstring).
+    """
+    threads = o3d.utility.get_max_threads()
+    o3d.utility.set_max_threads(1)
+    try:
+        yield
+    finally:
+        o3d.utility.set_max_threads(threads)
+
+
 def FitObjectPose(p_W: np.ndarray, model: ObjectModel, X_WO_seed: RigidTransform,
                   config: ObjectPoseEstimatorConfig) -> tuple[RigidTransform, float, float]:
     """Registers an object's model to its observed points with point-to-plane ICP.
@@ -266,15 +289,16 @@ def FitObjectPose(p_W: np.ndarray, model: ObjectModel, X_WO_seed: RigidTransform
     source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p_W))
     registration = o3d.pipelines.registration
     X_OW = X_WO_seed.inverse().GetAsMatrix4()
-    for distance in config.correspondence_distances_m:
-        # Tukey's loss, scaled to the stage, down-weights the few points matched to the wrong
-        # face while the seed is still off, instead of letting them drag the fit.
-        estimation = registration.TransformationEstimationPointToPlane(
-            registration.TukeyLoss(k=distance))
-        X_OW = registration.registration_icp(
-            source, model.cloud, distance, X_OW, estimation,
-            registration.ICPConvergenceCriteria(max_iteration=config.max_iterations)
-        ).transformation
+    with SingleOpen3dThread():
+        for distance in config.correspondence_distances_m:
+            # Tukey's loss, scaled to the stage, down-weights the few points matched to the
+            # wrong face while the seed is still off, instead of letting them drag the fit.
+            estimation = registration.TransformationEstimationPointToPlane(
+                registration.TukeyLoss(k=distance))
+            X_OW = registration.registration_icp(
+                source, model.cloud, distance, X_OW, estimation,
+                registration.ICPConvergenceCriteria(max_iteration=config.max_iterations)
+            ).transformation
     X_OW = np.asarray(X_OW)
     # open3d's own fitness counts the points within a distance of the nearest model *point*,
     # which depends on the sample's spacing (1-2 mm here); the distance to the surface does

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cpu_contention import CpuContention
 from pydrake.all import RigidTransform, Simulator
 
 from mgdrake.grasp.pregrasp import LoadPreGrasps
@@ -60,6 +61,24 @@ def test_estimated_poses_track_the_moved_objects_and_lift_like_the_true_ones(pre
     for estimate, X_true in zip(estimates, estimated.X_WO[squeezed]):
         assert estimate.estimable
         assert np.linalg.norm(estimate.X_WO.translation() - X_true.translation()) < 1e-3
+
+
+def test_a_camera_episode_repeats_bit_for_bit_on_busy_cores(pregrasp):
+    """The same estimated-pose lift twice, the second while other threads share the cores:
+    the same final state to the last bit. With open3d's ICP on two threads the two differed
+    (the order of its correspondences changed a fit's last bits, and the closed loop grew
+    that into micrometres: the main job's heights differed in the sixth decimal)."""
+
+    def FinalState():
+        episode = _Episode(pregrasp, "estimated")
+        Simulator(episode.diagram, episode.context).AdvanceTo(episode.end_s)
+        return episode.plant.GetPositionsAndVelocities(
+            episode.plant.GetMyContextFromRoot(episode.context))
+
+    first = FinalState()
+    with CpuContention(threads=2):
+        second = FinalState()
+    assert first.tobytes() == second.tobytes(), np.abs(first - second).max()
 
 
 def test_the_controller_reads_the_estimates(pregrasp):

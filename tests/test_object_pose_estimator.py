@@ -6,6 +6,7 @@ view, three 160x120 cameras) serves every test; each test gets its own context.
 
 import numpy as np
 import pytest
+from cpu_contention import CpuContention
 from pydrake.all import DiagramBuilder, RigidTransform, RotationMatrix, Simulator
 
 from mgdrake.errors import MgdrakeError
@@ -90,6 +91,24 @@ def test_recovers_perturbed_poses_with_the_hand_in_view(setup, pregrasp):
         # Noise-free renders: sub-millimetre, and an order of magnitude closer than the seed.
         assert mm < 0.5 and mm < 0.1 * seed_mm, (estimate.name, mm, seed_mm)
         assert deg < 0.5, (estimate.name, deg)
+
+
+def test_the_fit_repeats_bit_for_bit_on_busy_cores(setup, pregrasp):
+    """The same frames, fitted again and again while other threads share the cores, give one
+    result: with open3d's ICP on two threads, 2-7 of 200 fits differed this way."""
+    diagram, station, estimator = setup
+    context = _SimulatedContext(diagram, station)
+    station_context = station.GetMyContextFromRoot(context)
+    images = [tuple(np.asarray(station.GetOutputPort(f"{camera.name}.{image}").Eval(
+        station_context).data)[..., 0] for image in ("depth_image", "label_image"))
+        for camera in LoadLiftingStationConfig("WithCameras").cameras]
+    seeds = [o.X_WO for o in pregrasp.scene.objects]
+    results = set()
+    with CpuContention():
+        for _ in range(300):
+            results.add(np.concatenate([e.X_WO.GetAsMatrix4().ravel()
+                                        for e in estimator.Estimate(images, seeds)]).tobytes())
+    assert len(results) == 1, f"{len(results)} distinct fits of the same frames"
 
 
 def test_hidden_object_is_not_estimable_and_falls_back_to_its_seed(setup, pregrasp):
