@@ -1,0 +1,129 @@
+"""``apps/synthesize.py`` killed with SIGKILL mid-run, then run again, with one worker and two.
+
+The app runs as it does from a shell, on a tiny budget (a cube, batches of 4 chains, a few
+Langevin steps, a fixed number of batches), with acceptance filters loose enough that so
+short a run accepts grasps (the exact-PN filter of the measurement still applies). Each run is killed once some but not all of its
+tasks are stored; the same command then resumes. The directory must verify, hold every task
+exactly once (no duplicate, none missing, no stray file) and the same records as an
+uninterrupted run of one worker: each task's records depend on its own seed only, however
+many workers ran and wherever the run was stopped.
+"""
+
+import dataclasses
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import mgdrake
+from conftest import LoadApp
+from mgdrake.dataset.store import ReadManifest, ReadShard, VerifyDataset
+
+BATCHES = 4  # tasks of the run (--max-batches): the target --num is never reached
+# A SynthesisConfig YAML: 20 Langevin steps end far from the default filters' thresholds.
+LOOSE_FILTERS = """
+accept_force_closure: 1000.0
+accept_contact_distance: 0.05
+accept_penetration: 0.05
+accept_self_penetration: 0.05
+accept_table: 0.05
+"""
+
+
+@pytest.fixture(scope="module")
+def command(tmp_path_factory):
+    """The app's command line for an output directory and a worker count."""
+    config = tmp_path_factory.mktemp("config") / "loose_filters.yaml"
+    config.write_text(LOOSE_FILTERS)
+
+    def Command(out: Path, workers: int) -> list[str]:
+        return [sys.executable, str(mgdrake.REPO_ROOT / "apps" / "synthesize.py"),
+                "--objects", "cube", "--num", "100000", "--max-batches", str(BATCHES),
+                "--batch-size", "4", "--steps", "20", "--refine-steps", "5", "--seed", "3",
+                "--config", str(config), "--workers", str(workers), "--out", str(out)]
+    return Command
+
+
+def _StoredTasks(out: Path) -> int:
+    try:
+        return len(ReadManifest(out)["shards"])
+    except (OSError, ValueError):  # not written yet
+        return 0
+
+
+def _KillMidRun(command: list[str], out: Path) -> int:
+    """Starts the app, SIGKILLs it (the app's process only, as ``kill -9 PID``) once at
+    least one task is stored, waits until its workers are gone too; returns the tasks
+    stored then."""
+    app = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                           start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and app.poll() is None and _StoredTasks(out) < 1:
+            time.sleep(0.01)
+        assert app.poll() is None, f"the app ended before it was killed: {app.stderr.read()}"
+        os.kill(app.pid, signal.SIGKILL)
+        assert app.wait(timeout=30) == -signal.SIGKILL
+        # The workers end with their parent (mgdrake.worker_pool): wait for them, so that
+        # nothing of the killed run writes while the next one runs.
+        while time.monotonic() < deadline:
+            try:
+                os.killpg(app.pid, 0)
+            except ProcessLookupError:
+                break
+            time.sleep(0.05)
+        else:
+            pytest.fail("the killed app's workers are still running")
+    finally:
+        try:
+            os.killpg(app.pid, signal.SIGKILL)  # only what this test started
+        except ProcessLookupError:
+            pass
+        app.stderr.close()
+    return _StoredTasks(out)
+
+
+def _Records(out: Path) -> dict:
+    """Task key -> its shard's records (``GraspBatch``, less the provenance's ``created``
+    time), after checking the directory holds exactly the manifest's shards."""
+    manifest = ReadManifest(out)["shards"]
+    summary = VerifyDataset(out)
+    assert summary["tasks"] == len(manifest) == BATCHES
+    assert sorted(p.name for p in (out / "shards").iterdir()) == sorted(
+        Path(entry["file"]).name for entry in manifest.values())
+    records = {}
+    for key, entry in manifest.items():
+        batch = ReadShard(out / entry["file"])
+        records[key] = dataclasses.replace(batch, provenance={
+            k: v for k, v in batch.provenance.items() if k != "created"})
+    return records
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory, command) -> dict:
+    """The records of the same command run to its end (in this process: the app's ``main``
+    is what its script runs)."""
+    out = tmp_path_factory.mktemp("uninterrupted") / "graspem"
+    assert LoadApp("synthesize").main(command(out, workers=1)[2:]) == 0
+    records = _Records(out)
+    # Some tasks accept grasps, so the comparison below compares records, not empty shards.
+    assert sum(len(batch) for batch in records.values()) > 0
+    return records
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_killed_app_resumes_to_the_uninterrupted_records(tmp_path, command, uninterrupted,
+                                                          workers):
+    out = tmp_path / "graspem"
+    stored = _KillMidRun(command(out, workers), out)
+    assert 1 <= stored < BATCHES
+    again = subprocess.run(command(out, workers), capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    resumed = _Records(out)
+    assert resumed.keys() == uninterrupted.keys()
+    for key, batch in uninterrupted.items():
+        assert resumed[key].Equals(batch), f"task {key}: other records than the uninterrupted run"
