@@ -2,8 +2,8 @@
 
 The app runs as it does from a shell, on a tiny budget (a cube, batches of 4 chains, a few
 Langevin steps, a fixed number of batches), with acceptance filters loose enough that so
-short a run accepts grasps (the exact-PN filter of the measurement still applies). Each run is killed once some but not all of its
-tasks are stored; the same command then resumes. The directory must verify, hold every task
+short a run accepts grasps (the exact-PN filter of the measurement still applies). Each run
+is killed once some but not all of its tasks are stored; the same command then resumes. The directory must verify, hold every task
 exactly once (no duplicate, none missing, no stray file) and the same records as an
 uninterrupted run of one worker: each task's records depend on its own seed only, however
 many workers ran and wherever the run was stopped.
@@ -126,4 +126,4 @@ def test_killed_app_resumes_to_the_uninterrupted_records(tmp_path, command, unin
     resumed = _Records(out)
     assert resumed.keys() == uninterrupted.keys()
     for key, batch in uninterrupted.items():
-        assert resumed[key].Equals(batch), f"task {key}: other records than the uninterrupted run"
+        assert resumed[key].Equals(batch), f"task {key}: not the uninterrupted run's records"
