@@ -39,6 +39,7 @@ from mgdrake.pipeline.figure import SaveRunFigure
 from mgdrake.pipeline.lift_controllers import PIPELINE_CONTROLLERS
 from mgdrake.pipeline.propose import SAMPLERS
 from mgdrake.pipeline.run import SCENARIOS_FILE, LoadPipelineScenario, RunPipeline
+from mgdrake.provenance import Stamped
 from mgdrake.torch_threads import UseTorchThreads
 
 EXIT_LIFTED, EXIT_DROPPED, EXIT_ERROR = 0, 1, 2
@@ -137,7 +138,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {len(report.candidates)} ranked pre-grasps to {args.save_pregrasps}")
     if args.report:
         args.report.parent.mkdir(parents=True, exist_ok=True)
-        args.report.write_text(json.dumps(report.ToJson(), indent=1))
+        args.report.write_text(json.dumps(Stamped(report.ToJson(), checkpoints=[
+            report.policy_checkpoint]), indent=1))
         print(f"wrote {args.report}")
     if report.stage != "done":
         print(f"plan_and_lift: error: {report.error}", file=sys.stderr)

@@ -30,6 +30,7 @@ from mgdrake.lifting.perturbation_arguments import (
     PerturbationFromArguments,
 )
 from mgdrake.pipeline.replay import LoadAndReplay
+from mgdrake.provenance import Stamped
 
 EXIT_LIFTED, EXIT_DROPPED, EXIT_ERROR = 0, 1, 2
 
@@ -65,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_ERROR
     if args.report:
         args.report.parent.mkdir(parents=True, exist_ok=True)
-        args.report.write_text(json.dumps(report.ToJson(), indent=1))
+        args.report.write_text(json.dumps(Stamped(report.ToJson()), indent=1))
         print(f"wrote {args.report}")
     if args.html:
         args.html.parent.mkdir(parents=True, exist_ok=True)

@@ -2,7 +2,8 @@
 
 Every raw JSON behind a figure records where it came from (``RunProvenance``): the commit and
 whether the tree was dirty, the machine (CPU model, cores, load at the start), the date, the
-command line, and the sha256 of each checkpoint it used.
+command line, and the sha256 of each checkpoint it used. ``Stamped`` adds it to a report as
+its ``provenance`` entry (the evaluations' files, the apps' ``--report``).
 """
 
 import datetime
@@ -59,3 +60,15 @@ def RunProvenance(*, checkpoints: list[Path] = ()) -> dict:
                     "load_at_start": list(os.getloadavg())},
         "checkpoints": {str(p): FileSha256(p) for p in checkpoints},
     }
+
+
+def Stamped(report: dict, *, checkpoints: list[Path | str | None] = ()) -> dict:
+    """The report with its ``provenance`` entry (``RunProvenance``) added, for writing.
+
+    Args:
+        report: a result file's content.
+        checkpoints: the checkpoints the run used; None and paths that do not exist (a
+            controller that was not run, a default never trained) are left out.
+    """
+    used = [Path(p) for p in checkpoints if p and Path(p).exists()]
+    return {**report, "provenance": RunProvenance(checkpoints=used)}

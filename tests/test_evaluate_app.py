@@ -21,6 +21,9 @@ def test_pregrasp_mode_writes_the_settings_table(tmp_path):
     assert before["num_grasps"] == 2 and 0.0 <= before["Q1_ddg"] < 0.37
     assert report["Gen-Pl"]["after"] is None and report["Gen-Pl"]["seconds_per_256"] > 0
     assert "Gen-Pl" in (tmp_path / "pregrasp.md").read_text()
+    # Where it came from: the code, the machine and the checkpoint's hash.
+    assert {"commit", "dirty", "machine", "date"} <= set(report["provenance"])
+    assert list(report["provenance"]["checkpoints"]) == [str(DEMO)]
     assert "Q1 (Liu et al.)" in (tmp_path / "pregrasp.md").read_text()
 
 

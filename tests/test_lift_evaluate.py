@@ -53,6 +53,7 @@ def test_cli_writes_lift_json_and_chart(tmp_path, capsys):
     assert [s["controller"] for s in report["side_by_side"]] == ["direct", "squeeze"]
     assert report["side_by_side"][1]["success_rate"] == 1.0  # the fixture cube lifts
     assert report["protocol"]["perturbation"]["friction_range"] == [0.7, 1.2]
+    assert {"commit", "dirty", "machine", "date"} <= set(report["provenance"])
     assert (tmp_path / "lift.png").stat().st_size > 1000
     assert json.loads(capsys.readouterr().out)["squeeze"]["episodes"] == 1
 

@@ -87,7 +87,9 @@ def test_a_failed_pipeline_counts_its_trials_as_failures_and_is_reported(tmp_pat
                          "trials": 3},
               "settings": {"Syn-Pl": summary}, "seconds": 1.0, "scenes": [result, done]}
     path = WriteEndToEndReport(tmp_path, report)
-    assert json.loads(path.read_text())["settings"]["Syn-Pl"]["successes"] == 3
+    written = json.loads(path.read_text())
+    assert written["settings"]["Syn-Pl"]["successes"] == 3
+    assert {"commit", "dirty", "machine", "date"} <= set(written["provenance"])
     table = (tmp_path / "end_to_end.md").read_text()
     assert "| Syn-Pl | 50.0 | 100.0 | 2 x 3 | propose 1 | 0.100 | — | 0.300 | 0.20 |" in table
     assert (tmp_path / "end_to_end.png").stat().st_size > 0

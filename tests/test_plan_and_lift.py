@@ -24,6 +24,7 @@ def test_plan_and_lift_from_saved_pregrasps_writes_report_and_picture(tmp_path):
     assert set(data) >= {"success", "object_heights_m", "pregrasp", "reach", "timings_s", "seed"}
     assert data["reach"]["planned"] and data["reach"]["plan_time_s"] > 0
     assert set(data["timings_s"]) == {"sample", "optimize", "plan", "simulate", "total"}
+    assert {"commit", "dirty", "machine", "date"} <= set(data["provenance"])
     heights = list(data["object_heights_m"].values())
     # The fixture's cube grasp lifts on the arm (exit 0 means it did): a guard on the lift.
     assert data["success"] and all(h >= 0.10 for h in heights)

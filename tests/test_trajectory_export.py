@@ -62,6 +62,7 @@ def test_the_default_runs_export_round_trips_through_replay_to_a_lift(exported, 
                         "--trials", "1", "--friction", "1.0,1.0", "--pose-noise-mm", "2"]) == 0
     assert html.read_text().startswith("<!DOCTYPE html>")
     data = json.loads(report.read_text())
+    assert {"commit", "dirty", "machine", "date"} <= set(data["provenance"])
     # The perturbed trial is evaluate.py's protocol with the ranges given.
     moved = data["trials"][0]["perturbation"]
     assert moved["friction"] == [1.0, 1.0]

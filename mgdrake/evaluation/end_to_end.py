@@ -46,6 +46,7 @@ from mgdrake.pipeline.run import (
     ScenarioForScene,
     ScenarioProposer,
 )
+from mgdrake.provenance import Stamped
 from mgdrake.torch_threads import UseTorchThreads
 from mgdrake.worker_pool import SpawnedPool
 
@@ -277,7 +278,10 @@ def WriteEndToEndReport(out_dir: Path, report: dict) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "end_to_end.json"
-    path.write_text(json.dumps(report, indent=1))
+    pipeline = report["config"].get("pipeline", {})
+    path.write_text(json.dumps(Stamped(report, checkpoints=[
+        pipeline.get("proposal", {}).get("diffusion_checkpoint"),
+        pipeline.get("lift", {}).get("policy_checkpoint")]), indent=1))
     config = report["config"]
     # The paper's rates are for pairs (Table II); Sec. IV-E gives none for more objects.
     objects = config.get("num_objects", 2)

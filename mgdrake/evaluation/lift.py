@@ -33,6 +33,7 @@ from mgdrake.lifting.controller_config import (
     LiftControllerConfig,
 )
 from mgdrake.lifting.perturbation import PerturbationConfig, SamplePerturbation
+from mgdrake.provenance import Stamped
 from mgdrake.torch_threads import UseTorchThreads
 from mgdrake.worker_pool import SpawnedPool
 from systems.lift_episode import (
@@ -187,7 +188,9 @@ def WriteReport(out_dir: Path, report: dict) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "lift.json"
-    path.write_text(json.dumps(report, indent=1))
+    protocol = report.get("protocol", {})
+    path.write_text(json.dumps(Stamped(report, checkpoints=[
+        protocol.get("policy_checkpoint"), protocol.get("teacher_checkpoint")]), indent=1))
     PlotSuccessRates(report["side_by_side"], out_dir / "lift.png",
                      title=_Title(report["protocol"]))
     return path

@@ -56,6 +56,7 @@ from mgdrake.grasp.program import OptimizePreGrasps
 from mgdrake.grasp.proposals import SynthesizePreGrasps
 from mgdrake.grasp.synthesis import SynthesisConfig
 from mgdrake.hand.hand_model import HandModel
+from mgdrake.provenance import Stamped
 from mgdrake.scene import SampleTabletopScene, TabletopScene
 
 SAMPLER_KINDS = ("diffusion", "dfc", "diffusion+dfc")
@@ -291,7 +292,9 @@ def EvaluatePregrasp(sampler_kind: str, num_scenes: int, seed: int, out_dir: Pat
             timing_batch=timing_batch, program_workers=program_workers, say=say)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "pregrasp.json").write_text(json.dumps(report, indent=1))
+    checkpoints = [checkpoint_dir] if sampler_kind != "dfc" else []
+    (out_dir / "pregrasp.json").write_text(json.dumps(
+        Stamped(report, checkpoints=checkpoints), indent=1))
     (out_dir / "pregrasp.md").write_text(MarkdownTable(report))
     return report
 
@@ -360,7 +363,8 @@ def EvaluateAblation(checkpoints: dict[str, Path], num_scenes: int, seed: int, o
                                   **kwargs)
         rows[name] = report["Gen-Pl"]
     Path(out_dir).mkdir(parents=True, exist_ok=True)
-    (Path(out_dir) / "ablation.json").write_text(json.dumps(rows, indent=1))
+    (Path(out_dir) / "ablation.json").write_text(json.dumps(
+        Stamped(rows, checkpoints=list(checkpoints.values())), indent=1))
     lines = ["| setting | Q1 before | Q1 after | PN before (mm) | PN after (mm) | Div (deg) |",
              "|---|---|---|---|---|---|"]
 
