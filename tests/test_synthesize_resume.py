@@ -10,17 +10,15 @@ many workers ran and wherever the run was stopped.
 """
 
 import dataclasses
-import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
 import mgdrake
 from conftest import LoadApp
+from kill_app import SigkillWhen
 from mgdrake.dataset.store import ReadManifest, ReadShard, VerifyDataset
 
 BATCHES = 4  # tasks of the run (--max-batches): the target --num is never reached
@@ -55,38 +53,6 @@ def _StoredTasks(out: Path) -> int:
         return 0
 
 
-def _KillMidRun(command: list[str], out: Path) -> int:
-    """Starts the app, SIGKILLs it (the app's process only, as ``kill -9 PID``) once at
-    least one task is stored, waits until its workers are gone too; returns the tasks
-    stored then."""
-    app = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                           start_new_session=True)
-    try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and app.poll() is None and _StoredTasks(out) < 1:
-            time.sleep(0.01)
-        assert app.poll() is None, f"the app ended before it was killed: {app.stderr.read()}"
-        os.kill(app.pid, signal.SIGKILL)
-        assert app.wait(timeout=30) == -signal.SIGKILL
-        # The workers end with their parent (mgdrake.worker_pool): wait for them, so that
-        # nothing of the killed run writes while the next one runs.
-        while time.monotonic() < deadline:
-            try:
-                os.killpg(app.pid, 0)
-            except ProcessLookupError:
-                break
-            time.sleep(0.05)
-        else:
-            pytest.fail("the killed app's workers are still running")
-    finally:
-        try:
-            os.killpg(app.pid, signal.SIGKILL)  # only what this test started
-        except ProcessLookupError:
-            pass
-        app.stderr.close()
-    return _StoredTasks(out)
-
-
 def _Records(out: Path) -> dict:
     """Task key -> its shard's records (``GraspBatch``, less the provenance's ``created``
     time), after checking the directory holds exactly the manifest's shards."""
@@ -119,7 +85,9 @@ def uninterrupted(tmp_path_factory, command) -> dict:
 def test_killed_app_resumes_to_the_uninterrupted_records(tmp_path, command, uninterrupted,
                                                           workers):
     out = tmp_path / "graspem"
-    stored = _KillMidRun(command(out, workers), out)
+    # Killed once at least one task is stored (its workers end with it).
+    SigkillWhen(command(out, workers), lambda: _StoredTasks(out) >= 1)
+    stored = _StoredTasks(out)
     assert 1 <= stored < BATCHES
     again = subprocess.run(command(out, workers), capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr

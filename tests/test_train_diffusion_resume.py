@@ -6,14 +6,12 @@ and ends with exactly the weights (the EMA weights the sampler loads) of an unin
 run: the optimiser state and the data order resume with the model.
 """
 
-import os
-import signal
 import subprocess
 import sys
-import time
 
 import pytest
 import torch
+from kill_app import SigkillWhen
 from safetensors.torch import load_file
 from test_diffusion_training import TinyConfig
 
@@ -55,17 +53,7 @@ def test_killed_training_resumes_to_the_uninterrupted_weights(command, tmp_path)
     assert run.returncode == 0, run.stderr
 
     out = tmp_path / "killed"
-    app = subprocess.Popen(command(out), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and app.poll() is None and _Step(out) < 1:
-            time.sleep(0.005)
-        assert app.poll() is None, f"training ended before it was killed: {app.stderr.read()}"
-        os.kill(app.pid, signal.SIGKILL)
-        assert app.wait(timeout=30) == -signal.SIGKILL
-    finally:
-        app.kill()
-        app.stderr.close()
+    SigkillWhen(command(out), lambda: _Step(out) >= 1)  # once a checkpoint is on disk
     stopped = _Step(out)
     assert 0 < stopped < STEPS and stopped % CHECKPOINT_EVERY == 0
 
