@@ -39,7 +39,7 @@ from mgdrake.pipeline.figure import SaveRunFigure
 from mgdrake.pipeline.lift_controllers import PIPELINE_CONTROLLERS
 from mgdrake.pipeline.propose import SAMPLERS
 from mgdrake.pipeline.run import SCENARIOS_FILE, LoadPipelineScenario, RunPipeline
-from mgdrake.provenance import Stamped
+from mgdrake.provenance import RunProvenance, Stamped
 from mgdrake.torch_threads import UseTorchThreads
 
 EXIT_LIFTED, EXIT_DROPPED, EXIT_ERROR = 0, 1, 2
@@ -126,6 +126,7 @@ def main(argv: list[str] | None = None) -> int:
             args.report.write_text(json.dumps({"success": False, "stage": "scenario",
                                                "error": str(e)}, indent=1))
         return EXIT_ERROR
+    started = RunProvenance()
     report = RunPipeline(scenario, meshcat=meshcat, export_trajectory=bool(args.trajectory))
     if report.trajectory is not None:
         start = time.perf_counter()
@@ -138,8 +139,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {len(report.candidates)} ranked pre-grasps to {args.save_pregrasps}")
     if args.report:
         args.report.parent.mkdir(parents=True, exist_ok=True)
-        args.report.write_text(json.dumps(Stamped(report.ToJson(), checkpoints=[
-            report.policy_checkpoint]), indent=1))
+        args.report.write_text(json.dumps(Stamped(report.ToJson(), started=started,
+                                                  checkpoints=[report.policy_checkpoint]),
+                                          indent=1))
         print(f"wrote {args.report}")
     if report.stage != "done":
         print(f"plan_and_lift: error: {report.error}", file=sys.stderr)

@@ -30,7 +30,7 @@ from mgdrake.lifting.perturbation_arguments import (
     PerturbationFromArguments,
 )
 from mgdrake.pipeline.replay import LoadAndReplay
-from mgdrake.provenance import Stamped
+from mgdrake.provenance import RunProvenance, Stamped
 
 EXIT_LIFTED, EXIT_DROPPED, EXIT_ERROR = 0, 1, 2
 
@@ -55,6 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.trials < 0:
             raise MgdrakeError(f"--trials must be >= 0, got {args.trials}")
+        started = RunProvenance()
         report = LoadAndReplay(
             args.trajectory, trials=args.trials, seed=args.seed, cameras=args.cameras,
             perturbation=PerturbationFromArguments(args, PerturbationConfig()),
@@ -66,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_ERROR
     if args.report:
         args.report.parent.mkdir(parents=True, exist_ok=True)
-        args.report.write_text(json.dumps(Stamped(report.ToJson()), indent=1))
+        args.report.write_text(json.dumps(Stamped(report.ToJson(), started=started), indent=1))
         print(f"wrote {args.report}")
     if args.html:
         args.html.parent.mkdir(parents=True, exist_ok=True)

@@ -3,7 +3,8 @@
 Every raw JSON behind a figure records where it came from (``RunProvenance``): the commit and
 whether the tree was dirty, the machine (CPU model, cores, load at the start), the date, the
 command line, and the sha256 of each checkpoint it used. ``Stamped`` adds it to a report as
-its ``provenance`` entry (the evaluations' files, the apps' ``--report``).
+its ``provenance`` entry (the evaluations' files, the apps' ``--report``), from a stamp taken
+when the run began.
 """
 
 import datetime
@@ -62,13 +63,18 @@ def RunProvenance(*, checkpoints: list[Path] = ()) -> dict:
     }
 
 
-def Stamped(report: dict, *, checkpoints: list[Path | str | None] = ()) -> dict:
-    """The report with its ``provenance`` entry (``RunProvenance``) added, for writing.
+def Stamped(report: dict, *, started: dict | None = None,
+            checkpoints: list[Path | str | None] = ()) -> dict:
+    """The report with its ``provenance`` entry added, for writing.
 
     Args:
         report: a result file's content.
+        started: ``RunProvenance()`` taken when the run began (its commit and load at the
+            start); None: taken now.
         checkpoints: the checkpoints the run used; None and paths that do not exist (a
             controller that was not run, a default never trained) are left out.
     """
-    used = [Path(p) for p in checkpoints if p and Path(p).exists()]
-    return {**report, "provenance": RunProvenance(checkpoints=used)}
+    provenance = dict(started) if started is not None else RunProvenance()
+    provenance["checkpoints"] = {str(p): FileSha256(Path(p)) for p in checkpoints
+                                 if p and Path(p).exists()}
+    return {**report, "provenance": provenance}

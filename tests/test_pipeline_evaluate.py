@@ -10,8 +10,8 @@ from mgdrake.diffusion.splits import HELD_OUT_PAIRS, IsTrainingCombination
 from mgdrake.evaluation.end_to_end import (
     EndToEndConfig,
     EndToEndError,
+    EvaluateEndToEnd,
     MakeSceneTasks,
-    RunScene,
     SummarizeSetting,
     WriteEndToEndReport,
 )
@@ -70,7 +70,10 @@ def test_a_failed_pipeline_counts_its_trials_as_failures_and_is_reported(tmp_pat
     pipeline = LoadPipelineScenario(
         "EndToEnd", text="{proposal: {batch_size: 4, steps: 10, refine_steps: 2}}")
     config = EndToEndConfig(settings=["Syn-Pl"], num_scenes=1, trials=3, pipeline=pipeline)
-    result = RunScene(MakeSceneTasks(config)[0])
+    evaluated = EvaluateEndToEnd(config, progress=lambda line: None)
+    # The report says where it came from, stamped when the run began.
+    assert {"commit", "dirty", "machine", "date"} <= set(evaluated["provenance"])
+    result, = evaluated["scenes"]
     assert result["stage"] == "propose" and "no feasible pre-grasp" in result["error"]
     done = dict(result, stage="done", trials=[{"success": True, "object_heights_m": [0.2, 0.2],
                                                "max_object_displacement_mm": 1.0}] * 3,
@@ -87,9 +90,7 @@ def test_a_failed_pipeline_counts_its_trials_as_failures_and_is_reported(tmp_pat
                          "trials": 3},
               "settings": {"Syn-Pl": summary}, "seconds": 1.0, "scenes": [result, done]}
     path = WriteEndToEndReport(tmp_path, report)
-    written = json.loads(path.read_text())
-    assert written["settings"]["Syn-Pl"]["successes"] == 3
-    assert {"commit", "dirty", "machine", "date"} <= set(written["provenance"])
+    assert json.loads(path.read_text())["settings"]["Syn-Pl"]["successes"] == 3
     table = (tmp_path / "end_to_end.md").read_text()
     assert "| Syn-Pl | 50.0 | 100.0 | 2 x 3 | propose 1 | 0.100 | — | 0.300 | 0.20 |" in table
     assert (tmp_path / "end_to_end.png").stat().st_size > 0

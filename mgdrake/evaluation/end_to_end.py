@@ -46,7 +46,7 @@ from mgdrake.pipeline.run import (
     ScenarioForScene,
     ScenarioProposer,
 )
-from mgdrake.provenance import Stamped
+from mgdrake.provenance import RunProvenance, Stamped
 from mgdrake.torch_threads import UseTorchThreads
 from mgdrake.worker_pool import SpawnedPool
 
@@ -243,6 +243,7 @@ def SummarizeSetting(scenes: list[dict], trials: int) -> dict:
 
 def EvaluateEndToEnd(config: EndToEndConfig, progress=print) -> dict:
     """Runs every scene of every setting; returns the report (see the module docstring)."""
+    started = RunProvenance()
     tasks = MakeSceneTasks(config)
     results = []
 
@@ -264,13 +265,14 @@ def EvaluateEndToEnd(config: EndToEndConfig, progress=print) -> dict:
             for result in pool.map(_RunSceneInWorker, tasks):
                 Done(result)
     results.sort(key=lambda r: (SETTINGS.index(r["setting"]), r["index"]))
-    return {
+    return Stamped({
         "config": asdict(config),
         "settings": {s: SummarizeSetting([r for r in results if r["setting"] == s],
                                          config.trials) for s in config.settings},
         "seconds": time.perf_counter() - start,
         "scenes": results,
-    }
+    }, started=started, checkpoints=[config.pipeline.proposal.diffusion_checkpoint,
+                                     config.pipeline.lift.policy_checkpoint])
 
 
 def WriteEndToEndReport(out_dir: Path, report: dict) -> Path:
@@ -278,10 +280,7 @@ def WriteEndToEndReport(out_dir: Path, report: dict) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "end_to_end.json"
-    pipeline = report["config"].get("pipeline", {})
-    path.write_text(json.dumps(Stamped(report, checkpoints=[
-        pipeline.get("proposal", {}).get("diffusion_checkpoint"),
-        pipeline.get("lift", {}).get("policy_checkpoint")]), indent=1))
+    path.write_text(json.dumps(report, indent=1))
     config = report["config"]
     # The paper's rates are for pairs (Table II); Sec. IV-E gives none for more objects.
     objects = config.get("num_objects", 2)

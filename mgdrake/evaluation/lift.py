@@ -33,7 +33,7 @@ from mgdrake.lifting.controller_config import (
     LiftControllerConfig,
 )
 from mgdrake.lifting.perturbation import PerturbationConfig, SamplePerturbation
-from mgdrake.provenance import Stamped
+from mgdrake.provenance import RunProvenance, Stamped
 from mgdrake.torch_threads import UseTorchThreads
 from mgdrake.worker_pool import SpawnedPool
 from systems.lift_episode import (
@@ -159,6 +159,7 @@ def Summarize(results: list[EpisodeResult], controller: str) -> dict:
 
 def Evaluate(pregrasps: list[PreGrasp], config: EvaluationConfig) -> dict:
     """Runs the evaluation; returns the report (see the module docstring for its layout)."""
+    started = RunProvenance()
     tasks = MakeEpisodeTasks(pregrasps, config)
     start = time.perf_counter()
     results = RunEpisodes(tasks, workers=config.workers)
@@ -180,7 +181,9 @@ def Evaluate(pregrasps: list[PreGrasp], config: EvaluationConfig) -> dict:
         "approach": "hand placed at the pre-grasp (no reach)",
     }
     report["episodes_detail"] = [asdict(r) for r in results]
-    return report
+    protocol = report["protocol"]
+    return Stamped(report, started=started, checkpoints=[protocol["policy_checkpoint"],
+                                                         protocol["teacher_checkpoint"]])
 
 
 def WriteReport(out_dir: Path, report: dict) -> Path:
@@ -188,9 +191,7 @@ def WriteReport(out_dir: Path, report: dict) -> Path:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "lift.json"
-    protocol = report.get("protocol", {})
-    path.write_text(json.dumps(Stamped(report, checkpoints=[
-        protocol.get("policy_checkpoint"), protocol.get("teacher_checkpoint")]), indent=1))
+    path.write_text(json.dumps(report, indent=1))
     PlotSuccessRates(report["side_by_side"], out_dir / "lift.png",
                      title=_Title(report["protocol"]))
     return path

@@ -56,7 +56,7 @@ from mgdrake.grasp.program import OptimizePreGrasps
 from mgdrake.grasp.proposals import SynthesizePreGrasps
 from mgdrake.grasp.synthesis import SynthesisConfig
 from mgdrake.hand.hand_model import HandModel
-from mgdrake.provenance import Stamped
+from mgdrake.provenance import RunProvenance, Stamped
 from mgdrake.scene import SampleTabletopScene, TabletopScene
 
 SAMPLER_KINDS = ("diffusion", "dfc", "diffusion+dfc")
@@ -281,6 +281,7 @@ def EvaluatePregrasp(sampler_kind: str, num_scenes: int, seed: int, out_dir: Pat
     else:
         refiner, reason = refiner or OptimizePreGrasps, None
     say = progress or (lambda line: None)
+    started = RunProvenance()
     report: dict = {"config": asdict(EvaluationSettings(
         sampler_kind=sampler_kind, num_scenes=num_scenes, seed=seed,
         grasps_per_scene=grasps_per_scene, timing_batch=timing_batch, refine=refine,
@@ -294,7 +295,7 @@ def EvaluatePregrasp(sampler_kind: str, num_scenes: int, seed: int, out_dir: Pat
     out_dir.mkdir(parents=True, exist_ok=True)
     checkpoints = [checkpoint_dir] if sampler_kind != "dfc" else []
     (out_dir / "pregrasp.json").write_text(json.dumps(
-        Stamped(report, checkpoints=checkpoints), indent=1))
+        Stamped(report, started=started, checkpoints=checkpoints), indent=1))
     (out_dir / "pregrasp.md").write_text(MarkdownTable(report))
     return report
 
@@ -356,7 +357,7 @@ def EvaluateAblation(checkpoints: dict[str, Path], num_scenes: int, seed: int, o
     Returns:
         {row: the row's Gen-Pl entry}.
     """
-    rows = {}
+    rows, started = {}, RunProvenance()
     for name, directory in checkpoints.items():
         report = EvaluatePregrasp("diffusion", num_scenes, seed, Path(out_dir) / name,
                                   checkpoint_dir=Path(directory), settings=("Gen-Pl",),
@@ -364,7 +365,7 @@ def EvaluateAblation(checkpoints: dict[str, Path], num_scenes: int, seed: int, o
         rows[name] = report["Gen-Pl"]
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     (Path(out_dir) / "ablation.json").write_text(json.dumps(
-        Stamped(rows, checkpoints=list(checkpoints.values())), indent=1))
+        Stamped(rows, started=started, checkpoints=list(checkpoints.values())), indent=1))
     lines = ["| setting | Q1 before | Q1 after | PN before (mm) | PN after (mm) | Div (deg) |",
              "|---|---|---|---|---|---|"]
 
