@@ -10,7 +10,11 @@ configurations at which it alone stays ``min_gap`` clear of the objects and the 
   then a half, a quarter and a tenth of it;
 - its contacts backed off their objects' surfaces along the normals (``RetractedFingers``,
   3 mm, then 1.5 mm): a finger whose opening slides along the surface, or swings into a
-  neighbour, still leaves its contact this way.
+  neighbour, still leaves its contact this way;
+- the finger pushed out of everything it comes near (``RepelledFingers``): a finger that
+  lies between two objects, or between an object and the table, is moved along the
+  direction that leaves both (the openings and the retracts only look at its own contacts,
+  and pushed it into the other side).
 
 A finger clear at none of them keeps the grasp's own joints.
 """
@@ -28,6 +32,7 @@ from mgdrake.planning.ik import IkConfig, SolveArmIk, UnreachableError
 from mgdrake.robot import HAND_INSTANCE
 
 RETRACTS_M = (0.003, 0.0015)  # normal back-offs tried after the openings [m]
+ARRIVAL_GAP_M = 0.001  # how far clear a finger must be to count as clear [m]
 
 
 @functools.lru_cache(maxsize=1)
@@ -109,19 +114,109 @@ def _RetractStep(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
     return step, lower, upper
 
 
+def RepelledFingers(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
+                    finger_positions: np.ndarray, *, min_gap: float,
+                    iterations: int = 20, max_step_rad: float = 0.1,
+                    damping: float = 1e-6) -> np.ndarray:
+    """Each finger moved, on its own, out of everything within ``min_gap`` of it.
+
+    Every iteration takes, for each of the finger's near pairs (an object or the table
+    closer than ``min_gap`` plus a margin), the row n^T J of its witness point (n the unit
+    normal away from the other geometry, J the point's Jacobian over the finger's joints,
+    each coupled J0 moving with its J1) and the distance still missing, and takes the
+    damped least-squares step that closes them all at once (at most ``max_step_rad`` per
+    joint), so a finger between two surfaces moves along what leaves both. It stops when
+    the finger is clear, or after ``iterations``.
+
+    Args:
+        planning: the planning plant.
+        context: its context (changed: left at ``q_pregrasp``).
+        q_pregrasp: the plant's positions at the pre-grasp (arm and fingers).
+        finger_positions: the 22 finger joints (HandModel order) to start from.
+        min_gap: the clearance each finger should reach [m].
+        iterations: the most steps per finger.
+        max_step_rad: the largest joint change per step [rad].
+        damping: the least-squares damping [m^2].
+
+    Returns:
+        The 22 finger joints, each finger repelled as far as the iterations took it.
+    """
+    hand_model = CachedHandModel()
+    hand = planning.GetModelInstanceByName(HAND_INSTANCE)
+    names = hand_model.finger_joints
+    columns = np.array([planning.GetJointByName(n, hand).position_start() for n in names])
+    lower = planning.GetPositionLowerLimits()[columns]
+    upper = planning.GetPositionUpperLimits()[columns]
+    fingers = np.array(finger_positions, dtype=float)
+    world = planning.world_frame()
+    margin = 0.0005  # aim a little past min_gap, so the last step does not stop short
+    for prefix in dict.fromkeys(name[:2] for name in names):
+        rows = [i for i, name in enumerate(names) if name.startswith(prefix)]
+        bodies = {planning.GetJointByName(names[i], hand).child_body().index() for i in rows}
+        couplings = [(f, l, r) for f, l, r, _ in hand_model.couplings if f in rows]
+        q = np.array(q_pregrasp, dtype=float)
+        q[columns] = fingers
+        for _ in range(iterations):
+            planning.SetPositions(context, q)
+            A, b = [], []
+            for body, p_B, n_W, distance in _NearPairs(planning, context, bodies,
+                                                       min_gap + margin):
+                J = planning.CalcJacobianTranslationalVelocity(
+                    context, JacobianWrtVariable.kQDot, planning.get_body(body).body_frame(),
+                    p_B, world, world)[:, columns[rows]]
+                A.append(n_W @ J)
+                b.append(min_gap + margin - distance)
+            if not A or max(b) <= margin:
+                break
+            A = np.array(A)
+            local = {i: k for k, i in enumerate(rows)}
+            for follower, leader, ratio in couplings:
+                A[:, local[leader]] += ratio * A[:, local[follower]]
+                A[:, local[follower]] = 0.0
+            step = A.T @ np.linalg.solve(A @ A.T + damping * np.eye(len(b)), np.array(b))
+            for follower, leader, ratio in couplings:
+                step[local[follower]] = ratio * step[local[leader]]
+            step *= min(1.0, max_step_rad / max(np.abs(step).max(), 1e-12))
+            q[columns[rows]] = np.clip(q[columns[rows]] + step, lower[rows], upper[rows])
+        fingers[rows] = q[columns[rows]]
+    planning.SetPositions(context, q_pregrasp)
+    return fingers
+
+
+def _NearPairs(planning: MultibodyPlant, context, bodies: set, horizon: float) -> list:
+    """(finger body index, witness point in its body frame, unit normal pointing away from
+    the other geometry, signed distance) of each pair within ``horizon`` of ``bodies``."""
+    query = planning.get_geometry_query_input_port().Eval(context)
+    inspector = query.inspector()
+    near = []
+    for pair in query.ComputeSignedDistancePairwiseClosestPoints(horizon):
+        a, b = (planning.GetBodyFromFrameId(inspector.GetFrameId(g)).index()
+                for g in (pair.id_A, pair.id_B))
+        if a in bodies and b not in bodies:  # nhat_BA_W points from B towards A
+            geometry, p_G, n_W, body = pair.id_A, pair.p_ACa, pair.nhat_BA_W, a
+        elif b in bodies and a not in bodies:
+            geometry, p_G, n_W, body = pair.id_B, pair.p_BCb, -pair.nhat_BA_W, b
+        else:
+            continue
+        p_B = inspector.GetPoseInFrame(geometry) @ p_G
+        near.append((body, p_B, n_W, pair.distance))
+    return near
+
+
 def ArrivalCandidates(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
                       pregrasp: PreGrasp, finger_opening: float, *,
-                      damping: float = 1e-6) -> list[np.ndarray]:
+                      damping: float = 1e-6, min_gap: float = ARRIVAL_GAP_M) -> list[np.ndarray]:
     """The finger configurations each finger tries, in order (see the module docstring)."""
     step, lower, upper = _RetractStep(planning, context, q_pregrasp, pregrasp, damping)
     fingers = np.asarray(pregrasp.finger_positions, dtype=float)
     return ([OpenedFingers(fingers, s) for s in FallbackOpenings(finger_opening)]
-            + [np.clip(fingers + r * step, lower, upper) for r in RETRACTS_M])
+            + [np.clip(fingers + r * step, lower, upper) for r in RETRACTS_M]
+            + [RepelledFingers(planning, context, q_pregrasp, fingers, min_gap=min_gap)])
 
 
 def FreeFingers(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
                 finger_positions: np.ndarray, candidates: list[np.ndarray], *,
-                min_gap: float = 0.001) -> np.ndarray:
+                min_gap: float = ARRIVAL_GAP_M) -> np.ndarray:
     """The pre-grasp's fingers, each taken from the first of ``candidates`` at which that
     finger alone stays ``min_gap`` clear of the objects and the table; a finger clear at
     none of them keeps the pre-grasp's joints.
