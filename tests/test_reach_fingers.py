@@ -15,6 +15,7 @@ from mgdrake.pipeline.arrival import (
     FallbackOpenings,
     FreeFingers,
     OpenedFingers,
+    RepelledFingers,
     RetractedFingers,
 )
 from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE
@@ -99,3 +100,36 @@ def test_retracted_fingers_back_their_contacts_off_along_the_normals(at_pregrasp
     for follower, leader, ratio, _ in HandModel().couplings:
         assert retracted[follower] == pytest.approx(ratio * retracted[leader])
     assert not np.allclose(retracted, own)
+
+
+def _FingerClearance(planning, context, q, prefix: str) -> float:
+    """The smallest signed distance from one finger's links to anything at ``q``."""
+    hand = planning.GetModelInstanceByName(HAND_INSTANCE)
+    bodies = {planning.GetJointByName(name, hand).child_body().index()
+              for name in HandModel().finger_joints if name.startswith(prefix)}
+    planning.SetPositions(context, q)
+    query = planning.get_geometry_query_input_port().Eval(context)
+    inspector = query.inspector()
+    return min([0.01] + [
+        pair.distance for pair in query.ComputeSignedDistancePairwiseClosestPoints(0.01)
+        if bodies & {planning.GetBodyFromFrameId(inspector.GetFrameId(g)).index()
+                     for g in (pair.id_A, pair.id_B)}])
+
+
+def test_repelled_fingers_leave_everything_they_press_into(at_pregrasp):
+    pregrasp, planning, context, q = at_pregrasp
+    own = np.asarray(pregrasp.finger_positions)
+    pressed = OpenedFingers(own, -0.15)  # every finger closed further, into what it touches
+    repelled = RepelledFingers(planning, context, q, pressed, min_gap=0.001)
+    prefixes = dict.fromkeys(name[:2] for name in HandModel().finger_joints)
+    before = {p: _FingerClearance(planning, context, _Fingers(planning, q, pressed), p)
+              for p in prefixes}
+    after = {p: _FingerClearance(planning, context, _Fingers(planning, q, repelled), p)
+             for p in prefixes}
+    assert min(before.values()) < 0.0  # the test starts from fingers inside an object
+    # Every finger that was inside or near something ends clear of it (each finger alone:
+    # the planning plant ignores the hand's contacts with itself).
+    for prefix in prefixes:
+        assert after[prefix] >= 0.0009, (prefix, before, after)
+    for follower, leader, ratio, _ in HandModel().couplings:
+        assert repelled[follower] == pytest.approx(ratio * repelled[leader])
