@@ -6,11 +6,15 @@ mouse turned by 23 degrees, measured in ``benchmarks/RESULTS.md``); fingers open
 close late in the squeeze. Each finger picks, in order, the first of a list of candidate
 configurations at which it alone stays ``min_gap`` clear of the objects and the table:
 
-- the joint-space blend towards the open hand (``OpenedFingers``) by the requested share,
-  then a half, a quarter and a tenth of it;
 - its contacts backed off their objects' surfaces along the normals (``RetractedFingers``,
-  3 mm, then 1.5 mm): a finger whose opening slides along the surface, or swings into a
-  neighbour, still leaves its contact this way;
+  3 mm, then 1.5 mm): the squeeze then closes every finger straight onto its contacts from
+  about the same distance, so the fingers arrive together (the joint-space openings below
+  also swing the fingers sideways and reach their contacts one after another: on the
+  tuning scenes the arm closing from them lost objects it lifts when started at the grasp,
+  ``benchmarks/RESULTS.md``);
+- the joint-space blend towards the open hand (``OpenedFingers``) by the requested share,
+  then a half, a quarter and a tenth of it: a finger whose retract slides along the surface,
+  or swings into a neighbour, still leaves its contact this way;
 - the finger pushed out of everything it comes near (``RepelledFingers``): a finger that
   lies between two objects, or between an object and the table, is moved along the
   direction that leaves both (the openings and the retracts only look at its own contacts,
@@ -209,8 +213,8 @@ def ArrivalCandidates(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
     """The finger configurations each finger tries, in order (see the module docstring)."""
     step, lower, upper = _RetractStep(planning, context, q_pregrasp, pregrasp, damping)
     fingers = np.asarray(pregrasp.finger_positions, dtype=float)
-    return ([OpenedFingers(fingers, s) for s in FallbackOpenings(finger_opening)]
-            + [np.clip(fingers + r * step, lower, upper) for r in RETRACTS_M]
+    return ([np.clip(fingers + r * step, lower, upper) for r in RETRACTS_M]
+            + [OpenedFingers(fingers, s) for s in FallbackOpenings(finger_opening)]
             + [RepelledFingers(planning, context, q_pregrasp, fingers, min_gap=min_gap)])
 
 
