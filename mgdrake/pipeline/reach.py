@@ -61,9 +61,10 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
                         reasons: list[str] | None = None) -> Iterator[Reach]:
     """Plans reaches to the ranked pre-grasps in order, yielding each one the arm can reach.
 
-    The reach ends at the pre-grasp's palm pose with each finger opened as far as it stays
-    clear, up to ``finger_opening`` of the way open (``mgdrake.pipeline.arrival``): pre-grasp
-    contacts sit on the surfaces, and fingers that close while the palm still moves push
+    The reach ends at the pre-grasp's palm pose with each finger just clear of its contacts
+    (``mgdrake.pipeline.arrival``: backed off along the normals, else opened up to
+    ``finger_opening`` of the way open, else pushed out of what it touches): pre-grasp
+    contacts sit on the surfaces, and fingers that touch while the palm still moves push
     the objects; the lifting controller closes them from there. Where no such reach is
     found, every finger opened and then the grasp's own fingers are tried before the next
     candidate.
@@ -90,9 +91,9 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
     home = Scenario().arm_positions if arm_positions is None else arm_positions
     reasons = [] if reasons is None else reasons
     for attempt, pregrasp in enumerate(pregrasps[:max_attempts], start=1):
-        # Each finger opens as far as it stays clear: an opened finger can swing into a
-        # neighbouring object or the table, and one that opens along its contact's surface
-        # stays on it. Then every finger opened (where a finger penetrates at the grasp's
+        # Each finger is put clear on its own (``ArrivalFingers``): an opened finger can swing
+        # into a neighbouring object or the table, and one that opens along its contact's
+        # surface stays on it. Then every finger opened (where a finger penetrates at the grasp's
         # own joints, the per-finger arm configuration may not exist), and last the grasp's
         # own fingers. A reach that ends in contact drags a fingertip over the object while
         # the palm still moves.

@@ -123,8 +123,10 @@ class SelectionRequest:
             every object in all its arm trials.
         robust_trials: with arm trials, perturbed trials of each candidate that lifts
             unperturbed; candidates are ranked by the share that lift every object.
-        finger_opening: how far open the fingers arrive at the end of the reach (0: the
-            pre-grasp's own, 1: the flat open hand); the lifting controller closes them.
+        finger_opening: how far a finger that backing its contacts off does not clear is
+            opened at the end of the reach, at most (0: every finger arrives on the
+            pre-grasp's own joints, 1: the flat open hand; ``mgdrake.pipeline.arrival``);
+            the lifting controller closes them.
     """
 
     arm_trials: int = 3
