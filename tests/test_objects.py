@@ -265,7 +265,9 @@ def test_user_mesh_by_path(
     tic = time.perf_counter()
     spec = GetObjectSpec(path, target_size=0.05)
     first = time.perf_counter() - tic
-    assert spec.name == "ball" and spec.split == "user" and spec.scale == 1.0
+    assert spec.name == "ball" and spec.split == "user"
+    # The spec records the factor applied to the file (34 "mm" to 5 cm), which rebuilds it.
+    assert spec.scale == pytest.approx(0.05 / sphere.extents.max())
     assert spec.extent == pytest.approx(0.05, abs=1e-6)
     np.testing.assert_allclose(spec.com, 0.0, atol=1e-6)
     assert spec.mass == pytest.approx(500.0 * spec.volume)

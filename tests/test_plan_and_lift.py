@@ -5,7 +5,8 @@ from pathlib import Path
 
 import pytest
 
-from mgdrake.pipeline.run import AUTO_SIZE, MakePipelineScene, SceneRequest
+from mgdrake.pipeline.run import MakePipelineScene, SceneRequest
+from mgdrake.pipeline.user_meshes import AUTO_SIZE
 
 from conftest import LoadApp
 

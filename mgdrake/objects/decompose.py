@@ -179,12 +179,18 @@ def _CleanHull(vertices: np.ndarray) -> trimesh.Trimesh | None:
     return hull if hull.volume > 0 else None
 
 
+def _Scaled(mesh: trimesh.Trimesh, factor: float) -> trimesh.Trimesh:
+    """The mesh scaled by ``factor`` (itself when the factor is 1)."""
+    return mesh if factor == 1.0 else mesh.copy().apply_scale(factor)
+
+
 def CachedConvexDecomposition(
     mesh: trimesh.Trimesh,
     *,
     threshold: float = 0.05,
     max_pieces: int = 12,
     seed: int = 0,
+    file_scale: float = 1.0,
     cache_dir: Path | None = None,
 ) -> tuple[Path, tuple[Path, ...]]:
     """Decomposes a mesh once and stores the visual mesh and pieces on disk.
@@ -196,16 +202,22 @@ def CachedConvexDecomposition(
     are written to a temporary folder and renamed into place, so a crash or a concurrent
     process never leaves a half-written entry behind.
 
+    The decomposition always runs on the mesh at its final size (CoACD's and the hull
+    grid's tolerances are in metres); the files are written divided by ``file_scale``, so
+    that an ``ObjectSpec`` with ``scale=file_scale`` (the factor the user gave for the
+    source file) reproduces ``mesh`` exactly, and the scale it records rebuilds it.
+
     Args:
         mesh: The watertight mesh at its final size and frame (metres, origin at COM).
         threshold: CoACD's concavity threshold.
         max_pieces: The most CoACD pieces (before the resting pieces are quartered).
         seed: CoACD's random seed.
+        file_scale: The scale the files are to be read at (they hold ``mesh / file_scale``).
         cache_dir: The cache root; defaults to ``DefaultCacheDir()``.
 
     Returns:
         ``(visual_path, piece_paths)``: ``visual.obj`` (the mesh with normals) and the
-        ``piece_XXX.obj`` files, all in the mesh's frame.
+        ``piece_XXX.obj`` files, all in the mesh's frame, in units of ``file_scale`` m.
     """
     parameters = {
         "version": _CACHE_VERSION,
@@ -213,6 +225,9 @@ def CachedConvexDecomposition(
         "max_pieces": int(max_pieces),
         "seed": int(seed),
     }
+    if file_scale != 1.0:
+        # Only when it is not 1, so that the entries written before it existed stay valid.
+        parameters["file_scale"] = float(file_scale)
     root = (cache_dir or DefaultCacheDir()) / "convex"
     entry = root / MeshHash(mesh, parameters=parameters)
     manifest = entry / "manifest.json"
@@ -226,10 +241,10 @@ def CachedConvexDecomposition(
     root.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".tmp-", dir=root))
     try:
-        WriteObj(mesh, staging / "visual.obj")
+        WriteObj(_Scaled(mesh, 1.0 / file_scale), staging / "visual.obj")
         names = [f"piece_{index:03d}.obj" for index in range(len(pieces))]
         for piece, piece_name in zip(pieces, names):
-            WriteObj(piece, staging / piece_name)
+            WriteObj(_Scaled(piece, 1.0 / file_scale), staging / piece_name)
         # The manifest is written last inside the staging folder; its presence in the final
         # folder marks a complete entry.
         (staging / "manifest.json").write_text(

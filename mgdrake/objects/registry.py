@@ -27,7 +27,7 @@ from mgdrake.errors import (
     RegistryError,
     UnknownObjectError,
 )
-from mgdrake.objects.decompose import CachedConvexDecomposition
+from mgdrake.objects.decompose import CachedConvexDecomposition, DefaultCacheDir
 from mgdrake.objects.mesh import MESH_SUFFIXES, CentreAtCom, LoadMeshFile
 
 if TYPE_CHECKING:
@@ -58,7 +58,9 @@ class ObjectSpec:
         name: The object's name (the registry name, or the file stem of a user mesh).
         visual_mesh: Absolute path to the watertight visual mesh (OBJ, with normals).
         collision_meshes: Absolute paths to the convex collision pieces, same frame.
-        scale: Uniform scale applied to the visual mesh and every collision piece.
+        scale: Uniform scale applied to the visual mesh and every collision piece. For a
+            user mesh it is the factor applied to the source file (its files keep the
+            source's units), so ``GetObjectSpec(path, scale=spec.scale)`` rebuilds the spec.
         mass: The mass in kg (already resolved from the density if needed).
         friction: Coulomb friction coefficient (static and dynamic).
         split: ``"train"`` or ``"ood"`` for library objects, ``"user"`` for user meshes.
@@ -416,19 +418,47 @@ def _UserMeshSpec(
     threshold: float,
     max_pieces: int,
 ) -> ObjectSpec:
-    """Validates, rescales, recentres and decomposes a user mesh file."""
+    """Validates, rescales, recentres and decomposes a user mesh file (memoised)."""
+    path = path.expanduser().resolve()
+
+    def Cached() -> ObjectSpec:
+        return _UserMeshSpecCached(
+            path, _Mtime(path), os.fspath(DefaultCacheDir()), scale=scale,
+            target_size=target_size, max_extent=max_extent, threshold=threshold,
+            max_pieces=max_pieces)
+
+    spec = Cached()
+    if not spec.visual_mesh.is_file():
+        # The disk cache was cleared under us: decompose again.
+        _UserMeshSpecCached.cache_clear()
+        spec = Cached()
+    return spec
+
+
+@functools.lru_cache(maxsize=64)
+def _UserMeshSpecCached(path: Path, mtime_ns: int, cache_dir: str, *, scale: float | None,
+                        target_size: float | None, max_extent: float, threshold: float,
+                        max_pieces: int) -> ObjectSpec:
+    """``_UserMeshSpec``, cached on the file (and its modification time) and the cache root:
+    every stage asks for the scene's specs again, and a scan takes a second to load."""
+    del mtime_ns  # Only part of the cache key.
     name = path.stem
     mesh = LoadMeshFile(path, name=name)
     if target_size is not None:
         scale = target_size / float(np.max(mesh.extents))
-    if scale is not None and scale != 1.0:
+    scale = 1.0 if scale is None else float(scale)
+    if scale != 1.0:
         mesh.apply_scale(scale)
     mesh = CentreAtCom(mesh)
     # Check before decomposing: CoACD on a wrongly scaled mesh is wasted time.
     _RaiseIfNotGraspable(name, float(np.max(mesh.extents)), max_extent)
-    visual, pieces = CachedConvexDecomposition(mesh, threshold=threshold, max_pieces=max_pieces)
+    # The files keep the source file's units and the spec its scale, so that the scale a
+    # pre-grasp or a dataset records with the path (``ObjectSpec.scale``) rebuilds this spec.
+    visual, pieces = CachedConvexDecomposition(
+        mesh, threshold=threshold, max_pieces=max_pieces, file_scale=scale,
+        cache_dir=Path(cache_dir))
     spec = ObjectSpec(
-        name=name, visual_mesh=visual, collision_meshes=pieces, scale=1.0, mass=1.0,
+        name=name, visual_mesh=visual, collision_meshes=pieces, scale=scale, mass=1.0,
         friction=DEFAULT_FRICTION, split="user",
     )
     return dataclasses.replace(spec, mass=DEFAULT_DENSITY * spec.volume)

@@ -31,7 +31,7 @@ import numpy as np
 from pydrake.all import Meshcat
 from pydrake.common.yaml import yaml_load_typed
 
-from mgdrake.errors import MgdrakeError, ObjectTooLargeError, ScenarioError
+from mgdrake.errors import MgdrakeError, ScenarioError
 from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
 from mgdrake.grasp.provenance import ProcessStamp
 from mgdrake.lifting.controller_config import (
@@ -40,7 +40,7 @@ from mgdrake.lifting.controller_config import (
     LiftControllerConfig,
 )
 from mgdrake.lifting.perturbation import Perturbation, PerturbationConfig
-from mgdrake.objects import GetObjectSpec, ObjectNames
+from mgdrake.objects import ObjectNames
 from mgdrake.pipeline.acquire import AcquisitionConfig
 from mgdrake.pipeline.export import ExportTrajectory
 from mgdrake.pipeline.lift_controllers import (
@@ -61,6 +61,7 @@ from mgdrake.pipeline.select import (
     RoundSeed,
 )
 from mgdrake.pipeline.simulate import SimulateReachAndLift
+from mgdrake.pipeline.user_meshes import IsMeshPath, UserMeshScale
 from mgdrake.scene import SampleTabletopScene, TabletopScene
 from mgdrake.typed_yaml import YAML_ERRORS, NonFiniteProblem
 
@@ -68,8 +69,6 @@ SCENARIOS_FILE = Path(__file__).with_name("scenarios.yaml")
 # Report stages, in pipeline order: where a run stopped ("done": it simulated).
 STAGES = ("scene", "propose", "reach", "done")
 MAX_OBJECTS = 5
-AUTO_SIZE = 0.07  # m: a user mesh too large for the hand is rescaled to this
-AUTO_RESCALE_MAX = 0.20  # m: ... unless it is larger than this (then a scale is required)
 
 
 @dataclass
@@ -79,8 +78,9 @@ class SceneRequest:
     Attributes:
         objects: registry names or mesh paths (``.obj``, ``.stl``, ``.ply``).
         num_objects: instead of ``objects``: this many distinct random training objects.
-        scale: the mesh-path objects' scale (None: a mesh too large for the hand is rescaled
-            to ``AUTO_SIZE`` with a warning).
+        scale: the mesh-path objects' scale (None: chosen from the file's size, with a
+            warning when it is not 1: millimetres, or too large for the hand; see
+            ``mgdrake.pipeline.user_meshes``).
     """
 
     objects: list[str] = field(default_factory=lambda: ["cube", "cylinder"])
@@ -367,7 +367,8 @@ def MakePipelineScene(request: SceneRequest, *, seed: int, warn=print) -> Tablet
     """Places the requested objects (see ``SceneRequest``).
 
     Raises:
-        MgdrakeError: an unknown object, or a mesh too large to rescale without a scale.
+        MgdrakeError: an unknown object, or a mesh too large to rescale without a scale
+            (``mgdrake.pipeline.user_meshes.UserMeshScale``).
     """
     if request.num_objects is not None:
         rng = np.random.default_rng(seed)
@@ -375,27 +376,11 @@ def MakePipelineScene(request: SceneRequest, *, seed: int, warn=print) -> Tablet
                                             size=request.num_objects, replace=False)]
     else:
         names = list(request.objects)
-    scales, sizes = [], []
-    for name in names:
-        scale, size = None, None
-        if Path(name).suffix.lower() in (".obj", ".stl", ".ply"):
-            scale = request.scale
-            if scale is None:
-                try:
-                    GetObjectSpec(name)
-                except ObjectTooLargeError as e:
-                    extent = GetObjectSpec(name, max_extent=float("inf")).extent
-                    if extent > AUTO_RESCALE_MAX:
-                        raise ObjectTooLargeError(
-                            f"{e}; at {extent * 100:.0f} cm it is too far from hand size to "
-                            f"rescale silently: pass --scale (e.g. --scale "
-                            f"{AUTO_SIZE / extent:.2f} for {AUTO_SIZE * 100:.0f} cm)") from e
-                    size = AUTO_SIZE
-                    warn(f"warning: {e}; rescaling it to {AUTO_SIZE * 100:.0f} cm across "
-                         f"(use --scale to choose)")
-        scales.append(scale)
-        sizes.append(size)
-    return SampleTabletopScene(names, seed=seed, scales=scales, target_sizes=sizes)
+    # A mesh path's scale is resolved here, once, to a number that every stage's spec then
+    # carries (``SceneObject.scale``); a registry name keeps its registry size.
+    scales = [(request.scale if request.scale is not None else UserMeshScale(name, warn=warn))
+              if IsMeshPath(name) else None for name in names]
+    return SampleTabletopScene(names, seed=seed, scales=scales)
 
 
 def ScenarioProposer(scenario: PipelineScenario, scene: TabletopScene, *, progress=print):
