@@ -109,6 +109,15 @@ def ValidateMesh(mesh: Any, *, name: str) -> trimesh.Trimesh:
             "or degenerate triangles); repair it (e.g. with manifold3d or MeshLab) and export "
             "it again"
         )
+    moments = np.linalg.eigvalsh(np.asarray(mesh.moment_inertia, dtype=float))
+    if moments[0] <= 0 or moments[0] + moments[1] < moments[2] * (1 - 1e-9):
+        # A surface that crosses itself can enclose a positive volume and still have no
+        # physical inertia (Drake refuses it deep inside the plant).
+        raise InvalidMeshError(
+            f"mesh '{name}' crosses itself: its inertia is not that of a solid (principal "
+            f"moments {', '.join(f'{m:.3g}' for m in moments)}); repair it (e.g. with "
+            "manifold3d or MeshLab) and export it again"
+        )
     return mesh
 
 

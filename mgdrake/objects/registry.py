@@ -29,6 +29,7 @@ from mgdrake.errors import (
 )
 from mgdrake.objects.decompose import CachedConvexDecomposition, DefaultCacheDir
 from mgdrake.objects.mesh import MESH_SUFFIXES, CentreAtCom, LoadMeshFile
+from mgdrake.objects.scan import LoadUserMesh
 
 if TYPE_CHECKING:
     from pydrake.multibody.tree import SpatialInertia
@@ -311,9 +312,11 @@ def GetObjectSpec(
 ) -> ObjectSpec:
     """Resolves a registry name or a mesh path to an ObjectSpec.
 
-    A user mesh is validated, scaled, recentred at its centre of mass and decomposed into
-    convex pieces; the result is cached on disk (see ``CachedConvexDecomposition``), so
-    later calls with the same mesh and size are fast.
+    A user mesh is validated, made one solid of at most ``scan.MAX_FACES`` triangles
+    (``mgdrake.objects.scan``: debris dropped, shells joined, a dense scan decimated),
+    scaled, recentred at its centre of mass and decomposed into convex pieces; the result
+    is cached on disk (see ``CachedConvexDecomposition``), so later calls with the same
+    mesh and size are fast.
 
     Args:
         name_or_path: A registry name (``"duck"``) or a path to an ``.obj``, ``.stl`` or
@@ -443,7 +446,7 @@ def _UserMeshSpecCached(path: Path, mtime_ns: int, cache_dir: str, *, scale: flo
     every stage asks for the scene's specs again, and a scan takes a second to load."""
     del mtime_ns  # Only part of the cache key.
     name = path.stem
-    mesh = LoadMeshFile(path, name=name)
+    mesh = LoadUserMesh(path, name=name)
     if target_size is not None:
         scale = target_size / float(np.max(mesh.extents))
     scale = 1.0 if scale is None else float(scale)

@@ -8,7 +8,9 @@ roll away. The objects wait on the table while the arm reaches (the measured rea
 9-13 s), so each candidate is simulated alone on the table for ``hold_time`` with the
 station's contact settings, and only the poses it settles into and then holds the whole
 time are kept. The check is cached on disk by the object's geometry and physics
-(``DefaultCacheDir()/resting``).
+(``DefaultCacheDir()/resting``). When none of the likely poses holds, the unlikely ones are
+tried (``_Fallback``): a round object's side pose is spread over many hull facets that all
+roll, and the pose it holds (a bulb upright on its base) is one trimesh finds unlikely.
 """
 
 import hashlib
@@ -40,6 +42,10 @@ _CACHE_VERSION = 2
 HOLD_TIME_S = 20.0
 # How often the drop is checked against the bounds (it stops at the first miss) [s].
 _CHECK_PERIOD_S = 0.5
+# When no likely pose holds: the most unlikely poses simulated, and how close (deg) a pose's
+# downward direction must be to a failed one's to count as the same roll (``_Fallback``).
+_MAX_FALLBACK = 100
+_SAME_FACET_DEG = 10.0
 
 
 def _Drift(X: RigidTransform, X0: RigidTransform) -> tuple[float, float]:
@@ -109,7 +115,8 @@ def RestingPoses(spec: ObjectSpec, *, min_probability: float = 0.02, settle_time
         (poses (N, 4, 4), probabilities (N,) renormalised over the kept poses).
 
     Raises:
-        PlacementError: the object holds none of its candidate poses.
+        PlacementError: the object holds none of its candidate poses, nor of the less
+            likely ones tried after them.
     """
     transforms, probs = spec.LoadMesh().compute_stable_poses(n_samples=1)
     candidates = np.flatnonzero(probs >= min_probability)
@@ -117,24 +124,59 @@ def RestingPoses(spec: ObjectSpec, *, min_probability: float = 0.02, settle_time
                   "hold_time": hold_time,
                   "max_drift": max_drift, "max_tilt": max_tilt, "time_step": time_step}
     entry = DefaultCacheDir() / "resting" / f"{_CacheKey(spec, parameters)}.json"
-    if entry.is_file():
-        keep = json.loads(entry.read_text())["kept"]
-    else:
+    record = json.loads(entry.read_text()) if entry.is_file() else {}
+    # An entry that kept nothing from before the fallback existed is checked again.
+    if not record or (not record["kept"] and "fallback" not in record):
         config = MultibodyPlantConfig(time_step=time_step, discrete_contact_approximation="sap",
                                       contact_model="point")
-        keep = []
-        for i in candidates:
-            if _Holds(spec, transforms[i], config, settle_time=settle_time,
-                      hold_time=hold_time, max_drift=max_drift, max_tilt=max_tilt):
-                keep.append(int(i))
-        _WriteAtomically(entry, {"object": spec.name, "parameters": parameters,
-                                 "candidates": candidates.tolist(), "kept": keep})
+
+        def Holds(i: int) -> bool:
+            return _Holds(spec, transforms[i], config, settle_time=settle_time,
+                          hold_time=hold_time, max_drift=max_drift, max_tilt=max_tilt)
+
+        keep = [int(i) for i in candidates if Holds(i)]
+        record = {"object": spec.name, "parameters": parameters,
+                  "candidates": candidates.tolist(), "kept": keep}
+        if not keep:
+            rest = [int(i) for i in np.argsort(-probs, kind="stable")
+                    if probs[i] < min_probability]
+            tried, keep = _Fallback(transforms, rest, Holds)
+            record.update(kept=keep, fallback=tried)
+        _WriteAtomically(entry, record)
+    keep = record["kept"]
     if not keep:
-        raise PlacementError(f"'{spec.name}' holds none of its {len(candidates)} stable "
-                             f"resting poses for {hold_time:.0f} s in simulation; check its "
+        tried = len(record["candidates"]) + len(record.get("fallback", []))
+        raise PlacementError(f"'{spec.name}' holds none of the {tried} stable resting poses "
+                             f"tried for {hold_time:.0f} s in simulation; check its "
                              f"mesh and convex pieces")
     kept = probs[keep]
     return transforms[keep], kept / kept.sum()
+
+
+def _Fallback(transforms: np.ndarray, order: list[int], holds) -> tuple[list[int], list[int]]:
+    """Tries the less likely poses, in ``order``, when none of the likely ones held.
+
+    A round object's likeliest pose, on its side, is split among the many facets of its
+    hull, each below ``min_probability``, and in the simulation (no rolling resistance) it
+    rolls off all of them; the pose it holds (a bulb upright on its base) is then one of
+    the unlikely ones. A pose whose downward direction (in the object frame) is within
+    ``_SAME_FACET_DEG`` of one that already failed is the same roll and is skipped; at most
+    ``_MAX_FALLBACK`` are simulated.
+
+    Returns:
+        (the poses simulated, those that held), as indices into ``transforms``.
+    """
+    down = -transforms[:, 2, :3]  # the table's -z in the object frame: R_TO^T (0, 0, -1)
+    failed: list[int] = []
+    tried, keep = [], []
+    for i in order:
+        if len(tried) >= _MAX_FALLBACK:
+            break
+        if failed and np.max(down[failed] @ down[i]) > np.cos(np.radians(_SAME_FACET_DEG)):
+            continue
+        tried.append(int(i))
+        (keep if holds(i) else failed).append(int(i))
+    return tried, keep
 
 
 def _WriteAtomically(path, record: dict) -> None:

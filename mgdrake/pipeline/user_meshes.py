@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from mgdrake.errors import ObjectTooLargeError
-from mgdrake.objects import DEFAULT_MAX_EXTENT, MESH_SUFFIXES, LoadMeshFile
+from mgdrake.objects import DEFAULT_MAX_EXTENT, MESH_SUFFIXES
+from mgdrake.objects.scan import LoadUserMesh
 
 AUTO_SIZE = 0.07  # m: a user mesh too large for the hand is rescaled to this
 AUTO_RESCALE_MAX = 0.20  # m: ... unless it is larger than this (then a scale is required)
@@ -48,7 +49,7 @@ def UserMeshScale(path: str, *, warn: Callable[[str], None] = print) -> float | 
             millimetre conversion), too far from hand size to rescale silently.
         MeshNotFoundError, InvalidMeshError: the file is missing or not a closed mesh.
     """
-    mesh = LoadMeshFile(path)
+    mesh = LoadUserMesh(path)
     name = Path(path).stem
     extent = float(np.max(mesh.extents))
     scale = None
