@@ -37,12 +37,19 @@ def test_parts_are_joined_dropped_or_refused_with_what_to_fix(tmp_path):
     with pytest.raises(InvalidMeshError, match="2 separate solids.*its own file"):
         GetObjectSpec(_Save(_BoxAndBall(0.05, 0.015), tmp_path / "pair.stl"))
     # Overlapping shells (as scans have) are one solid: their union.
-    with pytest.warns(MeshRepairWarning, match="joined 2 overlapping shells"):
+    with pytest.warns(MeshRepairWarning, match="joined 2 touching or overlapping parts"):
         joined = GetObjectSpec(_Save(_BoxAndBall(0.025, 0.015), tmp_path / "knob.stl"))
     assert joined.extent == pytest.approx(0.06, abs=1e-3)
     # Union volume: the cube plus the part of the ball outside it (not the sum of both).
     both = _BoxAndBall(0.025, 0.015).volume
     assert 0.04**3 < joined.volume < both - 1e-6
+    # Blocks 0.5 mm apart (as procedural objects are built) hang together: one object.
+    blocks = trimesh.util.concatenate([
+        trimesh.creation.box([0.04, 0.04, 0.04]),
+        trimesh.creation.box([0.03, 0.03, 0.03]).apply_translation([0.0355, 0, 0])])
+    with pytest.warns(MeshRepairWarning, match="joined 2"):
+        built = GetObjectSpec(_Save(blocks, tmp_path / "blocks.stl"))
+    assert built.volume == pytest.approx(0.04**3 + 0.03**3, rel=1e-6)
     # A speck of debris is dropped, and does not count in the size.
     with pytest.warns(MeshRepairWarning, match="dropped 1 loose speck"):
         cleaned = GetObjectSpec(_Save(_BoxAndBall(0.035, 0.002), tmp_path / "dusty.stl"))

@@ -11,6 +11,7 @@ step, is cached on disk by the mesh's hash (``DefaultCacheDir()/decimated``).
 import warnings
 from pathlib import Path
 
+import manifold3d
 import numpy as np
 import open3d as o3d
 import trimesh
@@ -29,6 +30,9 @@ DECIMATED_FACES = 10_000
 _MAX_VOLUME_CHANGE = 0.02
 # A separate part with less than this share of the largest part's volume is debris.
 DEBRIS_FRACTION = 0.01
+# Parts closer than this share of the object's size belong together (procedural objects are
+# convex blocks up to 2-3 % apart: pybullet's random_urdfs).
+JOIN_GAP_FRACTION = 0.03
 
 
 class MeshRepairWarning(UserWarning):
@@ -61,12 +65,16 @@ def PrepareScannedMesh(mesh: trimesh.Trimesh, *, name: str) -> trimesh.Trimesh:
 def JoinParts(mesh: trimesh.Trimesh, *, name: str) -> trimesh.Trimesh:
     """One solid from a mesh of several closed parts.
 
-    Parts smaller than ``DEBRIS_FRACTION`` of the largest are dropped; overlapping parts
-    (a scan's shells) are joined by a boolean union (manifold3d). A mesh with an inner,
-    inward-facing shell is a hollow solid and is kept as it is.
+    Parts smaller than ``DEBRIS_FRACTION`` of the largest are dropped. The rest must hang
+    together: each within ``JOIN_GAP_FRACTION`` of the object's size of another (a scan's
+    overlapping shells, or an object built of touching convex blocks, as procedural object
+    sets are); they are then joined by a boolean union (manifold3d), which merges those
+    that overlap. A mesh with an inner, inward-facing shell is a hollow solid and is kept
+    as it is.
 
     Raises:
-        InvalidMeshError: parts that do not touch remain: one rigid object cannot be two.
+        InvalidMeshError: some parts lie apart from the others: one rigid object cannot be
+            two.
     """
     parts = mesh.split(only_watertight=False)
     if len(parts) <= 1:
@@ -82,18 +90,38 @@ def JoinParts(mesh: trimesh.Trimesh, *, name: str) -> trimesh.Trimesh:
     parts = [part for part, keep in zip(parts, large) if keep]
     if len(parts) == 1:
         return parts[0]
-    joined = trimesh.boolean.union(parts, engine="manifold")
-    pieces = joined.split(only_watertight=False)
-    if len(pieces) > 1:
-        sizes = ", ".join(f"{float(np.max(p.extents)):.3g}" for p in pieces)
+    groups = _Groups(parts, gap=JOIN_GAP_FRACTION * float(np.max(mesh.extents)))
+    if len(groups) > 1:
+        sizes = ", ".join(f"{float(np.max(trimesh.util.concatenate([parts[i] for i in g]).extents)):.3g}"
+                          for g in groups)
         raise InvalidMeshError(
-            f"mesh '{name}' is {len(pieces)} separate solids that do not touch ({sizes} "
-            f"file units across); one object is one rigid solid: save each "
-            f"object to its own file and pass them as separate objects, or join the parts "
-            f"in the file")
-    warnings.warn(f"mesh '{name}': joined {len(parts)} overlapping shells into one solid",
-                  MeshRepairWarning, stacklevel=3)
-    return ValidateMesh(joined, name=name)
+            f"mesh '{name}' is {len(groups)} separate solids that do not touch ({sizes} "
+            f"file units across); one object is one rigid solid: save each object to its "
+            f"own file and pass them as separate objects, or join the parts in the file")
+    joined = ValidateMesh(trimesh.boolean.union(parts, engine="manifold"), name=name)
+    warnings.warn(f"mesh '{name}': joined {len(parts)} touching or overlapping parts into one "
+                  f"solid", MeshRepairWarning, stacklevel=3)
+    return joined
+
+
+def _Groups(parts: list[trimesh.Trimesh], *, gap: float) -> list[list[int]]:
+    """The parts grouped by closeness: two parts closer than ``gap`` share a group."""
+    solids = [manifold3d.Manifold(manifold3d.Mesh(
+        vert_properties=np.asarray(p.vertices, np.float32),
+        tri_verts=np.asarray(p.faces, np.uint32))) for p in parts]
+    group = list(range(len(parts)))
+
+    def Root(i: int) -> int:
+        while group[i] != i:
+            i = group[i]
+        return i
+
+    for i in range(len(parts)):
+        for j in range(i + 1, len(parts)):
+            if Root(i) != Root(j) and solids[i].min_gap(solids[j], gap) < gap:
+                group[Root(j)] = Root(i)
+    roots = sorted({Root(i) for i in range(len(parts))})
+    return [[i for i in range(len(parts)) if Root(i) == r] for r in roots]
 
 
 def Decimate(mesh: trimesh.Trimesh, *, name: str) -> trimesh.Trimesh:
