@@ -12,6 +12,7 @@ from mgdrake.errors import InvalidMeshError
 from mgdrake.objects import GetObjectSpec, LoadMeshFile, scan
 from mgdrake.objects.resting import RestingPoses
 from mgdrake.objects.scan import MAX_FACES, MeshRepairWarning
+from mgdrake.objects.scan_shapes import BoxAndBallMesh, BulbMesh, NoisySphereMesh
 from mgdrake.objects.sdf import MeshSignedDistance
 
 
@@ -26,22 +27,16 @@ def _Save(mesh: trimesh.Trimesh, path) -> str:
     return str(path)
 
 
-def _BoxAndBall(offset: float, radius: float) -> trimesh.Trimesh:
-    """A 4 cm cube and a ball ``offset`` from its centre, as one mesh of two parts."""
-    ball = trimesh.creation.icosphere(radius=radius).apply_translation([offset, 0, 0])
-    return trimesh.util.concatenate([trimesh.creation.box([0.04, 0.04, 0.04]), ball])
-
-
 def test_parts_are_joined_dropped_or_refused_with_what_to_fix(tmp_path):
     # Two solids 5 mm apart cannot be one rigid object.
     with pytest.raises(InvalidMeshError, match="2 separate solids.*its own file"):
-        GetObjectSpec(_Save(_BoxAndBall(0.05, 0.015), tmp_path / "pair.stl"))
+        GetObjectSpec(_Save(BoxAndBallMesh(0.05, 0.015), tmp_path / "pair.stl"))
     # Overlapping shells (as scans have) are one solid: their union.
     with pytest.warns(MeshRepairWarning, match="joined 2 touching or overlapping parts"):
-        joined = GetObjectSpec(_Save(_BoxAndBall(0.025, 0.015), tmp_path / "knob.stl"))
+        joined = GetObjectSpec(_Save(BoxAndBallMesh(0.025, 0.015), tmp_path / "knob.stl"))
     assert joined.extent == pytest.approx(0.06, abs=1e-3)
     # Union volume: the cube plus the part of the ball outside it (not the sum of both).
-    both = _BoxAndBall(0.025, 0.015).volume
+    both = BoxAndBallMesh(0.025, 0.015).volume
     assert 0.04**3 < joined.volume < both - 1e-6
     # Blocks 0.5 mm apart (as procedural objects are built) hang together: one object.
     blocks = trimesh.util.concatenate([
@@ -52,7 +47,7 @@ def test_parts_are_joined_dropped_or_refused_with_what_to_fix(tmp_path):
     assert built.volume == pytest.approx(0.04**3 + 0.03**3, rel=1e-6)
     # A speck of debris is dropped, and does not count in the size.
     with pytest.warns(MeshRepairWarning, match="dropped 1 loose speck"):
-        cleaned = GetObjectSpec(_Save(_BoxAndBall(0.035, 0.002), tmp_path / "dusty.stl"))
+        cleaned = GetObjectSpec(_Save(BoxAndBallMesh(0.035, 0.002), tmp_path / "dusty.stl"))
     assert cleaned.extent == pytest.approx(0.04, abs=1e-6)
     assert cleaned.volume == pytest.approx(0.04**3, rel=1e-6)
 
@@ -73,8 +68,7 @@ def test_a_torus_keeps_its_hole_and_rests_flat(tmp_path):
 
 
 def test_a_dense_scan_is_decimated_once_and_then_read_from_the_cache(tmp_path, monkeypatch):
-    sphere = trimesh.creation.icosphere(subdivisions=6, radius=0.03)  # 81920 triangles
-    sphere.vertices += np.random.default_rng(0).normal(scale=2e-4, size=sphere.vertices.shape)
+    sphere = NoisySphereMesh()  # 81920 triangles
     path = _Save(sphere, tmp_path / "scan.stl")
     loaded = LoadMeshFile(path)
     with pytest.warns(MeshRepairWarning, match="decimated from 81920"):
@@ -93,29 +87,16 @@ def test_a_dense_scan_is_decimated_once_and_then_read_from_the_cache(tmp_path, m
     assert len(spec.LoadMesh().faces) == len(decimated.faces)
 
 
-def _Bulb(*, crossed: bool = False) -> trimesh.Trimesh:
-    """A light bulb revolved from its profile: a screw base, a thin neck, a round glass.
-    ``crossed`` draws the glass from the top down, a profile that crosses itself."""
-    angles = np.linspace(0.22 * np.pi, np.pi, 30)
-    glass = [(0.03 * np.sin(a), 0.078 - 0.03 * np.cos(a)) for a in angles]
-    glass = [g for g in glass if g[1] > 0.05]
-    if crossed:
-        glass = glass[::-1]
-    profile = np.array([(0, 0), (0.011, 0), (0.012, 0.004), (0.012, 0.025), (0.006, 0.035),
-                        (0.006, 0.048)] + glass + [(0, 0.108)])
-    return trimesh.creation.revolve(profile, sections=64)
-
-
 def test_a_bulb_with_a_thin_neck_stands_on_its_base(tmp_path):
     # On its side the bulb rolls (the simulation has no rolling resistance), and trimesh
     # spreads that pose over 64 facets, each under the 2 % threshold; the pose it holds,
     # upright on its base, has 0.6 %. It used to be refused ("holds none of its 0 stable
     # resting poses"); the less likely poses are now tried when no likely one holds.
-    spec = GetObjectSpec(_Save(_Bulb(), tmp_path / "bulb.stl"), target_size=0.077)
+    spec = GetObjectSpec(_Save(BulbMesh(), tmp_path / "bulb.stl"), target_size=0.077)
     poses, probabilities = RestingPoses(spec)
     assert len(poses) >= 1 and probabilities.sum() == pytest.approx(1.0)
     assert np.all(poses[:, 2, 2] > 0.99)  # the object's z (base to glass) points up
     # A profile drawn the wrong way round makes a surface that crosses itself: refused
     # at load (Drake would throw on its inertia), not deep in the plant.
     with pytest.raises(InvalidMeshError, match="crosses itself"):
-        GetObjectSpec(_Save(_Bulb(crossed=True), tmp_path / "crossed.stl"))
+        GetObjectSpec(_Save(BulbMesh(crossed=True), tmp_path / "crossed.stl"))
