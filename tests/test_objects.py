@@ -61,7 +61,7 @@ def cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
 
 
 def test_registry_lists_the_library(registry: dict[str, ObjectSpec]) -> None:
-    assert list(registry) == ALL
+    assert [n for n, s in registry.items() if s.split in ("train", "ood")] == ALL
     assert ObjectNames(split="train") == TRAIN
     assert ObjectNames(split="ood") == OOD
     for spec in registry.values():

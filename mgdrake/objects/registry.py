@@ -45,6 +45,10 @@ DEFAULT_MAX_EXTENT = 0.10  # m
 # and synthesis on it only burns time (a 1 mm cube ran DFC for minutes with no candidate).
 # The library's smallest object, the cube, is 4 cm across.
 MIN_EXTENT = 0.02  # m
+# The registry's splits: the library (objects/generate_objects.py) and a large procedural
+# out-of-domain set (objects/make_procedural.py), whose registry lives in its own folder.
+SPLITS = ("train", "ood", "ood_procedural")
+SPLIT_REGISTRIES = ("ood_procedural/objects.yaml",)
 
 
 @dataclass(frozen=True)
@@ -64,7 +68,8 @@ class ObjectSpec:
             source's units), so ``GetObjectSpec(path, scale=spec.scale)`` rebuilds the spec.
         mass: The mass in kg (already resolved from the density if needed).
         friction: Coulomb friction coefficient (static and dynamic).
-        split: ``"train"`` or ``"ood"`` for library objects, ``"user"`` for user meshes.
+        split: ``"train"`` or ``"ood"`` for library objects, ``"ood_procedural"`` for the
+            procedural set, ``"user"`` for user meshes.
     """
 
     name: str
@@ -192,25 +197,35 @@ def LoadRegistry(path: Path | None = None) -> dict[str, ObjectSpec]:
     """Reads the object registry.
 
     Args:
-        path: The registry YAML file; defaults to ``mgdrake.OBJECTS_DIR / "objects.yaml"``.
-            Mesh paths in it are relative to its folder.
+        path: The registry YAML file; defaults to ``mgdrake.OBJECTS_DIR / "objects.yaml"``,
+            followed by the split registries of ``SPLIT_REGISTRIES`` that exist. Mesh paths
+            in a file are relative to its folder.
 
     Returns:
         The objects by name, in file order.
 
     Raises:
-        RegistryError: The file is missing, is not valid YAML, or an entry is malformed.
+        RegistryError: The file is missing, is not valid YAML, an entry is malformed, or
+            two files name the same object.
         MeshNotFoundError: An entry names a mesh file that does not exist.
     """
-    path = Path(path if path is not None else mgdrake.OBJECTS_DIR / "objects.yaml").expanduser()
-    path = path.resolve()
-    if not path.is_file():
+    paths = [Path(path).expanduser().resolve()] if path is not None else [
+        (mgdrake.OBJECTS_DIR / "objects.yaml").resolve()] + [
+        p for p in (mgdrake.OBJECTS_DIR / r for r in SPLIT_REGISTRIES) if p.is_file()]
+    if not paths[0].is_file():
         raise RegistryError(
-            f"object registry not found: '{path}'; regenerate it with "
+            f"object registry not found: '{paths[0]}'; regenerate it with "
             "'python objects/generate_objects.py' or pass the right path"
         )
-    # Copy so callers cannot corrupt the cached dict.
-    return dict(_LoadRegistryCached(path, _Mtime(path)))
+    # Copy so callers cannot corrupt the cached dicts.
+    specs: dict[str, ObjectSpec] = {}
+    for file in paths:
+        more = _LoadRegistryCached(file, _Mtime(file))
+        if set(more) & set(specs):
+            raise RegistryError(f"object registry '{file}' names objects that another "
+                                f"registry has: {', '.join(sorted(set(more) & set(specs)))}")
+        specs.update(more)
+    return specs
 
 
 @functools.lru_cache(maxsize=8)
@@ -268,8 +283,9 @@ def _ParseEntry(entry: Any, *, index: int, root: Path, registry: Path) -> Object
     scale = Number("scale", 1.0)
     friction = Number("friction", DEFAULT_FRICTION)
     split = entry.get("split", "train")
-    if split not in ("train", "ood"):
-        raise RegistryError(f"{where}: 'split' must be 'train' or 'ood', got {split!r}")
+    if split not in SPLITS:
+        raise RegistryError(f"{where}: 'split' must be one of {', '.join(SPLITS)}, got "
+                            f"{split!r}")
     spec = ObjectSpec(
         name=name, visual_mesh=visual, collision_meshes=pieces, scale=scale, mass=1.0,
         friction=friction, split=split,
@@ -287,7 +303,7 @@ def ObjectNames(
     """Returns the registry's object names, optionally only those of one split.
 
     Args:
-        split: ``"train"``, ``"ood"``, or None for all.
+        split: one of ``SPLITS``, or None for all.
         registry: The registry; defaults to ``LoadRegistry()``.
 
     Returns:
@@ -370,8 +386,8 @@ def GetObjectSpec(
         if not path.exists() and not looks_like_path:
             raise UnknownObjectError(
                 f"unknown object '{text}': not a registry name and no such file; known "
-                f"objects: {', '.join(registry) or '(registry is empty)'}; or give a path to "
-                f"an {'/'.join(MESH_SUFFIXES)} mesh"
+                f"objects: {_Known(registry)}; or give a path to an "
+                f"{'/'.join(MESH_SUFFIXES)} mesh"
             )
         spec = _UserMeshSpec(
             path, scale=scale, target_size=target_size, max_extent=max_extent,
@@ -386,6 +402,14 @@ def GetObjectSpec(
     if friction is not None:
         spec = dataclasses.replace(spec, friction=float(friction))
     return spec
+
+
+def _Known(registry: dict[str, ObjectSpec]) -> str:
+    """The library's names, and how many more the large splits hold."""
+    library = [name for name, spec in registry.items() if spec.split in ("train", "ood")]
+    others = len(registry) - len(library)
+    return (", ".join(library) or "(registry is empty)") + (
+        f" (and {others} of the other splits: ObjectNames(split=...))" if others else "")
 
 
 def _CheckExtent(spec: ObjectSpec, max_extent: float) -> None:
