@@ -1,8 +1,11 @@
 """Scanned meshes as they come: several parts, a hole through them, dense scans, thin necks.
 
-Every mesh is generated here with trimesh (nothing downloaded); the decomposition cache is
+Every mesh but one is generated here with trimesh (nothing downloaded; the one is a committed
+pybullet mesh, tests/data/README.md); the decomposition cache is
 redirected to a temporary folder.
 """
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -100,3 +103,12 @@ def test_a_bulb_with_a_thin_neck_stands_on_its_base(tmp_path):
     # at load (Drake would throw on its inertia), not deep in the plant.
     with pytest.raises(InvalidMeshError, match="crosses itself"):
         GetObjectSpec(_Save(BulbMesh(crossed=True), tmp_path / "crossed.stl"))
+
+
+def test_a_mesh_that_makes_coacd_abort_is_a_clear_error():
+    # pybullet 3.2.7's random_urdfs/662/662.obj (zlib licence, tests/data/README.md):
+    # CoACD aborts its process on a C++ assertion for it at this size; the decomposition
+    # runs in a child process, so this is an error the app reports, not a dead process.
+    path = Path(__file__).with_name("data") / "coacd_abort_662.obj"
+    with pytest.raises(InvalidMeshError, match="CoACD.* crashed"):
+        GetObjectSpec(path, target_size=0.07919404706496974)

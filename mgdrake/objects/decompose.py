@@ -12,6 +12,7 @@ import os
 import shutil
 import tempfile
 from collections.abc import Sequence
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 # open3d must be loaded before coacd: the other order makes `import open3d` fail with
@@ -24,6 +25,7 @@ import trimesh
 
 from mgdrake.errors import InvalidMeshError
 from mgdrake.objects.mesh import MeshHash, WriteObj
+from mgdrake.worker_pool import SpawnedPool
 
 # Bump when the cache layout or the decomposition recipe changes, so old entries are not
 # reused.
@@ -68,13 +70,20 @@ def ConvexDecomposition(
     Raises:
         InvalidMeshError: CoACD returned no pieces.
     """
-    parts = coacd.run_coacd(
-        coacd.Mesh(np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.faces, dtype=int)),
-        threshold=threshold,
-        max_convex_hull=max_pieces,
-        seed=seed,
-    )
-    pieces = [_CleanHull(np.asarray(vertices)) for vertices, _ in parts]
+    # CoACD runs in a child process: on some meshes it aborts the whole process on a C++
+    # assertion (measured: coacd 1.0.x on pybullet's random_urdfs/662), which no Python
+    # handler catches; here that becomes a clear error instead of a dead app.
+    with SpawnedPool(max_workers=1) as pool:
+        future = pool.submit(_RunCoacd, np.asarray(mesh.vertices, dtype=float),
+                             np.asarray(mesh.faces, dtype=int), threshold, max_pieces, seed)
+        try:
+            parts = future.result()
+        except BrokenProcessPool as error:
+            raise InvalidMeshError(
+                "convex decomposition (CoACD) crashed on this mesh; it usually has "
+                "self-intersecting or degenerate triangles: repair it (e.g. with manifold3d "
+                "or MeshLab) and export it again") from error
+    pieces = [_CleanHull(np.asarray(vertices)) for vertices in parts]
     pieces = [piece for piece in pieces if piece is not None]
     if not pieces:
         raise InvalidMeshError(
@@ -82,6 +91,15 @@ def ConvexDecomposition(
             "it is a closed solid with non-zero thickness)"
         )
     return pieces
+
+
+def _RunCoacd(vertices: np.ndarray, faces: np.ndarray, threshold: float, max_pieces: int,
+              seed: int) -> list[np.ndarray]:
+    """CoACD's parts' vertices (run in a worker process, see ``ConvexDecomposition``)."""
+    coacd.set_log_level("error")
+    parts = coacd.run_coacd(coacd.Mesh(vertices, faces), threshold=threshold,
+                            max_convex_hull=max_pieces, seed=seed)
+    return [np.asarray(v) for v, _ in parts]
 
 
 def SplitSupportPieces(
