@@ -20,7 +20,7 @@ NAMES = ObjectNames(split="ood_procedural")
 
 
 def test_the_split_holds_hand_sized_objects_with_provenance():
-    assert len(NAMES) >= 50
+    assert len(NAMES) >= 100
     provenance = json.loads((FOLDER / "provenance.json").read_text())
     assert len(provenance["sha256"]) == 64 and provenance["archive"] == "pybullet-3.2.7.tar.gz"
     assert "zlib" in (FOLDER / "LICENSE-pybullet.txt").read_text()
