@@ -27,8 +27,9 @@ from mgdrake.errors import (
     RegistryError,
     UnknownObjectError,
 )
-from mgdrake.objects.decompose import CachedConvexDecomposition
+from mgdrake.objects.decompose import CachedConvexDecomposition, DefaultCacheDir
 from mgdrake.objects.mesh import MESH_SUFFIXES, CentreAtCom, LoadMeshFile
+from mgdrake.objects.scan import LoadUserMesh
 
 if TYPE_CHECKING:
     from pydrake.multibody.tree import SpatialInertia
@@ -44,6 +45,10 @@ DEFAULT_MAX_EXTENT = 0.10  # m
 # and synthesis on it only burns time (a 1 mm cube ran DFC for minutes with no candidate).
 # The library's smallest object, the cube, is 4 cm across.
 MIN_EXTENT = 0.02  # m
+# The registry's splits: the library (objects/generate_objects.py) and a large procedural
+# out-of-domain set (objects/make_procedural.py), whose registry lives in its own folder.
+SPLITS = ("train", "ood", "ood_procedural")
+SPLIT_REGISTRIES = ("ood_procedural/objects.yaml",)
 
 
 @dataclass(frozen=True)
@@ -58,10 +63,13 @@ class ObjectSpec:
         name: The object's name (the registry name, or the file stem of a user mesh).
         visual_mesh: Absolute path to the watertight visual mesh (OBJ, with normals).
         collision_meshes: Absolute paths to the convex collision pieces, same frame.
-        scale: Uniform scale applied to the visual mesh and every collision piece.
+        scale: Uniform scale applied to the visual mesh and every collision piece. For a
+            user mesh it is the factor applied to the source file (its files keep the
+            source's units), so ``GetObjectSpec(path, scale=spec.scale)`` rebuilds the spec.
         mass: The mass in kg (already resolved from the density if needed).
         friction: Coulomb friction coefficient (static and dynamic).
-        split: ``"train"`` or ``"ood"`` for library objects, ``"user"`` for user meshes.
+        split: ``"train"`` or ``"ood"`` for library objects, ``"ood_procedural"`` for the
+            procedural set, ``"user"`` for user meshes.
     """
 
     name: str
@@ -189,25 +197,35 @@ def LoadRegistry(path: Path | None = None) -> dict[str, ObjectSpec]:
     """Reads the object registry.
 
     Args:
-        path: The registry YAML file; defaults to ``mgdrake.OBJECTS_DIR / "objects.yaml"``.
-            Mesh paths in it are relative to its folder.
+        path: The registry YAML file; defaults to ``mgdrake.OBJECTS_DIR / "objects.yaml"``,
+            followed by the split registries of ``SPLIT_REGISTRIES`` that exist. Mesh paths
+            in a file are relative to its folder.
 
     Returns:
         The objects by name, in file order.
 
     Raises:
-        RegistryError: The file is missing, is not valid YAML, or an entry is malformed.
+        RegistryError: The file is missing, is not valid YAML, an entry is malformed, or
+            two files name the same object.
         MeshNotFoundError: An entry names a mesh file that does not exist.
     """
-    path = Path(path if path is not None else mgdrake.OBJECTS_DIR / "objects.yaml").expanduser()
-    path = path.resolve()
-    if not path.is_file():
+    paths = [Path(path).expanduser().resolve()] if path is not None else [
+        (mgdrake.OBJECTS_DIR / "objects.yaml").resolve()] + [
+        p for p in (mgdrake.OBJECTS_DIR / r for r in SPLIT_REGISTRIES) if p.is_file()]
+    if not paths[0].is_file():
         raise RegistryError(
-            f"object registry not found: '{path}'; regenerate it with "
+            f"object registry not found: '{paths[0]}'; regenerate it with "
             "'python objects/generate_objects.py' or pass the right path"
         )
-    # Copy so callers cannot corrupt the cached dict.
-    return dict(_LoadRegistryCached(path, _Mtime(path)))
+    # Copy so callers cannot corrupt the cached dicts.
+    specs: dict[str, ObjectSpec] = {}
+    for file in paths:
+        more = _LoadRegistryCached(file, _Mtime(file))
+        if set(more) & set(specs):
+            raise RegistryError(f"object registry '{file}' names objects that another "
+                                f"registry has: {', '.join(sorted(set(more) & set(specs)))}")
+        specs.update(more)
+    return specs
 
 
 @functools.lru_cache(maxsize=8)
@@ -265,8 +283,9 @@ def _ParseEntry(entry: Any, *, index: int, root: Path, registry: Path) -> Object
     scale = Number("scale", 1.0)
     friction = Number("friction", DEFAULT_FRICTION)
     split = entry.get("split", "train")
-    if split not in ("train", "ood"):
-        raise RegistryError(f"{where}: 'split' must be 'train' or 'ood', got {split!r}")
+    if split not in SPLITS:
+        raise RegistryError(f"{where}: 'split' must be one of {', '.join(SPLITS)}, got "
+                            f"{split!r}")
     spec = ObjectSpec(
         name=name, visual_mesh=visual, collision_meshes=pieces, scale=scale, mass=1.0,
         friction=friction, split=split,
@@ -284,7 +303,7 @@ def ObjectNames(
     """Returns the registry's object names, optionally only those of one split.
 
     Args:
-        split: ``"train"``, ``"ood"``, or None for all.
+        split: one of ``SPLITS``, or None for all.
         registry: The registry; defaults to ``LoadRegistry()``.
 
     Returns:
@@ -309,9 +328,11 @@ def GetObjectSpec(
 ) -> ObjectSpec:
     """Resolves a registry name or a mesh path to an ObjectSpec.
 
-    A user mesh is validated, scaled, recentred at its centre of mass and decomposed into
-    convex pieces; the result is cached on disk (see ``CachedConvexDecomposition``), so
-    later calls with the same mesh and size are fast.
+    A user mesh is validated, made one solid of at most ``scan.MAX_FACES`` triangles
+    (``mgdrake.objects.scan``: debris dropped, shells joined, a dense scan decimated),
+    scaled, recentred at its centre of mass and decomposed into convex pieces; the result
+    is cached on disk (see ``CachedConvexDecomposition``), so later calls with the same
+    mesh and size are fast.
 
     Args:
         name_or_path: A registry name (``"duck"``) or a path to an ``.obj``, ``.stl`` or
@@ -365,8 +386,8 @@ def GetObjectSpec(
         if not path.exists() and not looks_like_path:
             raise UnknownObjectError(
                 f"unknown object '{text}': not a registry name and no such file; known "
-                f"objects: {', '.join(registry) or '(registry is empty)'}; or give a path to "
-                f"an {'/'.join(MESH_SUFFIXES)} mesh"
+                f"objects: {_Known(registry)}; or give a path to an "
+                f"{'/'.join(MESH_SUFFIXES)} mesh"
             )
         spec = _UserMeshSpec(
             path, scale=scale, target_size=target_size, max_extent=max_extent,
@@ -381,6 +402,14 @@ def GetObjectSpec(
     if friction is not None:
         spec = dataclasses.replace(spec, friction=float(friction))
     return spec
+
+
+def _Known(registry: dict[str, ObjectSpec]) -> str:
+    """The library's names, and how many more the large splits hold."""
+    library = [name for name, spec in registry.items() if spec.split in ("train", "ood")]
+    others = len(registry) - len(library)
+    return (", ".join(library) or "(registry is empty)") + (
+        f" (and {others} of the other splits: ObjectNames(split=...))" if others else "")
 
 
 def _CheckExtent(spec: ObjectSpec, max_extent: float) -> None:
@@ -416,19 +445,47 @@ def _UserMeshSpec(
     threshold: float,
     max_pieces: int,
 ) -> ObjectSpec:
-    """Validates, rescales, recentres and decomposes a user mesh file."""
+    """Validates, rescales, recentres and decomposes a user mesh file (memoised)."""
+    path = path.expanduser().resolve()
+
+    def Cached() -> ObjectSpec:
+        return _UserMeshSpecCached(
+            path, _Mtime(path), os.fspath(DefaultCacheDir()), scale=scale,
+            target_size=target_size, max_extent=max_extent, threshold=threshold,
+            max_pieces=max_pieces)
+
+    spec = Cached()
+    if not spec.visual_mesh.is_file():
+        # The disk cache was cleared under us: decompose again.
+        _UserMeshSpecCached.cache_clear()
+        spec = Cached()
+    return spec
+
+
+@functools.lru_cache(maxsize=64)
+def _UserMeshSpecCached(path: Path, mtime_ns: int, cache_dir: str, *, scale: float | None,
+                        target_size: float | None, max_extent: float, threshold: float,
+                        max_pieces: int) -> ObjectSpec:
+    """``_UserMeshSpec``, cached on the file (and its modification time) and the cache root:
+    every stage asks for the scene's specs again, and a scan takes a second to load."""
+    del mtime_ns  # Only part of the cache key.
     name = path.stem
-    mesh = LoadMeshFile(path, name=name)
+    mesh = LoadUserMesh(path, name=name)
     if target_size is not None:
         scale = target_size / float(np.max(mesh.extents))
-    if scale is not None and scale != 1.0:
+    scale = 1.0 if scale is None else float(scale)
+    if scale != 1.0:
         mesh.apply_scale(scale)
     mesh = CentreAtCom(mesh)
     # Check before decomposing: CoACD on a wrongly scaled mesh is wasted time.
     _RaiseIfNotGraspable(name, float(np.max(mesh.extents)), max_extent)
-    visual, pieces = CachedConvexDecomposition(mesh, threshold=threshold, max_pieces=max_pieces)
+    # The files keep the source file's units and the spec its scale, so that the scale a
+    # pre-grasp or a dataset records with the path (``ObjectSpec.scale``) rebuilds this spec.
+    visual, pieces = CachedConvexDecomposition(
+        mesh, threshold=threshold, max_pieces=max_pieces, file_scale=scale,
+        cache_dir=Path(cache_dir))
     spec = ObjectSpec(
-        name=name, visual_mesh=visual, collision_meshes=pieces, scale=1.0, mass=1.0,
+        name=name, visual_mesh=visual, collision_meshes=pieces, scale=scale, mass=1.0,
         friction=DEFAULT_FRICTION, split="user",
     )
     return dataclasses.replace(spec, mass=DEFAULT_DENSITY * spec.volume)
