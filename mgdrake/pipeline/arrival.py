@@ -35,7 +35,7 @@ from mgdrake.lifting.contacts import CachedHandModel, LinkFinger, PreGraspContac
 from mgdrake.planning.ik import IkConfig, SolveArmIk, UnreachableError
 from mgdrake.robot import HAND_INSTANCE
 
-RETRACTS_M = (0.003, 0.0015)  # normal back-offs tried after the openings [m]
+RETRACTS_M = (0.003, 0.0015)  # normal back-offs, the first candidates tried [m]
 ARRIVAL_GAP_M = 0.001  # how far clear a finger must be to count as clear [m]
 
 
@@ -108,14 +108,24 @@ def _RetractStep(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
             rows.append(-(R_WO @ n_O) @ J)  # along the outward normal
     if not rows:
         return np.zeros(len(columns)), lower, upper
-    A = np.array(rows)
-    for follower, leader, ratio, _ in hand_model.couplings:
+    couplings = [(follower, leader, ratio) for follower, leader, ratio, _ in hand_model.couplings]
+    return (_CoupledLeastSquaresStep(rows, np.ones(len(rows)), couplings, damping),
+            lower, upper)
+
+
+def _CoupledLeastSquaresStep(A: list[np.ndarray], b: np.ndarray,
+                             couplings: list[tuple[int, int, float]],
+                             damping: float) -> np.ndarray:
+    """The damped least-squares joint step with ``A @ step = b``, each coupled joint moving
+    with its leader (``couplings``: (follower column, leader column, ratio))."""
+    A = np.array(A)
+    for follower, leader, ratio in couplings:
         A[:, leader] += ratio * A[:, follower]
         A[:, follower] = 0.0
-    step = A.T @ np.linalg.solve(A @ A.T + damping * np.eye(len(rows)), np.ones(len(rows)))
-    for follower, leader, ratio, _ in hand_model.couplings:
+    step = A.T @ np.linalg.solve(A @ A.T + damping * np.eye(len(b)), np.asarray(b))
+    for follower, leader, ratio in couplings:
         step[follower] = ratio * step[leader]
-    return step, lower, upper
+    return step
 
 
 def RepelledFingers(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
@@ -157,7 +167,9 @@ def RepelledFingers(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
     for prefix in dict.fromkeys(name[:2] for name in names):
         rows = [i for i, name in enumerate(names) if name.startswith(prefix)]
         bodies = {planning.GetJointByName(names[i], hand).child_body().index() for i in rows}
-        couplings = [(f, l, r) for f, l, r, _ in hand_model.couplings if f in rows]
+        local = {i: k for k, i in enumerate(rows)}  # joint -> column of this finger's step
+        couplings = [(local[f], local[l], r) for f, l, r, _ in hand_model.couplings
+                     if f in local]
         q = np.array(q_pregrasp, dtype=float)
         q[columns] = fingers
         for _ in range(iterations):
@@ -172,14 +184,7 @@ def RepelledFingers(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
                 b.append(min_gap + margin - distance)
             if not A or max(b) <= margin:
                 break
-            A = np.array(A)
-            local = {i: k for k, i in enumerate(rows)}
-            for follower, leader, ratio in couplings:
-                A[:, local[leader]] += ratio * A[:, local[follower]]
-                A[:, local[follower]] = 0.0
-            step = A.T @ np.linalg.solve(A @ A.T + damping * np.eye(len(b)), np.array(b))
-            for follower, leader, ratio in couplings:
-                step[local[follower]] = ratio * step[local[leader]]
+            step = _CoupledLeastSquaresStep(A, np.array(b), couplings, damping)
             step *= min(1.0, max_step_rad / max(np.abs(step).max(), 1e-12))
             q[columns[rows]] = np.clip(q[columns[rows]] + step, lower[rows], upper[rows])
         fingers[rows] = q[columns[rows]]
@@ -275,9 +280,5 @@ def _BodiesClearance(planning: MultibodyPlant, context, q: np.ndarray, bodies: s
     """The smallest signed distance from ``bodies`` to anything at ``q`` (``horizon`` and
     above count as ``horizon``) [m]."""
     planning.SetPositions(context, q)
-    query = planning.get_geometry_query_input_port().Eval(context)
-    inspector = query.inspector()
-    return min([horizon] + [
-        pair.distance for pair in query.ComputeSignedDistancePairwiseClosestPoints(horizon)
-        if bodies & {planning.GetBodyFromFrameId(inspector.GetFrameId(g)).index()
-                     for g in (pair.id_A, pair.id_B)}])
+    return min([horizon] + [distance for *_, distance in
+                            _NearPairs(planning, context, bodies, horizon)])
