@@ -228,6 +228,36 @@ def test_crash_between_rename_and_manifest_is_adopted(tmp_path, monkeypatch):
     WriteShard(tmp_path, "second", batch)  # the resumed task rewriting it is fine
 
 
+def test_verify_waits_for_a_writer_between_rename_and_manifest(tmp_path, monkeypatch):
+    """A dataset checked while synthesis writes into it: the moment a shard is renamed but not
+    yet listed is not a damaged dataset, so the check waits for the writer's lock."""
+    import threading
+
+    WriteShard(tmp_path, "first", RandomBatch(2, ["cube"], seed=1))
+    renamed, release = threading.Event(), threading.Event()
+    write_manifest = ds._WriteManifest
+
+    def SlowManifest(out_dir, manifest):
+        renamed.set()
+        release.wait(10)
+        write_manifest(out_dir, manifest)
+
+    monkeypatch.setattr(ds, "_WriteManifest", SlowManifest)
+    writer = threading.Thread(target=WriteShard,
+                              args=(tmp_path, "second", RandomBatch(3, ["cube"], seed=2)))
+    writer.start()
+    assert renamed.wait(10) and (tmp_path / "shards" / "second.npz").exists()
+    result = {}
+    reader = threading.Thread(target=lambda: result.update(VerifyDataset(tmp_path)))
+    reader.start()
+    reader.join(0.5)
+    assert reader.is_alive()  # held by the writer's lock, not failing on the unlisted shard
+    release.set()
+    writer.join(10)
+    reader.join(10)
+    assert (result["tasks"], result["records"]) == (2, 5)
+
+
 def test_orphan_with_other_content_is_a_conflict(tmp_path, monkeypatch):
     with monkeypatch.context() as m:
         m.setattr(ds, "_WriteManifest", lambda *a: (_ for _ in ()).throw(OSError("crash")))

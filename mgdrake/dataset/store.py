@@ -464,10 +464,25 @@ def ReadShard(path: Path) -> GraspBatch:
 
 
 @contextlib.contextmanager
-def _Locked(out_dir: Path) -> Iterator[None]:
-    """Holds the dataset's exclusive lock; the kernel releases it if the process dies."""
-    with open(out_dir / LOCK_NAME, "a+b") as f:
-        fcntl.flock(f.fileno(), fcntl.LOCK_EX)
+def _Locked(out_dir: Path, *, shared: bool = False) -> Iterator[None]:
+    """Holds the dataset's lock; the kernel releases it if the process dies.
+
+    Args:
+        out_dir: the dataset directory.
+        shared: a reader's lock: many readers at once, but no writer between a shard's rename
+            and its manifest entry. A read-only directory that has no lock file has no writer
+            either, so a reader then goes on unlocked.
+    """
+    path = out_dir / LOCK_NAME
+    try:
+        f = open(path, "a+b")
+    except OSError:
+        if not shared or path.exists():
+            raise
+        yield
+        return
+    with f:
+        fcntl.flock(f.fileno(), fcntl.LOCK_SH if shared else fcntl.LOCK_EX)
         try:
             yield
         finally:
@@ -669,6 +684,14 @@ def VerifyDataset(out_dir: Path) -> dict:
     out_dir = Path(out_dir)
     if not (out_dir / MANIFEST_NAME).exists():
         raise DatasetError(f"{out_dir} is not a dataset: no {MANIFEST_NAME}")
+    # A reader's lock: a running writer renames a shard before it lists it, and that moment is
+    # not a damaged dataset.
+    with _Locked(out_dir, shared=True):
+        return _Verified(out_dir)
+
+
+def _Verified(out_dir: Path) -> dict:
+    """``VerifyDataset``'s check, under the caller's lock."""
     manifest = ReadManifest(out_dir)
     problems, records, combinations = [], 0, set()
     for task_key, entry in sorted(manifest["shards"].items()):
