@@ -178,12 +178,16 @@ class ReachPrefix:
         settle_s: time between the end of the reach and the lift's start [s].
         start_s: the simulation time at which the path starts (a second leg continues an
             earlier simulation) [s].
+        sample_times_s: the times (from the path's start) at which the reach source samples
+            the path (a replay plays a file's own points); None: every 10 ms
+            (``mgdrake.planning.execute.PlaybackTimes``).
     """
 
     planning: MultibodyPlant
     timed: TimedPath
     settle_s: float = 0.3
     start_s: float = 0.0
+    sample_times_s: np.ndarray | None = None
 
     @property
     def end_s(self) -> float:
@@ -211,6 +215,7 @@ class LiftEpisode:
         command_loggers: the lifter's commands as it issued them (``hand.desired_state``
             and ``arm.desired_state`` or ``base.desired_state``, logged every
             ``command_log_period_s`` from the start), by port name; empty without a period.
+        reach: the reach prefix the episode plays before the lift, or None.
     """
 
     diagram: Diagram
@@ -225,6 +230,7 @@ class LiftEpisode:
     pose_estimator: ObjectPoseEstimator | None = None
     pregrasp: PreGrasp | None = None
     command_loggers: dict[str, VectorLogSink] = field(default_factory=dict)
+    reach: ReachPrefix | None = None
 
 
 def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControllerConfig,
@@ -333,7 +339,8 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
         for name, port in commands.items()}
     if reach is not None:
         played = AddReachCommands(builder, station_plant=plant, planning=reach.planning,
-                                  timed=reach.timed, start_time=reach.start_s)
+                                  timed=reach.timed, start_time=reach.start_s,
+                                  times=reach.sample_times_s)
         for name, source in played.items():
             switch = builder.AddNamedSystem(f"{name}.switch", PhaseSwitch(
                 source.size(), switch_time=start_s))
@@ -380,7 +387,7 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
                        lifter=lifter, object_bodies=bodies, start_s=start_s,
                        end_s=start_s + duration, heights_logger=logger,
                        pose_estimator=estimator, pregrasp=pregrasp,
-                       command_loggers=command_loggers)
+                       command_loggers=command_loggers, reach=reach)
 
 
 def BuildEpisode(task: EpisodeTask, *, meshcat: Meshcat | None = None,

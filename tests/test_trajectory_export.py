@@ -1,5 +1,6 @@
 """The exported joint trajectory: the default run's export replays to a lift, its file
-matches the documented schema, and bad files and trajectories past a limit are refused.
+matches the documented schema, and bad files and trajectories past a limit are refused; a
+run with closed-loop acquisition exports its closing leg and replays to the same outcome.
 
 The default run starts from the Default scenario's saved proposals
 (``tests/data/default_pregrasps.yaml``), so only the reach planning and one arm trial are
@@ -8,18 +9,23 @@ simulated (about a minute); the replays and the checks reuse its file.
 
 import csv
 import json
+import warnings
 from pathlib import Path
 
 import jsonschema
 import numpy as np
 import pytest
 
+from mgdrake.pipeline.acquire import AcquisitionWarning
+from mgdrake.pipeline.replay import ReplayTrajectory
+from mgdrake.pipeline.run import LoadPipelineScenario, RunPipeline
 from mgdrake.planning.driver_joints import (
     DefaultDriverJoints,
     JointLimitError,
     LoadDriverJointsConfig,
     RobotPlant,
 )
+from mgdrake.planning.execute import PlaybackTimes
 from mgdrake.planning.joint_trajectory import (
     SCHEMA_FILE,
     LoadJointTrajectory,
@@ -190,3 +196,44 @@ def test_the_driver_joints_cover_the_models_actuators_within_its_ranges():
     rng = np.random.default_rng(0)
     values = rng.uniform(-1, 1, (4, 26))
     np.testing.assert_allclose(joints.FromActuators(*joints.ToActuators(values)), values)
+
+
+def test_a_run_with_closed_loop_acquisition_exports_its_closing_leg_and_replays(tmp_path):
+    # The default scene's saved proposals, the first reachable one, no cameras in the lift:
+    # the cameras look once after the approach, the pre-grasp is re-solved and the closing
+    # leg re-planned (about 15 s, the replay 5 s).
+    scenario = LoadPipelineScenario("Default", text=f"""{{
+        proposal: {{pregrasps: {DEFAULT_PREGRASPS}}}, selection: {{arm_trials: 0}},
+        lift: {{cameras: false, object_poses: privileged}},
+        acquisition: {{mode: look_again}}}}""")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AcquisitionWarning)
+        report = RunPipeline(scenario, export_trajectory=True, progress=lambda line: None)
+    outcome, trajectory = report.outcome, report.trajectory
+    assert report.trials[0].acquisition["solved"] and trajectory is not None, report.error
+    closing = outcome.closing_leg
+    path, _ = trajectory.Save(tmp_path / "acquired.json")
+    data = json.loads(path.read_text())
+    jsonschema.validate(data, json.loads(SCHEMA_FILE.read_text()))
+    loaded = LoadJointTrajectory(path)
+    assert [p.name for p in loaded.phases] == ["approach", "closing_leg", "close", "lift"]
+    leg = loaded.PhaseOf("closing_leg")
+    assert leg.start_s == pytest.approx(closing.start_s)
+    assert leg.end_s == pytest.approx(closing.end_s)
+    # The leg's points are the closing path the second diagram played, where it sampled it.
+    rows = [k for k, name in enumerate(loaded.PointPhases()) if name == "closing_leg"]
+    assert len(rows) == len(PlaybackTimes(closing.timed.duration, start_time=closing.start_s))
+    joints = DefaultDriverJoints()
+    np.testing.assert_allclose(
+        loaded.positions[rows[-1]],
+        joints.FromPlant(closing.planning, closing.timed.Position(closing.timed.duration)),
+        atol=1e-12)
+    loaded.CheckLimits(LoadDriverJointsConfig())
+    replayed = ReplayTrajectory(loaded)
+    # Open-loop, the replay is the run again: the same outcome, the objects' rise from
+    # their start (the run's success monitor starts again in its second diagram) the same
+    # to 1e-4 m (5e-7 to 1.2e-5 m measured).
+    assert replayed.success == outcome.success
+    np.testing.assert_allclose(list(replayed.object_heights_m.values()),
+                               outcome.heights_m[-1], atol=1e-4)
+    assert replayed.palm_tracking_error_mm["max"] < PALM_TRACKING_BOUND_MM

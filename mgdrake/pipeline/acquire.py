@@ -260,7 +260,8 @@ def FrictionAndMassOnly(perturbation: Perturbation | None) -> Perturbation | Non
 def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConfig,
                  config: AcquisitionConfig, perturbation: Perturbation | None = None,
                  policy=None, station_config: LiftingStationConfig,
-                 meshcat=None, log_period_s: float | None = None
+                 meshcat=None, log_period_s: float | None = None,
+                 command_log_period_s: float | None = None
                  ) -> tuple[LiftEpisode, Acquisition]:
     """After the approach, estimates, re-plans and builds the closing leg plus the lift.
 
@@ -276,9 +277,11 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
         station_config: the station's cameras (the same as the approach's).
         meshcat: the second episode draws into it too.
         log_period_s: log ``lift_heights`` of the second episode.
+        command_log_period_s: log the second episode's lifter commands (for the export).
 
     Returns:
-        (the second episode, continuing from the approach's state and time; what happened).
+        (the second episode, continuing from the approach's state and time, its ``reach``
+        the closing leg; what happened).
 
     Raises:
         AcquisitionError: the approach has no pose estimator (a station without cameras).
@@ -317,7 +320,7 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
         pregrasp=corrected, hand="arm", controller=controller,
         perturbation=FrictionAndMassOnly(perturbation), station_config=station_config,
         policy=policy, meshcat=meshcat, log_period_s=log_period_s, q_start=q_now,
-        reach=ReachPrefix(planning=reach.planning, timed=closing, settle_s=config.settle_s,
+        command_log_period_s=command_log_period_s, reach=ReachPrefix(planning=reach.planning, timed=closing, settle_s=config.settle_s,
                           start_s=context.get_time()))
     lift.plant.SetVelocities(lift.plant.GetMyMutableContextFromRoot(lift.context),
                              plant.GetVelocities(plant_context))

@@ -2,7 +2,9 @@
 
 The approach is the reach as the simulation played it: the ruckig-timed path of the arm
 and the hand (``reach.timed``) sampled at the times the station's reach source samples it
-(``mgdrake.planning.execute.PlaybackTimes``), its last point held over the settle. The close
+(``mgdrake.planning.execute.PlaybackTimes``), its last point held over the settle. With
+closed-loop acquisition (``mgdrake.pipeline.acquire``), the closing leg it planned after the
+approach follows, sampled the same way from its start (phase ``closing_leg``). The close
 and lift phases are the lifter's commands as the simulation logged them, one per control
 period (``mgdrake.pipeline.simulate.IssuedCommands``): the controller's (or the learned
 policy's) outputs, not a re-derivation. Both are mapped to the drivers' joints
@@ -12,7 +14,6 @@ is ``docs/TRAJECTORY_FORMAT.md``.
 
 import numpy as np
 
-from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.provenance import ProcessStamp
 from mgdrake.pipeline.reach import Reach
 from mgdrake.pipeline.simulate import EpisodeOutcome
@@ -22,13 +23,19 @@ from mgdrake.planning.joint_trajectory import INTERPOLATIONS, JointTrajectory, P
 from mgdrake.provenance import RunProvenance
 
 
-class TrajectoryExportError(MgdrakeError, RuntimeError):
-    """The run cannot be exported (e.g. it had a closing leg, which the format lacks)."""
+def _PlayedPoints(joints, planning, timed, *, start_s: float) -> tuple[np.ndarray, ...]:
+    """(times [s], positions, velocities) of a timed path where the reach source sampled it
+    (``PlaybackTimes`` from ``start_s``), in driver joints."""
+    times = PlaybackTimes(timed.duration, start_time=start_s)
+    return (start_s + times,
+            joints.FromPlant(planning, np.stack([timed.Position(t) for t in times])),
+            joints.FromPlant(planning, np.stack([timed.Velocity(t) for t in times])))
 
 
 def ExportTrajectory(reach: Reach, outcome: EpisodeOutcome, *,
                      control_rate_hz: float) -> JointTrajectory:
-    """The executed reach and lift as one checked joint trajectory.
+    """The executed reach, closing leg (closed-loop acquisition's, when it ran) and lift as
+    one checked joint trajectory.
 
     Args:
         reach: the executed reach (its timed path and planning plant).
@@ -36,23 +43,23 @@ def ExportTrajectory(reach: Reach, outcome: EpisodeOutcome, *,
         control_rate_hz: the lifter's control rate (the simulation's log period).
 
     Raises:
-        TrajectoryExportError: the outcome has no issued commands (a run with closed-loop
-            acquisition's closing leg).
         JointLimitError: a point exceeds a driver joint's limit (joint, time and limit
             named).
     """
-    if outcome.commands is None:
-        raise TrajectoryExportError(
-            "the trajectory export covers runs whose lift follows the reach directly "
-            "(acquisition.mode: off); this run had a closing leg")
     joints = DefaultDriverJoints()
     ends = outcome.phase_ends_s
     start_s, squeeze_end_s, end_s = ends["settle"], ends["squeeze"], ends["hold"]
-    reach_times = PlaybackTimes(reach.timed.duration)
-    reach_q = joints.FromPlant(reach.planning,
-                               np.stack([reach.timed.Position(t) for t in reach_times]))
-    reach_v = joints.FromPlant(reach.planning,
-                               np.stack([reach.timed.Velocity(t) for t in reach_times]))
+    reach_t, reach_q, reach_v = _PlayedPoints(joints, reach.planning, reach.timed,
+                                              start_s=0.0)
+    spans = {"approach": (0.0, start_s)}
+    cubic = [(reach_t, reach_q, reach_v)]
+    closing = outcome.closing_leg
+    if closing is not None:
+        # The second diagram's reach source: the closing leg from where the arm and hand
+        # were at the end of the approach's settle, its last point held over its settle.
+        spans = {"approach": (0.0, closing.start_s), "closing_leg": (closing.start_s, start_s)}
+        cubic.append(_PlayedPoints(joints, closing.planning, closing.timed,
+                                   start_s=closing.start_s))
     # The command in force at the switch is the last one issued before it: it starts the
     # close phase at the switch itself.
     period = 1.0 / control_rate_hz
@@ -63,15 +70,16 @@ def ExportTrajectory(reach: Reach, outcome: EpisodeOutcome, *,
     n_arm, n_hand = arm.shape[1] // 2, hand.shape[1] // 2
     lift_q = joints.FromActuators(arm[:, :n_arm], hand[:, :n_hand])
     lift_v = joints.FromActuators(arm[:, n_arm:], hand[:, n_hand:])
-    before = reach_times < start_s - 1e-9  # a reach that ends at the switch hands over
-    spans = {"approach": (0.0, start_s), "close": (start_s, squeeze_end_s),
-             "lift": (squeeze_end_s, end_s)}
+    # A leg that ends at the next phase's start hands over to it.
+    played = [[x[t < spans[name][1] - 1e-9] for x in (t, q, v)]
+              for name, (t, q, v) in zip(spans, cubic)]
+    spans.update(close=(start_s, squeeze_end_s), lift=(squeeze_end_s, end_s))
     stamp = RunProvenance()
     trajectory = JointTrajectory(
         joint_names=joints.names, arm_joints=joints.num_arm,
-        times_s=np.concatenate([reach_times[before], lift_times]),
-        positions=np.concatenate([reach_q[before], lift_q]),
-        velocities=np.concatenate([reach_v[before], lift_v]),
+        times_s=np.concatenate([t for t, _, _ in played] + [lift_times]),
+        positions=np.concatenate([q for _, q, _ in played] + [lift_q]),
+        velocities=np.concatenate([v for _, _, v in played] + [lift_v]),
         phases=[Phase(name, *spans[name], INTERPOLATIONS[name]) for name in spans],
         control_rate_hz=float(control_rate_hz), scene=reach.pregrasp.scene,
         provenance={"commit": stamp["commit"], "dirty": stamp["dirty"],

@@ -1,9 +1,11 @@
 """Open-loop replay of an exported joint trajectory in the simulated station.
 
 ``ReplayTrajectory(trajectory)`` rebuilds the run's scene from the file's scene block and
-plays the file's points, with no controller and no feedback: the approach through the same
-reach source as the pipeline (``systems.lift_episode.ReachPrefix``, cubic Hermite through
-the points), then the close and lift points held one control period each
+plays the file's points, with no controller and no feedback: the approach (and the closing
+leg, where closed-loop acquisition ran) through the same reach source as the pipeline
+(``systems.lift_episode.ReachPrefix``, cubic Hermite through the points, each leg's last
+point held until the next leg starts), then the close and lift points held one control
+period each
 (``systems.command_player.CommandPlayer``), as a real cell would play the file. An optional
 perturbation (object moves, friction, mass: ``mgdrake.lifting.perturbation``) asks what
 open-loop execution does where the world differs from the plan. ``ReplayTrials`` runs the
@@ -31,6 +33,10 @@ from mgdrake.planning.driver_joints import (
 )
 from mgdrake.planning.joint_trajectory import JointTrajectory, LoadJointTrajectory
 from mgdrake.robot import WRIST_JOINTS, FingerJointNames
+
+# A leg's last target holds until this long before the next leg's first: the step between
+# them falls between two of the plant's 10 ms steps, as it did between the run's diagrams.
+HOLD_UNTIL_S = 1e-6
 from systems.command_player import CommandPlayer
 from systems.episode_funnel import RecordEpisode
 from systems.lift_episode import BuildLiftEpisode, ReachPrefix
@@ -95,11 +101,20 @@ def ReplayTrajectory(trajectory: JointTrajectory, *, perturbation: Perturbation 
         meshcat: record the replay into it.
     """
     joints = DefaultDriverJoints()
-    approach, close = trajectory.PhaseOf("approach"), trajectory.PhaseOf("close")
-    reach_rows = trajectory.times_s < close.start_s - 1e-9
-    lift_rows = ~reach_rows
-    path = SampledPath(trajectory.times_s[reach_rows], trajectory.positions[reach_rows],
-                       trajectory.velocities[reach_rows])
+    close = trajectory.PhaseOf("close")
+    legs = trajectory.CubicPhases()
+    times, positions, velocities = [], [], []
+    for k, (phase, rows) in enumerate(legs):
+        times.append(trajectory.times_s[rows])
+        positions.append(trajectory.positions[rows])
+        velocities.append(trajectory.velocities[rows])
+        if k + 1 < len(legs):  # the leg's last point holds until the next leg starts
+            times.append([phase.end_s - HOLD_UNTIL_S])
+            positions.append(positions[-1][-1:])
+            velocities.append(velocities[-1][-1:])
+    times = np.concatenate(times)
+    path = SampledPath(times, np.concatenate(positions), np.concatenate(velocities))
+    lift_rows = trajectory.times_s >= close.start_s - 1e-9
     arm_q, hand_q = joints.ToActuators(trajectory.positions[lift_rows])
     arm_v, hand_v = joints.ToActuators(trajectory.velocities[lift_rows])
     fingers = [k for k, name in enumerate(joints.HandActuatorNames())
@@ -121,8 +136,8 @@ def ReplayTrajectory(trajectory: JointTrajectory, *, perturbation: Perturbation 
         pregrasp=pregrasp, hand="arm", controller=LiftControllerConfig(
             rate_hz=trajectory.control_rate_hz, object_poses="privileged"),
         perturbation=perturbation, station_config=config, meshcat=meshcat, player=player,
-        reach=ReachPrefix(planning=plant, timed=path,
-                          settle_s=close.start_s - approach.start_s - path.duration))
+        reach=ReachPrefix(planning=plant, timed=path, settle_s=close.start_s - path.duration,
+                          sample_times_s=times))
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=False)
     start = time.perf_counter()

@@ -12,7 +12,8 @@ gives the heights over time and the per-phase funnel of where an object was lost
 closed-loop acquisition (``mgdrake.pipeline.acquire``) a second diagram continues the first
 after the reach: the closing leg and the lift. With a Meshcat, the whole episode is
 recorded for an offline HTML page. The lifter's commands are logged as it issued them
-(``IssuedCommands``), for the exported trajectory (``mgdrake.pipeline.export``).
+(``IssuedCommands``), and the closing leg kept as it was played, for the exported
+trajectory (``mgdrake.pipeline.export``).
 """
 
 import time
@@ -87,8 +88,9 @@ class EpisodeOutcome:
         camera_image: an RGB frame at the end, from the station's overview camera (the
             first camera if it has none; None without cameras).
         seconds: wall time of the simulation [s].
-        commands: the lifter's issued commands (``IssuedCommands``), or None where the run
-            had a closing leg (closed-loop acquisition), which the export does not cover.
+        commands: the lifter's issued commands (``IssuedCommands``).
+        closing_leg: closed-loop acquisition's closing leg as the second diagram played it
+            (its timed path, start and settle), or None when the lift followed the reach.
     """
 
     success: bool
@@ -103,6 +105,7 @@ class EpisodeOutcome:
     camera_image: np.ndarray | None = None
     seconds: float = 0.0
     commands: IssuedCommands | None = None
+    closing_leg: ReachPrefix | None = None
 
 
 def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
@@ -146,7 +149,8 @@ def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
         approach = RecordEpisode(first, period_s=period, until_s=first.start_s)
         episode, info = AcquireGrasp(first, reach=reach, controller=controller,
                                      config=acquisition, perturbation=perturbation,
-                                     policy=policy, station_config=config, meshcat=meshcat)
+                                     policy=policy, station_config=config, meshcat=meshcat,
+                                     command_log_period_s=period)
         record = ConcatenateRecords(approach, RecordEpisode(episode, period_s=period))
         executed = episode.pregrasp
     else:
@@ -175,4 +179,5 @@ def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
         # comes after it).
         max_object_displacement_mm=float(max(funnel.world_mm["settle"])), funnel=funnel,
         phase_ends_s=phases.Ends(), acquisition=info, camera_image=image, seconds=seconds,
-        commands=None if acquisition.closes else ReadIssuedCommands(first, period_s=period))
+        commands=ReadIssuedCommands(episode, period_s=period),
+        closing_leg=episode.reach if acquisition.closes else None)

@@ -65,8 +65,8 @@ def PlaybackTimes(duration: float, *, rate: float = PLAYBACK_RATE_HZ,
 
 def AddReachCommands(builder: DiagramBuilder, *, station_plant: MultibodyPlant,
                      planning: MultibodyPlant, timed: TimedPath,
-                     rate: float = PLAYBACK_RATE_HZ,
-                     start_time: float = 0.0) -> dict[str, OutputPort]:
+                     rate: float = PLAYBACK_RATE_HZ, start_time: float = 0.0,
+                     times: np.ndarray | None = None) -> dict[str, OutputPort]:
     """Adds the played reach (a TrajectorySource and selector gains) to a diagram.
 
     Args:
@@ -77,11 +77,14 @@ def AddReachCommands(builder: DiagramBuilder, *, station_plant: MultibodyPlant,
         rate: sampling rate of the played trajectory [Hz].
         start_time: the simulation time at which the path starts (it holds its first
             configuration before) [s].
+        times: the sample times from the path's start (increasing); None:
+            ``PlaybackTimes(timed.duration, rate=rate, start_time=start_time)``.
 
     Returns:
         {"arm.desired_state": port, "hand.desired_state": port}: the reach's commands.
     """
-    times = PlaybackTimes(timed.duration, rate=rate, start_time=start_time)
+    if times is None:
+        times = PlaybackTimes(timed.duration, rate=rate, start_time=start_time)
     q = np.stack([timed.Position(t) for t in times], axis=1)
     v = np.stack([timed.Velocity(t) for t in times], axis=1)
     source = builder.AddNamedSystem("reach", TrajectorySource(

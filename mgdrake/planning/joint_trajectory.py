@@ -2,8 +2,8 @@
 
 ``JointTrajectory`` holds what a real cell needs to play a run and what the simulation
 needs to replay it: the driver joints' names (``mgdrake.planning.driver_joints``), timed
-points (positions and velocities), the phases (approach, close, lift, with how to
-interpolate between their points) and the scene the run was planned in. The format is
+points (positions and velocities), the phases (approach, closed-loop acquisition's
+closing leg when it ran, close, lift, with how to interpolate between their points) and the scene the run was planned in. The format is
 ``docs/TRAJECTORY_FORMAT.md``; ``joint_trajectory.schema.json`` (beside this file) is its
 JSON Schema, which ``LoadJointTrajectory`` checks before the checks a schema cannot state
 (lengths, time order, finite numbers).
@@ -27,10 +27,12 @@ from mgdrake.scene import TabletopScene
 FORMAT = "mgdrake.joint_trajectory"
 VERSION = 1
 SCHEMA_FILE = Path(__file__).with_name("joint_trajectory.schema.json")
-PHASES = ("approach", "close", "lift")
-# The reach is a dense sampling of a smooth path (interpolate it cubically, with the
-# velocities); the controller's targets are held from one control period to the next.
-INTERPOLATIONS = {"approach": "cubic", "close": "hold", "lift": "hold"}
+PHASES = ("approach", "closing_leg", "close", "lift")  # closing_leg: only where it ran
+# The reach and the closing leg are dense samplings of smooth paths (interpolate them
+# cubically, with the velocities); the controller's targets are held from one control
+# period to the next.
+INTERPOLATIONS = {"approach": "cubic", "closing_leg": "cubic", "close": "hold",
+                  "lift": "hold"}
 
 
 class TrajectoryFileError(MgdrakeError, ValueError):
@@ -42,7 +44,8 @@ class Phase:
     """One phase of the run.
 
     Attributes:
-        name: "approach" (the reach and its settle), "close" (the fingers close on the
+        name: "approach" (the reach and its settle), "closing_leg" (closed-loop
+            acquisition's closing leg and its settle), "close" (the fingers close on the
             objects) or "lift" (the lift and the hold at the top).
         start_s, end_s: its span [s].
         interpolation: "cubic" (Hermite, from positions and velocities) or "hold" (each
@@ -65,7 +68,7 @@ class JointTrajectory:
         times_s: (N,) each point's time from the start [s], increasing.
         positions: (N, J) targets [rad].
         velocities: (N, J) target velocities [rad/s].
-        phases: approach, close, lift.
+        phases: approach, closing_leg (where acquisition ran), close, lift.
         control_rate_hz: the controller's rate (the close and lift points') [Hz].
         scene: the scene the run was planned in.
         provenance: the code version and run that made it.
@@ -151,31 +154,39 @@ class JointTrajectory:
                         f"{values[i]:.4g} {unit} is {limit} (the limits: "
                         f"mgdrake/planning/driver_joints.yaml)")
 
+    def CubicPhases(self) -> list[tuple[Phase, np.ndarray]]:
+        """Each cubic phase (the approach, the closing leg) and its points (a mask)."""
+        return [(p, (self.times_s >= p.start_s - 1e-9) & (self.times_s < p.end_s - 1e-9))
+                for p in self.phases if p.interpolation == "cubic"]
+
     def Resample(self, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
         """The targets every 1/rate_hz seconds, interpolated as each phase says (e.g. 500 Hz
         for UR RTDE ``servoJ``).
 
-        The approach is a cubic Hermite spline through its points' positions and velocities
-        (its last point held to the close phase's start); the close and lift points are
-        joined linearly: held at a higher rate, their targets would step every control
-        period (at 500 Hz, ten times the speeds the limits were checked at).
+        A cubic phase (the approach, the closing leg) is a cubic Hermite spline through its
+        points' positions and velocities, its last point held to the next phase's start;
+        the close and lift points are joined linearly: held at a higher rate, their targets
+        would step every control period (at 500 Hz, ten times the speeds the limits were
+        checked at).
 
         Returns:
             (times (M,) [s], positions (M, J) [rad]), from 0 to the lift phase's end.
         """
         from scipy.interpolate import CubicHermiteSpline  # deferred: only for resampling
         times = np.arange(0.0, self.duration_s + 0.5 / rate_hz, 1.0 / rate_hz)
-        close_start = self.PhaseOf("close").start_s
-        approach = self.times_s < close_start - 1e-9
-        spline = CubicHermiteSpline(self.times_s[approach], self.positions[approach],
-                                    self.velocities[approach])
-        reaching = times < close_start - 1e-9
         positions = np.empty((len(times), len(self.joint_names)))
-        positions[reaching] = spline(np.minimum(times[reaching], self.times_s[approach][-1]))
-        lifting = ~approach
+        held = np.ones(len(self.times_s), dtype=bool)
+        sampled = np.ones(len(times), dtype=bool)
+        for phase, rows in self.CubicPhases():
+            spline = CubicHermiteSpline(self.times_s[rows], self.positions[rows],
+                                        self.velocities[rows])
+            inside = (times >= phase.start_s - 1e-9) & (times < phase.end_s - 1e-9)
+            positions[inside] = spline(np.minimum(times[inside], self.times_s[rows][-1]))
+            held &= ~rows
+            sampled &= ~inside
         for k in range(positions.shape[1]):
-            positions[~reaching, k] = np.interp(times[~reaching], self.times_s[lifting],
-                                                self.positions[lifting, k])
+            positions[sampled, k] = np.interp(times[sampled], self.times_s[held],
+                                              self.positions[held, k])
         return times, positions
 
     def Save(self, path: Path) -> tuple[Path, Path]:
@@ -238,16 +249,19 @@ def ValidateTrajectoryJson(data: object, *, where: str = "the trajectory") -> No
     for a, b in itertools.pairwise(phases):
         if not a["start_s"] <= a["end_s"] == b["start_s"] <= b["end_s"]:
             raise TrajectoryFileError(f"{where}: the phases must follow one another "
-                                      f"(approach, close, lift; each ending where the next "
-                                      f"starts)")
+                                      f"(approach, closing_leg, close, lift; each ending "
+                                      f"where the next starts)")
     times = [p["time_from_start"] for p in data["points"]]
     if times[0] != phases[0]["start_s"] or times[-1] > phases[-1]["end_s"] + 1e-9:
         raise TrajectoryFileError(f"{where}: the points must start where the approach "
                                   f"starts and end by the lift phase's end")
-    close_start = phases[1]["start_s"]
-    if sum(t < close_start for t in times) < 2 or times[-1] < close_start:
-        raise TrajectoryFileError(f"{where}: it needs two approach points or more and a "
-                                  f"close or lift point")
+    starts = [p["start_s"] for p in phases] + [math.inf]
+    for k, phase in enumerate(phases):
+        count = sum(starts[k] <= t < starts[k + 1] for t in times)
+        if count < (2 if INTERPOLATIONS[phase["name"]] == "cubic" else 1):
+            raise TrajectoryFileError(f"{where}: it needs two points or more in each cubic "
+                                      f"phase and one or more in each other "
+                                      f"('{phase['name']}' has {count})")
 
 
 def TrajectoryFromJson(data: dict, *, where: str = "the trajectory") -> JointTrajectory:
