@@ -52,12 +52,14 @@ from pydrake.all import (
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp
+from mgdrake.lifting.base_lift import ArmLiftDuration
 from mgdrake.lifting.controller_config import POLICY, LiftControllerConfig
 from mgdrake.lifting.perturbation import ApplyPerturbation, Perturbation, PerturbScene
 from mgdrake.lifting.policy import LoadPolicyCheckpoint, PolicyCheckpointError
+from mgdrake.planning.driver_joints import LoadDriverJointsConfig
 from mgdrake.planning.execute import AddReachCommands, StationPositions
 from mgdrake.planning.timing import TimedPath
-from mgdrake.robot import HAND_INSTANCE, FingerJointNames
+from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE, FingerJointNames
 from mgdrake.station import Scenario
 from systems.lift_controller import LiftController
 from systems.lift_policy import AddLiftPolicy
@@ -216,6 +218,8 @@ class LiftEpisode:
             and ``arm.desired_state`` or ``base.desired_state``, logged every
             ``command_log_period_s`` from the start), by port name; empty without a period.
         reach: the reach prefix the episode plays before the lift, or None.
+        controller: the controller settings the lifter runs on (its lift stretched where
+            the arm's limits ask: ``ArmLiftWithinLimits``), or None for a player.
     """
 
     diagram: Diagram
@@ -231,6 +235,30 @@ class LiftEpisode:
     pregrasp: PreGrasp | None = None
     command_loggers: dict[str, VectorLogSink] = field(default_factory=dict)
     reach: ReachPrefix | None = None
+    controller: LiftControllerConfig | None = None
+
+
+def ArmLiftWithinLimits(plant: MultibodyPlant, *, q_start: np.ndarray,
+                        controller: LiftControllerConfig) -> LiftControllerConfig:
+    """``controller`` with its lift (``lift_s``) stretched until the arm's commanded joint
+    speeds and accelerations stay within the UR10e driver's limits that every exported
+    trajectory is checked against (``mgdrake/planning/driver_joints.yaml``); unchanged where
+    they already do.
+
+    Args:
+        plant: the arm-variant station plant.
+        q_start: its positions where the lift starts (the commanded ones: the reach's end).
+        controller: the model-based controller's settings.
+    """
+    limits = {j.model_joints[0]: j for j in LoadDriverJointsConfig().arm}
+    arm = [limits[plant.get_joint_actuator(i).joint().name()]
+           for i in plant.GetJointActuatorIndices(plant.GetModelInstanceByName(ARM_INSTANCE))]
+    lift_s = ArmLiftDuration(plant, q_start, height=controller.lift_height_m,
+                             duration=controller.lift_s,
+                             max_velocity=[j.max_velocity for j in arm],
+                             max_acceleration=[j.max_acceleration for j in arm],
+                             period_s=1.0 / controller.rate_hz)
+    return controller if lift_s == controller.lift_s else replace(controller, lift_s=lift_s)
 
 
 def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControllerConfig,
@@ -257,8 +285,10 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
     Args:
         pregrasp: the pre-grasp.
         hand: "floating" (the paper's protocol) or "arm".
-        controller: the model-based controller's settings (and the episode's timeline); with
-            a ``policy``, its reference's settings.
+        controller: the model-based controller's settings (and the episode's timeline; on
+            the arm its lift is stretched where the arm's limits ask,
+            ``ArmLiftWithinLimits``: the episode's ``controller``); with a ``policy``, its
+            reference's settings.
         perturbation: the trial's object moves, friction and mass (None: the planned scene).
         station_config: cameras, point cloud and success height (its ``station`` is replaced
             by the episode's scenario); default: no cameras.
@@ -317,6 +347,8 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
             q_start = _ArmStart(station, pregrasp) if hand == "arm" else q_default
         q_lift = q_start
         start_s = controller.start_time_s
+    if hand == "arm" and player is None and policy is None:
+        controller = ArmLiftWithinLimits(plant, q_start=q_lift, controller=controller)
     duration = controller.duration_s
     if player is not None:
         lifter = builder.AddNamedSystem("player", player)
@@ -387,7 +419,9 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
                        lifter=lifter, object_bodies=bodies, start_s=start_s,
                        end_s=start_s + duration, heights_logger=logger,
                        pose_estimator=estimator, pregrasp=pregrasp,
-                       command_loggers=command_loggers, reach=reach)
+                       command_loggers=command_loggers, reach=reach,
+                       controller=None if player is not None else replace(
+                           controller, start_time_s=start_s))
 
 
 def BuildEpisode(task: EpisodeTask, *, meshcat: Meshcat | None = None,

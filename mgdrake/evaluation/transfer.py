@@ -190,7 +190,7 @@ def ArmTrial(variant: str, reach, *, controller, perturbation) -> dict:
         executed, acquisition = episode.pregrasp, dataclasses.asdict(info)
     funnel = PhaseFunnel(record, pregrasp, PhaseTimes(
         approach_end_s=reach.timed.duration, lift_start_s=episode.start_s,
-        squeeze_s=controller.squeeze_s, lift_s=controller.lift_s, end_s=episode.end_s),
+        squeeze_s=controller.squeeze_s, lift_s=episode.controller.lift_s, end_s=episode.end_s),
         executed=executed)
     out = dataclasses.asdict(funnel)
     if acquisition is not None:

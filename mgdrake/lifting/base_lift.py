@@ -12,7 +12,13 @@ Two ways to command it, one per station variant:
 
 Both take the commanded start positions of the driven joints (the ``base.desired_state`` or
 ``arm.desired_state`` order: actuator order) and return (q_d, v_d) at time ``t`` of the lift.
+
+``ArmLiftDuration`` stretches the arm's lift until its commanded joint speeds and
+accelerations stay within given limits: the commanded profile is a function of the start
+configuration only, so it is checked before it is executed.
 """
+
+import math
 
 import numpy as np
 from pydrake.all import JacobianWrtVariable, MultibodyPlant, RigidTransform
@@ -118,3 +124,44 @@ class ArmPalmLift:
         q = self._plant.GetPositions(self._context)
         q[self._arm_q] = q_arm
         return q
+
+
+# The commanded profile is checked every 5 ms (its 20 ms control-period differences are
+# means over four of these steps) and fitted 2 % under the limits (the differential IK's
+# per-period corrections make the profile only nearly a time scaling of one path).
+LIFT_CHECK_STEP_S = 0.005
+LIFT_LIMIT_MARGIN = 0.98
+
+
+def ArmLiftPeaks(plant: MultibodyPlant, q_start: np.ndarray, *, height: float,
+                 duration: float, step_s: float = LIFT_CHECK_STEP_S
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Each arm joint's largest commanded speed [rad/s] and acceleration [rad/s^2] over an
+    ``ArmPalmLift`` (actuator order), its targets sampled every ``step_s``."""
+    lift = ArmPalmLift(plant, q_start, height=height, duration=duration)
+    v = np.array([lift.Targets(t)[1] for t in np.arange(0.0, duration + step_s, step_s)])
+    return np.abs(v).max(axis=0), (np.abs(np.diff(v, axis=0)) / step_s).max(axis=0)
+
+
+def ArmLiftDuration(plant: MultibodyPlant, q_start: np.ndarray, *, height: float,
+                    duration: float, max_velocity: np.ndarray, max_acceleration: np.ndarray,
+                    period_s: float) -> float:
+    """The lift's duration: ``duration``, or the shortest multiple of ``period_s`` above it
+    whose commanded arm joint speeds and accelerations stay ``LIFT_LIMIT_MARGIN`` under
+    ``max_velocity`` and ``max_acceleration`` (actuator order).
+
+    The rise's path is the same at any duration: its speeds scale with 1/duration and its
+    accelerations with 1/duration^2 (the fitted duration is checked again).
+    """
+    max_velocity = LIFT_LIMIT_MARGIN * np.asarray(max_velocity, float)
+    max_acceleration = LIFT_LIMIT_MARGIN * np.asarray(max_acceleration, float)
+    fitted = duration
+    for _ in range(5):
+        speed, acceleration = ArmLiftPeaks(plant, q_start, height=height, duration=fitted)
+        scale = max(float(np.max(speed / max_velocity)),
+                    math.sqrt(float(np.max(acceleration / max_acceleration))))
+        if scale <= 1.0:
+            return fitted
+        fitted = max(math.ceil(fitted * scale / period_s - 1e-9) * period_s,
+                     fitted + period_s)
+    return fitted

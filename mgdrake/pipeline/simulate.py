@@ -160,7 +160,7 @@ def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
         meshcat.StopRecording()
         meshcat.PublishRecording()
     phases = PhaseTimes(approach_end_s=reach.timed.duration, lift_start_s=episode.start_s,
-                        squeeze_s=controller.squeeze_s, lift_s=controller.lift_s,
+                        squeeze_s=controller.squeeze_s, lift_s=episode.controller.lift_s,
                         end_s=episode.end_s)
     funnel = PhaseFunnel(record, reach.pregrasp, phases, executed=executed)
     image = None

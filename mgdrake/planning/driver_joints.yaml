@@ -12,9 +12,10 @@ sources:
     +-180 deg; 120 deg/s base and shoulder, 180 deg/s elbow and wrists). The specification
     gives no joint acceleration limit: 5.0 rad/s^2 is this project's choice, above the 3.0
     the reach is timed with (mgdrake/pipeline/reach.py) and the 3.14 that the lift's
-    minimum-jerk rise (0.2 m in 1 s) commanded at wrist_1 on the default run; on 1 of 20
-    evaluation scenes the lift commanded 5.19 and its export is refused
-    (benchmarks/RESULTS.md). Set it to your cell's own safety configuration.
+    minimum-jerk rise (0.2 m in 1 s) commanded at wrist_1 on the default run; a lift that
+    would pass 98 % of a joint's speed or acceleration limit here is slowed before it runs
+    (systems/lift_episode.py: ArmLiftWithinLimits). Set it to your cell's own safety
+    configuration.
   shadow_hand: >-
     Names: the Shadow Robot ROS driver's (prefix rh_; J1 the distal joint; FFJ0, MFJ0, RFJ0
     and LFJ0 the coupled distal pair J1 + J2, which the driver commands as one joint).
