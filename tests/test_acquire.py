@@ -12,9 +12,17 @@ from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.grasp.program import PreGraspProgram
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.perturbation import Perturbation
-from mgdrake.pipeline.acquire import AcquireGrasp, AcquisitionConfig, CorrectPreGrasp
+from mgdrake.pipeline.acquire import (
+    AcquireGrasp,
+    AcquisitionConfig,
+    AcquisitionTime,
+    ApproachPoseTime,
+    CorrectPreGrasp,
+    ShiftedReachTail,
+)
 from mgdrake.pipeline.reach import PlanFirstReachable
 from mgdrake.pipeline.run import SelectionRequest
+from mgdrake.robot import HAND_INSTANCE, PALM_LINK
 from systems.episode_funnel import RecordEpisode
 from systems.lift_episode import BuildLiftEpisode, ReachPrefix
 from systems.lifting_station import LoadLiftingStationConfig
@@ -66,5 +74,61 @@ def test_acquisition_sees_the_moved_cube_corrects_the_grasp_and_lifts_it(cube):
     # The second episode continues the first: same time, the lift after the closing leg.
     assert lift.context.get_time() == pytest.approx(approach.start_s)
     assert lift.start_s == pytest.approx(approach.start_s + info.closing_s + config.settle_s)
+    record = RecordEpisode(lift)
+    assert record.success and min(record.heights_m) >= 0.10
+
+
+def test_the_shifted_reach_tail_starts_on_the_plan_and_ends_on_the_correction(cube):
+    reach = PlanFirstReachable([cube], finger_opening=SelectionRequest().finger_opening,
+                               progress=lambda line: None)
+    timed = reach.timed
+    t_a = ApproachPoseTime(timed)
+    # The reach rests at its approach pose: the end of its first leg.
+    assert timed.Velocity(t_a) == pytest.approx(np.zeros(timed.Position(0.0).size), abs=1e-9)
+    assert 0.0 < t_a < timed.duration
+    delta = np.linspace(-0.01, 0.01, timed.Position(0.0).size)
+    tail = ShiftedReachTail(timed, from_s=t_a, delta=delta)
+    # Same clock from the approach pose on: it starts where the plan is and ends shifted.
+    assert tail.duration == pytest.approx(timed.duration - t_a)
+    assert tail.Position(0.0) == pytest.approx(timed.Position(t_a), abs=1e-12)
+    assert tail.Position(tail.duration) == pytest.approx(timed.Position(timed.duration) + delta)
+    # Its velocity is its position's derivative (the blend's rate included).
+    t = 0.4 * tail.duration
+    numeric = (tail.Position(t + 1e-5) - tail.Position(t - 1e-5)) / 2e-5
+    assert tail.Velocity(t) == pytest.approx(numeric, abs=1e-4)
+    assert np.abs(tail.Velocity(t) - timed.Velocity(t + t_a)).max() > 1e-4
+
+
+def test_looking_first_corrects_the_rest_of_the_reach_for_the_moved_cube(cube):
+    reach = PlanFirstReachable([cube], finger_opening=SelectionRequest().finger_opening,
+                               progress=lambda line: None)
+    moved = Perturbation(offsets_m=[SHIFT[:2].tolist()], yaws_deg=[0.0], friction=[0.9],
+                         mass_scale=[1.0])
+    controller = LiftControllerConfig(lift_height_m=0.2)
+    cameras = LoadLiftingStationConfig("WithCameras")
+    config = AcquisitionConfig(mode="look_first")
+    approach = BuildLiftEpisode(pregrasp=cube, hand="arm", controller=controller,
+                                perturbation=moved, station_config=cameras,
+                                reach=ReachPrefix(planning=reach.planning, timed=reach.timed),
+                                pose_estimator=config.estimator)
+    looks_at = AcquisitionTime(approach, config, reach.timed)
+    assert looks_at == pytest.approx(ApproachPoseTime(reach.timed))
+    RecordEpisode(approach, until_s=looks_at)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the cube is in view: no fallback
+        lift, info = AcquireGrasp(approach, reach=reach, controller=controller, config=config,
+                                  perturbation=moved, station_config=cameras)
+    assert info.estimated == [True] and info.estimation_error_mm[0] < 1.0
+    assert info.solved and abs(info.palm_shift_mm - 1000 * np.linalg.norm(SHIFT)) < 2.0
+    # The rest of the reach keeps the plan's clock and ends with the palm on the corrected
+    # pre-grasp.
+    assert info.closing_s == pytest.approx(reach.timed.duration - looks_at)
+    assert lift.start_s == pytest.approx(approach.start_s)
+    plant = reach.planning
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, lift.reach.timed.Position(info.closing_s))
+    X_WH = plant.CalcRelativeTransform(context, plant.world_frame(), plant.GetBodyByName(
+        PALM_LINK, plant.GetModelInstanceByName(HAND_INSTANCE)).body_frame())
+    assert np.linalg.norm(X_WH.translation() - lift.pregrasp.X_WH.translation()) < 1e-4
     record = RecordEpisode(lift)
     assert record.success and min(record.heights_m) >= 0.10

@@ -16,7 +16,7 @@ import numpy as np
 from mgdrake.diffusion.splits import SettingCombinations
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.perturbation import SamplePerturbation
-from mgdrake.pipeline.acquire import AcquireGrasp, AcquisitionConfig
+from mgdrake.pipeline.acquire import AcquireGrasp, AcquisitionConfig, AcquisitionTime
 from mgdrake.pipeline.run import (
     CachedProposer,
     LoadPipelineScenario,
@@ -37,8 +37,9 @@ from systems.lifting_station import LiftingStationConfig, LoadLiftingStationConf
 
 # The arm's executions: the reach and the lift in one go ("arm"); a closing leg on the plan
 # after the reach ("arm_close"); closed-loop acquisition: look again, re-plan, close
-# ("arm_acquire"; mgdrake.pipeline.acquire).
-ARM_VARIANTS = ("arm", "arm_close", "arm_acquire")
+# ("arm_acquire"), or look at the approach pose and play the rest of the reach onto the
+# corrected pre-grasp ("arm_look_first"; mgdrake.pipeline.acquire).
+ARM_VARIANTS = ("arm", "arm_close", "arm_acquire", "arm_look_first")
 
 # Scene seeds of the transfer benchmark: evaluation scenes are never used to tune a fix;
 # tuning scenes are (neither set overlaps the end-to-end evaluation's or Grasp'Em's seeds).
@@ -167,7 +168,8 @@ def ArmTrial(variant: str, reach, *, controller, perturbation) -> dict:
     pregrasp = reach.pregrasp
     prefix = ReachPrefix(planning=reach.planning, timed=reach.timed)
     config = AcquisitionConfig(mode={"arm": "off", "arm_close": "close",
-                                     "arm_acquire": "look_again"}[variant])
+                                     "arm_acquire": "look_again",
+                                     "arm_look_first": "look_first"}[variant])
     # Cameras where something looks: the acquisition, or a controller on estimated poses.
     stations = (LoadLiftingStationConfig("WithCameras")
                 if config.looks_again or controller.needs_cameras
@@ -182,7 +184,7 @@ def ArmTrial(variant: str, reach, *, controller, perturbation) -> dict:
             pregrasp=pregrasp, hand="arm", controller=controller, perturbation=perturbation,
             reach=prefix, station_config=stations,
             pose_estimator=config.estimator if config.looks_again else None)
-        first = RecordEpisode(approach, until_s=approach.start_s)
+        first = RecordEpisode(approach, until_s=AcquisitionTime(approach, config, reach.timed))
         episode, info = AcquireGrasp(approach, reach=reach, controller=controller,
                                      config=config, perturbation=perturbation,
                                      station_config=stations)

@@ -1,4 +1,4 @@
-"""Closed-loop grasp acquisition on the arm: look again after the approach, re-plan, then close.
+"""Closed-loop grasp acquisition on the arm: look again, re-plan, then close.
 
 The reach brings the palm to the planned pre-grasp with the fingers partly open, planned for
 where the objects were when the scene was observed. Before the fingers close:
@@ -14,8 +14,15 @@ where the objects were when the scene was observed. Before the fingers close:
    and a finger speed cap, closes every finger at once: the fingers reach their contacts
    together, not one after another.
 
+Looking first (``look_first``) does the same at the reach's approach pose instead, 6 cm
+back with the fingers open, before anything has come near the objects: the rest of the
+reach is played shifted onto the corrected pre-grasp (``ShiftedReachTail``), so the fingers
+come in on where the objects are, not where they were planned (objects moved a few
+millimetres after planning were hit and pushed by the fingers on the way in,
+``benchmarks/RESULTS.md``).
+
 ``mgdrake.pipeline.simulate.SimulateReachAndLift`` runs the approach, these steps and the
-closing leg plus the lift (``AcquisitionConfig``).
+closing leg (or the rest of the reach) plus the lift (``AcquisitionConfig``).
 """
 
 import dataclasses
@@ -45,7 +52,11 @@ from systems.lift_episode import BuildLiftEpisode, LiftEpisode, ReachPrefix
 from systems.lifting_station import LiftingStationConfig
 from systems.object_pose_estimator import ObjectPoseEstimatorConfig
 
-ACQUISITION_MODES = ("off", "close", "look_again")
+ACQUISITION_MODES = ("off", "close", "look_again", "look_first")
+# The largest arm joint change a correction may ask of the reach's end [rad]: the program's
+# trust region (1 cm, 0.1 rad) needs far less; more is Newton steps that left the arm's
+# branch.
+MAX_ARM_CORRECTION_RAD = 0.25
 # Jerk-limited timing of the closing leg (the reach's own acceleration and jerk limits).
 CLOSING_ACCELERATION = 3.0  # rad/s^2
 CLOSING_JERK = 30.0  # rad/s^3
@@ -67,7 +78,8 @@ class AcquisitionConfig:
         mode: "off" (the lifting controller closes the fingers from where the reach left
             them, in one go with its squeeze), "close" (a closing leg on the plan first) or
             "look_again" (estimate the objects' poses, correct the pre-grasp, then the
-            closing leg).
+            closing leg) or "look_first" (estimate and correct at the reach's approach pose,
+            then the rest of the reach onto the corrected pre-grasp).
         estimator: the pose estimator's settings.
         program: the corrected pre-grasp's program: the pipeline's, with a strong pull
             towards the warm start and a small trust region, so that it corrects the grasp
@@ -89,13 +101,20 @@ class AcquisitionConfig:
 
     @property
     def closes(self) -> bool:
-        """A closing leg runs before the lift."""
-        return self.mode in ("close", "look_again")
+        """A second diagram continues the approach: a closing leg, or the rest of the reach,
+        then the lift."""
+        return self.mode != "off"
 
     @property
     def looks_again(self) -> bool:
-        """The cameras estimate the objects before the closing leg."""
-        return self.mode == "look_again"
+        """The cameras estimate the objects during the reach (after it, or at its approach
+        pose)."""
+        return self.mode in ("look_again", "look_first")
+
+    @property
+    def looks_first(self) -> bool:
+        """The estimate and the correction come at the reach's approach pose."""
+        return self.mode == "look_first"
 
     def Validate(self) -> "AcquisitionConfig":
         """Checks the values; returns self.
@@ -213,6 +232,91 @@ def PlanClosingLeg(*, planning: MultibodyPlant, corrected: PreGrasp,
                     max_jerk=np.full(n, CLOSING_JERK))
 
 
+def ApproachPoseTime(timed: TimedPath) -> float:
+    """When a timed reach is at its approach pose: the end of its first leg, where it rests
+    (``mgdrake.planning.reach.PlanReach``) [s]."""
+    s_approach = timed.path.segment(0).end_time()
+    return float(timed.t[np.searchsorted(timed.s, s_approach - 1e-12)])
+
+
+def AcquisitionTime(approach: LiftEpisode, config: AcquisitionConfig, timed: TimedPath
+                    ) -> float:
+    """When the acquisition takes over from the first diagram: at the reach's approach pose
+    (``look_first``), else after the reach's settle [s]."""
+    return ApproachPoseTime(timed) if config.looks_first else approach.start_s
+
+
+class _ShiftedPath:
+    """``path(s) + w(s) * delta``, with ``w`` rising linearly from 0 at ``s_from`` to 1 at
+    ``s_to`` and 1 after it: the part of a Drake trajectory that ``TimedPath`` reads."""
+
+    def __init__(self, path, *, s_from: float, s_to: float, delta: np.ndarray):
+        self._path, self._s_from, self._s_to = path, s_from, s_to
+        self._delta = np.asarray(delta, dtype=float).reshape(-1, 1)
+
+    def start_time(self) -> float:
+        return self._path.start_time()
+
+    def end_time(self) -> float:
+        return self._path.end_time()
+
+    def _W(self, s: float) -> tuple[float, float]:
+        """(w, dw/ds) at ``s``."""
+        if s >= self._s_to:
+            return 1.0, 0.0
+        span = self._s_to - self._s_from
+        return max(0.0, (s - self._s_from) / span), (1.0 / span if s >= self._s_from else 0.0)
+
+    def value(self, s: float) -> np.ndarray:
+        return self._path.value(s) + self._W(s)[0] * self._delta
+
+    def EvalDerivative(self, s: float, derivative_order: int = 1) -> np.ndarray:
+        if derivative_order != 1:
+            raise ValueError("a shifted reach path has first derivatives only")
+        return self._path.EvalDerivative(s, 1) + self._W(s)[1] * self._delta
+
+
+def ShiftedReachTail(timed: TimedPath, *, from_s: float, delta: np.ndarray) -> TimedPath:
+    """The timed reach from ``from_s`` (its approach pose) on, its own time starting there,
+    with the joint change ``delta`` blended in over its second leg (the approach pose to the
+    contact pose, or to the pre-grasp) and held over the rest: the same timing, ending on
+    the corrected pre-grasp.
+
+    Args:
+        timed: the reach's timed path (``mgdrake.pipeline.reach.TimeReach``).
+        from_s: where the tail starts on the reach's clock, at or before its second leg [s].
+        delta: the change at the reach's end, in the planning plant's coordinates.
+    """
+    path = timed.path
+    start = int(np.searchsorted(timed.t, from_s - 1e-12))
+    shifted = _ShiftedPath(path, s_from=path.segment(0).end_time(),
+                           s_to=path.segment(1).end_time(), delta=delta)
+    return TimedPath(shifted, timed.t[start:] - timed.t[start], timed.s[start:],
+                     timed.s_dot[start:])
+
+
+def ReachCorrection(planning: MultibodyPlant, q_end: np.ndarray, pregrasp: PreGrasp,
+                    corrected: PreGrasp) -> np.ndarray:
+    """The joint change that moves a reach's end ``q_end`` onto the corrected pre-grasp: the
+    arm's (``ArmConfigurationFor``) and the grasp's own finger changes (arrival fingers
+    keep their offsets from the grasp's joints).
+
+    Raises:
+        UnreachableError: the arm does not reach the corrected palm pose, or only by more
+            than ``MAX_ARM_CORRECTION_RAD`` at some joint.
+    """
+    delta = ArmConfigurationFor(planning, q_end, corrected) - q_end
+    hand = planning.GetModelInstanceByName(HAND_INSTANCE)
+    fingers = [planning.GetJointByName(name, hand).position_start()
+               for name in FingerJointNames()]
+    delta[fingers] = np.subtract(corrected.finger_positions, pregrasp.finger_positions)
+    arm_change = np.abs(np.delete(delta, fingers)).max()
+    if arm_change > MAX_ARM_CORRECTION_RAD:
+        raise UnreachableError(f"the corrected palm pose needs an arm joint to move "
+                               f"{arm_change:.2f} rad (more than {MAX_ARM_CORRECTION_RAD})")
+    return delta
+
+
 @dataclass
 class Acquisition:
     """What the acquisition saw and did.
@@ -224,7 +328,7 @@ class Acquisition:
             only: a real cell cannot know it) [mm].
         solved: whether the corrected pre-grasp's program solved.
         palm_shift_mm: how far the corrected palm pose is from the planned one [mm].
-        closing_s: the closing leg's duration [s].
+        closing_s: the closing leg's (or the rest of the reach's) duration [s].
         seconds: wall time of estimation, program and planning [s].
     """
 
@@ -263,11 +367,13 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
                  meshcat=None, log_period_s: float | None = None,
                  command_log_period_s: float | None = None
                  ) -> tuple[LiftEpisode, Acquisition]:
-    """After the approach, estimates, re-plans and builds the closing leg plus the lift.
+    """After the approach, estimates, re-plans and builds the closing leg plus the lift (or,
+    looking first, the rest of the reach onto the corrected pre-grasp plus the lift).
 
     Args:
         approach: the reach's episode (``BuildLiftEpisode`` with the reach prefix and a pose
-            estimator), simulated to the end of the reach's settle (its ``start_s``).
+            estimator), simulated to ``AcquisitionTime``: the end of the reach's settle, or
+            looking first its approach pose.
         reach: the planned reach (``mgdrake.pipeline.reach.Reach``).
         controller: the lifting controller's settings.
         config: the acquisition's settings.
@@ -286,8 +392,8 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
     Raises:
         AcquisitionError: the approach has no pose estimator (a station without cameras).
 
-    A corrected palm pose the arm cannot reach falls back to closing on the plan, with an
-    ``AcquisitionWarning``.
+    A corrected palm pose the arm cannot reach falls back to closing on the plan (looking
+    first: to the rest of the planned reach), with an ``AcquisitionWarning``.
     """
     if config.looks_again and approach.pose_estimator is None:
         raise AcquisitionError("closed-loop acquisition needs the approach's pose estimator "
@@ -306,21 +412,23 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
         X_WO = [o.X_WO for o in pregrasp.scene.objects]
         estimated, corrected, solved = [False] * len(X_WO), pregrasp, True
     q_now = plant.GetPositions(plant_context)
-    q_planning_now = CopyJointPositions(source=plant, target=reach.planning, q_source=q_now,
-                                        q_target=reach.timed.Position(reach.timed.duration))
-    try:
-        closing = PlanClosingLeg(planning=reach.planning, corrected=corrected,
-                                 q_planning_now=q_planning_now, config=config)
-    except UnreachableError as e:
-        warnings.warn(f"{e}; closing on the plan", AcquisitionWarning, stacklevel=2)
-        corrected, solved = pregrasp, False
-        closing = PlanClosingLeg(planning=reach.planning, corrected=corrected,
-                                 q_planning_now=q_planning_now, config=config)
+    if config.looks_first:
+        # The rest of the reach keeps the first diagram's settle before the lift.
+        settle_s = approach.reach.settle_s
+        closing = _RestOfReach(reach, corrected, from_s=context.get_time())
+        if closing is None:
+            corrected, solved = pregrasp, False
+            closing = _RestOfReach(reach, corrected, from_s=context.get_time())
+    else:
+        closing, corrected, solved = _ClosingLeg(plant, q_now, reach, corrected, solved,
+                                                 config)
+        settle_s = config.settle_s
     lift = BuildLiftEpisode(
         pregrasp=corrected, hand="arm", controller=controller,
         perturbation=FrictionAndMassOnly(perturbation), station_config=station_config,
         policy=policy, meshcat=meshcat, log_period_s=log_period_s, q_start=q_now,
-        command_log_period_s=command_log_period_s, reach=ReachPrefix(planning=reach.planning, timed=closing, settle_s=config.settle_s,
+        command_log_period_s=command_log_period_s,
+        reach=ReachPrefix(planning=reach.planning, timed=closing, settle_s=settle_s,
                           start_s=context.get_time()))
     lift.plant.SetVelocities(lift.plant.GetMyMutableContextFromRoot(lift.context),
                              plant.GetVelocities(plant_context))
@@ -331,3 +439,31 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
         solved=bool(solved), palm_shift_mm=1000.0 * float(np.linalg.norm(
             corrected.X_WH.translation() - pregrasp.X_WH.translation())),
         closing_s=closing.duration, seconds=time.perf_counter() - start)
+
+
+def _ClosingLeg(plant, q_now, reach, corrected: PreGrasp, solved: bool,
+                config: AcquisitionConfig) -> tuple[TimedPath, PreGrasp, bool]:
+    """(closing leg, the pre-grasp it ends on, solved): onto ``corrected``, or onto the plan
+    when the arm cannot reach it."""
+    q_planning_now = CopyJointPositions(source=plant, target=reach.planning, q_source=q_now,
+                                        q_target=reach.timed.Position(reach.timed.duration))
+    try:
+        return PlanClosingLeg(planning=reach.planning, corrected=corrected,
+                              q_planning_now=q_planning_now, config=config), corrected, solved
+    except UnreachableError as e:
+        warnings.warn(f"{e}; closing on the plan", AcquisitionWarning, stacklevel=3)
+        return PlanClosingLeg(planning=reach.planning, corrected=reach.pregrasp,
+                              q_planning_now=q_planning_now, config=config), reach.pregrasp, False
+
+
+def _RestOfReach(reach, corrected: PreGrasp, *, from_s: float) -> TimedPath | None:
+    """The rest of the reach shifted onto ``corrected``, or None when the arm cannot reach
+    it (with an ``AcquisitionWarning``)."""
+    q_end = reach.timed.Position(reach.timed.duration)
+    try:
+        delta = ReachCorrection(reach.planning, q_end, reach.pregrasp, corrected)
+    except UnreachableError as e:
+        warnings.warn(f"{e}; the rest of the reach as planned", AcquisitionWarning,
+                      stacklevel=3)
+        return None
+    return ShiftedReachTail(reach.timed, from_s=from_s, delta=delta)

@@ -24,7 +24,12 @@ from pydrake.all import Meshcat
 
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.perturbation import Perturbation
-from mgdrake.pipeline.acquire import AcquireGrasp, Acquisition, AcquisitionConfig
+from mgdrake.pipeline.acquire import (
+    AcquireGrasp,
+    Acquisition,
+    AcquisitionConfig,
+    AcquisitionTime,
+)
 from mgdrake.pipeline.reach import Reach
 from systems.episode_funnel import (
     ConcatenateRecords,
@@ -127,8 +132,9 @@ def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
         policy: a ``LiftPolicy`` (``mgdrake.lifting.policy.LoadPolicyCheckpoint``) that lifts
             instead of the controller (``controller`` then sets the episode length and the
             residual reference); a student policy needs ``cameras``.
-        acquisition: closed-loop acquisition after the reach (``mode`` "close" or
-            "look_again"; the latter renders the cameras once, whatever ``cameras`` says);
+        acquisition: closed-loop acquisition (``mode`` "close", "look_again" or
+            "look_first"; the looking modes render the cameras once, whatever ``cameras``
+            says);
             None or "off": the lift follows the reach directly, in one diagram.
     """
     acquisition = (acquisition or AcquisitionConfig()).Validate()
@@ -146,7 +152,8 @@ def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
     start = time.perf_counter()
     episode, executed, info = first, reach.pregrasp, None
     if acquisition.closes:
-        approach = RecordEpisode(first, period_s=period, until_s=first.start_s)
+        approach = RecordEpisode(first, period_s=period,
+                                 until_s=AcquisitionTime(first, acquisition, reach.timed))
         episode, info = AcquireGrasp(first, reach=reach, controller=controller,
                                      config=acquisition, perturbation=perturbation,
                                      policy=policy, station_config=config, meshcat=meshcat,
