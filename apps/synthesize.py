@@ -7,7 +7,9 @@
 Work is split into independent (combination, seed, batch) tasks, each writing one shard;
 re-running the same command after an interruption resumes without repeating or losing a
 task. ``DIR/summary.json`` describes everything the directory holds, also after Ctrl-C or
-SIGTERM (then with ``"interrupted": true`` and exit status 130).
+SIGTERM (then with ``"interrupted": true`` and exit status 130), and its ``provenance`` entry
+the run that wrote it (``mgdrake.provenance``, taken when that run began: a resumed run
+stamps its own commit, machine load and command).
 
 With ``--optimize``, the pre-grasp program (``mgdrake.grasp.program``) then refines every
 accepted grasp: the solved ones go to ``DIR/optimized``, a Grasp'Em dataset of its own in
@@ -48,6 +50,7 @@ from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.metrics import DiversityDeg
 from mgdrake.grasp.program import ProgramConfig
 from mgdrake.grasp.synthesis import SynthesisConfig, SynthesisError
+from mgdrake.provenance import RunProvenance, Stamped
 from mgdrake.typed_yaml import ReadConfigFile
 from mgdrake.worker_pool import SpawnedPool
 
@@ -85,7 +88,7 @@ def run(*, combinations, num: int, seed: int, out: Path, config: SynthesisConfig
     if num < 1:
         raise SynthesisError(f"--num must be at least 1, got {num}")
     out.mkdir(parents=True, exist_ok=True)
-    start = time.perf_counter()
+    start, started = time.perf_counter(), RunProvenance()
     # The bar starts at what the directory already holds, so a resumed run shows what is left.
     counts = AcceptedPerCombination(out) if (out / "manifest.json").exists() else {}
     held = sum(min(num, counts.get(tuple(c), (0, 0))[0]) for c in combinations)
@@ -117,15 +120,17 @@ def run(*, combinations, num: int, seed: int, out: Path, config: SynthesisConfig
             pool.shutdown(cancel_futures=True)
         progress.close()
     try:
-        return _Finish(out, start, interrupted=interrupted, program=program, workers=workers)
+        return _Finish(out, start, started=started, interrupted=interrupted, program=program,
+                       workers=workers)
     finally:
         if sigterm is not None:
             signal.signal(signal.SIGTERM, sigterm)
 
 
-def _Finish(out: Path, start: float, *, interrupted: bool, program: ProgramConfig | None,
-            workers: int) -> dict:
-    """The pre-grasp program (unless interrupted), then ``summary.json``; returns it."""
+def _Finish(out: Path, start: float, *, started: dict, interrupted: bool,
+            program: ProgramConfig | None, workers: int) -> dict:
+    """The pre-grasp program (unless interrupted), then ``summary.json``, stamped with
+    ``started`` (the ``RunProvenance`` taken when this run began); returns it."""
     if interrupted:
         # The signal may have landed inside a shard write (with one worker it runs here):
         # adopt a shard renamed before its manifest entry, so the summary and the directory
@@ -139,6 +144,7 @@ def _Finish(out: Path, start: float, *, interrupted: bool, program: ProgramConfi
     summary["interrupted"] = interrupted
     if program is not None and not interrupted:
         summary["program"] = ProgramSummary(out)
+    summary = Stamped(summary, started=started)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary
 
@@ -200,7 +206,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:  # before the first task started: nothing to summarise
         print("synthesize: interrupted before any task ran", file=sys.stderr)
         return 130
-    print(json.dumps({k: v for k, v in summary.items() if k != "combinations"}))
+    print(json.dumps({k: v for k, v in summary.items()
+                      if k not in ("combinations", "provenance")}))
     return 130 if summary["interrupted"] else 0
 
 

@@ -41,7 +41,7 @@ UNSTAMPED = {
     "benchmarks/data/main_job_determinism_2026-12-21/saved_run2.json",
     "benchmarks/data/main_job_determinism_2026-12-21/full_run1.json",
     "benchmarks/data/main_job_determinism_2026-12-21/full_run2.json",
-    "benchmarks/data/graspem_summary.json",  # apps/synthesize.py's summary, copied
+    "benchmarks/data/graspem_summary.json",  # apps/synthesize.py's, from before it stamped
     # The object split's manifest, written before objects/make_procedural.py stamped its
     # runs (it records the source archive's sha256 and the command).
     "objects/ood_procedural/provenance.json",

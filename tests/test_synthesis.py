@@ -187,6 +187,7 @@ def test_an_interrupt_inside_a_shard_write_leaves_a_consistent_directory(tmp_pat
 def test_app_stopped_by_sigterm_keeps_its_shards_and_summary(tmp_path):
     """The way a background run is stopped: finished shards stay, summary.json describes
     them and the exit status says it was interrupted (resuming is tested above)."""
+    import datetime
     import subprocess
     import sys
     import time
@@ -195,6 +196,7 @@ def test_app_stopped_by_sigterm_keeps_its_shards_and_summary(tmp_path):
     command = [sys.executable, str(mgdrake.REPO_ROOT / "apps" / "synthesize.py"),
                "--objects", "cube", "--num", "100000", "--out", str(out), "--batch-size", "4",
                "--steps", "5", "--refine-steps", "2"]
+    started = time.time()
     app = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.time() + 120
@@ -211,3 +213,12 @@ def test_app_stopped_by_sigterm_keeps_its_shards_and_summary(tmp_path):
     assert summary["accepted"] == sum(len(b) for b in ReadDataset(out))
     assert summary["raw"] == 4 * VerifyDataset(out)["tasks"]  # 4 chains per task
     assert json.loads(stdout.strip().splitlines()[-1])["interrupted"] is True
+    # Stamped like every raw file: this checkout's commit, the machine and its load at the
+    # start, the date and the command that wrote it.
+    stamp = summary["provenance"]
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=mgdrake.REPO_ROOT,
+                          capture_output=True, text=True).stdout.strip()
+    assert stamp["commit"] == head and isinstance(stamp["dirty"], bool)
+    assert stamp["machine"]["cores"] >= 1 and len(stamp["machine"]["load_at_start"]) == 3
+    assert "apps/synthesize.py" in stamp["command"] and "--num 100000" in stamp["command"]
+    assert abs(datetime.datetime.fromisoformat(stamp["date"]).timestamp() - started) < 60
