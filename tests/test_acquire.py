@@ -37,6 +37,13 @@ def cube():
     return LoadPreGrasps(FIXTURE)[0]
 
 
+@pytest.fixture(scope="module")
+def reach(cube):
+    """The arm's planned reach to it."""
+    return PlanFirstReachable([cube], finger_opening=SelectionRequest().finger_opening,
+                              progress=lambda line: None)
+
+
 def test_the_corrected_pregrasp_moves_with_its_object(cube):
     X_WO = cube.scene.objects[0].X_WO
     moved = RigidTransform(X_WO.rotation(), X_WO.translation() + SHIFT)
@@ -52,35 +59,41 @@ def test_the_corrected_pregrasp_moves_with_its_object(cube):
     assert PreGraspProgram(corrected.scene).Measure(corrected)["PN_mm"] < 1.0
 
 
-def test_acquisition_sees_the_moved_cube_corrects_the_grasp_and_lifts_it(cube):
-    reach = PlanFirstReachable([cube], finger_opening=SelectionRequest().finger_opening,
-                               progress=lambda line: None)
+def _Acquire(cube, reach, mode: str):
+    """The moved cube's approach simulated to the acquisition's time, then the acquisition
+    (no fallback allowed: the cube is in view); returns (approach, lift, info, time)."""
     moved = Perturbation(offsets_m=[SHIFT[:2].tolist()], yaws_deg=[0.0], friction=[0.9],
                          mass_scale=[1.0])
     controller = LiftControllerConfig(lift_height_m=0.2)
     cameras = LoadLiftingStationConfig("WithCameras")
-    config = AcquisitionConfig(mode="look_again")
+    config = AcquisitionConfig(mode=mode)
     approach = BuildLiftEpisode(pregrasp=cube, hand="arm", controller=controller,
                                 perturbation=moved, station_config=cameras,
                                 reach=ReachPrefix(planning=reach.planning, timed=reach.timed),
                                 pose_estimator=config.estimator)
-    RecordEpisode(approach, until_s=approach.start_s)
+    looks_at = AcquisitionTime(approach, config, reach.timed)
+    RecordEpisode(approach, until_s=looks_at)
     with warnings.catch_warnings():
-        warnings.simplefilter("error")  # the cube is in view: no fallback
+        warnings.simplefilter("error")
         lift, info = AcquireGrasp(approach, reach=reach, controller=controller, config=config,
                                   perturbation=moved, station_config=cameras)
     assert info.estimated == [True] and info.estimation_error_mm[0] < 1.0
     assert info.solved and abs(info.palm_shift_mm - 1000 * np.linalg.norm(SHIFT)) < 2.0
+    return approach, lift, info, looks_at
+
+
+def test_acquisition_sees_the_moved_cube_corrects_the_grasp_and_lifts_it(cube, reach):
+    approach, lift, info, looks_at = _Acquire(cube, reach, "look_again")
+    assert looks_at == approach.start_s
     # The second episode continues the first: same time, the lift after the closing leg.
     assert lift.context.get_time() == pytest.approx(approach.start_s)
-    assert lift.start_s == pytest.approx(approach.start_s + info.closing_s + config.settle_s)
+    assert lift.start_s == pytest.approx(approach.start_s + info.closing_s
+                                         + AcquisitionConfig().settle_s)
     record = RecordEpisode(lift)
     assert record.success and min(record.heights_m) >= 0.10
 
 
-def test_the_shifted_reach_tail_starts_on_the_plan_and_ends_on_the_correction(cube):
-    reach = PlanFirstReachable([cube], finger_opening=SelectionRequest().finger_opening,
-                               progress=lambda line: None)
+def test_the_shifted_reach_tail_starts_on_the_plan_and_ends_on_the_correction(reach):
     timed = reach.timed
     t_a = ApproachPoseTime(timed)
     # The reach rests at its approach pose: the end of its first leg.
@@ -99,27 +112,9 @@ def test_the_shifted_reach_tail_starts_on_the_plan_and_ends_on_the_correction(cu
     assert np.abs(tail.Velocity(t) - timed.Velocity(t + t_a)).max() > 1e-4
 
 
-def test_looking_first_corrects_the_rest_of_the_reach_for_the_moved_cube(cube):
-    reach = PlanFirstReachable([cube], finger_opening=SelectionRequest().finger_opening,
-                               progress=lambda line: None)
-    moved = Perturbation(offsets_m=[SHIFT[:2].tolist()], yaws_deg=[0.0], friction=[0.9],
-                         mass_scale=[1.0])
-    controller = LiftControllerConfig(lift_height_m=0.2)
-    cameras = LoadLiftingStationConfig("WithCameras")
-    config = AcquisitionConfig(mode="look_first")
-    approach = BuildLiftEpisode(pregrasp=cube, hand="arm", controller=controller,
-                                perturbation=moved, station_config=cameras,
-                                reach=ReachPrefix(planning=reach.planning, timed=reach.timed),
-                                pose_estimator=config.estimator)
-    looks_at = AcquisitionTime(approach, config, reach.timed)
+def test_looking_first_corrects_the_rest_of_the_reach_for_the_moved_cube(cube, reach):
+    approach, lift, info, looks_at = _Acquire(cube, reach, "look_first")
     assert looks_at == pytest.approx(ApproachPoseTime(reach.timed))
-    RecordEpisode(approach, until_s=looks_at)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # the cube is in view: no fallback
-        lift, info = AcquireGrasp(approach, reach=reach, controller=controller, config=config,
-                                  perturbation=moved, station_config=cameras)
-    assert info.estimated == [True] and info.estimation_error_mm[0] < 1.0
-    assert info.solved and abs(info.palm_shift_mm - 1000 * np.linalg.norm(SHIFT)) < 2.0
     # The rest of the reach keeps the plan's clock and ends with the palm on the corrected
     # pre-grasp.
     assert info.closing_s == pytest.approx(reach.timed.duration - looks_at)
