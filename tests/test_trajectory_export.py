@@ -198,14 +198,16 @@ def test_the_driver_joints_cover_the_models_actuators_within_its_ranges():
     np.testing.assert_allclose(joints.FromActuators(*joints.ToActuators(values)), values)
 
 
-def test_a_run_with_closed_loop_acquisition_exports_its_closing_leg_and_replays(tmp_path):
+@pytest.mark.parametrize("mode", ["look_again", "look_first"])
+def test_a_run_with_closed_loop_acquisition_exports_its_closing_leg_and_replays(tmp_path, mode):
     # The default scene's saved proposals, the first reachable one, no cameras in the lift:
-    # the cameras look once after the approach, the pre-grasp is re-solved and the closing
-    # leg re-planned (about 15 s, the replay 5 s).
+    # the cameras look once (after the approach, or at its approach pose), the pre-grasp is
+    # re-solved and the closing leg re-planned, or the rest of the reach shifted onto it
+    # (about 15 s, the replay 5 s).
     scenario = LoadPipelineScenario("Default", text=f"""{{
         proposal: {{pregrasps: {DEFAULT_PREGRASPS}}}, selection: {{arm_trials: 0}},
         lift: {{cameras: false, object_poses: privileged}},
-        acquisition: {{mode: look_again}}}}""")
+        acquisition: {{mode: {mode}}}}}""")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AcquisitionWarning)
         report = RunPipeline(scenario, export_trajectory=True, progress=lambda line: None)
