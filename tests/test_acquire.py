@@ -1,6 +1,7 @@
 """Closed-loop grasp acquisition on the arm (``mgdrake.pipeline.acquire``): the corrected
 pre-grasp follows the objects, and a perturbed reach is corrected from the cameras."""
 
+import dataclasses
 import warnings
 from pathlib import Path
 
@@ -18,8 +19,10 @@ from mgdrake.pipeline.acquire import (
     AcquisitionTime,
     ApproachPoseTime,
     CorrectPreGrasp,
+    ReachCorrection,
     ShiftedReachTail,
 )
+from mgdrake.planning.ik import UnreachableError
 from mgdrake.pipeline.reach import PlanFirstReachable
 from mgdrake.pipeline.run import SelectionRequest
 from mgdrake.robot import HAND_INSTANCE, PALM_LINK
@@ -127,3 +130,19 @@ def test_looking_first_corrects_the_rest_of_the_reach_for_the_moved_cube(cube, r
     assert np.linalg.norm(X_WH.translation() - lift.pregrasp.X_WH.translation()) < 1e-4
     record = RecordEpisode(lift)
     assert record.success and min(record.heights_m) >= 0.10
+
+
+@pytest.mark.parametrize("offset_m", [0.12, 0.2])
+def test_a_correction_that_moves_the_arm_far_is_refused(cube, reach, offset_m):
+    """A palm pose 12 cm off asks an arm joint for 0.55 rad, beyond what a correction may
+    (20 cm: the Newton steps do not converge): the reach is not shifted there (the
+    acquisition then plays the rest of the plan)."""
+    far = dataclasses.replace(cube, palm_translation=(
+        np.asarray(cube.palm_translation) + [offset_m, 0.0, 0.0]).tolist())
+    q_end = reach.timed.Position(reach.timed.duration)
+    with pytest.raises(UnreachableError):
+        ReachCorrection(reach.planning, q_end, cube, far)
+    # The plan's own pre-grasp needs next to no change: the reach's IK ends within its
+    # tolerance of the palm pose (8 mrad at most here), and the fingers keep theirs.
+    unchanged = ReachCorrection(reach.planning, q_end, cube, cube)
+    assert np.abs(unchanged).max() < 0.02 and not unchanged[6:].any()

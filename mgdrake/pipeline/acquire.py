@@ -415,10 +415,8 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
     if config.looks_first:
         # The rest of the reach keeps the first diagram's settle before the lift.
         settle_s = approach.reach.settle_s
-        closing = _RestOfReach(reach, corrected, from_s=context.get_time())
-        if closing is None:
-            corrected, solved = pregrasp, False
-            closing = _RestOfReach(reach, corrected, from_s=context.get_time())
+        closing, corrected, solved = _RestOfReach(reach, corrected, solved,
+                                                  from_s=context.get_time())
     else:
         closing, corrected, solved = _ClosingLeg(plant, q_now, reach, corrected, solved,
                                                  config)
@@ -452,18 +450,20 @@ def _ClosingLeg(plant, q_now, reach, corrected: PreGrasp, solved: bool,
                               q_planning_now=q_planning_now, config=config), corrected, solved
     except UnreachableError as e:
         warnings.warn(f"{e}; closing on the plan", AcquisitionWarning, stacklevel=3)
-        return PlanClosingLeg(planning=reach.planning, corrected=reach.pregrasp,
-                              q_planning_now=q_planning_now, config=config), reach.pregrasp, False
+        closing = PlanClosingLeg(planning=reach.planning, corrected=reach.pregrasp,
+                                 q_planning_now=q_planning_now, config=config)
+        return closing, reach.pregrasp, False
 
 
-def _RestOfReach(reach, corrected: PreGrasp, *, from_s: float) -> TimedPath | None:
-    """The rest of the reach shifted onto ``corrected``, or None when the arm cannot reach
-    it (with an ``AcquisitionWarning``)."""
+def _RestOfReach(reach, corrected: PreGrasp, solved: bool, *, from_s: float
+                 ) -> tuple[TimedPath, PreGrasp, bool]:
+    """(the rest of the reach from ``from_s``, the pre-grasp it ends on, solved): shifted onto
+    ``corrected``, or as planned when the arm cannot reach it."""
     q_end = reach.timed.Position(reach.timed.duration)
     try:
         delta = ReachCorrection(reach.planning, q_end, reach.pregrasp, corrected)
     except UnreachableError as e:
         warnings.warn(f"{e}; the rest of the reach as planned", AcquisitionWarning,
                       stacklevel=3)
-        return None
-    return ShiftedReachTail(reach.timed, from_s=from_s, delta=delta)
+        corrected, solved, delta = reach.pregrasp, False, np.zeros_like(q_end)
+    return ShiftedReachTail(reach.timed, from_s=from_s, delta=delta), corrected, solved
