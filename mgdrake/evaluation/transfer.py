@@ -39,7 +39,9 @@ from systems.lifting_station import LiftingStationConfig, LoadLiftingStationConf
 # after the reach ("arm_close"); closed-loop acquisition: look again, re-plan, close
 # ("arm_acquire"), or look at the approach pose and play the rest of the reach onto the
 # corrected pre-grasp ("arm_look_first"; mgdrake.pipeline.acquire).
-ARM_VARIANTS = ("arm", "arm_close", "arm_acquire", "arm_look_first")
+VARIANT_MODES = {"arm": "off", "arm_close": "close", "arm_acquire": "look_again",
+                 "arm_look_first": "look_first"}  # each variant's acquisition mode
+ARM_VARIANTS = tuple(VARIANT_MODES)
 
 # Scene seeds of the transfer benchmark: evaluation scenes are never used to tune a fix;
 # tuning scenes are (neither set overlaps the end-to-end evaluation's or Grasp'Em's seeds).
@@ -152,7 +154,8 @@ def RunTransferScene(task: TransferTask, progress=None) -> dict:
                 lift_s=floating.lift_s, end_s=episode.end_s)))}
         for variant in task.variants:
             trial[variant] = ArmTrial(variant, reach, controller=arm,
-                                      perturbation=perturbation)
+                                      perturbation=perturbation,
+                                      acquisition=scenario.acquisition)
         out["trials"].append(trial)
         quiet(f"scene {task.index}: " + ", ".join(
             f"{k} {trial[k]['success']}" for k in ("floating", *task.variants)))
@@ -160,16 +163,16 @@ def RunTransferScene(task: TransferTask, progress=None) -> dict:
     return out
 
 
-def ArmTrial(variant: str, reach, *, controller, perturbation) -> dict:
+def ArmTrial(variant: str, reach, *, controller, perturbation,
+             acquisition: AcquisitionConfig | None = None) -> dict:
     """One arm execution (``ARM_VARIANTS``) of the reach's pre-grasp: its funnel, and for the
-    acquisition variants what the acquisition did."""
+    acquisition variants what the acquisition did (``acquisition``'s settings, e.g. the
+    scenario's, with the variant's mode)."""
     if variant not in ARM_VARIANTS:
         raise ValueError(f"unknown arm variant '{variant}': use {', '.join(ARM_VARIANTS)}")
     pregrasp = reach.pregrasp
     prefix = ReachPrefix(planning=reach.planning, timed=reach.timed)
-    config = AcquisitionConfig(mode={"arm": "off", "arm_close": "close",
-                                     "arm_acquire": "look_again",
-                                     "arm_look_first": "look_first"}[variant])
+    config = dataclasses.replace(acquisition or AcquisitionConfig(), mode=VARIANT_MODES[variant])
     # Cameras where something looks: the acquisition, or a controller on estimated poses.
     stations = (LoadLiftingStationConfig("WithCameras")
                 if config.looks_again or controller.needs_cameras

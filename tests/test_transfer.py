@@ -1,0 +1,42 @@
+"""The transfer benchmark's arm executions (``mgdrake.evaluation.transfer.ArmTrial``) on a
+planned reach: the variants' acquisition modes, and a clear error for an unknown one."""
+
+from pathlib import Path
+
+import pytest
+
+from mgdrake.evaluation.transfer import ARM_VARIANTS, ArmTrial
+from mgdrake.grasp.pregrasp import LoadPreGrasps
+from mgdrake.lifting.controller_config import LiftControllerConfig
+from mgdrake.pipeline.acquire import AcquisitionConfig
+from mgdrake.pipeline.reach import PlanFirstReachable
+from mgdrake.pipeline.run import SelectionRequest
+
+FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"
+
+
+@pytest.fixture(scope="module")
+def reach():
+    """The arm's planned reach to the fixture's first one-cube pre-grasp."""
+    return PlanFirstReachable(LoadPreGrasps(FIXTURE)[:1],
+                              finger_opening=SelectionRequest().finger_opening,
+                              progress=lambda line: None)
+
+
+def test_an_unknown_variant_is_a_clear_error(reach):
+    with pytest.raises(ValueError, match="unknown arm variant 'arm_peek'"):
+        ArmTrial("arm_peek", reach, controller=LiftControllerConfig(), perturbation=None)
+
+
+def test_looking_first_runs_with_the_scenarios_settings_in_the_variants_mode(reach):
+    # The scenario's acquisition says "off": the variant's mode decides what runs; its other
+    # settings (here the estimator's) are the scenario's.
+    scenario = AcquisitionConfig(mode="off")
+    out = ArmTrial("arm_look_first", reach, controller=LiftControllerConfig(lift_height_m=0.2),
+                   perturbation=None, acquisition=scenario)
+    assert "arm_look_first" in ARM_VARIANTS
+    assert out["success"] and out["acquisition"]["estimated"] == [True]
+    assert out["acquisition"]["solved"]
+    plain = ArmTrial("arm", reach, controller=LiftControllerConfig(lift_height_m=0.2),
+                     perturbation=None, acquisition=scenario)
+    assert "acquisition" not in plain and plain["success"]
