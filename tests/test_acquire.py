@@ -16,9 +16,12 @@ from mgdrake.lifting.perturbation import Perturbation
 from mgdrake.pipeline.acquire import (
     AcquireGrasp,
     AcquisitionConfig,
+    AcquisitionError,
     AcquisitionTime,
     ApproachPoseTime,
+    ArmConfigurationFor,
     CorrectPreGrasp,
+    FollowedPreGrasp,
     ReachCorrection,
     ShiftedReachTail,
 )
@@ -31,6 +34,7 @@ from systems.lift_episode import BuildLiftEpisode, ReachPrefix
 from systems.lifting_station import LoadLiftingStationConfig
 
 FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"
+DEFAULT_PREGRASPS = Path(__file__).with_name("data") / "default_pregrasps.yaml"
 SHIFT = np.array([0.004, -0.003, 0.0])  # m: where the cube really is, off the plan
 
 
@@ -146,3 +150,46 @@ def test_a_correction_that_moves_the_arm_far_is_refused(cube, reach, offset_m):
     # tolerance of the palm pose (8 mrad at most here), and the fingers keep theirs.
     unchanged = ReachCorrection(reach.planning, q_end, cube, cube)
     assert np.abs(unchanged).max() < 0.02 and not unchanged[6:].any()
+
+
+def test_the_followed_pregrasp_moves_each_fingers_contacts_with_its_own_object():
+    """Only the cube moves: each contact ends where its own object took it (the cube's 5 mm
+    on, the cylinder's where they were), the palm moving as far as that needs."""
+    pair = LoadPreGrasps(DEFAULT_PREGRASPS)[0]
+    reach = PlanFirstReachable([pair], finger_opening=SelectionRequest().finger_opening,
+                               progress=lambda line: None)
+    planning, hand = reach.planning, reach.planning.GetModelInstanceByName(HAND_INSTANCE)
+    q_planned = ArmConfigurationFor(planning, reach.timed.Position(reach.timed.duration), pair)
+    X_cube = pair.scene.objects[0].X_WO
+    X_WO = [RigidTransform(X_cube.rotation(), X_cube.translation() + SHIFT),
+            pair.scene.objects[1].X_WO]
+    followed = FollowedPreGrasp(planning, q_planned, pair, X_WO)
+    palm_shift = followed.X_WH.translation() - pair.X_WH.translation()
+    assert 0.0 < np.linalg.norm(palm_shift) < np.linalg.norm(SHIFT)
+    q_followed = ArmConfigurationFor(planning, q_planned, followed)
+    context = planning.CreateDefaultContext()
+
+    def ContactPoints(q, contacts):
+        planning.SetPositions(context, q)
+        return np.array([planning.CalcPointsPositions(
+            context, planning.GetBodyByName(link, hand).body_frame(),
+            np.reshape(p_L, (3, 1)), planning.world_frame())[:, 0]
+            for link, p_L in zip(contacts.links, contacts.p_L)])
+
+    errors, tips = [], []
+    for contacts, move in zip(pair.contacts, [SHIFT, np.zeros(3)]):
+        moved = ContactPoints(q_followed, contacts) - ContactPoints(q_planned, contacts)
+        error = np.linalg.norm(moved - move, axis=1)
+        errors += list(error)
+        tips += [e for link, e in zip(contacts.links, error) if link.endswith(("distal", "middle"))]
+    # The finger tips follow their own object to a millimetre (measured 0.05-0.6 mm); links
+    # at the palm cannot all (a proximal phalanx 3.2 mm), but together the contacts end
+    # nearer their objects than the hand moved rigidly by the mean move (2.5 mm each).
+    assert len(tips) == 3 and max(tips) < 1e-3
+    assert np.sum(np.square(errors)) < 0.5 * len(errors) * np.sum(np.square(SHIFT / 2))
+
+
+def test_an_unknown_correction_is_a_clear_error():
+    with pytest.raises(AcquisitionError, match="acquisition.correction must be one of "
+                                               "program, follow, got 'guess'"):
+        AcquisitionConfig(correction="guess").Validate()

@@ -41,8 +41,10 @@ from pydrake.all import (
 from mgdrake.errors import MgdrakeError
 from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.grasp.program import OptimizePreGrasp, ProgramConfig
+from mgdrake.lifting.contacts import CachedHandModel, LinkFinger
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.perturbation import Perturbation
+from mgdrake.pipeline.arrival import CoupledLeastSquaresStep
 from mgdrake.planning.execute import CopyJointPositions
 from mgdrake.planning.ik import UnreachableError
 from mgdrake.planning.timing import TimedPath, TimePath
@@ -53,6 +55,8 @@ from systems.lifting_station import LiftingStationConfig
 from systems.object_pose_estimator import ObjectPoseEstimatorConfig
 
 ACQUISITION_MODES = ("off", "close", "look_again", "look_first")
+CORRECTIONS = ("program", "follow")
+PALM_STEP_SCALE_M = 0.01  # FollowedPreGrasp: a unit of the palm's step, in metres
 # The largest arm joint change a correction may ask of the reach's end [rad]: the program's
 # trust region (1 cm, 0.1 rad) needs far less; more is Newton steps that left the arm's
 # branch.
@@ -86,6 +90,10 @@ class AcquisitionConfig:
             for the objects' new poses rather than searching for another one (at the
             pipeline's weights, a 5 mm move of one cube moved the palm by 18 mm); the exact
             metrics are not measured again (seconds of the exact penetration search).
+        correction: how the pre-grasp is corrected for the estimated poses: "program" (the
+            Drake program solved again, ``CorrectPreGrasp``) or "follow" (the planned grasp
+            moved with its objects, ``FollowedPreGrasp``: the grasp that was chosen, not a
+            new solution).
         finger_speed_radps: the closing leg's largest finger joint speed [rad/s].
         arm_speed_radps: the closing leg's largest arm joint speed [rad/s].
         settle_s: time between the closing leg's end and the lift's start [s].
@@ -95,6 +103,7 @@ class AcquisitionConfig:
     estimator: ObjectPoseEstimatorConfig = field(default_factory=ObjectPoseEstimatorConfig)
     program: ProgramConfig = field(default_factory=lambda: ProgramConfig(
         regularizer_weight=10.0, trust_translation=0.01, trust_rotation=0.1, measure=False))
+    correction: str = "program"
     finger_speed_radps: float = 1.0
     arm_speed_radps: float = 0.5
     settle_s: float = 0.1
@@ -125,6 +134,9 @@ class AcquisitionConfig:
         if self.mode not in ACQUISITION_MODES:
             raise AcquisitionError(f"acquisition.mode must be one of "
                                    f"{', '.join(ACQUISITION_MODES)}, got '{self.mode}'")
+        if self.correction not in CORRECTIONS:
+            raise AcquisitionError(f"acquisition.correction must be one of "
+                                   f"{', '.join(CORRECTIONS)}, got '{self.correction}'")
         if min(self.finger_speed_radps, self.arm_speed_radps) <= 0 or self.settle_s < 0:
             raise AcquisitionError("the closing leg's speeds must be positive and its settle "
                                    "non-negative")
@@ -163,6 +175,56 @@ def CorrectPreGrasp(pregrasp: PreGrasp, X_WO: list[RigidTransform], *,
                       f"closing on the moved plan", AcquisitionWarning, stacklevel=2)
         return start, False
     return result.pregrasp, True
+
+
+def FollowedPreGrasp(planning: MultibodyPlant, q_pregrasp: np.ndarray, pregrasp: PreGrasp,
+                     X_WO: list[RigidTransform], *, damping: float = 1e-6) -> PreGrasp:
+    """The planned pre-grasp moved with its objects to ``X_WO``, keeping its grasp: one damped
+    least-squares step over the palm's translation and the finger joints (each coupled J0
+    with its J1) that moves every contact with its own object.
+
+    A contact near the palm (a thumb's proximal link) cannot follow its object on the finger
+    joints alone, so the palm moves too; its columns are scaled by ``PALM_STEP_SCALE_M``, so
+    a centimetre of palm costs the step as much as a radian of a joint.
+
+    Args:
+        planning: the reach's planning plant.
+        q_pregrasp: its positions with the palm at the pre-grasp and the grasp's fingers
+            (``ArmConfigurationFor``).
+        pregrasp: the planned pre-grasp (its contacts say which link touches which object).
+        X_WO: the objects' new poses (scene order).
+        damping: the least-squares damping.
+    """
+    context = planning.CreateDefaultContext()
+    planning.SetPositions(context, q_pregrasp)
+    hand_model = CachedHandModel()
+    hand = planning.GetModelInstanceByName(HAND_INSTANCE)
+    columns = [planning.GetJointByName(n, hand).position_start() for n in hand_model.finger_joints]
+    world = planning.world_frame()
+    rows, targets = [], []
+    for contacts, obj, X_new in zip(pregrasp.contacts, pregrasp.scene.objects, X_WO):
+        X_move = X_new @ obj.X_WO.inverse()
+        for link, p_L in zip(contacts.links, np.asarray(contacts.p_L, dtype=float)):
+            frame = planning.GetBodyByName(link, hand).body_frame()
+            p_W = planning.CalcPointsPositions(context, frame, p_L.reshape(3, 1), world)[:, 0]
+            J = (planning.CalcJacobianTranslationalVelocity(
+                context, JacobianWrtVariable.kQDot, frame, p_L, world, world)[:, columns]
+                if LinkFinger(link) else np.zeros((3, len(columns))))
+            rows += list(np.hstack([PALM_STEP_SCALE_M * np.eye(3), J]))
+            targets += list(X_move.multiply(p_W) - p_W)
+    if not rows:
+        return dataclasses.replace(pregrasp, scene=MovedScene(pregrasp.scene, X_WO))
+    # Columns 0-2 are the palm's; the fingers' couplings shift by them.
+    couplings = [(f + 3, l + 3, r) for f, l, r, _ in hand_model.couplings]
+    step = CoupledLeastSquaresStep(rows, np.array(targets), couplings, damping)
+    fingers = np.clip(pregrasp.finger_positions + step[3:],
+                      planning.GetPositionLowerLimits()[columns],
+                      planning.GetPositionUpperLimits()[columns])
+    return dataclasses.replace(
+        pregrasp, scene=MovedScene(pregrasp.scene, X_WO),
+        palm_translation=(np.asarray(pregrasp.palm_translation)
+                          + PALM_STEP_SCALE_M * step[:3]).tolist(),
+        q=[float(v) for v in fingers], metrics=dict(pregrasp.metrics))
 
 
 def ArmConfigurationFor(planning: MultibodyPlant, q_planning: np.ndarray,
@@ -407,7 +469,12 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
         estimates = EstimateObjectPoses(approach)
         X_WO = [e.X_WO for e in estimates]
         estimated = [bool(e.estimable) for e in estimates]
-        corrected, solved = CorrectPreGrasp(pregrasp, X_WO, config=config.program)
+        if config.correction == "follow":
+            q_planned = ArmConfigurationFor(reach.planning,
+                                            reach.timed.Position(reach.timed.duration), pregrasp)
+            corrected, solved = FollowedPreGrasp(reach.planning, q_planned, pregrasp, X_WO), True
+        else:
+            corrected, solved = CorrectPreGrasp(pregrasp, X_WO, config=config.program)
     else:
         X_WO = [o.X_WO for o in pregrasp.scene.objects]
         estimated, corrected, solved = [False] * len(X_WO), pregrasp, True

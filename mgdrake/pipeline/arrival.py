@@ -109,11 +109,11 @@ def _RetractStep(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
     if not rows:
         return np.zeros(len(columns)), lower, upper
     couplings = [(follower, leader, ratio) for follower, leader, ratio, _ in hand_model.couplings]
-    return (_CoupledLeastSquaresStep(rows, np.ones(len(rows)), couplings, damping),
+    return (CoupledLeastSquaresStep(rows, np.ones(len(rows)), couplings, damping),
             lower, upper)
 
 
-def _CoupledLeastSquaresStep(A: list[np.ndarray], b: np.ndarray,
+def CoupledLeastSquaresStep(A: list[np.ndarray], b: np.ndarray,
                              couplings: list[tuple[int, int, float]],
                              damping: float) -> np.ndarray:
     """The damped least-squares joint step with ``A @ step = b``, each coupled joint moving
@@ -184,7 +184,7 @@ def RepelledFingers(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
                 b.append(min_gap + margin - distance)
             if not A or max(b) <= margin:
                 break
-            step = _CoupledLeastSquaresStep(A, np.array(b), couplings, damping)
+            step = CoupledLeastSquaresStep(A, np.array(b), couplings, damping)
             step *= min(1.0, max_step_rad / max(np.abs(step).max(), 1e-12))
             q[columns[rows]] = np.clip(q[columns[rows]] + step, lower[rows], upper[rows])
         fingers[rows] = q[columns[rows]]
