@@ -1,0 +1,311 @@
+#!/usr/bin/env python3
+"""Profile: where one DFC synthesis step spends its time on this machine.
+
+    .venv/bin/python benchmarks/profile_synthesis.py --batch-size 64,256 --threads 1,2 \
+        --steps 100 --refine-steps 30 --report profile.json
+
+On the main job's default scene (the ``Default`` scenario's objects and placement,
+``MakePipelineScene``) and with the main job's synthesis settings (``ArmProposalConfig``,
+with the step budget reduced to ``--steps`` + ``--refine-steps``), every configuration
+(batch size x torch threads) runs ``Synthesize`` once for 2 + 1 steps to warm up, then:
+
+1. untimed by any profiler, its ``progress`` callback stamping each step: the wall time per
+   Langevin step and per refinement step (medians; the set-up before the first step and the
+   tail after the last one are reported apart), then ``MeasureAccepted`` (the exact
+   penetration filter the main job runs on the accepted grasps, ``SynthesizePreGrasps``,
+   here on ``--measure-grasps`` chains marked accepted);
+2. under cProfile: the split of the profiled time between the categories of
+   ``CATEGORIES`` (below), and the top functions by cumulative and by self time;
+3. if ``--torch-profiler-steps`` > 0, a short run under ``torch.profiler``: the top torch
+   ops by self CPU time (the backward ops included, which cProfile sees as one call).
+
+How the cProfile time is split (``SplitByCategory``): every function's self time goes to one
+category. The self time of a Python function is "Python overhead" (interpreting its
+bytecode, plus cProfile's own cost per call, which the profiled total exceeds the plain
+run by). The self time of a builtin (a torch op, a tensor method) goes to the category of
+the function that called it: a function named in ``CATEGORIES`` gives its own category,
+any other function passes on its callers' categories in proportion to the time each caller
+spent in it (cProfile records callers, not whole stacks, so this is exact only where a
+function costs the same from each of its callers). The contact switch and the set-up own
+everything below them (their kinematics and SDF lookups count as contact switch). What
+no caller leads to is "other".
+"""
+
+import argparse
+import cProfile
+import dataclasses
+import json
+import os
+import pstats
+import statistics
+import time
+from pathlib import Path
+
+import torch
+
+from mgdrake.grasp.energy import GraspObjects
+from mgdrake.grasp.proposals import MeasureAccepted
+from mgdrake.grasp.provenance import MakeProvenance
+from mgdrake.grasp.synthesis import Synthesize
+from mgdrake.hand.hand_model import HandModel
+from mgdrake.pipeline.propose import ArmProposalConfig
+from mgdrake.pipeline.run import LoadPipelineScenario, MakePipelineScene
+from mgdrake.provenance import RunProvenance
+
+PYTHON_OVERHEAD = "Python overhead (self time of Python functions)"
+OTHER = "other"
+CONTACT_SWITCH = "contact switch (_NearestCandidates, _SnapContacts)"
+SETUP = "set-up (initial states and contacts)"
+# Category -> functions, each "path/suffix.py:FunctionName" ("path/fragment/:*" for a whole
+# directory). Builtins called from these functions are counted in their category.
+CATEGORIES = {
+    "force closure (ForceClosureEnergy, wrench margin)": [
+        "grasp/energy.py:ForceClosureEnergy", "grasp/energy.py:Wrench",
+        "grasp/energy.py:WrenchMarginEnergy", "grasp/energy.py:ConeWrenches",
+        "grasp/energy.py:_WeakDirections", "grasp/energy.py:MarginDirections"],
+    "contact distance (RolledContacts: SDF distance + normal at the contacts)": [
+        "grasp/energy.py:RolledContacts", "grasp/energy.py:_Gather",
+        "grasp/energy.py:DistanceAndNormal"],
+    "penetration (capsule spheres in the SDF, object points in the boxes)": [
+        "grasp/energy.py:SignedDistance", "hand/hand_model.py:Penetration",
+        "hand/hand_model.py:_Depth"],
+    "self-penetration, table and the weighted sum (GraspEnergy's own ops)": [
+        "grasp/energy.py:GraspEnergy", "hand/hand_model.py:LowestPoints"],
+    "joint limits": ["hand/hand_model.py:JointLimitViolation"],
+    "hand kinematics (LinkPoses, point and box transforms, rot6d)": [
+        "hand/hand_model.py:LinkPoses", "hand/hand_model.py:TransformPoints",
+        "hand/hand_model.py:Poses", "hand/hand_model.py:ExpandActuated",
+        "hand/hand_model.py:Actuated", "hand/rotation.py:MatrixFromRot6d",
+        "hand/kinematics.py:*"],
+    CONTACT_SWITCH: ["grasp/synthesis.py:_NearestCandidates", "grasp/synthesis.py:_SnapContacts"],
+    "MALA proposal and accept/reject (Synthesize's loop)": [
+        "grasp/synthesis.py:Synthesize", "grasp/synthesis.py:EnergyAndGrad",
+        "grasp/synthesis.py:Accept"],
+    "autograd backward": ["torch/autograd/__init__.py:grad", "torch/autograd/__init__.py:backward",
+                          "torch/_tensor.py:backward", "torch/autograd/graph.py:*"],
+    "refinement's Adam step and schedule": ["torch/optim/:*"],
+    SETUP: ["grasp/synthesis.py:_InitialStates", "grasp/synthesis.py:_GivenStates",
+            "grasp/synthesis.py:_InitialContacts"],
+}
+# Categories that own everything called below them.
+OWNING = (CONTACT_SWITCH, SETUP)
+TOP_FUNCTIONS = 20
+
+
+def _Category(function: tuple) -> str | None:
+    """The category ``CATEGORIES`` names a cProfile function key in, or None."""
+    filename, _, name = function
+    path = filename.replace(os.sep, "/")
+    for category, patterns in CATEGORIES.items():
+        for pattern in patterns:
+            fragment, wanted = pattern.split(":")
+            if (wanted == "*" and fragment in path) or (wanted == name and path.endswith(
+                    fragment)):
+                return category
+    return None
+
+
+def _IsBuiltin(function: tuple) -> bool:
+    return function[0] == "~"
+
+
+def SplitByCategory(stats: pstats.Stats) -> dict[str, float]:
+    """Seconds per category (module docstring); they sum to the profile's total self time."""
+    table = stats.stats
+    shares: dict[tuple, dict[str, float]] = {}
+
+    def Shares(function, visiting=frozenset()) -> dict[str, float]:
+        """Fractions of ``function``'s calls made under each category."""
+        if function in shares:
+            return shares[function]
+        callers = table[function][4]
+        own = _Category(function)
+        weights = {c: edge[3] for c, edge in callers.items() if c in table and c not in visiting}
+        total = sum(weights.values())
+        mix: dict[str, float] = {}
+        if total <= 0:
+            mix = {own or OTHER: 1.0}
+        else:
+            for caller, weight in weights.items():
+                for category, fraction in Shares(caller, visiting | {function}).items():
+                    if own is not None and category not in OWNING:
+                        category = own
+                    mix[category] = mix.get(category, 0.0) + fraction * weight / total
+        if not visiting:
+            shares[function] = mix
+        return mix
+
+    split = {category: 0.0 for category in [*CATEGORIES, PYTHON_OVERHEAD, OTHER]}
+    for function, (_, _, self_time, _, callers) in table.items():
+        if not _IsBuiltin(function):
+            split[PYTHON_OVERHEAD] += self_time
+            continue
+        weights = {c: edge[2] for c, edge in callers.items() if c in table}
+        total = sum(weights.values())
+        if total <= 0:
+            split[OTHER] += self_time
+            continue
+        for caller, weight in weights.items():
+            for category, fraction in Shares(caller).items():
+                split[category] += self_time * fraction * weight / total
+    return split
+
+
+def _Name(function: tuple) -> str:
+    filename, line, name = function
+    if _IsBuiltin(function):
+        return name
+    path = filename.replace(os.sep, "/")
+    for marker in ("site-packages/", "/mgdrake/", "/benchmarks/"):
+        if marker in path:
+            path = path.split(marker, 1)[1]
+            break
+    return f"{path}:{line}({name})"
+
+
+def TopFunctions(stats: pstats.Stats, *, key: int, count: int = TOP_FUNCTIONS) -> list[dict]:
+    """The ``count`` functions with the most time at field ``key`` (2: self, 3: cumulative)."""
+    rows = sorted(stats.stats.items(), key=lambda item: -item[1][key])[:count]
+    return [{"function": _Name(f), "calls": s[1], "self_s": round(s[2], 4),
+             "cumulative_s": round(s[3], 4)} for f, s in rows]
+
+
+def _StepTimes(stamps: list[float], start: float, end: float, langevin_steps: int) -> dict:
+    """Per-step wall times from the ``progress`` stamps (one after every step)."""
+    gaps = [b - a for a, b in zip(stamps, stamps[1:])]
+    langevin, refine = gaps[:langevin_steps - 1], gaps[langevin_steps:]
+    return {
+        "setup_and_first_step_s": stamps[0] - start,
+        "langevin_step_s": statistics.median(langevin) if langevin else None,
+        "langevin_step_mean_s": statistics.fmean(langevin) if langevin else None,
+        "snap_and_first_refine_step_s": (gaps[langevin_steps - 1]
+                                         if len(gaps) >= langevin_steps else None),
+        "refine_step_s": statistics.median(refine) if refine else None,
+        "tail_s": end - stamps[-1],
+        "total_s": end - start,
+    }
+
+
+def ProfileConfiguration(*, batch_size: int, threads: int, steps: int, refine_steps: int,
+                         torch_profiler_steps: int, measure_grasps: int, seed: int) -> dict:
+    """One configuration's step times, category split and top functions (module docstring)."""
+    torch.set_num_threads(threads)
+    scenario = LoadPipelineScenario("Default")
+    scene = MakePipelineScene(scenario.scene, seed=scenario.seed, warn=lambda _: None)
+    config = ArmProposalConfig(len(scene.objects), batch_size=batch_size, steps=steps,
+                               refine_steps=refine_steps).synthesis
+    hand = HandModel()
+    objects = GraspObjects(scene.Specs(), [o.X_WO for o in scene.objects])
+
+    # Warm-up: the process's first Adam step costs about a second once (torch's lazy
+    # imports); timed here, apart from the steps.
+    warmup_start = time.perf_counter()
+    Synthesize(hand, objects, seed=seed, config=dataclasses.replace(
+        config, langevin_steps=2, refine_steps=1))
+    warmup_s = time.perf_counter() - warmup_start
+
+    stamps: list[float] = []
+    start = time.perf_counter()
+    result = Synthesize(hand, objects, seed=seed, config=config,
+                        progress=lambda step, energy: stamps.append(time.perf_counter()))
+    end = time.perf_counter()
+    accepted = int(result.accepted.sum())
+    # The exact filter's cost grows with the accepted grasps, which the reduced budget
+    # rarely yields: it measures ``measure_grasps`` chains marked accepted instead.
+    marked = torch.zeros_like(result.accepted)
+    marked[:measure_grasps] = True
+    measure_start = time.perf_counter()
+    measured = MeasureAccepted(hand, objects, scene, dataclasses.replace(
+        result, accepted=marked), MakeProvenance("dfc", seed, "profile_synthesis",
+                                                 raw=len(result.accepted)))
+    measure_s = time.perf_counter() - measure_start
+
+    profiler = cProfile.Profile()
+    profiled_start = time.perf_counter()
+    profiler.enable()
+    Synthesize(hand, objects, seed=seed, config=config)
+    profiler.disable()
+    profiled_wall = time.perf_counter() - profiled_start
+    stats = pstats.Stats(profiler)
+    split = SplitByCategory(stats)
+    profiled_total = sum(s[2] for s in stats.stats.values())
+    step_times = _StepTimes(stamps, start, end, config.langevin_steps)
+    unprofiled_steps = end - start
+
+    report = {
+        "batch_size": batch_size, "torch_threads": torch.get_num_threads(),
+        "langevin_steps": config.langevin_steps, "refine_steps": config.refine_steps,
+        "seed": seed, "objects": [o.name for o in scene.objects],
+        "unprofiled": {**{k: (round(v, 4) if v is not None else None)
+                          for k, v in step_times.items()},
+                       "first_call_warmup_s": round(warmup_s, 4),
+                       "accepted": accepted,
+                       "measure_accepted_grasps": int(marked.sum()),
+                       "measure_accepted_s": round(measure_s, 4),
+                       "kept_after_exact_pn": len(measured)},
+        "profiled_wall_s": round(profiled_wall, 3),
+        "profiled_total_s": round(profiled_total, 3),
+        "profiler_inflation": round(profiled_wall / unprofiled_steps, 3),
+        "split_s": {k: round(v, 4) for k, v in split.items()},
+        "split_fraction": {k: round(v / profiled_total, 4) for k, v in split.items()},
+        "top_cumulative": TopFunctions(stats, key=3),
+        "top_self": TopFunctions(stats, key=2),
+    }
+    if torch_profiler_steps > 0:
+        short = ArmProposalConfig(len(scene.objects), batch_size=batch_size,
+                                  steps=torch_profiler_steps,
+                                  refine_steps=max(torch_profiler_steps // 3, 1)).synthesis
+        with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as prof:
+            Synthesize(hand, objects, seed=seed, config=short)
+        events = sorted(prof.key_averages(), key=lambda e: -e.self_cpu_time_total)
+        total_us = sum(e.self_cpu_time_total for e in events)
+        report["torch_profiler"] = {
+            "langevin_steps": short.langevin_steps, "refine_steps": short.refine_steps,
+            "self_cpu_total_s": round(total_us * 1e-6, 3),
+            "top_ops_by_self_cpu": [{"op": e.key, "calls": e.count,
+                                     "self_cpu_s": round(e.self_cpu_time_total * 1e-6, 4)}
+                                    for e in events[:TOP_FUNCTIONS]]}
+    return report
+
+
+def main(argv: list[str] | None = None) -> dict:
+    """Profiles every configuration and writes the report; returns it."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--batch-size", default=str(LoadPipelineScenario("Default").proposal
+                                                   .batch_size),
+                        help="comma-separated batch sizes (default: the main job's)")
+    parser.add_argument("--threads", default=str(torch.get_num_threads()),
+                        help="comma-separated torch thread counts")
+    parser.add_argument("--steps", type=int, default=100, help="Langevin steps")
+    parser.add_argument("--refine-steps", type=int, default=30, help="refinement steps")
+    parser.add_argument("--torch-profiler-steps", type=int, default=10,
+                        help="Langevin steps of the torch.profiler run (0: none)")
+    parser.add_argument("--measure-grasps", type=int, default=8,
+                        help="chains MeasureAccepted measures (the main job keeps about 10)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--report", type=Path, required=True, help="the JSON report")
+    args = parser.parse_args(argv)
+    provenance = RunProvenance()
+    initial_threads = torch.get_num_threads()
+    configurations = []
+    for batch_size in (int(b) for b in args.batch_size.split(",")):
+        for threads in (int(t) for t in args.threads.split(",")):
+            configurations.append(ProfileConfiguration(
+                batch_size=batch_size, threads=threads, steps=args.steps,
+                refine_steps=args.refine_steps, torch_profiler_steps=args.torch_profiler_steps,
+                measure_grasps=args.measure_grasps, seed=args.seed))
+            print(json.dumps({k: configurations[-1][k] for k in
+                              ("batch_size", "torch_threads", "unprofiled", "split_fraction")},
+                             indent=1), flush=True)
+    torch.set_num_threads(initial_threads)
+    report = {"provenance": provenance, "cpu": provenance["machine"]["cpu"],
+              "torch_threads_at_start": initial_threads,
+              "categories": {**CATEGORIES, PYTHON_OVERHEAD: [], OTHER: []},
+              "configurations": configurations}
+    args.report.parent.mkdir(parents=True, exist_ok=True)
+    args.report.write_text(json.dumps(report, indent=1) + "\n")
+    return report
+
+
+if __name__ == "__main__":
+    main()
