@@ -16,7 +16,9 @@ with the step budget reduced to ``--steps`` + ``--refine-steps``), every configu
    here on ``--measure-grasps`` chains marked accepted);
 2. under cProfile: the split of the profiled time between the categories of
    ``CATEGORIES`` (below), and the top functions by cumulative and by self time;
-3. if ``--torch-profiler-steps`` > 0, a short run under ``torch.profiler``: the top torch
+3. each energy term's backward alone, on the final grasps (``BackwardByTerm``: its time and
+   its autograd graph's size);
+4. if ``--torch-profiler-steps`` > 0, a short run under ``torch.profiler``: the top torch
    ops by self CPU time (the backward ops included, which cProfile sees as one call).
 
 How the cProfile time is split (``SplitByCategory``): every function's self time goes to one
@@ -43,11 +45,12 @@ from pathlib import Path
 
 import torch
 
-from mgdrake.grasp.energy import GraspObjects
+from mgdrake.grasp.energy import GraspEnergy, GraspObjects
 from mgdrake.grasp.proposals import MeasureAccepted
 from mgdrake.grasp.provenance import MakeProvenance
 from mgdrake.grasp.synthesis import Synthesize
 from mgdrake.hand.hand_model import HandModel
+from mgdrake.hand.rotation import MatrixFromRot6d, Rot6dFromMatrix
 from mgdrake.pipeline.propose import ArmProposalConfig
 from mgdrake.pipeline.run import LoadPipelineScenario, MakePipelineScene
 from mgdrake.provenance import RunProvenance
@@ -186,6 +189,43 @@ def _StepTimes(stamps: list[float], start: float, end: float, langevin_steps: in
     }
 
 
+def _GraphNodes(tensor: torch.Tensor) -> int:
+    """Autograd nodes behind a tensor (what its backward walks)."""
+    seen, stack = set(), [tensor.grad_fn]
+    while stack:
+        node = stack.pop()
+        if node is None or node in seen:
+            continue
+        seen.add(node)
+        stack.extend(next_node for next_node, _ in node.next_functions)
+    return len(seen)
+
+
+def BackwardByTerm(hand: HandModel, objects: GraspObjects, state: list[torch.Tensor],
+                   contacts: torch.Tensor, weights, *, repeats: int = 5) -> dict[str, dict]:
+    """Each energy term's backward alone, timed (median of ``repeats``), and its graph size.
+
+    Each term's backward includes the kinematics it shares with the others, so the times
+    do not add up to the total's.
+    """
+    state = [x.detach().requires_grad_(True) for x in state]
+    p, r6, q18 = state
+    terms = GraspEnergy(hand, objects, MatrixFromRot6d(r6), p, hand.ExpandActuated(q18),
+                        contacts, weights)
+    rows = {}
+    for name, value in terms.items():
+        if not value.requires_grad:
+            continue
+        seconds = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            torch.autograd.grad(value.sum(), state, retain_graph=True, allow_unused=True)
+            seconds.append(time.perf_counter() - start)
+        rows[name] = {"backward_s": round(statistics.median(seconds), 5),
+                      "graph_nodes": _GraphNodes(value)}
+    return rows
+
+
 def ProfileConfiguration(*, batch_size: int, threads: int, steps: int, refine_steps: int,
                          torch_profiler_steps: int, measure_grasps: int, seed: int) -> dict:
     """One configuration's step times, category split and top functions (module docstring)."""
@@ -251,6 +291,9 @@ def ProfileConfiguration(*, batch_size: int, threads: int, steps: int, refine_st
         "top_cumulative": TopFunctions(stats, key=3),
         "top_self": TopFunctions(stats, key=2),
     }
+    report["backward_by_term"] = BackwardByTerm(
+        hand, objects, [result.p_WH, Rot6dFromMatrix(result.R_WH), hand.Actuated(result.q)],
+        result.contact_index, config.weights)
     if torch_profiler_steps > 0:
         short = ArmProposalConfig(len(scene.objects), batch_size=batch_size,
                                   steps=torch_profiler_steps,
