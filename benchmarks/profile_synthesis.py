@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Profile: where one DFC synthesis step spends its time on this machine.
 
-    .venv/bin/python benchmarks/profile_synthesis.py --batch-size 64,256 --threads 1,2 \
+    .venv/bin/python benchmarks/profile_synthesis.py --batch-size 8,64,256 --threads 1,2 \
         --steps 100 --refine-steps 30 --report profile.json
 
 On the main job's default scene (the ``Default`` scenario's objects and placement,
@@ -22,15 +22,18 @@ with the step budget reduced to ``--steps`` + ``--refine-steps``), every configu
    ops by self CPU time (the backward ops included, which cProfile sees as one call).
 
 How the cProfile time is split (``SplitByCategory``): every function's self time goes to one
-category. The self time of a Python function is "Python overhead" (interpreting its
-bytecode, plus cProfile's own cost per call, which the profiled total exceeds the plain
-run by). The self time of a builtin (a torch op, a tensor method) goes to the category of
-the function that called it: a function named in ``CATEGORIES`` gives its own category,
-any other function passes on its callers' categories in proportion to the time each caller
-spent in it (cProfile records callers, not whole stacks, so this is exact only where a
-function costs the same from each of its callers). The contact switch and the set-up own
-everything below them (their kinematics and SDF lookups count as contact switch). What
-no caller leads to is "other".
+category. A function named in ``CATEGORIES`` gives its own category to its self time and to
+the builtins (torch ops, tensor methods) it calls; any other function passes on its callers'
+categories in proportion to the time each caller spent in it (cProfile records callers, not
+whole stacks, so this is exact only where a function costs the same from each of its
+callers). The contact switch and the set-up own everything below them (their kinematics
+and SDF lookups count as contact switch). A Python function's self time holds the
+interpretation of its lines and the tensor arithmetic it writes as operators (``a * b``,
+``x[i]``: cProfile sees no call there), so Python's cost is inside each category; only the
+self time of torch's own Python wrappers (``Tensor.norm``, ``__rdiv__``, ...) is a category
+of its own. What no caller leads to is "other". The batch-independent cost per step
+(Python, op dispatch, autograd bookkeeping) shows across batch sizes instead: run a small
+batch beside the large ones.
 """
 
 import argparse
@@ -55,7 +58,7 @@ from mgdrake.pipeline.propose import ArmProposalConfig
 from mgdrake.pipeline.run import LoadPipelineScenario, MakePipelineScene
 from mgdrake.provenance import RunProvenance
 
-PYTHON_OVERHEAD = "Python overhead (self time of Python functions)"
+PYTHON_OVERHEAD = "torch's Python wrappers (their self time)"
 OTHER = "other"
 CONTACT_SWITCH = "contact switch (_NearestCandidates, _SnapContacts)"
 SETUP = "set-up (initial states and contacts)"
@@ -141,7 +144,11 @@ def SplitByCategory(stats: pstats.Stats) -> dict[str, float]:
     split = {category: 0.0 for category in [*CATEGORIES, PYTHON_OVERHEAD, OTHER]}
     for function, (_, _, self_time, _, callers) in table.items():
         if not _IsBuiltin(function):
-            split[PYTHON_OVERHEAD] += self_time
+            if "/torch/" in function[0].replace(os.sep, "/") and _Category(function) is None:
+                split[PYTHON_OVERHEAD] += self_time
+            else:
+                for category, fraction in Shares(function).items():
+                    split[category] += self_time * fraction
             continue
         weights = {c: edge[2] for c, edge in callers.items() if c in table}
         total = sum(weights.values())
