@@ -244,8 +244,8 @@ def ProfileConfiguration(*, batch_size: int, threads: int, steps: int, refine_st
     hand = HandModel()
     objects = GraspObjects(scene.Specs(), [o.X_WO for o in scene.objects])
 
-    # Warm-up: the process's first Adam step costs about a second once (torch's lazy
-    # imports); timed here, apart from the steps.
+    # Warm-up: the process's first synthesis costs about a second more (once, at the start
+    # of its refinement); timed here, apart from the steps.
     warmup_start = time.perf_counter()
     Synthesize(hand, objects, seed=seed, config=dataclasses.replace(
         config, langevin_steps=2, refine_steps=1))
