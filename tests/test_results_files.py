@@ -45,6 +45,8 @@ UNSTAMPED = {
     # The object split's manifest, written before objects/make_procedural.py stamped its
     # runs (it records the source archive's sha256 and the command).
     "objects/ood_procedural/provenance.json",
+    # The main job of b3fd95a timed beside today's, by that tree's app (it wrote no stamp).
+    "benchmarks/data/main_job_2026-12-23/run_b3fd95a.json",
 }
 
 
