@@ -191,5 +191,5 @@ def test_the_followed_pregrasp_moves_each_fingers_contacts_with_its_own_object()
 
 def test_an_unknown_correction_is_a_clear_error():
     with pytest.raises(AcquisitionError, match="acquisition.correction must be one of "
-                                               "program, follow, got 'guess'"):
+                                               "program, follow, clear, got 'guess'"):
         AcquisitionConfig(correction="guess").Validate()

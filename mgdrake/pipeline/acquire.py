@@ -44,9 +44,18 @@ from mgdrake.grasp.program import OptimizePreGrasp, ProgramConfig
 from mgdrake.lifting.contacts import CachedHandModel, LinkFinger
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.perturbation import Perturbation
-from mgdrake.pipeline.arrival import CoupledLeastSquaresStep
+from mgdrake.pipeline.arrival import (
+    ARRIVAL_GAP_M,
+    ArrivalCandidates,
+    CoupledLeastSquaresStep,
+    FreeFingers,
+    OpenedFingers,
+    RepelledFingers,
+    RetractedFingers,
+)
 from mgdrake.planning.execute import CopyJointPositions
 from mgdrake.planning.ik import UnreachableError
+from mgdrake.planning.planning_plant import MakePlanningPlant
 from mgdrake.planning.timing import TimedPath, TimePath
 from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE, PALM_LINK, FingerJointNames
 from mgdrake.scene import SceneObject, TabletopScene
@@ -55,12 +64,13 @@ from systems.lifting_station import LiftingStationConfig
 from systems.object_pose_estimator import ObjectPoseEstimatorConfig
 
 ACQUISITION_MODES = ("off", "close", "look_again", "look_first")
-CORRECTIONS = ("program", "follow")
+CORRECTIONS = ("program", "follow", "clear")
 PALM_STEP_SCALE_M = 0.01  # FollowedPreGrasp: a unit of the palm's step, in metres
 # The largest arm joint change a correction may ask of the reach's end [rad]: the program's
 # trust region (1 cm, 0.1 rad) needs far less; more is Newton steps that left the arm's
 # branch.
 MAX_ARM_CORRECTION_RAD = 0.25
+FAR_RETRACTS_M = (0.005, 0.008)  # ClearedArrivalChange's last candidates [m]
 # Jerk-limited timing of the closing leg (the reach's own acceleration and jerk limits).
 CLOSING_ACCELERATION = 3.0  # rad/s^2
 CLOSING_JERK = 30.0  # rad/s^3
@@ -93,7 +103,10 @@ class AcquisitionConfig:
         correction: how the pre-grasp is corrected for the estimated poses: "program" (the
             Drake program solved again, ``CorrectPreGrasp``) or "follow" (the planned grasp
             moved with its objects, ``FollowedPreGrasp``: the grasp that was chosen, not a
-            new solution).
+            new solution) or, looking first, "clear" (the planned grasp kept as it is, and only
+            the fingers' arrival chosen again for the estimated poses,
+            ``ClearedArrivalChange``: the fingers come in clear of where the objects are,
+            and the squeeze closes the chosen grasp on them, as the floating hand's does).
         finger_speed_radps: the closing leg's largest finger joint speed [rad/s].
         arm_speed_radps: the closing leg's largest arm joint speed [rad/s].
         settle_s: time between the closing leg's end and the lift's start [s].
@@ -137,6 +150,9 @@ class AcquisitionConfig:
         if self.correction not in CORRECTIONS:
             raise AcquisitionError(f"acquisition.correction must be one of "
                                    f"{', '.join(CORRECTIONS)}, got '{self.correction}'")
+        if self.correction == "clear" and self.mode != "look_first":
+            raise AcquisitionError("acquisition.correction 'clear' chooses the reach's "
+                                   "arrival again: it needs mode 'look_first'")
         if min(self.finger_speed_radps, self.arm_speed_radps) <= 0 or self.settle_s < 0:
             raise AcquisitionError("the closing leg's speeds must be positive and its settle "
                                    "non-negative")
@@ -357,6 +373,44 @@ def ShiftedReachTail(timed: TimedPath, *, from_s: float, delta: np.ndarray) -> T
                      timed.s_dot[start:])
 
 
+def ClearedArrivalChange(reach, X_WO: list[RigidTransform]) -> np.ndarray:
+    """The joint change, at the reach's end, that keeps its fingers clear of objects now at
+    ``X_WO``: a finger still ``ARRIVAL_GAP_M`` clear where the reach brings it keeps it;
+    another takes the first of its arrival candidates (``mgdrake.pipeline.arrival``) clear of
+    the moved objects, or, clear at none, stays as planned. The arm and the grasp stay.
+
+    Args:
+        reach: the planned reach (``mgdrake.pipeline.reach.Reach``); one whose fingers did
+            not arrive per finger (all opened, or the grasp's own) is left as it is.
+        X_WO: the objects' poses now (scene order).
+
+    Returns:
+        The change in the planning plant's coordinates (zero but at the finger joints).
+    """
+    q_end = np.asarray(reach.timed.Position(reach.timed.duration), dtype=float)
+    delta = np.zeros_like(q_end)
+    if reach.arrival != "per finger":
+        return delta
+    moved = dataclasses.replace(reach.pregrasp,
+                                scene=MovedScene(reach.pregrasp.scene, X_WO))
+    diagram, planning = MakePlanningPlant(moved.scene)
+    context = planning.GetMyContextFromRoot(diagram.CreateDefaultContext())
+    hand = planning.GetModelInstanceByName(HAND_INSTANCE)
+    fingers = [planning.GetJointByName(n, hand).position_start() for n in FingerJointNames()]
+    arrived = q_end[fingers]
+    # As ``ArrivalFingers``: the arm at the palm pose, every finger opened.
+    q = q_end.copy()
+    q[fingers] = OpenedFingers(moved.finger_positions, reach.finger_opening)
+    # After the plan's own candidates: the arrival pushed out of the moved objects, and
+    # retracts as far as the protocol moves an object (5 mm) plus the plan's 3 mm.
+    candidates = ([arrived]
+                  + ArrivalCandidates(planning, context, q, moved, reach.finger_opening)
+                  + [RepelledFingers(planning, context, q, arrived, min_gap=ARRIVAL_GAP_M)]
+                  + [RetractedFingers(planning, context, q, moved, r) for r in FAR_RETRACTS_M])
+    delta[fingers] = FreeFingers(planning, context, q, arrived, candidates) - arrived
+    return delta
+
+
 def ReachCorrection(planning: MultibodyPlant, q_end: np.ndarray, pregrasp: PreGrasp,
                     corrected: PreGrasp) -> np.ndarray:
     """The joint change that moves a reach's end ``q_end`` onto the corrected pre-grasp: the
@@ -469,7 +523,9 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
         estimates = EstimateObjectPoses(approach)
         X_WO = [e.X_WO for e in estimates]
         estimated = [bool(e.estimable) for e in estimates]
-        if config.correction == "follow":
+        if config.correction == "clear":
+            corrected, solved = pregrasp, True
+        elif config.correction == "follow":
             q_planned = ArmConfigurationFor(reach.planning,
                                             reach.timed.Position(reach.timed.duration), pregrasp)
             corrected, solved = FollowedPreGrasp(reach.planning, q_planned, pregrasp, X_WO), True
@@ -482,8 +538,12 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
     if config.looks_first:
         # The rest of the reach keeps the first diagram's settle before the lift.
         settle_s = approach.reach.settle_s
-        closing, corrected, solved = _RestOfReach(reach, corrected, solved,
-                                                  from_s=context.get_time())
+        if config.correction == "clear":
+            closing = ShiftedReachTail(reach.timed, from_s=context.get_time(),
+                                       delta=ClearedArrivalChange(reach, X_WO))
+        else:
+            closing, corrected, solved = _RestOfReach(reach, corrected, solved,
+                                                      from_s=context.get_time())
     else:
         closing, corrected, solved = _ClosingLeg(plant, q_now, reach, corrected, solved,
                                                  config)

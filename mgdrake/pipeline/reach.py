@@ -44,6 +44,10 @@ class Reach:
     # it rendered the cameras: an execution with the same settings is that simulation again.
     trial_outcome: object | None = None
     trial_cameras: bool = False
+    # How the reach's fingers arrive ("per finger", "all fingers" or "own fingers",
+    # ``ReachableCandidates``) and the opening it was planned with.
+    arrival: str = "own fingers"
+    finger_opening: float = 0.0
 
 
 def TimeReach(planning: MultibodyPlant, plan: ReachPlan) -> TimedPath:
@@ -126,7 +130,8 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
             progress(f"reach: candidate {attempt}, {label}: planned in "
                      f"{plan.plan_time_s:.2f} s")
             yield Reach(pregrasp, planning, plan, TimeReach(planning, plan), attempt,
-                        time.perf_counter() - start)
+                        time.perf_counter() - start, arrival=label,
+                        finger_opening=finger_opening)
             break
 
 
