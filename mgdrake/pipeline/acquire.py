@@ -106,7 +106,8 @@ class AcquisitionConfig:
             new solution) or, looking first, "clear" (the planned grasp kept as it is, and only
             the fingers' arrival chosen again for the estimated poses,
             ``ClearedArrivalChange``: the fingers come in clear of where the objects are,
-            and the squeeze closes the chosen grasp on them, as the floating hand's does).
+            and the squeeze closes the chosen grasp on them, as the floating hand's does;
+            after the reach, ``look_again``, it closes on the plan).
         finger_speed_radps: the closing leg's largest finger joint speed [rad/s].
         arm_speed_radps: the closing leg's largest arm joint speed [rad/s].
         settle_s: time between the closing leg's end and the lift's start [s].
@@ -150,9 +151,6 @@ class AcquisitionConfig:
         if self.correction not in CORRECTIONS:
             raise AcquisitionError(f"acquisition.correction must be one of "
                                    f"{', '.join(CORRECTIONS)}, got '{self.correction}'")
-        if self.correction == "clear" and self.mode != "look_first":
-            raise AcquisitionError("acquisition.correction 'clear' chooses the reach's "
-                                   "arrival again: it needs mode 'look_first'")
         if min(self.finger_speed_radps, self.arm_speed_radps) <= 0 or self.settle_s < 0:
             raise AcquisitionError("the closing leg's speeds must be positive and its settle "
                                    "non-negative")
