@@ -20,15 +20,19 @@ from mgdrake.pipeline.acquire import (
     AcquisitionTime,
     ApproachPoseTime,
     ArmConfigurationFor,
+    ClearedArrivalChange,
     CorrectPreGrasp,
     FollowedPreGrasp,
     ReachCorrection,
     ShiftedReachTail,
 )
 from mgdrake.planning.ik import UnreachableError
+from mgdrake.planning.planning_plant import MakePlanningPlant
+from mgdrake.pipeline.acquire import MovedScene
+from mgdrake.pipeline.arrival import ARRIVAL_GAP_M, _BodiesClearance
 from mgdrake.pipeline.reach import PlanFirstReachable
 from mgdrake.pipeline.run import SelectionRequest
-from mgdrake.robot import HAND_INSTANCE, PALM_LINK
+from mgdrake.robot import HAND_INSTANCE, PALM_LINK, FingerJointNames
 from systems.episode_funnel import RecordEpisode
 from systems.lift_episode import BuildLiftEpisode, ReachPrefix
 from systems.lifting_station import LoadLiftingStationConfig
@@ -66,14 +70,14 @@ def test_the_corrected_pregrasp_moves_with_its_object(cube):
     assert PreGraspProgram(corrected.scene).Measure(corrected)["PN_mm"] < 1.0
 
 
-def _Acquire(cube, reach, mode: str):
+def _Acquire(cube, reach, mode: str, correction: str = "program"):
     """The moved cube's approach simulated to the acquisition's time, then the acquisition
     (no fallback allowed: the cube is in view); returns (approach, lift, info, time)."""
     moved = Perturbation(offsets_m=[SHIFT[:2].tolist()], yaws_deg=[0.0], friction=[0.9],
                          mass_scale=[1.0])
     controller = LiftControllerConfig(lift_height_m=0.2)
     cameras = LoadLiftingStationConfig("WithCameras")
-    config = AcquisitionConfig(mode=mode)
+    config = AcquisitionConfig(mode=mode, correction=correction)
     approach = BuildLiftEpisode(pregrasp=cube, hand="arm", controller=controller,
                                 perturbation=moved, station_config=cameras,
                                 reach=ReachPrefix(planning=reach.planning, timed=reach.timed),
@@ -85,7 +89,8 @@ def _Acquire(cube, reach, mode: str):
         lift, info = AcquireGrasp(approach, reach=reach, controller=controller, config=config,
                                   perturbation=moved, station_config=cameras)
     assert info.estimated == [True] and info.estimation_error_mm[0] < 1.0
-    assert info.solved and abs(info.palm_shift_mm - 1000 * np.linalg.norm(SHIFT)) < 2.0
+    expected_shift_mm = 0.0 if correction == "clear" else 1000 * np.linalg.norm(SHIFT)
+    assert info.solved and abs(info.palm_shift_mm - expected_shift_mm) < 2.0
     return approach, lift, info, looks_at
 
 
@@ -132,6 +137,50 @@ def test_looking_first_corrects_the_rest_of_the_reach_for_the_moved_cube(cube, r
     X_WH = plant.CalcRelativeTransform(context, plant.world_frame(), plant.GetBodyByName(
         PALM_LINK, plant.GetModelInstanceByName(HAND_INSTANCE)).body_frame())
     assert np.linalg.norm(X_WH.translation() - lift.pregrasp.X_WH.translation()) < 1e-4
+    record = RecordEpisode(lift)
+    assert record.success and min(record.heights_m) >= 0.10
+
+
+def _FingerClearances(planning, context, q) -> dict[str, float]:
+    """Each finger's clearance at ``q`` (10 mm and more count as 10 mm) [m]."""
+    hand = planning.GetModelInstanceByName(HAND_INSTANCE)
+    return {prefix: _BodiesClearance(planning, context, q, {
+        planning.GetJointByName(n, hand).child_body().index() for n in FingerJointNames()
+        if n.startswith(prefix)}, 0.01) for prefix in ("FF", "MF", "RF", "LF", "TH")}
+
+
+def test_the_cleared_arrival_moves_only_the_fingers_the_moved_object_reached():
+    """The cube moved 5 mm towards the middle finger, which the reach brings 2.7 mm into it:
+    that finger arrives clear instead; fingers still clear keep the plan, and objects where
+    they were planned change nothing."""
+    pair = LoadPreGrasps(DEFAULT_PREGRASPS)[0]
+    reach = PlanFirstReachable([pair], finger_opening=SelectionRequest().finger_opening,
+                               progress=lambda line: None)
+    assert reach.arrival == "per finger"
+    planned = [o.X_WO for o in pair.scene.objects]
+    assert not ClearedArrivalChange(reach, planned).any()
+    X_cube = planned[0]
+    X_WO = [RigidTransform(X_cube.rotation(), X_cube.translation() + [0.0, -0.005, 0.0]),
+            planned[1]]
+    delta = ClearedArrivalChange(reach, X_WO)
+    planning = reach.planning
+    hand = planning.GetModelInstanceByName(HAND_INSTANCE)
+    fingers = [planning.GetJointByName(n, hand).position_start() for n in FingerJointNames()]
+    assert not np.delete(delta, fingers).any()  # the arm stays
+    diagram, moved = MakePlanningPlant(MovedScene(pair.scene, X_WO))
+    context = moved.GetMyContextFromRoot(diagram.CreateDefaultContext())
+    q_end = reach.timed.Position(reach.timed.duration)
+    before = _FingerClearances(moved, context, q_end)
+    after = _FingerClearances(moved, context, q_end + delta)
+    assert before["MF"] < 0.0 and after["MF"] >= ARRIVAL_GAP_M
+    changed = {prefix for prefix in before if before[prefix] != after[prefix]}
+    assert changed == {"MF"}
+
+
+def test_looking_first_and_clearing_the_arrival_keeps_the_grasp_and_lifts(cube, reach):
+    approach, lift, info, looks_at = _Acquire(cube, reach, "look_first", correction="clear")
+    assert lift.pregrasp is reach.pregrasp  # the planned grasp, not a new solution
+    assert info.closing_s == pytest.approx(reach.timed.duration - looks_at)
     record = RecordEpisode(lift)
     assert record.success and min(record.heights_m) >= 0.10
 
