@@ -71,6 +71,7 @@ PALM_STEP_SCALE_M = 0.01  # FollowedPreGrasp: a unit of the palm's step, in metr
 # branch.
 MAX_ARM_CORRECTION_RAD = 0.25
 FAR_RETRACTS_M = (0.005, 0.008)  # ClearedArrivalChange's last candidates [m]
+KEEP_GAP_M = 0.0005  # ClearedArrivalChange: the clearance that keeps a finger's plan [m]
 # Jerk-limited timing of the closing leg (the reach's own acceleration and jerk limits).
 CLOSING_ACCELERATION = 3.0  # rad/s^2
 CLOSING_JERK = 30.0  # rad/s^3
@@ -373,7 +374,7 @@ def ShiftedReachTail(timed: TimedPath, *, from_s: float, delta: np.ndarray) -> T
 
 def ClearedArrivalChange(reach, X_WO: list[RigidTransform]) -> np.ndarray:
     """The joint change, at the reach's end, that keeps its fingers clear of objects now at
-    ``X_WO``: a finger still ``ARRIVAL_GAP_M`` clear where the reach brings it keeps it;
+    ``X_WO``: a finger still ``KEEP_GAP_M`` clear where the reach brings it keeps it;
     another takes the first of its arrival candidates (``mgdrake.pipeline.arrival``) clear of
     the moved objects, or, clear at none, stays as planned. The arm and the grasp stay.
 
@@ -401,11 +402,16 @@ def ClearedArrivalChange(reach, X_WO: list[RigidTransform]) -> np.ndarray:
     q[fingers] = OpenedFingers(moved.finger_positions, reach.finger_opening)
     # After the plan's own candidates: the arrival pushed out of the moved objects, and
     # retracts as far as the protocol moves an object (5 mm) plus the plan's 3 mm.
-    candidates = ([arrived]
-                  + ArrivalCandidates(planning, context, q, moved, reach.finger_opening)
+    candidates = (ArrivalCandidates(planning, context, q, moved, reach.finger_opening)
                   + [RepelledFingers(planning, context, q, arrived, min_gap=ARRIVAL_GAP_M)]
                   + [RetractedFingers(planning, context, q, moved, r) for r in FAR_RETRACTS_M])
-    delta[fingers] = FreeFingers(planning, context, q, arrived, candidates) - arrived
+    # A finger the moved objects leave at least KEEP_GAP_M clear keeps its plan: a finger
+    # planned at the gap must not flip to another candidate on an estimate a few hundredths
+    # of a millimetre off.
+    kept = FreeFingers(planning, context, q, np.full(len(arrived), np.nan), [arrived],
+                       min_gap=KEEP_GAP_M)
+    cleared = FreeFingers(planning, context, q, arrived, candidates)
+    delta[fingers] = np.where(np.isnan(kept), cleared, kept) - arrived
     return delta
 
 
