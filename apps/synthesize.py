@@ -26,7 +26,6 @@ non-default Q1-aligned energy of ``benchmarks/RESULTS.md``.
 """
 
 import argparse
-import functools
 import json
 import signal
 import sys
@@ -42,17 +41,17 @@ from mgdrake.dataset.program_tasks import OptimizeDataset, ProgramSummary
 from mgdrake.dataset.store import CompletedTasks, ReadDataset, ReadManifest, ReadShard
 from mgdrake.dataset.synthesis_tasks import (
     AcceptedPerCombination,
-    NextTasks,
-    RunSynthesisTask,
+    SynthesizeDataset,
     TrainingCombinations,
 )
 from mgdrake.errors import MgdrakeError
+from mgdrake.executor import Executor
 from mgdrake.grasp.metrics import DiversityDeg
 from mgdrake.grasp.program import ProgramConfig
 from mgdrake.grasp.synthesis import SynthesisConfig, SynthesisError
 from mgdrake.provenance import RunProvenance, Stamped
+from mgdrake.make_executor import AddRayAddressArgument, MakeExecutor
 from mgdrake.typed_yaml import ReadConfigFile
-from mgdrake.worker_pool import SpawnedPool
 
 
 def Summary(out_dir: Path, seconds: float) -> dict:
@@ -82,9 +81,14 @@ def Summary(out_dir: Path, seconds: float) -> dict:
 
 
 def run(*, combinations, num: int, seed: int, out: Path, config: SynthesisConfig,
-        workers: int, max_batches: int, program: ProgramConfig | None = None) -> dict:
+        workers: int, max_batches: int, program: ProgramConfig | None = None,
+        ray_address: str | None = None, executor: Executor | None = None) -> dict:
     """Runs tasks until every combination has ``num`` accepted grasps (or hits max_batches),
-    then, when ``program`` is given, the pre-grasp program on every accepted grasp."""
+    then, when ``program`` is given, the pre-grasp program on every accepted grasp.
+
+    The tasks run on ``executor`` if given (it is closed at the end), else on
+    ``MakeExecutor(workers=workers, ray_address=ray_address)``; this process writes every
+    shard and the manifest."""
     if num < 1:
         raise SynthesisError(f"--num must be at least 1, got {num}")
     out.mkdir(parents=True, exist_ok=True)
@@ -92,20 +96,18 @@ def run(*, combinations, num: int, seed: int, out: Path, config: SynthesisConfig
     # The bar starts at what the directory already holds, so a resumed run shows what is left.
     counts = AcceptedPerCombination(out) if (out / "manifest.json").exists() else {}
     held = sum(min(num, counts.get(tuple(c), (0, 0))[0]) for c in combinations)
+    executor = executor or MakeExecutor(workers=workers, ray_address=ray_address)
     progress = tqdm(total=num * len(combinations), initial=held, unit="grasp",
                     desc="accepted")
-    work = functools.partial(RunSynthesisTask, out_dir=out, config=config)
-    pool = SpawnedPool(max_workers=workers) if workers > 1 else None
+
+    def Shown(outcome) -> None:
+        progress.update(outcome.accepted)
+        progress.set_postfix(last=f"{outcome.accepted}/{outcome.raw}")
+
     interrupted, sigterm = False, None
     try:
-        while True:
-            tasks = NextTasks(combinations, seed=seed, target=num, out_dir=out,
-                              max_batches=max_batches, per_combination=workers)
-            if not tasks:
-                break
-            for result in (pool.map(work, tasks) if pool else map(work, tasks)):
-                progress.update(result["accepted"])
-                progress.set_postfix(last=f"{result['accepted']}/{result['raw']}")
+        SynthesizeDataset(out, combinations, num=num, seed=seed, config=config,
+                          executor=executor, max_batches=max_batches, on_outcome=Shown)
     except (KeyboardInterrupt, BrokenProcessPool):
         # Ctrl-C or SIGTERM (to this process, or to its group: then the workers end first and
         # the pool breaks): the finished shards are kept; the running tasks are lost and are
@@ -114,30 +116,29 @@ def run(*, combinations, num: int, seed: int, out: Path, config: SynthesisConfig
         sigterm = signal.signal(signal.SIGTERM, signal.SIG_IGN)
         interrupted = True
     finally:
-        if pool and interrupted:
-            pool.Terminate()
-        elif pool:
-            pool.shutdown(cancel_futures=True)
+        if interrupted:
+            executor.Terminate()
         progress.close()
     try:
         return _Finish(out, start, started=started, interrupted=interrupted, program=program,
-                       workers=workers)
+                       executor=executor)
     finally:
+        executor.Close()
         if sigterm is not None:
             signal.signal(signal.SIGTERM, sigterm)
 
 
 def _Finish(out: Path, start: float, *, started: dict, interrupted: bool,
-            program: ProgramConfig | None, workers: int) -> dict:
-    """The pre-grasp program (unless interrupted), then ``summary.json``, stamped with
-    ``started`` (the ``RunProvenance`` taken when this run began); returns it."""
+            program: ProgramConfig | None, executor: Executor) -> dict:
+    """The pre-grasp program on ``executor`` (unless interrupted), then ``summary.json``,
+    stamped with ``started`` (the ``RunProvenance`` taken when this run began); returns it."""
     if interrupted:
         # The signal may have landed inside a shard write (with one worker it runs here):
         # adopt a shard renamed before its manifest entry, so the summary and the directory
         # agree, as a resumed run would.
         CompletedTasks(out)
     if program is not None and not interrupted:
-        OptimizeDataset(out, config=program, workers=workers,
+        OptimizeDataset(out, config=program, executor=executor,
                         progress=lambda key, n, solved: print(
                             f"program: {key}: {solved}/{n} solved", file=sys.stderr))
     summary = Summary(out, time.perf_counter() - start)
@@ -172,7 +173,10 @@ def main(argv: list[str] | None = None) -> int:
                         f"(default {SynthesisConfig.langevin_steps})")
     parser.add_argument("--refine-steps", type=int,
                         help=f"refinement steps (default {SynthesisConfig.refine_steps})")
-    parser.add_argument("--workers", type=int, default=1, help="parallel worker processes")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="parallel worker processes; with --ray-address, the tasks per "
+                             "combination in each round (and a 'local' instance's CPUs)")
+    AddRayAddressArgument(parser, what="the synthesis and --optimize tasks")
     parser.add_argument("--max-batches", type=int, default=1000,
                         help="give up on a combination after this many batches")
     parser.add_argument("--optimize", action="store_true",
@@ -199,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
                        if args.program_config else ProgramConfig())
         summary = run(combinations=combinations, num=args.num, seed=args.seed, out=args.out,
                       config=config, workers=args.workers, max_batches=args.max_batches,
-                      program=program)
+                      program=program, ray_address=args.ray_address)
     except MgdrakeError as e:
         print(f"synthesize: error: {e}", file=sys.stderr)
         return 2

@@ -26,8 +26,8 @@ imprecise ones; ``log.csv`` records each iteration's phase. ``--action-hold-s S`
 run) makes the policy act every S seconds and hold its action in between, so exploration
 lasts long enough for the fingers to feel it (keep the episode a whole number of holds).
 ``--ray-address local`` runs the ``--workers`` rollout workers as Ray actors on a Ray
-instance started here (listening on 127.0.0.1 only); ``--ray-address ADDRESS`` (e.g.
-``auto``) joins a running cluster; both need ``pip install 'mgdrake[ray]'``.
+instance started here (listening on 127.0.0.1 only); ``--ray-address ADDRESS`` (or
+``auto``) joins a running cluster (see the README); both need ``pip install 'mgdrake[ray]'``.
 ``--evaluate`` then runs the mean policy once from every pre-grasp and prints its success
 rate as JSON; rerunning a finished run's command with ``--evaluate`` evaluates its last
 checkpoint without training further. A clear failure (bad input, an inconsistent
@@ -46,6 +46,7 @@ from mgdrake.learning.ppo import PpoTrainConfig
 from mgdrake.learning.rollout import EvaluatePolicy
 from mgdrake.learning.train_ppo import TRAIN_CONFIG_NAME, Train
 from mgdrake.lifting.policy import LoadPolicyCheckpoint
+from mgdrake.make_executor import AddRayAddressArgument
 from mgdrake.typed_yaml import ReadConfigFile
 
 
@@ -103,9 +104,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="new run: the Sec. III-C curriculum, phases 2 and 3 beginning at "
                              "these iterations (fractions: the config's curriculum section)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (learner)")
-    parser.add_argument("--ray-address",
-                        help="run the rollout workers as Ray actors: 'local' (a Ray instance "
-                             "on 127.0.0.1) or a cluster address (needs mgdrake[ray])")
+    AddRayAddressArgument(parser, what="the rollout workers (as Ray actors)")
     parser.add_argument("--evaluate", action="store_true",
                         help="after training, run the mean policy once from every pre-grasp "
                              "and print the success rate as JSON")

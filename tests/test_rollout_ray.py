@@ -12,10 +12,12 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from mgdrake.learning.ppo import PpoConfig, PpoTrainConfig, RolloutConfig, TrainingError
-from mgdrake.learning.rollout import LOCAL_RAY, ImportRay, MakeWorkerPool, RayWorkerPool
+from mgdrake.executor import LOCAL_RAY, ExecutorError
+from mgdrake.learning.ppo import PpoConfig, PpoTrainConfig, RolloutConfig
+from mgdrake.learning.rollout import MakeWorkerPool, RayWorkerPool
 from mgdrake.learning.train_ppo import Train
 from mgdrake.lifting.policy import PolicyConfig
+from mgdrake.ray_executor import ImportRay
 
 FIXTURE = str(Path(__file__).parent / "data" / "pregrasps_small.yaml")
 torch.set_num_threads(1)
@@ -30,7 +32,7 @@ def _Config() -> PpoTrainConfig:
 
 def test_missing_ray_is_a_clear_error(monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
-    with pytest.raises(TrainingError, match=r"needs ray.*mgdrake\[ray\]"):
+    with pytest.raises(ExecutorError, match=r"needs ray.*mgdrake\[ray\]"):
         MakeWorkerPool(config=_Config(), ray_address=LOCAL_RAY)
 
 

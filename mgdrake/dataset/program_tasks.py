@@ -17,7 +17,8 @@ summary stay exactly as synthesis wrote them. Each optimised shard holds:
   list of every attempt's seconds, failures included).
 
 A re-run skips the task keys already in the target's manifest, so an interrupted run
-resumes. ``ProgramSummary`` reduces the target to the figures of ``summary.json``'s
+resumes. The grasps run on local processes or on an ``Executor``'s workers (Ray tasks); the
+shards are written here, by the driver, only. ``ProgramSummary`` reduces the target to the figures of ``summary.json``'s
 "program" entry.
 """
 
@@ -33,6 +34,7 @@ from mgdrake.dataset.store import (
     ReadShard,
     WriteShard,
 )
+from mgdrake.executor import Executor
 from mgdrake.grasp.pregrasp import PreGraspsFromBatch
 from mgdrake.grasp.program import OptimizePreGrasps, ProgramConfig, ProgramResult
 from mgdrake.hand.hand_model import HandModel
@@ -77,15 +79,17 @@ def OptimizedBatch(source: GraspBatch, results: list[ProgramResult],
 
 def OptimizeDataset(source_dir: Path, target_dir: Path | None = None, *,
                     config: ProgramConfig = ProgramConfig(), workers: int = 1,
-                    progress=None) -> Path:
+                    progress=None, executor: Executor | None = None) -> Path:
     """Runs the program on every grasp of a dataset; writes the solved ones to ``target_dir``.
 
     Args:
         source_dir: a Grasp'Em dataset (e.g. written by ``apps/synthesize.py``).
         target_dir: where the optimised dataset goes (default ``source_dir/optimized``).
         config: program settings (``measure`` is forced on: the shards record metrics).
-        workers: parallel processes.
+        workers: parallel processes (when no ``executor`` is given).
         progress: optional callable(task_key, attempted, solved) after each shard.
+        executor: runs the program's grasps (e.g. as Ray tasks) for every shard; left open.
+            Either way this process writes every target shard and the manifest.
 
     Returns:
         The target directory.
@@ -102,7 +106,7 @@ def OptimizeDataset(source_dir: Path, target_dir: Path | None = None, *,
             continue
         batch = ReadShard(source_dir / entry["file"])
         results = OptimizePreGrasps(PreGraspsFromBatch(batch, link_names), config=config,
-                                    workers=workers) if len(batch) else []
+                                    workers=workers, executor=executor) if len(batch) else []
         WriteShard(target_dir, key, OptimizedBatch(batch, results, link_names))
         if progress:
             progress(key, len(results), sum(r.success for r in results))

@@ -2,15 +2,18 @@
 
 Each task samples its own tabletop placement, runs ``Synthesize`` on it, measures the
 accepted grasps exactly (``proposals.MeasureAccepted``, as the main job's proposals are)
-and writes them as one Grasp'Em shard.
-Tasks share nothing, so a process pool runs them locally (and the same function can be
-shipped to Ray workers); a run killed at any point resumes by skipping the tasks already in
-the manifest.
+and returns them (``SynthesisOutcome``); ``SynthesizeDataset``, in the driver, writes each
+as one Grasp'Em shard. Tasks share nothing, so any ``mgdrake.executor.Executor`` runs them
+(local processes or Ray tasks); since only the driver writes the shards and the manifest,
+a task that Ray runs again after its worker died is stored once, and a run killed at any
+point resumes by skipping the tasks already in the manifest.
 """
 
+import functools
 import itertools
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from mgdrake.dataset.store import (
@@ -20,6 +23,7 @@ from mgdrake.dataset.store import (
     TaskKey,
     WriteShard,
 )
+from mgdrake.executor import Executor
 from mgdrake.grasp.energy import GraspObjects
 from mgdrake.grasp.proposals import MAX_EXACT_PN_MM, MeasureAccepted
 from mgdrake.grasp.provenance import MakeProvenance
@@ -82,12 +86,30 @@ def AcceptedBatch(hand: HandModel, objects: GraspObjects, scene: TabletopScene,
     return GraspBatch(**vars(accepted))
 
 
-def RunSynthesisTask(task: SynthesisTask, *, out_dir, config: SynthesisConfig) -> dict:
-    """Runs one task and writes its shard (accepted grasps only; possibly empty).
+@dataclass(frozen=True)
+class SynthesisOutcome:
+    """What one task sends back to the driver: its accepted grasps and its counts.
 
-    Returns:
-        {"key", "raw", "accepted", "seconds"}.
+    Attributes:
+        key: the task's key (its shard's name).
+        batch: the accepted grasps, measured (possibly empty).
+        raw: the chains the synthesis accepted before the exact measurement.
+        seconds: the task's wall time.
     """
+
+    key: str
+    batch: GraspBatch
+    raw: int
+    seconds: float
+
+    @property
+    def accepted(self) -> int:
+        """The records the task's shard holds."""
+        return len(self.batch)
+
+
+def RunSynthesisTask(task: SynthesisTask, *, config: SynthesisConfig) -> SynthesisOutcome:
+    """Runs one task; writes nothing (the driver stores the outcome: ``SynthesizeDataset``)."""
     UseTorchThreads()
     start = time.perf_counter()
     hand = _Hand()
@@ -97,9 +119,40 @@ def RunSynthesisTask(task: SynthesisTask, *, out_dir, config: SynthesisConfig) -
     batch = AcceptedBatch(hand, objects, scene, result, MakeProvenance(
         "dfc", task.seed, task.key, batch=task.batch, task_seed=task.task_seed,
         raw=int(len(result.accepted))))
-    WriteShard(out_dir, task.key, batch)
-    return {"key": task.key, "raw": int(len(result.accepted)), "accepted": len(batch),
-            "seconds": time.perf_counter() - start}
+    return SynthesisOutcome(key=task.key, batch=batch, raw=int(len(result.accepted)),
+                            seconds=time.perf_counter() - start)
+
+
+def SynthesizeDataset(out_dir, combinations: list[tuple[str, ...]], *, num: int, seed: int,
+                      config: SynthesisConfig, executor: Executor, max_batches: int,
+                      on_outcome: Callable[[SynthesisOutcome], None] | None = None) -> None:
+    """Runs rounds of tasks until every combination has ``num`` grasps or ``max_batches``.
+
+    A round is ``executor.workers`` tasks per combination short of its target
+    (``NextTasks``); the driver (this process) writes each outcome's shard as it arrives, so
+    the tasks run, and each task's records, depend on ``executor.workers`` and the command
+    only, not on where or in which order the tasks ran.
+
+    Args:
+        out_dir: the dataset directory (created by the first shard).
+        combinations: the object combinations.
+        num: accepted grasps wanted per combination.
+        seed: the run's seed (each task's seed derives from it and its batch number).
+        config: the synthesis settings.
+        executor: where the tasks run.
+        max_batches: the most tasks per combination.
+        on_outcome: called with each outcome once its shard is stored.
+    """
+    work = functools.partial(RunSynthesisTask, config=config)
+    while True:
+        tasks = NextTasks(combinations, seed=seed, target=num, out_dir=out_dir,
+                          max_batches=max_batches, per_combination=executor.workers)
+        if not tasks:
+            return
+        for outcome in executor.Map(work, tasks):
+            WriteShard(out_dir, outcome.key, outcome.batch)
+            if on_outcome is not None:
+                on_outcome(outcome)
 
 
 def AcceptedPerCombination(out_dir) -> dict[tuple[str, ...], tuple[int, int]]:
@@ -137,4 +190,4 @@ def NextTasks(combinations: list[tuple[str, ...]], *, seed: int, target: int, ou
 
 
 __all__ = ["AcceptedBatch", "AcceptedPerCombination", "NextTasks", "RunSynthesisTask",
-           "SynthesisTask", "TrainingCombinations"]
+           "SynthesisOutcome", "SynthesisTask", "SynthesizeDataset", "TrainingCombinations"]

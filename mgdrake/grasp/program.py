@@ -49,10 +49,12 @@ per-object contact assignment, ``PreGraspProgram.Solve`` refines the hand config
 - **Result:** the refined ``PreGrasp`` (contacts stored where they touch, in link frames, as
   synthesis stores them), the solver status of every stage, and timings.
 
-``OptimizePreGrasps`` runs many candidates, in parallel processes when asked.
+``OptimizePreGrasps`` runs many candidates, in parallel processes (or on any
+``mgdrake.executor.Executor``, e.g. Ray tasks) when asked.
 """
 
 import contextlib
+import functools
 import logging
 import time
 from collections.abc import Iterator, Sequence
@@ -69,6 +71,7 @@ from pydrake.all import (
 from pydrake.common.yaml import yaml_dump_typed
 
 from mgdrake.errors import MgdrakeError
+from mgdrake.executor import Executor, LocalExecutor
 from mgdrake.grasp.energy import (
     EnergyWeights,
     ForceClosureEnergy,
@@ -88,7 +91,6 @@ from mgdrake.hand.hand_model import HandModel
 from mgdrake.scene import TabletopScene
 from mgdrake.torch_threads import UseTorchThreads
 from mgdrake.typed_yaml import LoadTypedYaml
-from mgdrake.worker_pool import SpawnedPool
 
 
 class ProgramError(MgdrakeError, ValueError):
@@ -580,28 +582,37 @@ def OptimizePreGrasp(start: PreGrasp, *, config: ProgramConfig = ProgramConfig()
     return _ProgramFor(start.scene, config).Solve(start)
 
 
-def _Worker(start: PreGrasp, config: ProgramConfig) -> ProgramResult:
+def _Worker(start: PreGrasp, *, config: ProgramConfig) -> ProgramResult:
     UseTorchThreads()
     return OptimizePreGrasp(start, config=config)
 
 
 def OptimizePreGrasps(starts: Sequence[PreGrasp], *, config: ProgramConfig = ProgramConfig(),
-                      workers: int = 1) -> list[ProgramResult]:
+                      workers: int = 1, executor: Executor | None = None
+                      ) -> list[ProgramResult]:
     """Solves the program for many warm starts, in parallel processes when ``workers > 1``.
 
     Candidates are independent. Grasps of one scene are sent to workers in contiguous
     chunks, so each worker builds that scene's plant and SDF grids once.
 
+    Args:
+        starts: the warm starts.
+        config: the program's settings.
+        workers: parallel processes (when no ``executor`` is given).
+        executor: runs the chunks instead (e.g. Ray tasks); left open.
+
     Returns:
         One result per start, in order.
     """
-    if workers <= 1 or len(starts) <= 1:
+    if executor is None and (workers <= 1 or len(starts) <= 1):
         return [OptimizePreGrasp(s, config=config) for s in starts]
     order = sorted(range(len(starts)), key=lambda i: starts[i].scene.to_yaml())
+    workers = executor.workers if executor is not None else workers
     chunk = max(1, len(starts) // (4 * workers))
-    with SpawnedPool(max_workers=workers) as pool:
-        solved = list(pool.map(_Worker, [starts[i] for i in order],
-                               [config] * len(order), chunksize=chunk))
+    with (contextlib.nullcontext(executor) if executor is not None
+          else LocalExecutor(workers)) as runner:
+        solved = list(runner.Map(functools.partial(_Worker, config=config),
+                                 [starts[i] for i in order], chunksize=chunk))
     results: list[ProgramResult | None] = [None] * len(starts)
     for i, r in zip(order, solved):
         results[i] = r

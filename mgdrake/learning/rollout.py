@@ -12,13 +12,13 @@ wiring: a residual policy (``PolicyConfig.residual``) runs on the model-based
 
 ``MakeWorkerPool`` runs ``num_workers`` workers: in this process for one, else in a
 ``worker_pool.SpawnedPool`` (spawned processes, each holding its worker), or, with
-``--ray-address``, as Ray actors (``RayWorkerPool``: "local" starts a Ray instance that
-listens on 127.0.0.1 only; any other address joins a running cluster). Every pool seeds and
+``--ray-address``, as Ray actors (``RayWorkerPool``, connected by
+``mgdrake.ray_executor.ConnectRay``: "local" starts a Ray instance that listens on 127.0.0.1
+only; any other address joins a running cluster). Every pool seeds and
 splits the work the same way, so the transitions do not depend on where they ran. Ray is
 an optional dependency (``pip install 'mgdrake[ray]'``).
 """
 
-import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -32,10 +32,9 @@ from mgdrake.learning.ppo import LiftReward, PpoTrainConfig, RolloutBatch, Train
 from mgdrake.lifting.controller_config import POLICY
 from mgdrake.lifting.perturbation import Perturbation, SamplePerturbation
 from mgdrake.lifting.policy import LiftPolicy, LoadPolicyWeights, PolicyWeights
+from mgdrake.ray_executor import ConnectRay
 from mgdrake.worker_pool import SpawnedPool
 from systems.lift_episode import BuildEpisode, EpisodeTask
-
-LOCAL_RAY = "local"  # --ray-address: start a Ray instance on this machine
 
 
 class RolloutWorker:
@@ -243,28 +242,6 @@ def _WorkerSeed(config: PpoTrainConfig, index: int) -> int:
     return config.seed * 1000 + 1 + index
 
 
-def ImportRay(address: str):
-    """The ``ray`` module, set up so that a local instance listens on 127.0.0.1 only.
-
-    Ray uses the loopback address as its node address (and binds its servers to it) when
-    clusters are disabled, the path its constant ``ENABLE_RAY_CLUSTER`` names; otherwise it
-    binds to the machine's outward address. The environment variable reaches the processes
-    Ray starts; the constant is also set in case ray was imported before.
-    """
-    if address == LOCAL_RAY:
-        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
-    try:  # deferred: ray is optional (mgdrake[ray]) and slow to import
-        import ray
-        from ray._private import ray_constants
-    except ImportError as e:
-        raise TrainingError(f"--ray-address {address} needs ray, which is not installed: "
-                            f"pip install 'mgdrake[ray]' (or run without --ray-address for "
-                            f"local worker processes)") from e
-    if address == LOCAL_RAY:
-        ray_constants.ENABLE_RAY_CLUSTER = False
-    return ray
-
-
 class RayWorkerPool(WorkerPool):
     """``num_workers`` ``RolloutWorker``s as Ray actors (one CPU each), same interface.
 
@@ -283,14 +260,8 @@ class RayWorkerPool(WorkerPool):
         self._config = config
         self._local = None  # even one worker is an actor: WorkerPool.Collect calls _Run
         self._executors = []
-        self._ray = ray = ImportRay(address)
-        self._started = not ray.is_initialized()
-        if self._started:
-            if address == LOCAL_RAY:
-                ray.init(num_cpus=config.num_workers, include_dashboard=False)
-            else:
-                ray.init(address=address)
-        actor = ray.remote(num_cpus=1)(RolloutWorker)
+        self._ray, self._started = ConnectRay(address, num_cpus=config.num_workers)
+        actor = self._ray.remote(num_cpus=1)(RolloutWorker)
         self._actors = [actor.remote(config, seed=_WorkerSeed(config, i))
                         for i in range(config.num_workers)]
 
@@ -312,7 +283,7 @@ def MakeWorkerPool(*, config: PpoTrainConfig, ray_address: str | None = None) ->
     """The local pool, or (with ``ray_address``) a ``RayWorkerPool``.
 
     Raises:
-        TrainingError: ``ray_address`` was given but ray is not installed.
+        ExecutorError: ``ray_address`` was given but ray is not installed or unreachable.
     """
     if ray_address:
         return RayWorkerPool(config, address=ray_address)
