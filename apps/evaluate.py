@@ -41,15 +41,22 @@ and fused point cloud); ``teacher`` is the state-based teacher (``--teacher-chec
 default ``checkpoints/lift_policy/teacher_residual``). ``all`` means the three model-based
 controllers. A clear failure (bad input, a checkpoint that cannot run) prints one
 ``evaluate: error: ...`` line and exits with status 2.
+
+``--ray-address ADDR|local|auto`` runs every mode's independent tasks (the lift episodes,
+the end-to-end scenes, the pre-grasp program's grasps) as Ray tasks instead of local
+processes (see the README); the results come back to this process, which writes the
+reports, and are the same as a local run's.
 """
 
 import argparse
+import contextlib
 import json
 import sys
 from pathlib import Path
 
 from mgdrake.dataset.sources import LoadPreGraspsFrom
 from mgdrake.errors import MgdrakeError
+from mgdrake.executor import Executor
 from mgdrake.evaluation.end_to_end import (
     EndToEndConfig,
     EvaluateEndToEnd,
@@ -73,6 +80,7 @@ from mgdrake.lifting.perturbation_arguments import (
     AddPerturbationArguments,
     PerturbationFromArguments,
 )
+from mgdrake.make_executor import AddRayAddressArgument, MakeExecutor
 from mgdrake.pipeline.run import LoadPipelineScenario
 from mgdrake.torch_threads import UseTorchThreads
 from mgdrake.typed_yaml import ReadConfigFile
@@ -103,7 +111,7 @@ def _AddLiftArguments(parser: argparse.ArgumentParser) -> None:
     AddPerturbationArguments(lift)
 
 
-def RunLift(args: argparse.Namespace) -> dict:
+def RunLift(args: argparse.Namespace, executor: Executor | None = None) -> dict:
     """The --lift mode: evaluates the pre-grasps and writes DIR/lift.json and DIR/lift.png."""
     if args.pregrasps is None:
         raise EvaluationError("--lift needs --pregrasps FILE_OR_DIR")
@@ -119,14 +127,14 @@ def RunLift(args: argparse.Namespace) -> dict:
         teacher_checkpoint=args.teacher_checkpoint,
         perturbation=PerturbationFromArguments(args, PerturbationConfig()))
     pregrasps = LoadPreGraspsFrom(args.pregrasps, limit=args.limit)
-    report = Evaluate(pregrasps, config)
+    report = Evaluate(pregrasps, config, executor=executor)
     path = WriteReport(args.out, report)
     print(f"wrote {path}", file=sys.stderr)
     return {s["controller"]: {k: v for k, v in s.items() if k != "controller"}
             for s in report["side_by_side"]}
 
 
-def RunEndToEnd(args: argparse.Namespace) -> dict:
+def RunEndToEnd(args: argparse.Namespace, executor: Executor | None = None) -> dict:
     """The --end-to-end mode: writes DIR/end_to_end.json, .md and .png; returns the summaries."""
     pipeline = LoadPipelineScenario(args.scenario_name, text=args.scenario_text)
     shorthands = [
@@ -148,7 +156,8 @@ def RunEndToEnd(args: argparse.Namespace) -> dict:
         settings=[r for r in args.rows.split(",") if r], num_scenes=args.num_scenes,
         num_objects=args.num_objects, trials=args.trials, seed=args.seed, workers=args.workers,
         pipeline=pipeline, pregrasp_cache=str(args.pregrasp_cache or "")).Validate()
-    report = EvaluateEndToEnd(config, progress=lambda line: print(line, file=sys.stderr))
+    report = EvaluateEndToEnd(config, progress=lambda line: print(line, file=sys.stderr),
+                              executor=executor)
     path = WriteEndToEndReport(args.out, report)
     print(f"wrote {path}", file=sys.stderr)
     return report["settings"]
@@ -166,7 +175,10 @@ def main(argv: list[str] | None = None) -> int:
                            "row")
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--workers", type=int, default=2, help="parallel worker processes")
+    parser.add_argument("--workers", type=int, default=2,
+                        help="parallel worker processes (with --ray-address local: its CPUs)")
+    AddRayAddressArgument(parser, what="the episodes (--lift), scenes (--end-to-end) or the "
+                                       "program's grasps (--pregrasp)")
     _AddLiftArguments(parser)
     AddPregraspArguments(parser)
     end_to_end = parser.add_argument_group(
@@ -201,12 +213,16 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         UseTorchThreads()
-        if args.lift:
-            summary = RunLift(args)
-        elif args.end_to_end:
-            summary = RunEndToEnd(args)
-        else:
-            summary = RunPregraspEvaluation(args)
+        # Without --ray-address every mode keeps its own local pool (None here).
+        with (MakeExecutor(workers=args.workers, ray_address=args.ray_address,
+                           initializer=UseTorchThreads) if args.ray_address
+              else contextlib.nullcontext()) as executor:
+            if args.lift:
+                summary = RunLift(args, executor)
+            elif args.end_to_end:
+                summary = RunEndToEnd(args, executor)
+            else:
+                summary = RunPregraspEvaluation(args, executor=executor)
     except MgdrakeError as e:
         print(f"evaluate: error: {e}", file=sys.stderr)
         return 2

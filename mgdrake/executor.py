@@ -21,6 +21,7 @@ are the same on every back end and any number of workers.
 dependency (``pip install 'mgdrake[ray]'``), imported only when it is asked for.
 """
 
+import contextlib
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
@@ -98,4 +99,21 @@ class LocalExecutor(Executor):
             self._pool.shutdown(cancel_futures=True)
 
 
-__all__ = ["Executor", "ExecutorError", "LOCAL_RAY", "LocalExecutor"]
+def GivenOrLocal(executor: Executor | None, *, workers: int,
+                 initializer: Callable | None = None) -> contextlib.AbstractContextManager:
+    """``executor`` (left open: its owner closes it), or a ``LocalExecutor`` closed at the end.
+
+    Args:
+        executor: the caller's executor, or None for today's local pool.
+        workers: the local pool's processes.
+        initializer: called once in each local worker process.
+
+    Returns:
+        A context manager giving the executor.
+    """
+    if executor is not None:
+        return contextlib.nullcontext(executor)
+    return LocalExecutor(workers, initializer=initializer)
+
+
+__all__ = ["Executor", "ExecutorError", "GivenOrLocal", "LOCAL_RAY", "LocalExecutor"]

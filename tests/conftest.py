@@ -23,6 +23,22 @@ CUBE_AND_CYLINDER = 4  # its index in PREGRASPS_SMALL
 
 
 @pytest.fixture(scope="module")
+def ray_cluster():
+    """A 2-CPU Ray instance on 127.0.0.1 for one test module (this process is its driver);
+    its GCS address, for other drivers. The module's tests are skipped without ray."""
+    pytest.importorskip("ray", reason="ray is not installed (pip install 'mgdrake[ray]')")
+    from mgdrake.executor import LOCAL_RAY
+    from mgdrake.ray_executor import ImportRay
+    ray = ImportRay(LOCAL_RAY)
+    context = ray.init(num_cpus=2, include_dashboard=False)
+    try:
+        assert ray.util.get_node_ip_address() == "127.0.0.1"  # nothing listens outside
+        yield context.address_info["gcs_address"]
+    finally:
+        ray.shutdown()
+
+
+@pytest.fixture(scope="module")
 def pregrasp():
     """The cube + cylinder pre-grasp of ``tests/data/pregrasps_small.yaml``, which the
     model-based controller lifts."""

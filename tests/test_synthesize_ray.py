@@ -1,6 +1,6 @@
 """``apps/synthesize.py`` on Ray: the local pool's records, a killed worker, a killed driver.
 
-One Ray instance (2 CPUs, 127.0.0.1 only) serves the module. On a tiny budget (a cube,
+One Ray instance (2 CPUs, 127.0.0.1 only: conftest's ``ray_cluster``) serves the module. On a tiny budget (a cube,
 batches of 4 chains, 20 Langevin steps, 4 tasks, loose acceptance filters as in
 ``test_synthesize_resume.py``) the same command must store the same records, byte for byte
 apart from the provenance's ``created`` time, on the local pool of two processes, on Ray
@@ -37,19 +37,6 @@ accept_penetration: 0.05
 accept_self_penetration: 0.05
 accept_table: 0.05
 """
-
-
-@pytest.fixture(scope="module")
-def ray_cluster():
-    """A 2-CPU Ray instance on 127.0.0.1 for the module; its address for other drivers."""
-    from mgdrake.ray_executor import ImportRay
-    ray = ImportRay(LOCAL_RAY)
-    context = ray.init(num_cpus=2, include_dashboard=False)
-    try:
-        assert ray.util.get_node_ip_address() == "127.0.0.1"  # nothing listens outside
-        yield context.address_info["gcs_address"]
-    finally:
-        ray.shutdown()
 
 
 @pytest.fixture(scope="module")

@@ -33,6 +33,7 @@ import numpy as np
 
 from mgdrake.diffusion.splits import SettingCombinations
 from mgdrake.errors import MgdrakeError, ScenarioError
+from mgdrake.executor import Executor, GivenOrLocal
 from mgdrake.grasp.metrics import DiversityDeg
 from mgdrake.lifting.perturbation import SamplePerturbation
 from mgdrake.objects import ObjectNames
@@ -48,7 +49,6 @@ from mgdrake.pipeline.run import (
 )
 from mgdrake.provenance import RunProvenance, Stamped
 from mgdrake.torch_threads import UseTorchThreads
-from mgdrake.worker_pool import SpawnedPool
 
 SETTINGS = ("Syn-Pl", "Syn-Com", "Syn-Geo", "Gen-Pl", "Gen-Com", "Gen-Geo")
 SCENE_SEED_OFFSET = 100_000
@@ -241,8 +241,12 @@ def SummarizeSetting(scenes: list[dict], trials: int) -> dict:
     }
 
 
-def EvaluateEndToEnd(config: EndToEndConfig, progress=print) -> dict:
-    """Runs every scene of every setting; returns the report (see the module docstring)."""
+def EvaluateEndToEnd(config: EndToEndConfig, progress=print, *,
+                     executor: Executor | None = None) -> dict:
+    """Runs every scene of every setting; returns the report (see the module docstring).
+
+    The scenes run on ``executor`` (e.g. Ray tasks; left open) if given, else on
+    ``config.workers`` local processes; the results come back here, in order."""
     started = RunProvenance()
     tasks = MakeSceneTasks(config)
     results = []
@@ -257,13 +261,9 @@ def EvaluateEndToEnd(config: EndToEndConfig, progress=print) -> dict:
                  f"({result['timings_s'].get('total', 0.0):.0f} s)")
 
     start = time.perf_counter()
-    if config.workers <= 1:
-        for task in tasks:
-            Done(_RunSceneInWorker(task))
-    else:
-        with SpawnedPool(max_workers=config.workers) as pool:
-            for result in pool.map(_RunSceneInWorker, tasks):
-                Done(result)
+    with GivenOrLocal(executor, workers=config.workers) as runner:
+        for result in runner.Map(_RunSceneInWorker, tasks):
+            Done(result)
     results.sort(key=lambda r: (SETTINGS.index(r["setting"]), r["index"]))
     return Stamped({
         "config": asdict(config),

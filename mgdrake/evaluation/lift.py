@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from mgdrake.errors import MgdrakeError
+from mgdrake.executor import Executor, GivenOrLocal
 from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.lifting.controller_config import (
     CONTROLLERS,
@@ -35,7 +36,6 @@ from mgdrake.lifting.controller_config import (
 from mgdrake.lifting.perturbation import PerturbationConfig, SamplePerturbation
 from mgdrake.provenance import RunProvenance, Stamped
 from mgdrake.torch_threads import UseTorchThreads
-from mgdrake.worker_pool import SpawnedPool
 from systems.lift_episode import (
     EpisodeConfigError,
     EpisodeResult,
@@ -130,12 +130,13 @@ def MakeEpisodeTasks(pregrasps: list[PreGrasp], config: EvaluationConfig) -> lis
     return tasks
 
 
-def RunEpisodes(tasks: list[EpisodeTask], *, workers: int) -> list[EpisodeResult]:
-    """Runs the episodes, in ``workers`` spawned processes when workers > 1 (order kept)."""
-    if workers <= 1:
-        return [RunLiftEpisode(task) for task in tasks]
-    with SpawnedPool(max_workers=workers, initializer=UseTorchThreads) as pool:
-        return list(pool.map(RunLiftEpisode, tasks, chunksize=max(1, len(tasks) // (8 * workers))))
+def RunEpisodes(tasks: list[EpisodeTask], *, workers: int,
+                executor: Executor | None = None) -> list[EpisodeResult]:
+    """Runs the episodes, in order: on ``executor`` (e.g. Ray tasks) if given, else in
+    ``workers`` spawned processes (in this process for one)."""
+    with GivenOrLocal(executor, workers=workers, initializer=UseTorchThreads) as runner:
+        return list(runner.Map(RunLiftEpisode, tasks,
+                               chunksize=max(1, len(tasks) // (8 * runner.workers))))
 
 
 def Summarize(results: list[EpisodeResult], controller: str) -> dict:
@@ -157,12 +158,16 @@ def Summarize(results: list[EpisodeResult], controller: str) -> dict:
     }
 
 
-def Evaluate(pregrasps: list[PreGrasp], config: EvaluationConfig) -> dict:
-    """Runs the evaluation; returns the report (see the module docstring for its layout)."""
+def Evaluate(pregrasps: list[PreGrasp], config: EvaluationConfig, *,
+             executor: Executor | None = None) -> dict:
+    """Runs the evaluation; returns the report (see the module docstring for its layout).
+
+    The episodes run on ``executor`` (e.g. Ray tasks; left open) if given, else on
+    ``config.workers`` local processes; the report is the same either way."""
     started = RunProvenance()
     tasks = MakeEpisodeTasks(pregrasps, config)
     start = time.perf_counter()
-    results = RunEpisodes(tasks, workers=config.workers)
+    results = RunEpisodes(tasks, workers=config.workers, executor=executor)
     wall = time.perf_counter() - start
     summaries = [Summarize(results, name) for name in config.controllers]
     report = dict(summaries[0])

@@ -37,6 +37,7 @@ this function.
 """
 
 import argparse
+import functools
 import json
 import sys
 import time
@@ -50,6 +51,7 @@ from mgdrake.diffusion.sampler import DEFAULT_CHECKPOINT_DIR, DiffusionSampler
 from mgdrake.diffusion.splits import SETTINGS, SettingCombinations
 from mgdrake.diffusion.warm_start import WarmStartedDfcSampler
 from mgdrake.errors import MgdrakeError
+from mgdrake.executor import Executor
 from mgdrake.grasp.metrics import DiversityDeg, GraspMetrics
 from mgdrake.grasp.pregrasp import HandArrays, PreGrasp
 from mgdrake.grasp.program import OptimizePreGrasps
@@ -243,7 +245,7 @@ def EvaluatePregrasp(sampler_kind: str, num_scenes: int, seed: int, out_dir: Pat
                      refine: bool = True, program_workers: int = 1,
                      checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR,
                      settings: tuple[str, ...] = SETTINGS, sampler=None, refiner=None,
-                     progress=None) -> dict:
+                     progress=None, executor: Executor | None = None) -> dict:
     """Evaluates a pre-grasp sampler on Gen-Pl, Gen-Com and Gen-Geo (module docstring).
 
     Args:
@@ -261,6 +263,8 @@ def EvaluatePregrasp(sampler_kind: str, num_scenes: int, seed: int, out_dir: Pat
         refiner: ``f(pregrasps, workers=) -> results with .pregrasp and .success`` to use
             instead of the program's ``OptimizePreGrasps``.
         progress: optional callable taking a line of text.
+        executor: runs the program's grasps (e.g. as Ray tasks; left open) instead of
+            ``program_workers`` local processes.
 
     Returns:
         The JSON dictionary that was written.
@@ -279,7 +283,8 @@ def EvaluatePregrasp(sampler_kind: str, num_scenes: int, seed: int, out_dir: Pat
     if not refine:
         refiner, reason = None, "refinement not requested"
     else:
-        refiner, reason = refiner or OptimizePreGrasps, None
+        refiner, reason = refiner or functools.partial(OptimizePreGrasps,
+                                                       executor=executor), None
     say = progress or (lambda line: None)
     started = RunProvenance()
     report: dict = {"config": asdict(EvaluationSettings(
@@ -396,15 +401,17 @@ def AddPregraspArguments(parser) -> None:
                        help="comma-separated subset of " + ",".join(SETTINGS))
 
 
-def RunPregraspEvaluation(args) -> dict:
-    """Runs ``EvaluatePregrasp`` from parsed ``AddPregraspArguments`` (+ ``--seed``, ``--out``)."""
+def RunPregraspEvaluation(args, *, executor: Executor | None = None) -> dict:
+    """Runs ``EvaluatePregrasp`` from parsed ``AddPregraspArguments`` (+ ``--seed``, ``--out``),
+    the program on ``executor`` if given."""
     return EvaluatePregrasp(args.sampler, args.num_scenes, args.seed, args.out,
                             grasps_per_scene=args.grasps_per_scene,
                             timing_batch=args.timing_batch, refine=not args.no_refine,
                             program_workers=args.program_workers,
                             checkpoint_dir=args.checkpoint,
                             settings=tuple(s for s in args.settings.split(",") if s),
-                            progress=lambda line: print(line, file=sys.stderr, flush=True))
+                            progress=lambda line: print(line, file=sys.stderr, flush=True),
+                            executor=executor)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -71,7 +71,7 @@ from pydrake.all import (
 from pydrake.common.yaml import yaml_dump_typed
 
 from mgdrake.errors import MgdrakeError
-from mgdrake.executor import Executor, LocalExecutor
+from mgdrake.executor import Executor, GivenOrLocal
 from mgdrake.grasp.energy import (
     EnergyWeights,
     ForceClosureEnergy,
@@ -609,8 +609,7 @@ def OptimizePreGrasps(starts: Sequence[PreGrasp], *, config: ProgramConfig = Pro
     order = sorted(range(len(starts)), key=lambda i: starts[i].scene.to_yaml())
     workers = executor.workers if executor is not None else workers
     chunk = max(1, len(starts) // (4 * workers))
-    with (contextlib.nullcontext(executor) if executor is not None
-          else LocalExecutor(workers)) as runner:
+    with GivenOrLocal(executor, workers=workers) as runner:
         solved = list(runner.Map(functools.partial(_Worker, config=config),
                                  [starts[i] for i in order], chunksize=chunk))
     results: list[ProgramResult | None] = [None] * len(starts)
