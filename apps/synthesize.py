@@ -20,6 +20,10 @@ median seconds per grasp).
 
     .venv/bin/python apps/synthesize.py --objects duck,cube --num 20 --out data/graspem --optimize
 
+``--ray-address ADDR|local|auto`` runs the tasks (and ``--optimize``'s grasps) as Ray tasks
+(see the README); this process still writes every shard, the manifest and the summary, so
+the same command stores the same records, and resumes, as on the local pool.
+
 ``--config FILE`` reads a ``SynthesisConfig`` YAML (``yaml_load_typed``: fields left out
 keep their defaults, also inside ``weights`` and ``refine_weights``), e.g. the
 non-default Q1-aligned energy of ``benchmarks/RESULTS.md``.

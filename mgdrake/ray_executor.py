@@ -26,8 +26,11 @@ def ImportRay(address: str):
 
     Ray uses the loopback address as its node address (and binds its servers to it) when
     clusters are disabled, the path its constant ``ENABLE_RAY_CLUSTER`` names; otherwise it
-    binds to the machine's outward address. The environment variable reaches the processes
-    Ray starts; the constant is also set in case ray was imported before.
+    binds to the machine's outward address, and a driver joining a cluster that listens on
+    127.0.0.1 looks for it there (and waits for ever). So clusters are disabled for "local"
+    and for an address (or the "auto" cluster) on the loopback interface. The environment
+    variable reaches the processes Ray starts; the constant is also set in case ray was
+    imported before.
 
     Raises:
         ExecutorError: ray is not installed.
@@ -36,14 +39,23 @@ def ImportRay(address: str):
         os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
     try:  # deferred: ray is optional (mgdrake[ray]) and slow to import
         import ray
-        from ray._private import ray_constants
+        from ray._private import ray_constants, services
     except ImportError as e:
         raise ExecutorError(f"--ray-address {address} needs ray, which is not installed: "
                             f"pip install 'mgdrake[ray]' (or run without --ray-address for "
                             f"local worker processes)") from e
-    if address == LOCAL_RAY:
+    resolved = address
+    if address == "auto":
+        try:  # the cluster `ray start` recorded on this machine (or RAY_ADDRESS)
+            resolved = services.get_ray_address_from_environment("auto", None) or address
+        except Exception:  # noqa: BLE001  (none found: ray.init says so)
+            resolved = address
+    if address == LOCAL_RAY or resolved.split(":")[0] in _LOOPBACK_HOSTS:
         ray_constants.ENABLE_RAY_CLUSTER = False
     return ray
+
+
+_LOOPBACK_HOSTS = ("127.0.0.1", "localhost")
 
 
 def ConnectRay(address: str, *, num_cpus: int):

@@ -1,8 +1,9 @@
 """The Grasp'Em dataset store: pre-grasp records written as resumable, checksummed shards.
 
 Synthesis runs as independent ``(object combination, seed, batch)`` tasks
-(``synthesis_tasks``). Each task writes its accepted grasps, a ``GraspBatch`` of PreGrasp
-records, to its own shard and appends one entry to the dataset manifest. A dataset
+(``synthesis_tasks``). Each task's accepted grasps, a ``GraspBatch`` of PreGrasp records,
+go to their own shard and one entry of the dataset manifest, written by the driver that
+received them (the workers, local or Ray, return them). A dataset
 directory is::
 
     DIR/
@@ -26,8 +27,8 @@ manifest rewritten the same way.
 A crash leaves at worst a stale temporary file or a complete shard without a manifest entry;
 ``CompletedTasks`` (run by a resuming driver) deletes the former and verifies and adopts the
 latter, so a resumed run neither loses nor repeats a task. Writers hold the lock for the
-whole write so several worker processes (a process pool or Ray workers on a shared disk with
-working flock) can append to one dataset.
+whole write, so several processes (on a shared disk with working flock) may still append to
+one dataset, although synthesis and the program write from their driver only.
 
 Poses are ``[x, y, z, qw, qx, qy, qz]`` (metres, unit quaternion), joints in radians.
 A batch's provenance is ``mgdrake.grasp.provenance.MakeProvenance``'s; ``python -m
