@@ -30,25 +30,16 @@ pytestmark = pytest.mark.skipif(importlib.util.find_spec("ray") is None,
                                 reason="ray is not installed (pip install 'mgdrake[ray]')")
 
 BATCHES = 4  # tasks of the run (--max-batches): the target --num is never reached
-LOOSE_FILTERS = """
-accept_force_closure: 1000.0
-accept_contact_distance: 0.05
-accept_penetration: 0.05
-accept_self_penetration: 0.05
-accept_table: 0.05
-"""
+LOOSE_FILTERS = Path(__file__).parent / "data" / "synthesis_loose_filters.yaml"
 
 
 @pytest.fixture(scope="module")
-def arguments(tmp_path_factory):
+def arguments():
     """The app's arguments for an output directory (always --workers 2)."""
-    config = tmp_path_factory.mktemp("config") / "loose_filters.yaml"
-    config.write_text(LOOSE_FILTERS)
-
     def Arguments(out: Path) -> list[str]:
         return ["--objects", "cube", "--num", "100000", "--max-batches", str(BATCHES),
                 "--batch-size", "4", "--steps", "20", "--refine-steps", "5", "--seed", "3",
-                "--config", str(config), "--workers", "2", "--out", str(out)]
+                "--config", str(LOOSE_FILTERS), "--workers", "2", "--out", str(out)]
     return Arguments
 
 

@@ -23,26 +23,17 @@ from mgdrake.dataset.store import ReadManifest, ReadShard, VerifyDataset
 
 BATCHES = 4  # tasks of the run (--max-batches): the target --num is never reached
 # A SynthesisConfig YAML: 20 Langevin steps end far from the default filters' thresholds.
-LOOSE_FILTERS = """
-accept_force_closure: 1000.0
-accept_contact_distance: 0.05
-accept_penetration: 0.05
-accept_self_penetration: 0.05
-accept_table: 0.05
-"""
+LOOSE_FILTERS = Path(__file__).parent / "data" / "synthesis_loose_filters.yaml"
 
 
 @pytest.fixture(scope="module")
-def command(tmp_path_factory):
+def command():
     """The app's command line for an output directory and a worker count."""
-    config = tmp_path_factory.mktemp("config") / "loose_filters.yaml"
-    config.write_text(LOOSE_FILTERS)
-
     def Command(out: Path, workers: int) -> list[str]:
         return [sys.executable, str(mgdrake.REPO_ROOT / "apps" / "synthesize.py"),
                 "--objects", "cube", "--num", "100000", "--max-batches", str(BATCHES),
                 "--batch-size", "4", "--steps", "20", "--refine-steps", "5", "--seed", "3",
-                "--config", str(config), "--workers", str(workers), "--out", str(out)]
+                "--config", str(LOOSE_FILTERS), "--workers", str(workers), "--out", str(out)]
     return Command
 
 
