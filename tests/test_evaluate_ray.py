@@ -1,9 +1,10 @@
-"""The evaluations and the pre-grasp program on Ray tasks: the local pool's results.
+"""The evaluations and the pre-grasp program on Ray tasks: the local results.
 
 One Ray instance (2 CPUs, 127.0.0.1 only: conftest's ``ray_cluster``) serves the module.
 ``apps/evaluate.py --lift --ray-address ADDR`` must report what the local run reports, and
 ``OptimizePreGrasps`` on a ``RayExecutor`` (the program over a dataset, ``--optimize`` and
-``--pregrasp``) the same results, in order, as in this process. Skipped without ray.
+``--pregrasp``) and ``EvaluateEndToEnd``'s scenes the same results, in order, as in this
+process. Skipped without ray.
 """
 
 import json
@@ -55,3 +56,23 @@ def test_the_program_on_ray_returns_the_local_results_in_order(ray_cluster):
     assert [r.status for r in ray] == [r.status for r in local] == ["invalid_start", "solved"]
     np.testing.assert_array_equal(ray[1].pregrasp.q, local[1].pregrasp.q)
     assert ray[1].pregrasp.metrics == local[1].pregrasp.metrics
+
+
+def test_end_to_end_scenes_on_ray_come_back_as_the_local_ones(ray_cluster):
+    """Two scenes whose ten Langevin steps accept nothing (cheap: each fails at the
+    proposal): the same scene records, in order, from Ray tasks as from this process."""
+    from mgdrake.evaluation.end_to_end import EndToEndConfig, EvaluateEndToEnd
+    from mgdrake.pipeline.run import LoadPipelineScenario
+    from mgdrake.ray_executor import RayExecutor
+    pipeline = LoadPipelineScenario(
+        "EndToEnd", text="{proposal: {batch_size: 4, steps: 10, refine_steps: 2}}")
+    config = EndToEndConfig(settings=["Syn-Pl"], num_scenes=2, trials=1, pipeline=pipeline)
+
+    def Scenes(report: dict) -> list[dict]:
+        return [{k: v for k, v in s.items() if k != "timings_s"} for s in report["scenes"]]
+
+    local = Scenes(EvaluateEndToEnd(config, progress=lambda line: None))
+    with RayExecutor(LOCAL_RAY, workers=2) as executor:
+        ray = Scenes(EvaluateEndToEnd(config, progress=lambda line: None, executor=executor))
+    assert [s["index"] for s in local] == [0, 1] and local[0]["stage"] == "propose"
+    assert ray == local
