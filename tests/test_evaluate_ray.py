@@ -11,6 +11,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from conftest import PREGRASPS_SMALL, LoadApp
 from mgdrake.executor import LOCAL_RAY
@@ -76,3 +77,16 @@ def test_end_to_end_scenes_on_ray_come_back_as_the_local_ones(ray_cluster):
         ray = Scenes(EvaluateEndToEnd(config, progress=lambda line: None, executor=executor))
     assert [s["index"] for s in local] == [0, 1] and local[0]["stage"] == "propose"
     assert ray == local
+
+
+def test_a_tasks_own_error_reaches_the_driver_as_itself(ray_cluster):
+    """What a task raises is its result (not retried): the caller sees the exception's own
+    type, as with the local pool, so the apps' one-line errors stay the same on Ray."""
+    from mgdrake.dataset.store import DatasetError, ValidateTaskKey
+    from mgdrake.ray_executor import RayExecutor
+    with RayExecutor(LOCAL_RAY, workers=2) as executor:
+        results = executor.Map(ValidateTaskKey, ["cube_s0_b0", "../escape"])
+        assert next(results) == "cube_s0_b0"
+        with pytest.raises(DatasetError, match="invalid task key") as e:
+            next(results)
+    assert type(e.value) is DatasetError
