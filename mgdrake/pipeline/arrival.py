@@ -207,6 +207,10 @@ def _NearPairs(planning: MultibodyPlant, context, bodies: set, horizon: float) -
             geometry, p_G, n_W, body = pair.id_B, pair.p_BCb, -pair.nhat_BA_W, b
         else:
             continue
+        if not np.all(np.isfinite(n_W)):
+            # Drake leaves the normal NaN where it is not defined (touching geometries whose
+            # witness points coincide): such a pair gives no direction to move along.
+            continue
         p_B = inspector.GetPoseInFrame(geometry) @ p_G
         near.append((body, p_B, n_W, pair.distance))
     return near
