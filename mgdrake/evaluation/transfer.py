@@ -16,7 +16,7 @@ import numpy as np
 from mgdrake.diffusion.splits import SettingCombinations
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.perturbation import SamplePerturbation
-from mgdrake.pipeline.acquire import AcquireGrasp, AcquisitionConfig, AcquisitionTime
+from mgdrake.pipeline.acquire import AcquisitionConfig
 from mgdrake.pipeline.run import (
     CachedProposer,
     LoadPipelineScenario,
@@ -25,15 +25,10 @@ from mgdrake.pipeline.run import (
     ScenarioForScene,
     ScenarioProposer,
 )
+from mgdrake.pipeline.simulate import SimulateReachAndLift
 from mgdrake.torch_threads import UseTorchThreads
-from systems.episode_funnel import (
-    ConcatenateRecords,
-    PhaseFunnel,
-    PhaseTimes,
-    RecordEpisode,
-)
-from systems.lift_episode import BuildLiftEpisode, ReachPrefix
-from systems.lifting_station import LiftingStationConfig, LoadLiftingStationConfig
+from systems.episode_funnel import PhaseFunnel, PhaseTimes, RecordEpisode
+from systems.lift_episode import BuildLiftEpisode
 
 # The arm's executions: the reach and the lift in one go ("arm"); a closing leg on the plan
 # after the reach ("arm_close"); closed-loop acquisition: look again, re-plan, close
@@ -165,39 +160,18 @@ def RunTransferScene(task: TransferTask, progress=None) -> dict:
 
 def ArmTrial(variant: str, reach, *, controller, perturbation,
              acquisition: AcquisitionConfig | None = None) -> dict:
-    """One arm execution (``ARM_VARIANTS``) of the reach's pre-grasp: its funnel, and for the
-    acquisition variants what the acquisition did (``acquisition``'s settings, e.g. the
-    scenario's, with the variant's mode)."""
+    """One arm execution (``ARM_VARIANTS``) of the reach's pre-grasp, simulated as the
+    pipeline does (``SimulateReachAndLift``): its funnel, and for the acquisition variants
+    what the acquisition did (``acquisition``'s settings, e.g. the scenario's, with the
+    variant's mode)."""
     if variant not in ARM_VARIANTS:
         raise ValueError(f"unknown arm variant '{variant}': use {', '.join(ARM_VARIANTS)}")
-    pregrasp = reach.pregrasp
-    prefix = ReachPrefix(planning=reach.planning, timed=reach.timed)
     config = dataclasses.replace(acquisition or AcquisitionConfig(), mode=VARIANT_MODES[variant])
     # Cameras where something looks: the acquisition, or a controller on estimated poses.
-    stations = (LoadLiftingStationConfig("WithCameras")
-                if config.looks_again or controller.needs_cameras
-                else LiftingStationConfig())
-    if variant == "arm":
-        episode = BuildLiftEpisode(pregrasp=pregrasp, hand="arm", controller=controller,
-                                   perturbation=perturbation, reach=prefix,
-                                   station_config=stations)
-        record, executed, acquisition = RecordEpisode(episode), pregrasp, None
-    else:
-        approach = BuildLiftEpisode(
-            pregrasp=pregrasp, hand="arm", controller=controller, perturbation=perturbation,
-            reach=prefix, station_config=stations,
-            pose_estimator=config.estimator if config.looks_again else None)
-        first = RecordEpisode(approach, until_s=AcquisitionTime(approach, config, reach.timed))
-        episode, info = AcquireGrasp(approach, reach=reach, controller=controller,
-                                     config=config, perturbation=perturbation,
-                                     station_config=stations)
-        record = ConcatenateRecords(first, RecordEpisode(episode))
-        executed, acquisition = episode.pregrasp, dataclasses.asdict(info)
-    funnel = PhaseFunnel(record, pregrasp, PhaseTimes(
-        approach_end_s=reach.timed.duration, lift_start_s=episode.start_s,
-        squeeze_s=controller.squeeze_s, lift_s=episode.controller.lift_s, end_s=episode.end_s),
-        executed=executed)
-    out = dataclasses.asdict(funnel)
-    if acquisition is not None:
-        out["acquisition"] = acquisition
+    outcome = SimulateReachAndLift(reach, controller=controller,
+                                   cameras=config.looks_again or controller.needs_cameras,
+                                   perturbation=perturbation, acquisition=config)
+    out = dataclasses.asdict(outcome.funnel)
+    if outcome.acquisition is not None:
+        out["acquisition"] = dataclasses.asdict(outcome.acquisition)
     return out
