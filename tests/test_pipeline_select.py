@@ -33,6 +33,7 @@ from mgdrake.pipeline.run import (
 )
 from mgdrake.pipeline.select import PlanByArmTrial, ProposalClock, ProposeAndChoose
 from mgdrake.pipeline.simulate import SimulateReachAndLift
+from mgdrake.robot import HAND_INSTANCE, PALM_LINK
 from mgdrake.scene import SampleTabletopScene
 
 FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"
@@ -277,3 +278,23 @@ def test_the_execution_reuses_the_unperturbed_arm_trial(monkeypatch):
     trial = report.executed.trial_outcome
     assert report.outcome is trial and report.trials[0].success == trial.success
     assert report.executed.pregrasp.metrics["arm_trial_success"] == float(trial.success)
+
+
+@pytest.mark.parametrize("arm_trials", [0, 1])
+def test_the_scenarios_reach_settings_plan_the_reach(arm_trials):
+    """``selection.reach`` reaches the planner, with arm trials and without: the approach pose
+    backs off the scenario's 8 cm along the back of the hand, not the default 6 cm."""
+    scenario = LoadPipelineScenario("Default", text=f"""{{
+        proposal: {{pregrasps: {FIXTURE}}},
+        selection: {{arm_trials: {arm_trials}, reach: {{approach_offset: 0.08}}}},
+        lift: {{cameras: false, object_poses: privileged}}}}""")
+    report = RunPipeline(scenario, perturbations=[], progress=lambda line: None)
+    assert report.stage == "done", report.error
+    reach = report.executed
+    planning = reach.planning
+    context = planning.CreateDefaultContext()
+    palm = planning.GetBodyByName(PALM_LINK, planning.GetModelInstanceByName(HAND_INSTANCE))
+    planning.SetPositions(context, reach.plan.q_approach)
+    p_approach = planning.EvalBodyPoseInWorld(context, palm).translation()
+    back_off = np.linalg.norm(p_approach - reach.pregrasp.X_WH.translation())
+    assert back_off == pytest.approx(0.08, abs=2e-3)

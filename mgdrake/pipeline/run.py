@@ -62,6 +62,7 @@ from mgdrake.pipeline.select import (
 )
 from mgdrake.pipeline.simulate import SimulateReachAndLift
 from mgdrake.pipeline.user_meshes import IsMeshPath, UserMeshScale
+from mgdrake.planning.reach import ReachConfig
 from mgdrake.scene import SampleTabletopScene, TabletopScene
 from mgdrake.typed_yaml import YAML_ERRORS, NonFiniteProblem
 
@@ -127,12 +128,14 @@ class SelectionRequest:
             opened at the end of the reach, at most (0: every finger arrives on the
             pre-grasp's own joints, 1: the flat open hand; ``mgdrake.pipeline.arrival``);
             the lifting controller closes them.
+        reach: the reach planner's settings (``mgdrake.planning.reach.ReachConfig``).
     """
 
     arm_trials: int = 3
     rounds: int = 2
     robust_trials: int = 0
     finger_opening: float = 0.2
+    reach: ReachConfig = field(default_factory=ReachConfig)
 
 
 @dataclass
@@ -566,6 +569,7 @@ def _Choose(scenario: PipelineScenario, clock, *, rounds: int,
                                 progress=progress, robust_trials=selection.robust_trials,
                                 perturbation=scenario.perturbation,
                                 finger_opening=selection.finger_opening,
-                                acquisition=scenario.acquisition)
+                                acquisition=scenario.acquisition,
+                                reach_config=selection.reach)
     return PlanFirstReachable(clock(0), seed=scenario.seed, progress=progress,
-                              finger_opening=selection.finger_opening)
+                              finger_opening=selection.finger_opening, config=selection.reach)

@@ -29,6 +29,7 @@ from mgdrake.lifting.perturbation import PerturbationConfig, SamplePerturbation
 from mgdrake.pipeline.acquire import AcquisitionConfig
 from mgdrake.pipeline.propose import NoPreGraspError
 from mgdrake.pipeline.reach import NoReachError, Reach, ReachableCandidates
+from mgdrake.planning.reach import ReachConfig
 from mgdrake.pipeline.simulate import SimulateReachAndLift
 
 # The candidate metrics that reports show: the proposal's and the selection's.
@@ -63,7 +64,8 @@ def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_tri
                    finger_opening: float, max_attempts: int = 5, seed: int = 0,
                    progress=print, policy=None, robust_trials: int = 0,
                    perturbation: PerturbationConfig | None = None,
-                   acquisition: AcquisitionConfig | None = None) -> Reach:
+                   acquisition: AcquisitionConfig | None = None,
+                   reach_config: ReachConfig | None = None) -> Reach:
     """Plans reaches to the ranked candidates and keeps the one whose trial lifts best.
 
     Args:
@@ -80,6 +82,7 @@ def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_tri
         perturbation: their ranges (None: the lifting protocol's defaults).
         finger_opening: how far open the fingers arrive (``ReachableCandidates``).
         acquisition: the closed-loop acquisition the trials run, as the execution will.
+        reach_config: the reach planner's settings (None: ``ReachConfig()``).
 
     Returns:
         The chosen reach (``plan_time_s``: planning and trials together).
@@ -94,7 +97,8 @@ def PlanByArmTrial(pregrasps: list, *, controller: LiftControllerConfig, max_tri
     reasons: list[str] = []
     for trial, reach in enumerate(ReachableCandidates(
             pregrasps, max_attempts=max_attempts, seed=seed, progress=progress,
-            reasons=reasons, finger_opening=finger_opening), start=1):
+            reasons=reasons, finger_opening=finger_opening,
+            config=reach_config or ReachConfig()), start=1):
         cameras = _Sees(policy, controller)
         outcome = SimulateReachAndLift(reach, controller=controller, cameras=cameras,
                                        policy=policy, acquisition=acquisition)
@@ -181,7 +185,8 @@ def ProposeAndChoose(propose: Callable[[int], list], *, rounds: int,
                      controller: LiftControllerConfig, max_trials: int, finger_opening: float,
                      seed: int = 0, progress=print, policy=None, robust_trials: int = 0,
                      perturbation: PerturbationConfig | None = None,
-                     acquisition: AcquisitionConfig | None = None) -> Reach:
+                     acquisition: AcquisitionConfig | None = None,
+                     reach_config: ReachConfig | None = None) -> Reach:
     """Rounds of proposals and arm trials, until a candidate lifts in all its trials.
 
     A scene whose ranked candidates all drop an object in some arm trial gets a new batch
@@ -193,7 +198,7 @@ def ProposeAndChoose(propose: Callable[[int], list], *, rounds: int,
             round yields none).
         rounds: proposal batches at most.
         controller, max_trials, seed, progress, policy, robust_trials, perturbation,
-            finger_opening, acquisition: as for ``PlanByArmTrial``.
+            finger_opening, acquisition, reach_config: as for ``PlanByArmTrial``.
 
     Raises:
         NoPreGraspError: no round proposed anything.
@@ -209,7 +214,7 @@ def ProposeAndChoose(propose: Callable[[int], list], *, rounds: int,
                                    max_trials=max_trials, seed=seed, progress=progress,
                                    policy=policy, robust_trials=robust_trials,
                                    perturbation=perturbation, finger_opening=finger_opening,
-                                   acquisition=acquisition)
+                                   acquisition=acquisition, reach_config=reach_config)
         except (NoPreGraspError, NoReachError) as e:
             # A reach failure outranks "nothing proposed" as the reason to report.
             if error is None or isinstance(e, NoReachError):
