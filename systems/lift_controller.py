@@ -24,8 +24,9 @@ not once per step). Three behaviours, chosen by ``LiftControllerConfig.controlle
 
 The model-based QP reads the objects' poses from the plant state (``object_poses:
 privileged``) or from the ``object_poses`` input (``estimated``: a list of X_WO in scene order,
-an ``ObjectPoseEstimator``'s, read during the squeeze and then carried with the palm), the
-hand's own configuration always from the state.
+an ``ObjectPoseEstimator``'s; a tracker with the palm as its ``carrier`` reports its last
+estimates moved with the palm, so the held objects rise with it between and after its
+updates), the hand's own configuration always from the state.
 
 Ports: input ``state`` (the plant state) and ``object_poses`` (abstract, list of
 ``RigidTransform``; only read with ``object_poses: estimated``); outputs
@@ -112,8 +113,6 @@ class LiftController(LeafSystem):
         self._state_port = self.DeclareVectorInputPort("state", plant.num_multibody_states())
         self._scene_bodies = [plant.GetBodyByName(name).index()
                               for name in pregrasp.scene.InstanceNames()]
-        self._palm = plant.GetBodyByName("palm", hand).index()
-        self._X_WH_start = plant.EvalBodyPoseInWorld(self._context, plant.get_body(self._palm))
         self._poses_port = self.DeclareAbstractInputPort(
             "object_poses", AbstractValue.Make([RigidTransform()] * len(self._scene_bodies)))
         initial = np.concatenate([self._q_pre, np.zeros(NUM_HAND),
@@ -176,24 +175,15 @@ class LiftController(LeafSystem):
 
     def _SetModelState(self, context: Context, x: np.ndarray, t: float) -> None:
         """The controller's model at the plant state, with the objects where the configured
-        source says they are. Estimates are taken as they come during the squeeze; from
-        the lift on, the objects are held, so the squeeze's last estimates move with the
-        palm (a tracker cannot follow them in the closed hand: ICP seeded 3 cm behind, at
-        the lift's speed, finds nothing)."""
+        source says they are (estimated: as the ``object_poses`` input reports them now)."""
         self._plant.SetPositionsAndVelocities(self._context, x)
         if self._config.object_poses != "estimated":
             return
         if not self._poses_port.HasValue(context):
             raise RuntimeError("LiftController with object_poses 'estimated' needs its "
                                "object_poses input connected (an ObjectPoseEstimator)")
-        X_move = RigidTransform()  # the palm's motion since the squeeze
-        if t > self._config.squeeze_s:
-            X_WH = self._plant.EvalBodyPoseInWorld(self._context,
-                                                   self._plant.get_body(self._palm))
-            X_move = X_WH @ self._X_WH_start.inverse()
         for body, X_WO in zip(self._scene_bodies, self._poses_port.Eval(context)):
-            self._plant.SetFreeBodyPose(self._context, self._plant.get_body(body),
-                                        X_move @ X_WO)
+            self._plant.SetFreeBodyPose(self._context, self._plant.get_body(body), X_WO)
 
     def _ModelBasedTargets(self, context: Context, x: np.ndarray, t: float,
                            ramp: float) -> np.ndarray:

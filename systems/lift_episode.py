@@ -59,7 +59,7 @@ from mgdrake.lifting.policy import LoadPolicyCheckpoint, PolicyCheckpointError
 from mgdrake.planning.driver_joints import LoadDriverJointsConfig
 from mgdrake.planning.execute import AddReachCommands, StationPositions
 from mgdrake.planning.timing import TimedPath
-from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE, FingerJointNames
+from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE, PALM_LINK, FingerJointNames
 from mgdrake.station import Scenario
 from systems.lift_controller import LiftController
 from systems.lift_policy import AddLiftPolicy
@@ -391,15 +391,18 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
                                            scene=pregrasp.scene,
                                            estimator_config=pose_estimator)
     if policy is None and player is None and controller.needs_cameras:
-        # The controller's own tracker, seeded by the planned poses: it estimates during the
-        # squeeze only (the controller then carries the estimates with the palm; see
-        # LiftController).
+        # The controller's own tracker, seeded by the planned poses, carrying its estimates
+        # with the palm: it estimates during the squeeze (and, if asked, the lift); the held
+        # objects move with the palm between and after its updates.
         tracker = AddObjectPoseEstimator(
             builder, lifting_station=station, config=config, scene=pregrasp.scene,
-            estimator_config=replace(pose_estimator or ObjectPoseEstimatorConfig(),
-                                     update_period_s=controller.pose_update_period_s,
-                                     start_time_s=start_s,
-                                     stop_time_s=start_s + controller.squeeze_s),
+            estimator_config=replace(
+                pose_estimator or ObjectPoseEstimatorConfig(),
+                update_period_s=controller.pose_update_period_s, start_time_s=start_s,
+                stop_time_s=(None if controller.track_through_lift
+                             else start_s + controller.squeeze_s)),
+            carrier=plant.GetBodyByName(PALM_LINK, plant.GetModelInstanceByName(
+                HAND_INSTANCE)).index(),
             name="object_pose_tracker")
         builder.Connect(tracker.GetOutputPort("object_poses"),
                         lifter.GetInputPort("object_poses"))

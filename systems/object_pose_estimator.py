@@ -23,7 +23,9 @@ Ports:
 
 - inputs ``{camera}.depth_image`` (``ImageDepth32F``) and ``{camera}.label_image``
   (``ImageLabel16I``) for each camera (the lifting station's outputs of the same names);
-- output ``object_poses``: a ``list[RigidTransform]``, X_WO of each object in scene order;
+- input ``body_poses`` (the plant's, ``list[RigidTransform]``), only with a ``carrier``;
+- output ``object_poses``: a ``list[RigidTransform]``, X_WO of each object in scene order
+  (with a ``carrier``: the last estimates moved with it since they were made);
 - output ``object_pose_estimates``: a ``list[ObjectPoseEstimate]`` with the same poses, the
   seeds, the ``estimable`` flag, the fit's fitness and residual and the visible point count.
 
@@ -32,7 +34,12 @@ the seed poses held in the estimator's state (the planned poses, or whatever
 ``SetSeedPoses`` wrote), so evaluating them once at one instant (after a reach, say) costs one
 estimate; nothing is rendered or fitted unless something evaluates them. With
 ``update_period_s > 0`` a periodic update estimates, stores the result and seeds the next
-update with it (tracking); the outputs then report the last update's estimate.
+update with it (tracking); the outputs then report the last update's estimate. Objects held
+in the hand move with it between updates (a lift carries them 3 cm in 0.1 s, too far for ICP
+seeded where they were): given a ``carrier`` body (the palm), each update is seeded by the
+last estimates moved with the carrier since, and ``object_poses`` reports them moved with it
+up to now, so a tracker stopped at ``stop_time_s`` keeps reporting the held objects where
+the hand took them.
 
 Determinism: open3d's ICP gathers its correspondences in a parallel loop and appends each
 thread's share in whichever order the threads finish, so with more than one open3d thread
@@ -321,19 +328,28 @@ class ObjectPoseEstimator(LeafSystem):
             (``ObjectRenderLabels``).
         config: segmentation and fit settings.
         seed_poses: per object, the pose to start the fit from; None: the scene's X_WO.
+        carrier: the index of the body (in the ``body_poses`` input) whose motion carries
+            the objects between periodic updates (the palm); None: they stay where the last
+            update saw them.
 
     Raises:
         PoseEstimationError: no cameras, repeated camera names, no objects, a label list or
             seed list whose length is not the number of objects, a label shared by two
-            objects or reserved by the renderer, or an invalid config.
+            objects or reserved by the renderer, an invalid config, or a carrier without
+            periodic updates.
     """
 
     def __init__(self, *, cameras: list[CameraConfig], scene: TabletopScene,
                  object_labels: list[list[int]],
                  config: ObjectPoseEstimatorConfig | None = None,
-                 seed_poses: list[RigidTransform] | None = None):
+                 seed_poses: list[RigidTransform] | None = None,
+                 carrier: int | None = None):
         super().__init__()
         self._config = (config or ObjectPoseEstimatorConfig()).Validate()
+        if carrier is not None and self._config.update_period_s <= 0:
+            raise PoseEstimationError("a carrier moves the estimates between periodic "
+                                      "updates: set update_period_s > 0")
+        self._carrier = carrier
         if not cameras:
             raise PoseEstimationError(
                 "the pose estimator needs at least one camera; build the station with cameras "
@@ -367,6 +383,11 @@ class ObjectPoseEstimator(LeafSystem):
             # The outputs only read the stored estimate, so they have no direct feedthrough.
             prerequisites = {self.abstract_state_ticket(self._stored)}
             calc_estimates = self._CalcStoredEstimates
+            if carrier is not None:
+                self._body_poses = self.DeclareAbstractInputPort(
+                    "body_poses", AbstractValue.Make([RigidTransform()]))
+                # The carrier's pose at the last update (empty before the first).
+                self._carried_from = self.DeclareAbstractState(AbstractValue.Make([]))
         else:
             prerequisites = {self.all_input_ports_ticket(),
                              self.abstract_state_ticket(self._seeds)}
@@ -377,7 +398,10 @@ class ObjectPoseEstimator(LeafSystem):
             calc_estimates, prerequisites_of_calc=prerequisites)
         self.DeclareAbstractOutputPort(
             "object_poses", lambda: AbstractValue.Make(list(self._default_seeds)),
-            self._CalcPoses, prerequisites_of_calc=prerequisites)
+            self._CalcPoses, prerequisites_of_calc=(
+                prerequisites if carrier is None else
+                prerequisites | {self.abstract_state_ticket(self._carried_from),
+                                 self._body_poses.ticket()}))
 
     def object_names(self) -> list[str]:
         """The objects' model-instance names, in output order."""
@@ -463,17 +487,32 @@ class ObjectPoseEstimator(LeafSystem):
         output.set_value(list(context.get_abstract_state(self._stored).get_value()))
 
     def _CalcPoses(self, context: Context, output: AbstractValue) -> None:
-        output.set_value([e.X_WO for e in self._estimates_port.Eval(context)])
+        X_move = self._CarriedSince(context)
+        output.set_value([X_move @ e.X_WO for e in self._estimates_port.Eval(context)])
+
+    def _CarriedSince(self, context: Context) -> RigidTransform:
+        """The carrier's motion since the last update (identity without a carrier, or
+        before the first update)."""
+        if self._carrier is None:
+            return RigidTransform()
+        carried_from = context.get_abstract_state(self._carried_from).get_value()
+        if not carried_from:
+            return RigidTransform()
+        return self._body_poses.Eval(context)[self._carrier] @ carried_from[0].inverse()
 
     def _Update(self, context: Context, state: State) -> EventStatus:
         t, stop = context.get_time(), self._config.stop_time_s
         if t < self._config.start_time_s - 1e-9 or (stop is not None and t > stop + 1e-9):
             return EventStatus.DidNothing()
-        seeds = context.get_abstract_state(self._seeds).get_value()
+        X_move = self._CarriedSince(context)
+        seeds = [X_move @ X for X in context.get_abstract_state(self._seeds).get_value()]
         estimates = self.Estimate(self._ReadImages(context), seeds)
         state.get_mutable_abstract_state(self._stored).set_value(estimates)
         # Track: the next update starts from this one (the seed where it was not estimable).
         state.get_mutable_abstract_state(self._seeds).set_value([e.X_WO for e in estimates])
+        if self._carrier is not None:
+            state.get_mutable_abstract_state(self._carried_from).set_value(
+                [self._body_poses.Eval(context)[self._carrier]])
         return EventStatus.Succeeded()
 
     def _CheckLabels(self, object_labels: list[list[int]]) -> list[list[int]]:
@@ -536,6 +575,7 @@ def AddObjectPoseEstimator(builder: DiagramBuilder, *, lifting_station: Diagram,
                            config: LiftingStationConfig, scene: TabletopScene | None = None,
                            estimator_config: ObjectPoseEstimatorConfig | None = None,
                            seed_poses: list[RigidTransform] | None = None,
+                           carrier: int | None = None,
                            name: str = "object_pose_estimator") -> ObjectPoseEstimator:
     """Adds an ``ObjectPoseEstimator`` for a lifting station and connects its camera inputs.
 
@@ -547,6 +587,8 @@ def AddObjectPoseEstimator(builder: DiagramBuilder, *, lifting_station: Diagram,
             It must hold the station's objects in the same order (only the poses may differ).
         estimator_config: segmentation and fit settings.
         seed_poses: per object, the seed; None: the planned scene's X_WO.
+        carrier: the body whose motion carries the estimates between updates (its index in
+            the station's ``body_poses``, which is connected; ``ObjectPoseEstimator``).
         name: the estimator's name.
 
     Returns:
@@ -568,7 +610,10 @@ def AddObjectPoseEstimator(builder: DiagramBuilder, *, lifting_station: Diagram,
     estimator = builder.AddNamedSystem(name, ObjectPoseEstimator(
         cameras=config.cameras, scene=scene,
         object_labels=ObjectRenderLabels(lifting_station, scene), config=estimator_config,
-        seed_poses=seed_poses))
+        seed_poses=seed_poses, carrier=carrier))
+    if carrier is not None:
+        builder.Connect(lifting_station.GetOutputPort("body_poses"),
+                        estimator.GetInputPort("body_poses"))
     for camera in config.cameras:
         for image in ("depth_image", "label_image"):
             port = f"{camera.name}.{image}"

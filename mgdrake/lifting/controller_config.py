@@ -75,6 +75,10 @@ class LiftControllerConfig:
             only this).
         pose_update_period_s: "estimated": the estimator's tracking period, from the
             squeeze's start [s].
+        track_through_lift: "estimated": the tracker keeps estimating through the lift and
+            the hold, each update seeded by the last estimates moved with the palm; False:
+            it estimates over the squeeze only, and the held objects are then taken to move
+            with the palm.
     """
 
     controller: str = "model_based"
@@ -93,6 +97,7 @@ class LiftControllerConfig:
     start_time_s: float = 0.0
     object_poses: str = "privileged"
     pose_update_period_s: float = 0.1
+    track_through_lift: bool = False
 
     @property
     def duration_s(self) -> float:
