@@ -138,8 +138,7 @@ def RunTransferScene(task: TransferTask, progress=None) -> dict:
     pregrasp = reach.pregrasp
     floating = LiftControllerConfig()
     # The arm's lift is the pipeline's: its height, and where it reads the object poses.
-    arm = dataclasses.replace(floating, lift_height_m=scenario.lift.lift_height_m,
-                              object_poses=scenario.lift.object_poses)
+    arm = scenario.lift.ControllerConfig()
     for perturbation in TrialPerturbations(task, scenario):
         episode = BuildLiftEpisode(pregrasp=pregrasp, hand="floating", controller=floating,
                                    perturbation=perturbation)

@@ -154,6 +154,8 @@ class LiftRequest:
             "estimated" (the cameras' ``ObjectPoseEstimator``, as on a real cell) or
             "privileged" (the simulation's true state; for comparison, and for runs
             without cameras).
+        track_through_lift: estimated poses: the cameras keep tracking the objects through
+            the lift (``LiftControllerConfig.track_through_lift``).
     """
 
     controller: str = "model_based"
@@ -161,6 +163,15 @@ class LiftRequest:
     lift_height_m: float = 0.20
     cameras: bool = True
     object_poses: str = "estimated"
+    track_through_lift: bool = field(
+        default_factory=lambda: LiftControllerConfig().track_through_lift)
+
+    def ControllerConfig(self, controller: str = "model_based") -> LiftControllerConfig:
+        """The lifting controller's settings for this request (``controller``: the resolved
+        controller kind)."""
+        return LiftControllerConfig(controller=controller, lift_height_m=self.lift_height_m,
+                                    object_poses=self.object_poses,
+                                    track_through_lift=self.track_through_lift)
 
 
 @dataclass
@@ -495,9 +506,7 @@ def RunPipeline(scenario: PipelineScenario, *, scene: TabletopScene | None = Non
             cameras=scenario.lift.cameras,
             checkpoint=scenario.lift.policy_checkpoint or None, warn=progress)
         report.controller, report.policy_checkpoint = lifter.name, lifter.checkpoint
-        controller = LiftControllerConfig(controller=lifter.controller,
-                                          lift_height_m=scenario.lift.lift_height_m,
-                                          object_poses=scenario.lift.object_poses)
+        controller = scenario.lift.ControllerConfig(lifter.controller)
         clock = ProposalClock(propose or ScenarioProposer(scenario, scene, progress=progress))
         report.stage = "propose"
         chosen = time.perf_counter()
