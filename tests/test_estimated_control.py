@@ -128,8 +128,10 @@ def test_objects_the_tracker_cannot_see_fall_back_to_their_planned_poses(pregras
         estimates = tracker.GetOutputPort("object_pose_estimates").Eval(
             tracker.GetMyContextFromRoot(episode.context))
     assert not any(e.estimable for e in estimates)
+    # The planned poses, moved with the palm over the squeeze (the tracker carries its
+    # seeds with the hand): the floating palm settles by about a millimetre there.
     for estimate, planned in zip(estimates, pregrasp.scene.objects):
-        assert estimate.X_WO.IsExactlyEqualTo(planned.X_WO)
+        assert np.linalg.norm(estimate.X_WO.translation() - planned.X_WO.translation()) < 2e-3
 
 
 def test_estimated_poses_need_the_cameras(pregrasp):
@@ -139,3 +141,34 @@ def test_estimated_poses_need_the_cameras(pregrasp):
     with pytest.raises(ScenarioError, match="object_poses"):
         LoadPipelineScenario("Default", text="{lift: {cameras: false}}").Validate()
     assert LoadPipelineScenario("Default").lift.object_poses == "estimated"
+
+
+def _TrackerAfterLift(pregrasp, track_through_lift: bool):
+    """(the tracker's object_poses, its stored estimates, the true poses) at the episode's end."""
+    episode = BuildLiftEpisode(
+        pregrasp=pregrasp, hand="floating", perturbation=_Moved(pregrasp),
+        controller=LiftControllerConfig(object_poses="estimated",
+                                        track_through_lift=track_through_lift),
+        station_config=LoadLiftingStationConfig("WithCameras"))
+    record = RecordEpisode(episode, period_s=0.1)
+    assert record.success
+    tracker = episode.diagram.GetSubsystemByName("object_pose_tracker")
+    context = tracker.GetMyContextFromRoot(episode.context)
+    return (tracker.GetOutputPort("object_poses").Eval(context),
+            tracker.GetOutputPort("object_pose_estimates").Eval(context), record.X_WO[-1])
+
+
+def test_the_trackers_poses_rise_with_the_palm_and_tracking_through_the_lift_sees_them():
+    """After a 15 cm lift the tracker reports the held objects where the hand took them: the
+    squeeze's estimates carried with the palm (within the objects' slip in the hand), or,
+    tracking through the lift, a fit at the top (to a millimetre and a half)."""
+    pregrasp = LoadPreGrasps(FIXTURE)[CUBE_AND_CYLINDER]
+    carried, squeezed, truth = _TrackerAfterLift(pregrasp, track_through_lift=False)
+    for X, estimate, X_true in zip(carried, squeezed, truth):
+        assert X_true.translation()[2] - estimate.X_WO.translation()[2] > 0.1  # at the table
+        assert np.linalg.norm(X.translation() - X_true.translation()) < 0.02  # 1.2 cm slip
+    tracked, last, truth = _TrackerAfterLift(pregrasp, track_through_lift=True)
+    for X, estimate, X_true in zip(tracked, last, truth):
+        assert estimate.estimable
+        assert np.linalg.norm(estimate.X_WO.translation() - X_true.translation()) < 1.5e-3
+        assert np.linalg.norm(X.translation() - X_true.translation()) < 1.5e-3

@@ -172,6 +172,9 @@ def test_bad_input_raises_a_clear_error(setup, pregrasp):
         ObjectPoseEstimator(cameras=[], scene=pregrasp.scene, object_labels=[[34], [35]])
     with pytest.raises(PoseEstimationError, match="share"):
         ObjectPoseEstimator(cameras=cameras, scene=pregrasp.scene, object_labels=[[34], [34]])
+    with pytest.raises(PoseEstimationError, match="update_period_s > 0"):
+        ObjectPoseEstimator(cameras=cameras, scene=pregrasp.scene, object_labels=[[34], [35]],
+                            carrier=1)
     moved = PerturbScene(pregrasp.scene, PERTURBATION)
     moved.objects = moved.objects[:1]
     with pytest.raises(PoseEstimationError, match="not the station's"):
