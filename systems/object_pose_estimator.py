@@ -63,6 +63,7 @@ import numpy as np
 import open3d as o3d
 from pydrake.all import (
     AbstractValue,
+    AngleAxis,
     CameraConfig,
     Context,
     Diagram,
@@ -73,6 +74,7 @@ from pydrake.all import (
     LeafSystem,
     RenderLabel,
     RigidTransform,
+    RotationMatrix,
     State,
 )
 from scipy.spatial import cKDTree
@@ -122,6 +124,9 @@ class ObjectPoseEstimatorConfig:
         stop_time_s: periodic updates stop at this simulation time (None: never); the
             outputs then keep the last estimate [s].
         sample_seed: seed of the mesh sample (so estimates are repeatable).
+        rotation_prior_fitness: a fit's rotation is turned back towards its seed's while it
+            explains at most this share fewer points (0: the fit as ICP leaves it); see
+            ``FitObjectPose``.
     """
 
     min_points: int = 30
@@ -135,6 +140,7 @@ class ObjectPoseEstimatorConfig:
     start_time_s: float = 0.0
     stop_time_s: float | None = None
     sample_seed: int = 0
+    rotation_prior_fitness: float = 0.02
 
     def Validate(self) -> "ObjectPoseEstimatorConfig":
         """Returns self, or raises PoseEstimationError naming the bad field."""
@@ -144,6 +150,9 @@ class ObjectPoseEstimatorConfig:
         if not 0.0 <= self.min_fitness <= 1.0 or self.inlier_distance_m <= 0:
             raise PoseEstimationError(f"min_fitness must be in [0, 1] and inlier_distance_m > 0, "
                                       f"got {self.min_fitness}, {self.inlier_distance_m}")
+        if not 0.0 <= self.rotation_prior_fitness <= 1.0:
+            raise PoseEstimationError(f"rotation_prior_fitness must be in [0, 1], got "
+                                      f"{self.rotation_prior_fitness}")
         if self.model_points < 100:
             raise PoseEstimationError(f"model_points must be >= 100, got {self.model_points}")
         distances = np.asarray(self.correspondence_distances_m, float)
@@ -291,6 +300,8 @@ def FitObjectPose(p_W: np.ndarray, model: ObjectModel, X_WO_seed: RigidTransform
     Returns:
         (X_WO, fitness, rmse_m): the fitted pose, the share of the points that are inliers
         and the inliers' RMS distance to the model's surface [m] (nan without inliers).
+        With ``rotation_prior_fitness``, its rotation turned back towards the seed's where
+        the points do not fix it (``RotationTowardsSeed``).
     """
     p_W = np.asarray(p_W, float)
     source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p_W))
@@ -306,16 +317,56 @@ def FitObjectPose(p_W: np.ndarray, model: ObjectModel, X_WO_seed: RigidTransform
                 source, model.cloud, distance, X_OW, estimation,
                 registration.ICPConvergenceCriteria(max_iteration=config.max_iterations)
             ).transformation
-    X_OW = np.asarray(X_OW)
-    # open3d's own fitness counts the points within a distance of the nearest model *point*,
-    # which depends on the sample's spacing (1-2 mm here); the distance to the surface does
-    # not.
+    X_WO = RigidTransform(np.asarray(X_OW)).inverse()
+    fitness, rmse = FitQuality(p_W, model, X_WO, config)
+    if config.rotation_prior_fitness > 0:
+        X_WO, fitness, rmse = RotationTowardsSeed(p_W, model, X_WO, fitness, rmse, X_WO_seed,
+                                                   config)
+    return X_WO, fitness, rmse
+
+
+def FitQuality(p_W: np.ndarray, model: ObjectModel, X_WO: RigidTransform,
+               config: ObjectPoseEstimatorConfig) -> tuple[float, float]:
+    """(fitness, rmse_m) of the pose ``X_WO`` for the observed points: the share within
+    ``inlier_distance_m`` of the model's surface, and their RMS distance (nan without
+    inliers).
+
+    open3d's own fitness counts the points within a distance of the nearest model *point*,
+    which depends on the sample's spacing (1-2 mm here); the distance to the surface does not.
+    """
+    X_OW = X_WO.inverse().GetAsMatrix4()
     distances = model.SurfaceDistances(p_W @ X_OW[:3, :3].T + X_OW[:3, 3],
                                        max_distance=max(config.correspondence_distances_m))
     inliers = distances[distances <= config.inlier_distance_m]
-    fitness = len(inliers) / len(p_W)
-    rmse = float(np.sqrt(np.mean(inliers**2))) if len(inliers) else float("nan")
-    return RigidTransform(X_OW).inverse(), fitness, rmse
+    return (len(inliers) / len(p_W),
+            float(np.sqrt(np.mean(inliers**2))) if len(inliers) else float("nan"))
+
+
+def RotationTowardsSeed(p_W: np.ndarray, model: ObjectModel, X_WO: RigidTransform,
+                         fitness: float, rmse: float, X_WO_seed: RigidTransform,
+                         config: ObjectPoseEstimatorConfig
+                         ) -> tuple[RigidTransform, float, float]:
+    """The fit with its rotation turned back towards the seed's as far as the points allow.
+
+    A partial view of a round object (a bulb, a pear, a cylinder in the closed hand) does not
+    fix its rotation about its axis, and ICP drifts along it (10-30 degrees measured in the
+    squeeze): the contact normals that the grasp-force QP takes from the estimate then turn
+    with it. Of the rotations on the way back to the seed's (all of it, three quarters,
+    half, a quarter), the first whose fit explains no more than ``rotation_prior_fitness``
+    fewer points, at an RMS distance at most a tenth larger, is taken (a turn the points do
+    fix costs RMS at once: a cube turned 1 degree back of 4).
+    """
+    R_fit = X_WO.rotation()
+    back = (X_WO_seed.rotation() @ R_fit.inverse()).ToAngleAxis()
+    if back.angle() < 1e-6:
+        return X_WO, fitness, rmse
+    for share in (1.0, 0.75, 0.5, 0.25):
+        R = RotationMatrix(AngleAxis(share * back.angle(), back.axis())) @ R_fit
+        X = RigidTransform(R, X_WO.translation())
+        f, e = FitQuality(p_W, model, X, config)
+        if f >= fitness - config.rotation_prior_fitness and not e > 1.1 * rmse:
+            return X, f, e
+    return X_WO, fitness, rmse
 
 
 class ObjectPoseEstimator(LeafSystem):

@@ -4,6 +4,8 @@ One station (the cube + cylinder pre-grasp of ``tests/data/pregrasps_small.yaml`
 view, three 160x120 cameras) serves every test; each test gets its own context.
 """
 
+import dataclasses
+
 import numpy as np
 import pytest
 from cpu_contention import CpuContention
@@ -11,6 +13,7 @@ from pydrake.all import DiagramBuilder, RigidTransform, RotationMatrix, Simulato
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.lifting.perturbation import Perturbation, PerturbScene
+from mgdrake.objects.registry import GetObjectSpec
 from mgdrake.station import FixDesiredStatesToDefaults
 from systems.lift_episode import EpisodeScenario
 from systems.lifting_station import (
@@ -21,10 +24,14 @@ from systems.lifting_station import (
 )
 from systems.object_pose_estimator import (
     AddObjectPoseEstimator,
+    FitObjectPose,
+    FitQuality,
+    ObjectModel,
     ObjectNotEstimableWarning,
     ObjectPoseEstimator,
     ObjectPoseEstimatorConfig,
     PoseEstimationError,
+    RotationTowardsSeed,
 )
 
 # A few millimetres and degrees off the plan, as the lifting protocol's perturbations are.
@@ -183,3 +190,28 @@ def test_bad_input_raises_a_clear_error(setup, pregrasp):
                                    station=EpisodeScenario(pregrasp, PERTURBATION,
                                                            hand="floating"),
                                    cameras=cameras), scene=moved)
+
+
+@pytest.mark.parametrize("name, turned_back", [("cylinder", True), ("cube", False)])
+def test_a_fit_turned_about_an_axis_the_points_do_not_fix_turns_back_to_its_seed(
+        name, turned_back):
+    """A fit 20 degrees about the object's z axis from its seed (the truth), the points seen
+    from all round: for the cylinder (its axis z) the points fix nothing about that axis and
+    the fit takes the seed's rotation; the cube's points fix it, and the fit stays."""
+    spec = GetObjectSpec(name)
+    model = ObjectModel.FromSpec(spec, num_points=2000, seed=0)
+    X_true = RigidTransform(RotationMatrix.MakeXRotation(0.3), [0.01, -0.02, 0.05])
+    observed = ObjectModel.FromSpec(spec, num_points=400, seed=1).points
+    p_W = observed @ X_true.rotation().matrix().T + X_true.translation()
+    X_turned = X_true @ RigidTransform(RotationMatrix.MakeZRotation(np.radians(20.0)))
+    config = ObjectPoseEstimatorConfig()
+    fit, seed = (X_turned, X_true) if turned_back else (X_true, X_turned)
+    X, fitness, _ = RotationTowardsSeed(p_W, model, fit, *FitQuality(p_W, model, fit, config),
+                                        seed, config)
+    assert fitness > 0.95
+    _, deg_from_true = _Errors(X, X_true, axisymmetric=False)
+    assert deg_from_true < 0.5
+    # Without the prior the fit is left as it is.
+    plain = dataclasses.replace(config, rotation_prior_fitness=0.0)
+    X_plain, _, _ = FitObjectPose(p_W, model, fit, plain)
+    assert _Errors(X_plain, fit, axisymmetric=False)[1] < 0.5
