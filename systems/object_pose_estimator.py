@@ -140,7 +140,7 @@ class ObjectPoseEstimatorConfig:
     start_time_s: float = 0.0
     stop_time_s: float | None = None
     sample_seed: int = 0
-    rotation_prior_fitness: float = 0.02
+    rotation_prior_fitness: float = 0.0
 
     def Validate(self) -> "ObjectPoseEstimatorConfig":
         """Returns self, or raises PoseEstimationError naming the bad field."""

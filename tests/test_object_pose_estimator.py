@@ -204,7 +204,7 @@ def test_a_fit_turned_about_an_axis_the_points_do_not_fix_turns_back_to_its_seed
     observed = ObjectModel.FromSpec(spec, num_points=400, seed=1).points
     p_W = observed @ X_true.rotation().matrix().T + X_true.translation()
     X_turned = X_true @ RigidTransform(RotationMatrix.MakeZRotation(np.radians(20.0)))
-    config = ObjectPoseEstimatorConfig()
+    config = ObjectPoseEstimatorConfig(rotation_prior_fitness=0.02)
     fit, seed = (X_turned, X_true) if turned_back else (X_true, X_turned)
     X, fitness, _ = RotationTowardsSeed(p_W, model, fit, *FitQuality(p_W, model, fit, config),
                                         seed, config)
