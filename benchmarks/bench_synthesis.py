@@ -6,7 +6,8 @@
 For each object pair it samples a placement, runs one synthesis batch with the default
 configuration, and measures the accepted grasps exactly (Q1, PN, Div). It prints one JSON
 object (accepted grasps per wall second and per CPU second, and the quality figures) and
-writes a histogram plot next to ``--plot``. With ``--warm-start`` every chain starts from a
+writes a histogram plot next to ``--plot`` and, with ``--report``, the same JSON with its
+provenance (``mgdrake.provenance.Stamped``). With ``--warm-start`` every chain starts from a
 diffusion sample (the ``diffusion+dfc`` sampler, ``mgdrake.diffusion.warm_start``; the
 sampling is timed with the synthesis, the checkpoint load is not).
 """
@@ -15,6 +16,7 @@ import argparse
 import json
 import platform
 import time
+from pathlib import Path
 
 import matplotlib
 
@@ -32,6 +34,7 @@ from mgdrake.grasp.energy import (
 from mgdrake.grasp.metrics import DiversityDeg, GraspMetrics  # noqa: E402
 from mgdrake.grasp.synthesis import SynthesisConfig, Synthesize  # noqa: E402
 from mgdrake.hand.hand_model import HandModel  # noqa: E402
+from mgdrake.provenance import RunProvenance, Stamped  # noqa: E402
 from mgdrake.scene import SampleTabletopScene  # noqa: E402
 
 
@@ -47,7 +50,10 @@ def main() -> None:
     parser.add_argument("--checkpoint", default="checkpoints/diffusion")
     parser.add_argument("--surface-points", type=int, default=None,
                         help="object surface points of the box penetration (GraspObjects)")
+    parser.add_argument("--report", type=Path, default=None,
+                        help="also write the JSON here, with its provenance")
     args = parser.parse_args()
+    started = RunProvenance()
     torch.set_num_threads(args.threads)
     hand = HandModel()
     config = SynthesisConfig(batch_size=args.batch_size)
@@ -104,6 +110,9 @@ def main() -> None:
         "div_deg": DiversityDeg(np.concatenate(joints)) if joints else None,
     }
     print(json.dumps(out, indent=1))
+    if args.report is not None:
+        args.report.write_text(json.dumps(Stamped(out, started=started, checkpoints=[
+            args.checkpoint if args.warm_start else None]), indent=1) + "\n")
     fig, axes = plt.subplots(1, 2, figsize=(8, 3))
     axes[0].hist(q1, bins=30)
     axes[0].set_xlabel("Q1 (friction 0.5)")

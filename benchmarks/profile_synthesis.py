@@ -21,6 +21,11 @@ with the step budget reduced to ``--steps`` + ``--refine-steps``), every configu
 4. if ``--torch-profiler-steps`` > 0, a short run under ``torch.profiler``: the top torch
    ops by self CPU time (the backward ops included, which cProfile sees as one call).
 
+``--repeats N`` times step 1 N times (the median of the runs' medians); ``--no-profile``
+leaves out steps 2 and 4, for an A/B timing of two code versions: run this script with
+``PYTHONPATH`` set to each version's tree in turn (its ``provenance`` then names that
+tree's commit).
+
 How the cProfile time is split (``SplitByCategory``): every function's self time goes to one
 category. A function named in ``CATEGORIES`` gives its own category to its self time and to
 the builtins (torch ops, tensor methods) it calls; any other function passes on its callers'
@@ -234,8 +239,14 @@ def BackwardByTerm(hand: HandModel, objects: GraspObjects, state: list[torch.Ten
 
 
 def ProfileConfiguration(*, batch_size: int, threads: int, steps: int, refine_steps: int,
-                         torch_profiler_steps: int, measure_grasps: int, seed: int) -> dict:
-    """One configuration's step times, category split and top functions (module docstring)."""
+                         torch_profiler_steps: int, measure_grasps: int, seed: int,
+                         repeats: int = 1, profile: bool = True) -> dict:
+    """One configuration's step times, category split and top functions (module docstring).
+
+    ``repeats`` timed runs give the step times (each run's median, then their median, and
+    every run's in ``unprofiled_runs``); ``profile=False`` leaves out the cProfile and
+    torch.profiler runs (a timing alone, as the A/B of two code versions needs).
+    """
     torch.set_num_threads(threads)
     scenario = LoadPipelineScenario("Default")
     scene = MakePipelineScene(scenario.scene, seed=scenario.seed, warn=lambda _: None)
@@ -251,11 +262,16 @@ def ProfileConfiguration(*, batch_size: int, threads: int, steps: int, refine_st
         config, langevin_steps=2, refine_steps=1))
     warmup_s = time.perf_counter() - warmup_start
 
-    stamps: list[float] = []
-    start = time.perf_counter()
-    result = Synthesize(hand, objects, seed=seed, config=config,
-                        progress=lambda step, energy: stamps.append(time.perf_counter()))
-    end = time.perf_counter()
+    runs = []
+    for _ in range(repeats):
+        stamps: list[float] = []
+        start = time.perf_counter()
+        result = Synthesize(hand, objects, seed=seed, config=config,
+                            progress=lambda step, energy: stamps.append(time.perf_counter()))
+        end = time.perf_counter()
+        runs.append(_StepTimes(stamps, start, end, config.langevin_steps))
+    step_times = {key: statistics.median(run[key] for run in runs) if runs[0][key] is not None
+                  else None for key in runs[0]}
     accepted = int(result.accepted.sum())
     # The exact filter's cost grows with the accepted grasps, which the reduced budget
     # rarely yields: it measures ``measure_grasps`` chains marked accepted instead.
@@ -266,18 +282,6 @@ def ProfileConfiguration(*, batch_size: int, threads: int, steps: int, refine_st
         result, accepted=marked), MakeProvenance("dfc", seed, "profile_synthesis",
                                                  raw=len(result.accepted)))
     measure_s = time.perf_counter() - measure_start
-
-    profiler = cProfile.Profile()
-    profiled_start = time.perf_counter()
-    profiler.enable()
-    Synthesize(hand, objects, seed=seed, config=config)
-    profiler.disable()
-    profiled_wall = time.perf_counter() - profiled_start
-    stats = pstats.Stats(profiler)
-    split = SplitByCategory(stats)
-    profiled_total = sum(s[2] for s in stats.stats.values())
-    step_times = _StepTimes(stamps, start, end, config.langevin_steps)
-    unprofiled_steps = end - start
 
     report = {
         "batch_size": batch_size, "torch_threads": torch.get_num_threads(),
@@ -290,17 +294,32 @@ def ProfileConfiguration(*, batch_size: int, threads: int, steps: int, refine_st
                        "measure_accepted_grasps": int(marked.sum()),
                        "measure_accepted_s": round(measure_s, 4),
                        "kept_after_exact_pn": len(measured)},
-        "profiled_wall_s": round(profiled_wall, 3),
-        "profiled_total_s": round(profiled_total, 3),
-        "profiler_inflation": round(profiled_wall / unprofiled_steps, 3),
-        "split_s": {k: round(v, 4) for k, v in split.items()},
-        "split_fraction": {k: round(v / profiled_total, 4) for k, v in split.items()},
-        "top_cumulative": TopFunctions(stats, key=3),
-        "top_self": TopFunctions(stats, key=2),
+        "unprofiled_runs": [{k: (round(v, 5) if v is not None else None)
+                             for k, v in run.items()} for run in runs],
     }
     report["backward_by_term"] = BackwardByTerm(
         hand, objects, [result.p_WH, Rot6dFromMatrix(result.R_WH), hand.Actuated(result.q)],
         result.contact_index, config.weights)
+    if not profile:
+        return report
+    profiler = cProfile.Profile()
+    profiled_start = time.perf_counter()
+    profiler.enable()
+    Synthesize(hand, objects, seed=seed, config=config)
+    profiler.disable()
+    profiled_wall = time.perf_counter() - profiled_start
+    stats = pstats.Stats(profiler)
+    split = SplitByCategory(stats)
+    profiled_total = sum(s[2] for s in stats.stats.values())
+    report.update({
+        "profiled_wall_s": round(profiled_wall, 3),
+        "profiled_total_s": round(profiled_total, 3),
+        "profiler_inflation": round(profiled_wall / step_times["total_s"], 3),
+        "split_s": {k: round(v, 4) for k, v in split.items()},
+        "split_fraction": {k: round(v / profiled_total, 4) for k, v in split.items()},
+        "top_cumulative": TopFunctions(stats, key=3),
+        "top_self": TopFunctions(stats, key=2),
+    })
     if torch_profiler_steps > 0:
         short = ArmProposalConfig(len(scene.objects), batch_size=batch_size,
                                   steps=torch_profiler_steps,
@@ -333,6 +352,10 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--measure-grasps", type=int, default=8,
                         help="chains MeasureAccepted measures (the main job keeps about 10)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--repeats", type=int, default=1,
+                        help="timed runs per configuration (their median)")
+    parser.add_argument("--no-profile", action="store_true",
+                        help="time only: no cProfile or torch.profiler run")
     parser.add_argument("--report", type=Path, required=True, help="the JSON report")
     args = parser.parse_args(argv)
     provenance = RunProvenance()
@@ -343,8 +366,9 @@ def main(argv: list[str] | None = None) -> dict:
             configurations.append(ProfileConfiguration(
                 batch_size=batch_size, threads=threads, steps=args.steps,
                 refine_steps=args.refine_steps, torch_profiler_steps=args.torch_profiler_steps,
-                measure_grasps=args.measure_grasps, seed=args.seed))
-            print(json.dumps({k: configurations[-1][k] for k in
+                measure_grasps=args.measure_grasps, seed=args.seed, repeats=args.repeats,
+                profile=not args.no_profile))
+            print(json.dumps({k: configurations[-1].get(k) for k in
                               ("batch_size", "torch_threads", "unprofiled", "split_fraction")},
                              indent=1), flush=True)
     torch.set_num_threads(initial_threads)

@@ -66,9 +66,11 @@ def test_energy_gradient_matches_finite_differences(setup):
     generator = torch.Generator().manual_seed(0)
     p, r6, q18, contacts = _HandsOverObjects(hand, 4, generator, spread=0.01, joints=0.3)
 
+    # Frictionless: with friction the force-closure gradient is exact only at a converged
+    # inner minimum (test_friction_gradient_is_the_minimums_where_converged).
     def E(p, r6, q18):
         return GraspEnergy(hand, objects, MatrixFromRot6d(r6), p, hand.ExpandActuated(q18),
-                           contacts, EnergyWeights())["total"]
+                           contacts, EnergyWeights(friction=0.0))["total"]
 
     x = [p.clone().requires_grad_(True), r6.clone().requires_grad_(True),
          q18.clone().requires_grad_(True)]
@@ -116,6 +118,45 @@ def test_friction_relaxes_force_closure_monotonically():
     # Frictionless balance stays balanced with friction.
     x, n = _equator(3)
     assert ForceClosureEnergy(x, n, com, 0.1, friction=0.5).item() == pytest.approx(0, abs=1e-20)
+
+
+def _ContactsOnASphere(angles: torch.Tensor, radius: float = 0.03):
+    """Contacts and outward normals on a sphere at (polar, azimuth) angles (B, K, 2)."""
+    polar, azimuth = angles.unbind(-1)
+    n = torch.stack([torch.sin(polar) * torch.cos(azimuth),
+                     torch.sin(polar) * torch.sin(azimuth), torch.cos(polar)], -1)
+    return radius * n, n
+
+
+def test_friction_gradient_is_the_minimums_where_converged():
+    generator = torch.Generator().manual_seed(2)
+    # Three contacts in one hemisphere: only friction can help balance them, and the
+    # friction forces sit on their cones' rims.
+    angles = torch.stack([0.3 + 1.0 * torch.rand(8, 3, generator=generator, dtype=torch.float64),
+                          2 * np.pi * torch.rand(8, 3, generator=generator,
+                                                 dtype=torch.float64)], -1)
+    com = torch.zeros(3, dtype=torch.float64)
+
+    def E(angles, **options):
+        return ForceClosureEnergy(*_ContactsOnASphere(angles), com, 0.1, friction=0.3,
+                                  **options)
+
+    # The same value either way: the same descent steps.
+    assert torch.equal(E(angles), E(angles, unrolled=False))
+    # Converged (2000 steps), the envelope gradient is the minimum's: finite differences.
+    a = angles.clone().requires_grad_(True)
+    (grad,) = torch.autograd.grad(E(a, iterations=2000, unrolled=False).sum(), a)
+    direction = torch.randn(angles.shape, generator=generator, dtype=torch.float64)
+    eps = 1e-6
+    numeric = (E(angles + eps * direction, iterations=2000)
+               - E(angles - eps * direction, iterations=2000)) / (2 * eps)
+    assert (E(angles) > 1e-3).all()
+    torch.testing.assert_close((grad * direction).sum((1, 2)), numeric, rtol=1e-4, atol=1e-8)
+    # At the 20 steps synthesis runs it stays close to the unrolled steps' exact gradient.
+    (unrolled,) = torch.autograd.grad(E(a).sum(), a)
+    (envelope,) = torch.autograd.grad(E(a, unrolled=False).sum(), a)
+    assert torch.nn.functional.cosine_similarity(unrolled.flatten(1), envelope.flatten(1),
+                                                 dim=1).min() > 0.99
 
 
 def test_box_penetration_and_lowest_corners_are_exact(setup):

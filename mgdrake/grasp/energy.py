@@ -123,48 +123,81 @@ class GraspObjects:
         return self.sdfs[o](p_O), self.sdfs[o].Normal(p_O) @ self.R_WO[o].T
 
 
+def _FrictionForces(r: torch.Tensor, n_W: torch.Tensor, friction: float,
+                    iterations: int) -> torch.Tensor:
+    """(B, K, 3) tangential forces ``|t_j| <= friction`` that lower the net wrench of
+    ``-n_j + t_j``: ``iterations`` projected-gradient steps from zero.
+
+    Args:
+        r: (B, K, 3) contact points relative to the centre of mass, over the torque length.
+        n_W: (B, K, 3) outward unit normals.
+        friction: the friction coefficient of the cones.
+        iterations: the projected-gradient steps.
+    """
+    f = -n_W
+    K = r.shape[1]
+    # Step below 1/L for the quadratic in t (L <= 2K(1 + max|r|^2)).
+    alpha = 1.0 / (2 * K * (1 + (r * r).sum(-1).amax(1)))[:, None, None]
+    t = torch.zeros_like(f)
+    for _ in range(iterations):
+        force, torque = _Wrench(r, f + t)
+        g = 2 * (force[:, None] + torch.cross(torque[:, None].expand_as(r), r, dim=-1))
+        g = g - (g * n_W).sum(-1, keepdim=True) * n_W  # stay tangential
+        t = t - alpha * g
+        t = t * (friction / t.norm(dim=-1, keepdim=True).clamp_min(friction))
+    return t
+
+
+def _Wrench(r: torch.Tensor, f: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, 3) net force and (B, 3) net torque over the torque length of forces (B, K, 3)."""
+    return f.sum(dim=1), torch.cross(r, f, dim=-1).sum(dim=1)
+
+
 def ForceClosureEnergy(x_W: torch.Tensor, n_W: torch.Tensor, com_W: torch.Tensor,
                        torque_length: torch.Tensor | float, friction: float = 0.0,
-                       iterations: int = 20) -> torch.Tensor:
+                       iterations: int = 20, *, unrolled: bool = True) -> torch.Tensor:
     """Squared net wrench of unit inward contact forces, with friction if asked.
 
     Each contact pushes with ``f_j = -n_j + t_j``: a unit normal force plus a tangential
     friction force ``|t_j| <= friction``. With ``friction = 0`` this is the release's
     frictionless proxy ``||G n||^2``; with friction the tangential forces are chosen to
-    cancel the net wrench by a few steps of projected gradient descent, unrolled so the
-    result stays differentiable. Grasps that only friction can balance then count as
-    balanced, as they are physically.
+    cancel the net wrench by a few steps of projected gradient descent
+    (``_FrictionForces``). Grasps that only friction can balance then count as balanced,
+    as they are physically.
+
+    The gradient, with friction: ``unrolled`` differentiates through the descent steps, the
+    exact gradient of the value returned (the Drake program's default: SNOPT expects exact
+    gradients). Otherwise the steps run without autograd and the energy is differentiated
+    at the forces they found, held in their tangent planes (envelope theorem, as in
+    ``WrenchMarginEnergy``): the same value, and the gradient of the minimum over the
+    forces where the steps have converged (synthesis: its backward no longer walks the
+    steps; benchmarks/RESULTS.md, "First speed-up").
 
     Args:
         x_W: (B, K, 3) contact points.
         n_W: (B, K, 3) outward unit surface normals at those points.
-        com_W: (3,) the object's centre of mass.
-        torque_length: the length that turns torques into forces.
+        com_W: (3,) the object's centre of mass (or one per batch row, (B, 1, 3)).
+        torque_length: the length that turns torques into forces (or (B, 1, 1)).
         friction: the friction coefficient of the cones.
         iterations: projected-gradient steps for the tangential forces.
+        unrolled: differentiate through the steps (above).
 
     Returns:
         (B,) ``||sum_j f_j||^2 + ||sum_j (x_j - c) x f_j||^2 / rho^2``.
     """
     r = (x_W - com_W) / torque_length
-
-    def Wrench(f):
-        return f.sum(dim=1), torch.cross(r, f, dim=-1).sum(dim=1)
-
     f = -n_W
-    if friction > 0:
-        K = x_W.shape[1]
-        # Step below 1/L for the quadratic in t (L <= 2K(1 + max|r|^2)).
-        alpha = 1.0 / (2 * K * (1 + (r * r).sum(-1).amax(1)))[:, None, None]
-        t = torch.zeros_like(f)
-        for _ in range(iterations):
-            force, torque = Wrench(f + t)
-            g = 2 * (force[:, None] + torch.cross(torque[:, None].expand_as(r), r, dim=-1))
-            g = g - (g * n_W).sum(-1, keepdim=True) * n_W  # stay tangential
-            t = t - alpha * g
-            t = t * (friction / t.norm(dim=-1, keepdim=True).clamp_min(friction))
-        f = f + t
-    force, torque = Wrench(f)
+    if friction > 0 and unrolled:
+        f = f + _FrictionForces(r, n_W, friction, iterations)
+    elif friction > 0:
+        with torch.no_grad():
+            t = _FrictionForces(r.detach(), n_W.detach(), friction, iterations)
+        # Held in the moving tangent plane: t - (t . n - t . n0) n is t itself here, and
+        # its first-order change keeps it tangent (and of the same length) as n moves, so
+        # the derivative is that of a feasible path through the minimiser.
+        drift = (t * n_W).sum(-1, keepdim=True) - (t * n_W.detach()).sum(-1, keepdim=True)
+        f = f + (t - drift * n_W)
+    force, torque = _Wrench(r, f)
     return (force * force).sum(-1) + (torque * torque).sum(-1)
 
 
@@ -317,6 +350,19 @@ def RolledContacts(hand: HandModel, objects: GraspObjects, R_WL: torch.Tensor,
     return torch.stack(x, 1), torch.stack(n, 1), torch.stack(d, 1)
 
 
+def _ForceClosureOfEachObject(objects: GraspObjects, x: torch.Tensor, n: torch.Tensor,
+                              weights: EnergyWeights) -> torch.Tensor:
+    """(B, O) ``ForceClosureEnergy`` of each object's contacts (B, O, K, 3), all objects in
+    one call (its batch dimension is free: one set of ops, not one per object), with the
+    envelope gradient (``unrolled=False``: synthesis needs no exact gradient)."""
+    B, O, K, _ = x.shape
+    rho = objects.extent / 2 if weights.q1_torque_length else objects.torque_length
+    fc = ForceClosureEnergy(x.reshape(B * O, K, 3), n.reshape(B * O, K, 3),
+                            objects.com_W.repeat(B, 1)[:, None], rho.repeat(B)[:, None, None],
+                            weights.friction, unrolled=False)
+    return fc.reshape(B, O)
+
+
 def GraspEnergy(hand: HandModel, objects: GraspObjects, R_WH: torch.Tensor, p_WH: torch.Tensor,
                 q: torch.Tensor, contact_index: torch.Tensor,
                 weights: EnergyWeights = EnergyWeights(),
@@ -345,22 +391,20 @@ def GraspEnergy(hand: HandModel, objects: GraspObjects, R_WH: torch.Tensor, p_WH
     radii = hand._t(hand.collision_spheres_L.radius)
     capsule = torch.as_tensor(hand.collision_spheres_L.on_capsule, device=hand.device)
     R_WG, p_WG = hand.boxes.Poses(R_WL, p_WL)
-    fc, dist, pen, margin = [], [], [], []
+    fc = _ForceClosureOfEachObject(objects, x, n, weights)
+    dist = d.abs()
+    pen, margin = [], []
     for o in range(len(objects)):
-        rho = (objects.extent[o] / 2 if weights.q1_torque_length
-               else objects.torque_length[o])
-        fc.append(ForceClosureEnergy(x[:, o], n[:, o], objects.com_W[o], rho, weights.friction))
         if weights.wrench_margin:
             margin.append(WrenchMarginEnergy(
                 x[:, o], n[:, o], objects.com_W[o], objects.extent[o] / 2,
                 margin=weights.wrench_margin_target, friction=weights.wrench_margin_friction))
-        dist.append(d[:, o].abs())
         # Capsules (exactly their sphere cover) against the object's distance grid, and the
         # object's surface points against the boxes' analytic distance.
         sphere_depth = torch.relu(radii[capsule] - objects.SignedDistance(o, centres[:, capsule]))
         box_depth = hand.boxes.Penetration(R_WG, p_WG, objects.surface_W[o]).flatten(1)
         pen.append(torch.cat([sphere_depth, box_depth], dim=1))
-    fc, dist, pen = torch.stack(fc, 1), torch.stack(dist, 1), torch.stack(pen, 1)
+    pen = torch.stack(pen, 1)
     i, j = hand.self_collision_sphere_pairs.T
     self_pen = torch.relu(radii[i] + radii[j] - (centres[:, i] - centres[:, j]).norm(dim=-1))
     table = torch.cat([torch.relu(radii[capsule] - centres[:, capsule, 2]),
