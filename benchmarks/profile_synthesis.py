@@ -10,8 +10,8 @@ with the step budget reduced to ``--steps`` + ``--refine-steps``), every configu
 (batch size x torch threads) runs ``Synthesize`` once for 2 + 1 steps to warm up, then:
 
 1. untimed by any profiler, its ``progress`` callback stamping each step: the wall time per
-   Langevin step and per refinement step (medians; the set-up before the first step and the
-   tail after the last one are reported apart), then ``MeasureAccepted`` (the exact
+   Langevin step and per refinement step (medians, and the process's CPU time per step; the
+   set-up before the first step and the tail after the last one are reported apart), then ``MeasureAccepted`` (the exact
    penetration filter the main job runs on the accepted grasps, ``SynthesizePreGrasps``,
    here on ``--measure-grasps`` chains marked accepted);
 2. under cProfile: the split of the profiled time between the categories of
@@ -265,11 +265,21 @@ def ProfileConfiguration(*, batch_size: int, threads: int, steps: int, refine_st
     runs = []
     for _ in range(repeats):
         stamps: list[float] = []
-        start = time.perf_counter()
-        result = Synthesize(hand, objects, seed=seed, config=config,
-                            progress=lambda step, energy: stamps.append(time.perf_counter()))
-        end = time.perf_counter()
-        runs.append(_StepTimes(stamps, start, end, config.langevin_steps))
+        cpu_stamps: list[float] = []
+
+        def Stamp(step, energy):
+            stamps.append(time.perf_counter())
+            cpu_stamps.append(time.process_time())
+
+        start, cpu_start = time.perf_counter(), time.process_time()
+        result = Synthesize(hand, objects, seed=seed, config=config, progress=Stamp)
+        end, cpu_end = time.perf_counter(), time.process_time()
+        # The process's CPU time per step too: on a shared machine it counts less of the
+        # time the process waited for a core.
+        cpu = _StepTimes(cpu_stamps, cpu_start, cpu_end, config.langevin_steps)
+        runs.append({**_StepTimes(stamps, start, end, config.langevin_steps),
+                     "langevin_step_cpu_s": cpu["langevin_step_s"],
+                     "refine_step_cpu_s": cpu["refine_step_s"]})
     step_times = {key: statistics.median(run[key] for run in runs) if runs[0][key] is not None
                   else None for key in runs[0]}
     accepted = int(result.accepted.sum())
