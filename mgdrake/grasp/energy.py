@@ -103,12 +103,11 @@ class GraspObjects:
         self.com_W = self.p_WO
         self.extent = torch.as_tensor([s.extent for s in specs], dtype=dtype, device=device)
         self.torque_length = torch.full((len(specs),), torque_length, dtype=dtype, device=device)
-        # (O, P, 3) surface points, for the hand's boxes: their exact (analytic) signed
-        # distance.
-        self.surface_W = torch.stack([
+        # Surface points, for the hand's boxes: their exact (analytic) signed distance.
+        self.surface_W = [
             torch.as_tensor(SampleSurfacePoints(s, surface_points, seed=0) @ X.rotation().matrix().T
                             + X.translation(), dtype=dtype, device=device)
-            for s, X in zip(specs, X_WO)])
+            for s, X in zip(specs, X_WO)]
 
     def __len__(self) -> int:
         return len(self.sdfs)
@@ -394,16 +393,18 @@ def GraspEnergy(hand: HandModel, objects: GraspObjects, R_WH: torch.Tensor, p_WH
     R_WG, p_WG = hand.boxes.Poses(R_WL, p_WL)
     fc = _ForceClosureOfEachObject(objects, x, n, weights)
     dist = d.abs()
-    # Capsules (exactly their sphere cover) against each object's distance grid, and the
-    # objects' surface points against the boxes' analytic distance, all objects' points in
-    # one call: (B, G, O * P) -> (B, O, G * P).
-    sphere_depth = torch.stack([
-        torch.relu(radii[capsule] - objects.SignedDistance(o, centres[:, capsule]))
-        for o in range(len(objects))], 1)
-    O, P = objects.surface_W.shape[:2]
-    box_depth = hand.boxes.Penetration(R_WG, p_WG, objects.surface_W.flatten(0, 1))
-    pen = torch.cat([sphere_depth, box_depth.unflatten(2, (O, P)).transpose(1, 2).flatten(2)],
-                    dim=2)
+    pen, margin = [], []
+    for o in range(len(objects)):
+        if weights.wrench_margin:
+            margin.append(WrenchMarginEnergy(
+                x[:, o], n[:, o], objects.com_W[o], objects.extent[o] / 2,
+                margin=weights.wrench_margin_target, friction=weights.wrench_margin_friction))
+        # Capsules (exactly their sphere cover) against the object's distance grid, and the
+        # object's surface points against the boxes' analytic distance.
+        sphere_depth = torch.relu(radii[capsule] - objects.SignedDistance(o, centres[:, capsule]))
+        box_depth = hand.boxes.Penetration(R_WG, p_WG, objects.surface_W[o]).flatten(1)
+        pen.append(torch.cat([sphere_depth, box_depth], dim=1))
+    pen = torch.stack(pen, 1)
     i, j = hand.self_collision_sphere_pairs.T
     self_pen = torch.relu(radii[i] + radii[j] - (centres[:, i] - centres[:, j]).norm(dim=-1))
     table = torch.cat([torch.relu(radii[capsule] - centres[:, capsule, 2]),
@@ -417,10 +418,7 @@ def GraspEnergy(hand: HandModel, objects: GraspObjects, R_WH: torch.Tensor, p_WH
         "joint_limits": hand.JointLimitViolation(q),
     }
     if weights.wrench_margin:
-        terms["wrench_margin"] = torch.stack([WrenchMarginEnergy(
-            x[:, o], n[:, o], objects.com_W[o], objects.extent[o] / 2,
-            margin=weights.wrench_margin_target, friction=weights.wrench_margin_friction)
-            for o in range(len(objects))], 1).sum(1)
+        terms["wrench_margin"] = torch.stack(margin, 1).sum(1)
     terms["total"] = sum(getattr(weights, name) * value for name, value in terms.items())
     if details:
         terms.update({
