@@ -62,6 +62,7 @@ from mgdrake.pipeline.select import (
 )
 from mgdrake.pipeline.simulate import SimulateReachAndLift
 from mgdrake.pipeline.user_meshes import IsMeshPath, UserMeshScale
+from mgdrake.planning.reach import ReachConfig
 from mgdrake.scene import SampleTabletopScene, TabletopScene
 from mgdrake.typed_yaml import YAML_ERRORS, NonFiniteProblem
 
@@ -127,12 +128,14 @@ class SelectionRequest:
             opened at the end of the reach, at most (0: every finger arrives on the
             pre-grasp's own joints, 1: the flat open hand; ``mgdrake.pipeline.arrival``);
             the lifting controller closes them.
+        reach: the reach planner's settings (``mgdrake.planning.reach.ReachConfig``).
     """
 
     arm_trials: int = 3
     rounds: int = 2
     robust_trials: int = 0
     finger_opening: float = 0.2
+    reach: ReachConfig = field(default_factory=ReachConfig)
 
 
 @dataclass
@@ -151,6 +154,8 @@ class LiftRequest:
             "estimated" (the cameras' ``ObjectPoseEstimator``, as on a real cell) or
             "privileged" (the simulation's true state; for comparison, and for runs
             without cameras).
+        track_through_lift: estimated poses: the cameras keep tracking the objects through
+            the lift (``LiftControllerConfig.track_through_lift``).
     """
 
     controller: str = "model_based"
@@ -158,6 +163,15 @@ class LiftRequest:
     lift_height_m: float = 0.20
     cameras: bool = True
     object_poses: str = "estimated"
+    track_through_lift: bool = field(
+        default_factory=lambda: LiftControllerConfig().track_through_lift)
+
+    def ControllerConfig(self, controller: str = "model_based") -> LiftControllerConfig:
+        """The lifting controller's settings for this request (``controller``: the resolved
+        controller kind)."""
+        return LiftControllerConfig(controller=controller, lift_height_m=self.lift_height_m,
+                                    object_poses=self.object_poses,
+                                    track_through_lift=self.track_through_lift)
 
 
 @dataclass
@@ -492,9 +506,7 @@ def RunPipeline(scenario: PipelineScenario, *, scene: TabletopScene | None = Non
             cameras=scenario.lift.cameras,
             checkpoint=scenario.lift.policy_checkpoint or None, warn=progress)
         report.controller, report.policy_checkpoint = lifter.name, lifter.checkpoint
-        controller = LiftControllerConfig(controller=lifter.controller,
-                                          lift_height_m=scenario.lift.lift_height_m,
-                                          object_poses=scenario.lift.object_poses)
+        controller = scenario.lift.ControllerConfig(lifter.controller)
         clock = ProposalClock(propose or ScenarioProposer(scenario, scene, progress=progress))
         report.stage = "propose"
         chosen = time.perf_counter()
@@ -566,6 +578,7 @@ def _Choose(scenario: PipelineScenario, clock, *, rounds: int,
                                 progress=progress, robust_trials=selection.robust_trials,
                                 perturbation=scenario.perturbation,
                                 finger_opening=selection.finger_opening,
-                                acquisition=scenario.acquisition)
+                                acquisition=scenario.acquisition,
+                                reach_config=selection.reach)
     return PlanFirstReachable(clock(0), seed=scenario.seed, progress=progress,
-                              finger_opening=selection.finger_opening)
+                              finger_opening=selection.finger_opening, config=selection.reach)
