@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.common.yaml import yaml_load_typed
 
-from mgdrake.dataset.store import MANIFEST_NAME, ReadManifest, WriteShard
+from mgdrake.dataset.store import MANIFEST_NAME, ReadManifest, WriteShard, WriteShards
 from mgdrake.dataset.synthesis_tasks import (
     RunSynthesisTask,
     SynthesisTask,
@@ -109,6 +109,12 @@ def DriverCosts(outcomes: list, *, manifest_entries: int) -> dict:
                 WriteShard(out, f"timed_{i:04d}", outcome.batch)
                 seconds.append(time.perf_counter() - start)
             costs[f"driver_store_s_at_{entries}_entries"] = round(float(np.median(seconds)), 5)
+            # The driver's way (SynthesizeDataset's ShardBuffer): every result that arrived
+            # since the last write stored together, one manifest rewrite.
+            start = time.perf_counter()
+            WriteShards(out, [(f"batched_{i:04d}", o.batch) for i, o in enumerate(outcomes)])
+            costs[f"driver_store_s_per_result_batched_{len(outcomes)}_at_{entries}_entries"] = (
+                round((time.perf_counter() - start) / len(outcomes), 5))
             costs[f"manifest_bytes_at_{entries}_entries"] = (out / MANIFEST_NAME).stat().st_size
     return costs
 

@@ -30,8 +30,10 @@ from mgdrake.dataset.store import (
     ReadDataset,
     ReadManifest,
     ReadShard,
+    ShardBuffer,
     VerifyDataset,
     WriteShard,
+    WriteShards,
 )
 from mgdrake.dataset.torch_dataset import GraspDataset
 from mgdrake.errors import MgdrakeError
@@ -103,6 +105,57 @@ def test_manifest_records_each_task(tmp_path):
     groups = ReadDataset(tmp_path)
     assert [g.object_names for g in groups] == [["cube"], ["cube", "duck"]]
     assert [len(g) for g in groups] == [5, 0]
+
+
+def _CountManifestWrites(monkeypatch) -> list:
+    writes = []
+    real = ds._WriteManifest
+
+    def Counted(out_dir, manifest):
+        writes.append(len(manifest["shards"]))
+        real(out_dir, manifest)
+
+    monkeypatch.setattr(ds, "_WriteManifest", Counted)
+    return writes
+
+
+def test_shards_written_together_rewrite_the_manifest_once(tmp_path, monkeypatch):
+    writes = _CountManifestWrites(monkeypatch)
+    batches = [RandomBatch(n, ["cube"], seed=n) for n in (3, 0, 2)]
+    paths = WriteShards(tmp_path, [(f"t{i}", b) for i, b in enumerate(batches)])
+    assert writes == [3]  # one rewrite for the three
+    assert [p.name for p in paths] == ["t0.npz", "t1.npz", "t2.npz"]
+    verified = VerifyDataset(tmp_path)
+    assert (verified["tasks"], verified["records"]) == (3, 5)
+    assert all(ReadShard(p).Equals(b) for p, b in zip(paths, batches))
+    # Identical content again is a no-op (no rewrite); other content is a conflict, and the
+    # items before it are stored.
+    WriteShards(tmp_path, [("t0", batches[0])])
+    assert writes == [3]
+    with pytest.raises(DatasetError, match="append-only"):
+        WriteShards(tmp_path, [("t3", batches[1]), ("t0", batches[2])])
+    assert CompletedTasks(tmp_path) == {"t0", "t1", "t2", "t3"}
+
+
+def test_the_shard_buffer_writes_at_once_then_at_most_once_a_flush_period(tmp_path,
+                                                                        monkeypatch):
+    writes = _CountManifestWrites(monkeypatch)
+    stored = []
+    batches = [RandomBatch(1, ["cube"], seed=i) for i in range(4)]
+    with pytest.raises(RuntimeError, match="driver stopped"):
+        with ShardBuffer(tmp_path, flush_s=1e9, on_stored=stored.append) as shards:
+            shards.Add("a", batches[0], "a")  # the first write is due at once
+            assert writes == [1] and stored == ["a"]
+            shards.Add("b", batches[1], "b")
+            shards.Add("c", batches[2], "c")  # kept: the last write is not a period old
+            assert writes == [1] and stored == ["a"]
+            raise RuntimeError("driver stopped")
+    # Leaving the block, even by an exception, writes what it kept, in one rewrite.
+    assert writes == [1, 3] and stored == ["a", "b", "c"]
+    assert CompletedTasks(tmp_path) == {"a", "b", "c"}
+    with ShardBuffer(tmp_path, flush_s=0.0) as shards:
+        shards.Add("d", batches[3])  # no period: each is written as it comes
+        assert writes == [1, 3, 4]
 
 
 def test_duplicate_task_key_rejected_unless_identical(tmp_path):

@@ -44,8 +44,9 @@ import hashlib
 import io
 import json
 import re
+import time
 import zipfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -572,42 +573,128 @@ def WriteShard(out_dir: Path, task_key: str, batch: GraspBatch) -> Path:
         DatasetError: the key is invalid, or the task is already stored with other content
             (the store is append-only; writing identical content again is a no-op).
     """
-    ValidateTaskKey(task_key)
-    if not isinstance(batch, GraspBatch):
-        raise DatasetError(f"WriteShard takes a GraspBatch, got {type(batch).__name__}")
+    return WriteShards(out_dir, [(task_key, batch)])[0]
+
+
+def WriteShards(out_dir: Path, items: Sequence[tuple[str, GraspBatch]]) -> list[Path]:
+    """Writes several tasks' batches as ``WriteShard`` does, under one lock and with one
+    manifest rewrite for them all (the rewrite is linear in the manifest's size: one per
+    shard made the driver of a large run the bottleneck, ``benchmarks/RESULTS.md``).
+
+    Args:
+        out_dir: the dataset directory (created if needed).
+        items: (task key, batch) pairs, stored in this order.
+
+    Returns:
+        The shard paths, in the same order.
+
+    Raises:
+        DatasetError: as ``WriteShard``, for the first bad item (the items before it are
+            stored).
+    """
     out_dir = Path(out_dir)
+    for task_key, batch in items:
+        ValidateTaskKey(task_key)
+        if not isinstance(batch, GraspBatch):
+            raise DatasetError(f"WriteShard takes a GraspBatch, got {type(batch).__name__}")
     (out_dir / SHARDS_DIR).mkdir(parents=True, exist_ok=True)
-    path = _ShardPath(out_dir, task_key)
     # Serialise before taking the lock: compression is the slow part and needs no lock.
-    data = _ShardBytes(batch)
+    serialised = [(task_key, batch, _ShardBytes(batch)) for task_key, batch in items]
+    paths = []
     with _Locked(out_dir):
         manifest = ReadManifest(out_dir)
-        entry = manifest["shards"].get(task_key)
-        if entry is not None:
-            existing, _ = _ReadVerified(out_dir, entry)
-            # A listed shard that is missing or corrupt is replaced: that is the task's redo.
-            if existing is not None:
-                if _ParseShard(existing, path).Equals(batch):
-                    return path
-                raise DatasetError(f"task {task_key!r} is already in {out_dir} with other "
-                                   "content; the dataset is append-only (use a new task key "
-                                   "or a new directory)")
-        elif path.exists():
-            # A shard without an entry: a writer died between its rename and the manifest.
-            try:
-                orphan = ReadShard(path)
-            except DatasetError:
-                orphan = None
-            if orphan is not None and not orphan.Equals(batch):
-                raise DatasetError(f"{path} already holds other content for task {task_key!r} "
-                                   "(from an interrupted run); call CompletedTasks to adopt "
-                                   "it, or use a new task key")
-        # An identical orphan is rewritten rather than adopted: its bytes differ from `data`
-        # (savez stamps zip members with the time) and the checksum must match the disk.
-        AtomicWrite(path, data)
-        manifest["shards"][task_key] = _Entry(task_key, batch, data)
-        _WriteManifest(out_dir, manifest)
-    return path
+        changed = False
+        try:
+            for task_key, batch, data in serialised:
+                paths.append(_ShardPath(out_dir, task_key))
+                if _Stored(out_dir, manifest, task_key, batch):
+                    continue
+                # An identical orphan is rewritten rather than adopted: its bytes differ from
+                # `data` (savez stamps zip members with the time) and the checksum must match
+                # the disk.
+                AtomicWrite(paths[-1], data)
+                manifest["shards"][task_key] = _Entry(task_key, batch, data)
+                changed = True
+        finally:
+            if changed:
+                _WriteManifest(out_dir, manifest)
+    return paths
+
+
+def _Stored(out_dir: Path, manifest: dict, task_key: str, batch: GraspBatch) -> bool:
+    """Whether the task is already stored with this content (the write is then a no-op).
+
+    Raises:
+        DatasetError: it is stored, or left as an orphan shard, with other content.
+    """
+    path = _ShardPath(out_dir, task_key)
+    entry = manifest["shards"].get(task_key)
+    if entry is not None:
+        existing, _ = _ReadVerified(out_dir, entry)
+        # A listed shard that is missing or corrupt is replaced: that is the task's redo.
+        if existing is None:
+            return False
+        if _ParseShard(existing, path).Equals(batch):
+            return True
+        raise DatasetError(f"task {task_key!r} is already in {out_dir} with other "
+                           "content; the dataset is append-only (use a new task key "
+                           "or a new directory)")
+    if path.exists():
+        # A shard without an entry: a writer died between its rename and the manifest.
+        try:
+            orphan = ReadShard(path)
+        except DatasetError:
+            orphan = None
+        if orphan is not None and not orphan.Equals(batch):
+            raise DatasetError(f"{path} already holds other content for task {task_key!r} "
+                               "(from an interrupted run); call CompletedTasks to adopt "
+                               "it, or use a new task key")
+    return False
+
+
+class ShardBuffer:
+    """A driver's shards, written in batches: ``Add`` keeps an outcome and, once the last
+    write is ``flush_s`` old, writes every kept one with ``WriteShards`` (one manifest
+    rewrite); ``Flush`` and leaving the ``with`` block (an exception or a stop included)
+    write the rest. Results that arrive seconds apart are each written at once; a cluster's
+    dozens a second are written about once every ``flush_s``. A driver killed outright loses
+    at most the kept ones, whose tasks a resumed run does again.
+
+    Args:
+        out_dir: the dataset directory.
+        flush_s: the least time between two writes [s].
+        on_stored: called with each kept item's payload once its shard is stored.
+    """
+
+    def __init__(self, out_dir: Path, *, flush_s: float = 1.0,
+                 on_stored: Callable[[Any], None] | None = None):
+        self._out_dir = Path(out_dir)
+        self._flush_s = flush_s
+        self._on_stored = on_stored
+        self._kept: list[tuple[str, GraspBatch, Any]] = []
+        self._last = -float("inf")
+
+    def Add(self, task_key: str, batch: GraspBatch, payload: Any = None) -> None:
+        """Keeps one task's batch (``payload`` goes to ``on_stored``), writing if due."""
+        self._kept.append((task_key, batch, payload))
+        if time.monotonic() - self._last >= self._flush_s:
+            self.Flush()
+
+    def Flush(self) -> None:
+        """Writes every kept batch now."""
+        kept, self._kept = self._kept, []
+        if kept:
+            WriteShards(self._out_dir, [(key, batch) for key, batch, _ in kept])
+            if self._on_stored is not None:
+                for *_, payload in kept:
+                    self._on_stored(payload)
+        self._last = time.monotonic()
+
+    def __enter__(self) -> "ShardBuffer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.Flush()
 
 
 def CompletedTasks(out_dir: Path, *, verify: bool = True) -> set[str]:

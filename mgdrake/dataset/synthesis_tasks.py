@@ -20,8 +20,8 @@ from mgdrake.dataset.store import (
     CompletedTasks,
     GraspBatch,
     ReadManifest,
+    ShardBuffer,
     TaskKey,
-    WriteShard,
 )
 from mgdrake.executor import Executor
 from mgdrake.grasp.energy import GraspObjects
@@ -141,7 +141,8 @@ def SynthesizeDataset(out_dir, combinations: list[tuple[str, ...]], *, num: int,
         config: the synthesis settings.
         executor: where the tasks run.
         max_batches: the most tasks per combination.
-        on_outcome: called with each outcome once its shard is stored.
+        on_outcome: called with each outcome once its shard is stored (``ShardBuffer``:
+            outcomes that arrive within a second of a write are stored with the next).
     """
     work = functools.partial(RunSynthesisTask, config=config)
     while True:
@@ -149,10 +150,11 @@ def SynthesizeDataset(out_dir, combinations: list[tuple[str, ...]], *, num: int,
                           max_batches=max_batches, per_combination=executor.workers)
         if not tasks:
             return
-        for outcome in executor.Map(work, tasks):
-            WriteShard(out_dir, outcome.key, outcome.batch)
-            if on_outcome is not None:
-                on_outcome(outcome)
+        # Shards in batches, one manifest rewrite each (a cluster's results arrive faster
+        # than a rewrite per shard keeps up with); every round ends stored.
+        with ShardBuffer(out_dir, on_stored=on_outcome) as shards:
+            for outcome in executor.Map(work, tasks):
+                shards.Add(outcome.key, outcome.batch, outcome)
 
 
 def AcceptedPerCombination(out_dir) -> dict[tuple[str, ...], tuple[int, int]]:
