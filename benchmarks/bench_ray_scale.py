@@ -16,7 +16,8 @@ It also measures what a large cluster would load the driver with, for the projec
 ``benchmarks/RESULTS.md``: the pickled size of one task's argument and of its result (what
 crosses Ray's object store per task), and the driver's time to store one result
 (``WriteShard``: compress, write, fsync, rename, re-read and rewrite the manifest) when the
-manifest already lists 0 and ``--manifest-entries`` shards.
+manifest already lists 0 and ``--manifest-entries`` shards, alone and, as the driver stores
+them, all the run's results in one ``WriteShards`` (one manifest rewrite).
 
 The JSON holds the runs, the per-task sizes, the driver costs and ``provenance``
 (``mgdrake.provenance``: commit, machine, load average at the start). Each run also records
