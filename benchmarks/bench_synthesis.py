@@ -9,7 +9,9 @@ object (accepted grasps per wall second and per CPU second, and the quality figu
 writes a histogram plot next to ``--plot`` and, with ``--report``, the same JSON with its
 provenance (``mgdrake.provenance.Stamped``). With ``--warm-start`` every chain starts from a
 diffusion sample (the ``diffusion+dfc`` sampler, ``mgdrake.diffusion.warm_start``; the
-sampling is timed with the synthesis, the checkpoint load is not).
+sampling is timed with the synthesis, the checkpoint load is not). ``release`` sets the
+run beside the released code's throughput measured on the same CPU model
+(``benchmarks/data/release_timing.json``), or says it was not measured there.
 """
 
 import argparse
@@ -36,6 +38,29 @@ from mgdrake.grasp.synthesis import SynthesisConfig, Synthesize  # noqa: E402
 from mgdrake.hand.hand_model import HandModel  # noqa: E402
 from mgdrake.provenance import RunProvenance, Stamped  # noqa: E402
 from mgdrake.scene import SampleTabletopScene  # noqa: E402
+
+
+RELEASE_TIMING = Path(__file__).with_name("data") / "release_timing.json"
+
+
+def ReleaseComparison(cpu_model: str, accepted_per_s: float) -> dict:
+    """This run beside the released code's best measured throughput on the same CPU model
+    (``benchmarks/data/release_timing.json``: its full schedule, one process on both cores),
+    or a note that the release was not timed on this model.
+
+    The ratio is this one process's accepted grasps per wall second over the release's; two
+    processes of this benchmark, one a core, make the machine's figure.
+    """
+    measured = [m for m in json.loads(RELEASE_TIMING.read_text())["measurements"]
+                if m["cpu_model"].split(" (")[0] == cpu_model]
+    if not measured:
+        return {"cpu_model": cpu_model,
+                "note": "the released code was not timed on this CPU model"}
+    best = max(measured, key=lambda m: m["accepted_per_s_full_schedule"])
+    release = best["accepted_per_s_full_schedule"]
+    return {"cpu_model": cpu_model, "release_accepted_per_s": release,
+            "release_batch": best["batch"], "release_date": best["date"],
+            "ratio_per_process": accepted_per_s / release}
 
 
 def main() -> None:
@@ -109,6 +134,7 @@ def main() -> None:
         "PN_mm_fraction_below_1": float((pn <= 1.0).mean()) if len(pn) else None,
         "div_deg": DiversityDeg(np.concatenate(joints)) if joints else None,
     }
+    out["release"] = ReleaseComparison(started["machine"]["cpu"], accepted / wall)
     print(json.dumps(out, indent=1))
     if args.report is not None:
         args.report.write_text(json.dumps(Stamped(out, started=started, checkpoints=[
