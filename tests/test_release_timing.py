@@ -1,18 +1,22 @@
 """The released code's measured throughput beside a synthesis benchmark run
 (``benchmarks/bench_synthesis.py: ReleaseComparison``, ``benchmarks/data/release_timing.json``)."""
 
+import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
-from bench_synthesis import RELEASE_TIMING, ReleaseComparison  # noqa: E402
+import mgdrake
+
+_SPEC = importlib.util.spec_from_file_location(
+    "bench_synthesis", mgdrake.REPO_ROOT / "benchmarks" / "bench_synthesis.py")
+bench_synthesis = importlib.util.module_from_spec(_SPEC)
+_SPEC.loader.exec_module(bench_synthesis)
+ReleaseComparison = bench_synthesis.ReleaseComparison
 
 
 def test_a_run_is_set_beside_the_releases_best_on_its_cpu_model():
-    facts = json.loads(RELEASE_TIMING.read_text())
+    facts = json.loads(bench_synthesis.RELEASE_TIMING.read_text())
     assert "27a28b8" in facts["source"] and facts["measurements"]
     # The release's best on the AMD EPYC: batch 64 (0.0075 accepted per second), not 256.
     amd = ReleaseComparison("AMD EPYC", 1.5)

@@ -45,6 +45,8 @@ UNSTAMPED = {
     # The object split's manifest, written before objects/make_procedural.py stamped its
     # runs (it records the source archive's sha256 and the command).
     "objects/ood_procedural/provenance.json",
+    # The released code's timings: facts measured elsewhere, with their source inside.
+    "benchmarks/data/release_timing.json",
     # The synthesis throughput of d7eabfd timed beside its successor's, by that tree's
     # benchmark (it had no --report, so no stamp).
     "benchmarks/data/synthesis_throughput_2026-12-24/base_d7eabfd_a.json",
