@@ -47,10 +47,6 @@ UNSTAMPED = {
     "objects/ood_procedural/provenance.json",
     # The released code's timings: facts measured elsewhere, with their source inside.
     "benchmarks/data/release_timing.json",
-    # The synthesis throughput of d7eabfd timed beside its successor's, by that tree's
-    # benchmark (it had no --report, so no stamp).
-    "benchmarks/data/synthesis_throughput_2026-12-24/base_d7eabfd_a.json",
-    "benchmarks/data/synthesis_throughput_2026-12-24/base_d7eabfd_b.json",
     # The main job of b3fd95a timed beside today's, by that tree's app (it wrote no stamp).
     "benchmarks/data/main_job_2026-12-23/run_b3fd95a.json",
 }
