@@ -126,7 +126,8 @@ class ObjectPoseEstimatorConfig:
         sample_seed: seed of the mesh sample (so estimates are repeatable).
         rotation_prior_fitness: a fit's rotation is turned back towards its seed's while it
             explains at most this share fewer points (0: the fit as ICP leaves it); see
-            ``FitObjectPose``.
+            ``FitObjectPose``. Off by default: at 0.02 the estimated-pose lift gained
+            nothing on the transfer benchmark's tuning scenes (``benchmarks/RESULTS.md``).
     """
 
     min_points: int = 30
