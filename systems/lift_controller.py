@@ -46,15 +46,18 @@ from pydrake.all import (
     MultibodyPlant,
     RigidTransform,
 )
+from scipy.spatial import cKDTree
 
 from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.lifting.base_lift import ArmPalmLift, FloatingBaseLift, MinimumJerk
 from mgdrake.lifting.contacts import HandActuation, LinkFinger, PreGraspContactGeometry
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.grasp_forces import GraspForceQp
+from mgdrake.objects import SampleSurfacePointsAndNormals
 from mgdrake.robot import BASE_INSTANCE, HAND_INSTANCE, WRIST_JOINTS
 
 NUM_HAND = 20
+SURFACE_POINTS = 2000  # contact_normals "surface": points sampled on each object's surface
 NUM_DRIVEN = 6
 
 
@@ -96,9 +99,16 @@ class LiftController(LeafSystem):
         # (contact geometry, object body index, its QP, contact link body indices): indices,
         # not element references (see ``HandActuation.actuators``).
         self._objects = []
-        for geometry in PreGraspContactGeometry(plant, pregrasp):
+        # contact_normals "surface": each object's surface sample (points and outward
+        # normals in its frame) and a KD-tree over the points.
+        self._surfaces = []
+        for geometry, spec in zip(PreGraspContactGeometry(plant, pregrasp),
+                                  pregrasp.scene.Specs()):
             if not geometry.links:
                 continue
+            if config.contact_normals == "surface":
+                points, normals = SampleSurfacePointsAndNormals(spec, SURFACE_POINTS, seed=0)
+                self._surfaces.append((cKDTree(points), np.asarray(normals)))
             body = plant.GetBodyByName(geometry.body_name).index()
             self._objects.append((geometry, body, GraspForceQp(
                 len(geometry.links), friction=config.design_friction,
@@ -145,6 +155,15 @@ class LiftController(LeafSystem):
     def _NormalsInWorld(self, context: Context) -> list[np.ndarray]:
         return [self._plant.EvalBodyPoseInWorld(context, self._plant.get_body(body))
                 .rotation().multiply(g.n_O.T).T for g, body, _, _ in self._objects]
+
+    def _SurfaceNormalsInWorld(self, k: int, X_WO: RigidTransform, p_W: np.ndarray
+                               ) -> np.ndarray:
+        """Object k's inward surface normals nearest the contact points ``p_W``, in the world
+        (``contact_normals: surface``)."""
+        tree, normals = self._surfaces[k]
+        X_OW = X_WO.inverse()
+        _, nearest = tree.query(X_OW.multiply(p_W.T).T)
+        return -(X_WO.rotation().matrix() @ normals[nearest].T).T
 
     def _ClosingDirections(self) -> np.ndarray:
         # Joint-space closing direction per finger, scaled so its largest entry is 1.
@@ -193,11 +212,14 @@ class LiftController(LeafSystem):
         a_z *= config.lift_height_m
         forces = []
         plant = self._plant
-        for (geometry, body, qp, links), n_W in zip(self._objects, self._NormalsInWorld(self._context)):
+        for k, ((geometry, body, qp, links), n_W) in enumerate(
+                zip(self._objects, self._NormalsInWorld(self._context))):
             body = plant.get_body(body)
             X_WO = plant.EvalBodyPoseInWorld(self._context, body)
             p_W = np.array([plant.EvalBodyPoseInWorld(self._context, plant.get_body(link))
                             .multiply(p) for link, p in zip(links, geometry.p_L)])
+            if self._surfaces:
+                n_W = self._SurfaceNormalsInWorld(k, X_WO, p_W)
             solution = qp.Solve(p_WC=p_W, n_WC=n_W, p_WCm=X_WO.translation(),
                                 mass=body.default_mass(), a_WCm=np.array([0.0, 0.0, a_z]))
             forces.append(solution.f_W)

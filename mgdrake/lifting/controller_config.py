@@ -41,6 +41,8 @@ class ControllerConfigError(MgdrakeError, ValueError):
 
 # Where the model-based controller reads the objects' poses (LiftControllerConfig.object_poses).
 OBJECT_POSE_SOURCES = ("privileged", "estimated")
+# Where its grasp-force QP takes the contact normals (LiftControllerConfig.contact_normals).
+CONTACT_NORMALS = ("planned", "surface")
 
 
 @dataclass
@@ -79,6 +81,11 @@ class LiftControllerConfig:
             the hold, each update seeded by the last estimates moved with the palm; False:
             it estimates over the squeeze only, and the held objects are then taken to move
             with the palm.
+        contact_normals: model_based: the grasp-force QP's contact normals: "planned" (the
+            pre-grasp's, turned with the object's pose) or "surface" (the object's surface
+            normal nearest each contact point where the contact link is now, in the object's
+            pose: a turn of a round object about its axis, which a partial view does not fix,
+            then changes nothing, and a contact that slid takes the normal where it is).
     """
 
     controller: str = "model_based"
@@ -98,6 +105,7 @@ class LiftControllerConfig:
     object_poses: str = "privileged"
     pose_update_period_s: float = 0.1
     track_through_lift: bool = False
+    contact_normals: str = "planned"
 
     @property
     def duration_s(self) -> float:
@@ -127,6 +135,10 @@ class LiftControllerConfig:
                                         f"'{self.object_poses}'")
         if self.pose_update_period_s <= 0:
             raise ControllerConfigError("pose_update_period_s must be positive")
+        if self.contact_normals not in CONTACT_NORMALS:
+            raise ControllerConfigError(f"contact_normals must be one of "
+                                        f"{', '.join(CONTACT_NORMALS)}, got "
+                                        f"'{self.contact_normals}'")
         return self
 
     def to_yaml(self) -> str:

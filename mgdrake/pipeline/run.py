@@ -156,6 +156,8 @@ class LiftRequest:
             without cameras).
         track_through_lift: estimated poses: the cameras keep tracking the objects through
             the lift (``LiftControllerConfig.track_through_lift``).
+        contact_normals: the grasp-force QP's contact normals
+            (``LiftControllerConfig.contact_normals``).
     """
 
     controller: str = "model_based"
@@ -165,13 +167,15 @@ class LiftRequest:
     object_poses: str = "estimated"
     track_through_lift: bool = field(
         default_factory=lambda: LiftControllerConfig().track_through_lift)
+    contact_normals: str = field(default_factory=lambda: LiftControllerConfig().contact_normals)
 
     def ControllerConfig(self, controller: str = "model_based") -> LiftControllerConfig:
         """The lifting controller's settings for this request (``controller``: the resolved
         controller kind)."""
         return LiftControllerConfig(controller=controller, lift_height_m=self.lift_height_m,
                                     object_poses=self.object_poses,
-                                    track_through_lift=self.track_through_lift)
+                                    track_through_lift=self.track_through_lift,
+                                    contact_normals=self.contact_normals)
 
 
 @dataclass
