@@ -4,7 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pydrake.all import Simulator
+from pydrake.all import RigidTransform, RotationMatrix, Simulator
 
 from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.lifting.controller_config import (
@@ -99,3 +99,33 @@ def test_bad_controller_configs_are_rejected():
         LiftControllerConfig.from_yaml("controller: squeeze\nno_such_field: 1\n")
     config = LiftControllerConfig.from_yaml("controller: squeeze\nsqueeze_offset_rad: 0.5\n")
     assert config.squeeze_offset_rad == 0.5 and config.lift_height_m == 0.15
+
+
+def test_surface_normals_match_the_planned_ones_and_ignore_a_turn_about_the_cylinders_axis(
+        pregrasps):
+    """``contact_normals: surface``: at the pre-grasp the surface normals nearest the contacts
+    are the planned ones (to the surface sample's spacing); with the cylinder turned 30
+    degrees about its axis the planned normals turn with it and the surface ones do not."""
+    pregrasp = pregrasps[CUBE_AND_CYLINDER]
+    task = EpisodeTask(pregrasp=pregrasp,
+                       controller=LiftControllerConfig(contact_normals="surface"),
+                       perturbation=Perturbation.Identity(2))
+    episode = BuildEpisode(task)
+    lifter, plant = episode.lifter, episode.plant
+    context = lifter._context  # the controller's own model, at the pre-grasp
+    planned = lifter._NormalsInWorld(context)
+    (geometry, body, _, links) = lifter._objects[1]
+    assert geometry.body_name == "cylinder"
+    X_WO = plant.EvalBodyPoseInWorld(context, plant.get_body(body))
+    p_W = np.array([plant.EvalBodyPoseInWorld(context, plant.get_body(link)).multiply(p)
+                    for link, p in zip(links, geometry.p_L)])
+    surface = lifter._SurfaceNormalsInWorld(1, X_WO, p_W)
+    assert np.degrees(np.arccos(np.clip(np.sum(surface * planned[1], axis=1), -1, 1))).max() < 15
+    turned = X_WO @ RigidTransform(RotationMatrix.MakeZRotation(np.radians(30.0)))
+    turned_planned = (turned.rotation().matrix() @ geometry.n_O.T).T
+    turned_surface = lifter._SurfaceNormalsInWorld(1, turned, p_W)
+    assert np.degrees(np.arccos(np.clip(np.sum(turned_planned * planned[1], axis=1),
+                                        -1, 1))).max() > 20
+    assert np.abs(turned_surface - surface).max() < 0.2
+    with pytest.raises(ControllerConfigError, match="contact_normals"):
+        LiftControllerConfig(contact_normals="guessed").Validate()
