@@ -212,14 +212,14 @@ class LiftController(LeafSystem):
         a_z *= config.lift_height_m
         forces = []
         plant = self._plant
-        for k, ((geometry, body, qp, links), n_W) in enumerate(
-                zip(self._objects, self._NormalsInWorld(self._context))):
+        planned = None if self._surfaces else self._NormalsInWorld(self._context)
+        for k, (geometry, body, qp, links) in enumerate(self._objects):
             body = plant.get_body(body)
             X_WO = plant.EvalBodyPoseInWorld(self._context, body)
             p_W = np.array([plant.EvalBodyPoseInWorld(self._context, plant.get_body(link))
                             .multiply(p) for link, p in zip(links, geometry.p_L)])
-            if self._surfaces:
-                n_W = self._SurfaceNormalsInWorld(k, X_WO, p_W)
+            n_W = (self._SurfaceNormalsInWorld(k, X_WO, p_W) if self._surfaces
+                   else planned[k])
             solution = qp.Solve(p_WC=p_W, n_WC=n_W, p_WCm=X_WO.translation(),
                                 mass=body.default_mass(), a_WCm=np.array([0.0, 0.0, a_z]))
             forces.append(solution.f_W)
