@@ -13,12 +13,24 @@ from mgdrake.robot import AddRobot
 from system_requirements import pytest_runtest_call, pytest_runtest_setup  # noqa: F401
 
 PREGRASPS_SMALL = Path(__file__).parent / "data" / "pregrasps_small.yaml"
-APPS_DIR = Path(__file__).resolve().parents[1] / "apps"
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def LoadScript(folder: str, name: str) -> SimpleNamespace:
+    """The functions of ``{folder}/{name}.py``: apps and benchmarks are scripts, not a
+    package, so they are run from their path (no sys.path change)."""
+    return SimpleNamespace(**runpy.run_path(str(REPO_ROOT / folder / f"{name}.py"),
+                                            run_name=name))
 
 
 def LoadApp(name: str) -> SimpleNamespace:
-    """The functions of ``apps/{name}.py`` (apps are scripts, not a package: no sys.path)."""
-    return SimpleNamespace(**runpy.run_path(str(APPS_DIR / f"{name}.py"), run_name=name))
+    """The functions of ``apps/{name}.py``."""
+    return LoadScript("apps", name)
+
+
+def LoadBenchmark(name: str) -> SimpleNamespace:
+    """The functions of ``benchmarks/{name}.py``."""
+    return LoadScript("benchmarks", name)
 CUBE_AND_CYLINDER = 4  # its index in PREGRASPS_SMALL
 
 

@@ -27,6 +27,8 @@ from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.objects import ObjectNames
 
+from conftest import LoadApp
+
 
 def TinyConfig(**train) -> DiffusionConfig:
     return DiffusionConfig(
@@ -345,15 +347,9 @@ def test_evaluation_after_the_program_and_when_it_fails(trained_checkpoint, tmp_
 
 
 def test_train_app_resumes_and_writes_a_model_card(batches, tmp_path):
-    import importlib.util
-
-    import mgdrake
     from mgdrake.dataset.store import WriteShard
 
-    spec = importlib.util.spec_from_file_location(
-        "train_diffusion", mgdrake.REPO_ROOT / "apps" / "train_diffusion.py")
-    app = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(app)
+    app = LoadApp("train_diffusion")
     data, out, config = tmp_path / "data", tmp_path / "out", tmp_path / "tiny.yaml"
     WriteShard(data, "toy_duck_cube", batches[0])
     WriteShard(data, "toy_bulb_mouse", ToyGraspBatch(["bulb", "mouse"], 3, seed=3))  # held out

@@ -1,24 +1,14 @@
 """The synthesis profile (``benchmarks/profile_synthesis.py``) on a tiny budget: its
 categories account for the profiled time, and its report is stamped."""
 
-import importlib.util
 import json
 
-import mgdrake
-
-SCRIPT = mgdrake.REPO_ROOT / "benchmarks" / "profile_synthesis.py"
-
-
-def _LoadScript():
-    spec = importlib.util.spec_from_file_location("profile_synthesis", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from conftest import LoadBenchmark
 
 
 def test_profile_report_accounts_for_the_profiled_time(tmp_path):
     report_path = tmp_path / "profile.json"
-    _LoadScript().main(["--batch-size", "4", "--threads", "1", "--steps", "3",
+    LoadBenchmark("profile_synthesis").main(["--batch-size", "4", "--threads", "1", "--steps", "3",
                         "--refine-steps", "1", "--torch-profiler-steps", "0",
                         "--measure-grasps", "2", "--report", str(report_path)])
     report = json.loads(report_path.read_text())

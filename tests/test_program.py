@@ -37,6 +37,8 @@ from mgdrake.grasp.program_plant import PointKinematics
 from mgdrake.grasp.provenance import MakeProvenance
 from mgdrake.grasp.torch_drake import TorchFunction
 
+from conftest import LoadApp
+
 # A DFC grasp of duck + cube (apps/synthesize.py, seed 0), its contacts where they touch.
 START = Path(__file__).parent / "data" / "program_start.yaml"
 
@@ -253,13 +255,7 @@ def test_optimize_dataset_writes_solved_grasps_and_resumes(tmp_path, start, prog
 
 
 def test_synthesize_app_optimize_adds_the_program_summary(tmp_path):
-    import importlib.util
-
-    import mgdrake
-    spec = importlib.util.spec_from_file_location("synthesize",
-                                                  mgdrake.REPO_ROOT / "apps" / "synthesize.py")
-    app = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(app)
+    app = LoadApp("synthesize")
     config = tmp_path / "program.yaml"
     config.write_text("attraction_thresholds: [0.001]\nsnopt_major_iterations: 10\n"
                       "ipopt_fallback: false\n")

@@ -1,17 +1,13 @@
 """The released code's measured throughput beside a synthesis benchmark run
 (``benchmarks/bench_synthesis.py: ReleaseComparison``, ``benchmarks/data/release_timing.json``)."""
 
-import importlib.util
 import json
 
 import pytest
 
-import mgdrake
+from conftest import LoadBenchmark
 
-_SPEC = importlib.util.spec_from_file_location(
-    "bench_synthesis", mgdrake.REPO_ROOT / "benchmarks" / "bench_synthesis.py")
-bench_synthesis = importlib.util.module_from_spec(_SPEC)
-_SPEC.loader.exec_module(bench_synthesis)
+bench_synthesis = LoadBenchmark("bench_synthesis")
 ReleaseComparison = bench_synthesis.ReleaseComparison
 
 

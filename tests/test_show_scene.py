@@ -1,16 +1,12 @@
 """apps/show_scene.py writes an offline Meshcat page and fails cleanly on bad input."""
 
 import base64
-import importlib.util
 import re
 from pathlib import Path
 
-import mgdrake
+from conftest import LoadApp
 
-_spec = importlib.util.spec_from_file_location("show_scene",
-                                               mgdrake.REPO_ROOT / "apps" / "show_scene.py")
-show_scene = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(show_scene)
+show_scene = LoadApp("show_scene")
 
 
 def test_writes_html_of_sampled_scene(tmp_path: Path, capsys):

@@ -1,6 +1,5 @@
 """Grasp synthesis: a tiny-budget 2-object run end to end, determinism, and bad input."""
 
-import importlib.util
 import json
 import signal
 from dataclasses import replace
@@ -21,12 +20,11 @@ from mgdrake.grasp.synthesis import (
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.scene import SampleTabletopScene
 
+from conftest import LoadApp
+
 TINY = SynthesisConfig(batch_size=8, langevin_steps=20, refine_steps=5)
 
-_spec = importlib.util.spec_from_file_location("synthesize",
-                                               mgdrake.REPO_ROOT / "apps" / "synthesize.py")
-synthesize_app = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(synthesize_app)
+synthesize_app = LoadApp("synthesize")
 
 
 @pytest.fixture(scope="module")
