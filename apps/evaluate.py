@@ -23,7 +23,8 @@ pairs (Gen-Com) and out-of-domain objects (Gen-Geo) and writes ``DIR/pregrasp.js
 then the reach and the lift simulated ``--trials`` times under the perturbation protocol) on
 ``--num-scenes`` new placements per paper Table II row: ``Syn-`` rows sample with DFC,
 ``Gen-`` rows with the diffusion sampler (``--checkpoint``); ``-Pl`` are training pairs,
-``-Com`` the held-out pairs, ``-Geo`` the out-of-domain objects. A scene whose pipeline fails
+``-Com`` the held-out pairs, ``-Geo`` the out-of-domain objects, ``-Geo-P`` random pairs of
+the procedural out-of-domain objects (``objects/ood_procedural``). A scene whose pipeline fails
 counts as failed trials. It writes ``DIR/end_to_end.json``, ``.md`` and ``.png`` (see
 ``mgdrake.evaluation.end_to_end``).
 
@@ -188,7 +189,8 @@ def main(argv: list[str] | None = None) -> int:
     end_to_end.add_argument(
         "--rows", default="Syn-Pl,Syn-Com,Syn-Geo",
         help="comma-separated Table II rows: Syn-Pl, Syn-Com, Syn-Geo (DFC), Gen-Pl, Gen-Com, "
-             "Gen-Geo (diffusion)")
+             "Gen-Geo (diffusion); Syn-Geo-P, Gen-Geo-P: random pairs of the procedural "
+             "out-of-domain objects (objects/ood_procedural)")
     end_to_end.add_argument(
         "--scenario_name", default="EndToEnd",
         help="the pipeline scenario run on every scene (mgdrake/pipeline/scenarios.yaml)")

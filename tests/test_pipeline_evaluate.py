@@ -46,6 +46,22 @@ def test_scene_tasks_follow_the_settings_and_the_seed():
     assert [t.objects for t in other] != [t.objects for t in tasks[:6]]
 
 
+def test_procedural_rows_draw_distinct_procedural_pairs():
+    config = EndToEndConfig(settings=["Syn-Geo-P", "Gen-Geo-P"], num_scenes=20, seed=0)
+    tasks = MakeSceneTasks(config)
+    procedural = set(ObjectNames(split="ood_procedural"))
+    assert len(procedural) >= 100
+    for t in tasks:
+        assert len(set(t.objects)) == 2 and set(t.objects) <= procedural
+    # Many pairs, not a few repeated: 20 draws from thousands of pairs.
+    assert len({tuple(sorted(t.objects)) for t in tasks[:20]}) >= 18
+    # Appending the procedural rows left the paper rows' draws as they were.
+    assert [t.objects for t in MakeSceneTasks(EndToEndConfig(settings=["Syn-Geo"],
+                                                             num_scenes=3, seed=0))] == [
+        t.objects for t in MakeSceneTasks(EndToEndConfig(settings=["Syn-Geo", "Syn-Geo-P"],
+                                                         num_scenes=3, seed=0))[:3]]
+
+
 def test_three_object_scenes_draw_distinct_training_objects():
     tasks = MakeSceneTasks(EndToEndConfig(settings=["Syn-Pl"], num_objects=3, num_scenes=5))
     train = set(ObjectNames(split="train"))

@@ -6,6 +6,9 @@
   diffusion training (``DiffusionConfig.exclude_held_out``).
 - Gen-Geo: pairs of the out-of-domain objects (``OodPairs``: all 6 pairs of the 4 ``ood``
   objects).
+- Gen-Geo-P: pairs of the procedural out-of-domain objects (``ProceduralPairs``: every pair
+  of distinct objects of the ``ood_procedural`` split, made from pybullet's random meshes);
+  not a row of the paper.
 """
 
 import itertools
@@ -19,7 +22,9 @@ HELD_OUT_PAIRS: tuple[tuple[str, str], ...] = (
     ("bulb", "cylinder"), ("camera", "knob"), ("cube", "mouse"), ("duck", "pear"),
 )
 
-SETTINGS = ("Gen-Pl", "Gen-Com", "Gen-Geo")
+# The paper's rows (Table II), evaluated by default, and the procedural out-of-domain row.
+PAPER_SETTINGS = ("Gen-Pl", "Gen-Com", "Gen-Geo")
+SETTINGS = (*PAPER_SETTINGS, "Gen-Geo-P")
 
 
 def _Key(names) -> tuple[str, ...]:
@@ -48,6 +53,11 @@ def OodPairs() -> list[tuple[str, str]]:
     return list(itertools.combinations(ObjectNames(split="ood"), 2))
 
 
+def ProceduralPairs() -> list[tuple[str, str]]:
+    """All pairs of distinct procedural out-of-domain objects (``ood_procedural``)."""
+    return list(itertools.combinations(ObjectNames(split="ood_procedural"), 2))
+
+
 def SettingCombinations(setting: str) -> list[tuple[str, ...]]:
     """The object combinations of an evaluation setting (``SETTINGS``).
 
@@ -60,4 +70,6 @@ def SettingCombinations(setting: str) -> list[tuple[str, ...]]:
         return [tuple(p) for p in HELD_OUT_PAIRS]
     if setting == "Gen-Geo":
         return [tuple(p) for p in OodPairs()]
+    if setting == "Gen-Geo-P":
+        return ProceduralPairs()
     raise ValueError(f"unknown setting {setting!r}; use one of {SETTINGS}")

@@ -50,7 +50,10 @@ from mgdrake.pipeline.run import (
 from mgdrake.provenance import RunProvenance, Stamped
 from mgdrake.torch_threads import UseTorchThreads
 
-SETTINGS = ("Syn-Pl", "Syn-Com", "Syn-Geo", "Gen-Pl", "Gen-Com", "Gen-Geo")
+# The paper's six rows, then the procedural out-of-domain pairs (``splits.ProceduralPairs``;
+# appended, so that the rows before keep their seeds).
+SETTINGS = ("Syn-Pl", "Syn-Com", "Syn-Geo", "Gen-Pl", "Gen-Com", "Gen-Geo", "Syn-Geo-P",
+            "Gen-Geo-P")
 SCENE_SEED_OFFSET = 100_000
 # Table II of the paper (execution success, %; specialist / generalist where it gives two).
 PAPER_SUCCESS = {"Syn-Pl": "68.34 / 44.13", "Syn-Com": "26.73", "Syn-Geo": "22.55",
@@ -129,7 +132,7 @@ def _Combination(setting: str, rng: np.random.Generator, num_objects: int = 2) -
     if num_objects != 2:  # placement rows only (Validate): distinct training objects
         return [str(n) for n in rng.choice(ObjectNames(split="train"), size=num_objects,
                                            replace=False)]
-    combinations = SettingCombinations("Gen-" + setting.split("-")[1])
+    combinations = SettingCombinations("Gen-" + setting.split("-", 1)[1])
     return list(combinations[int(rng.integers(len(combinations)))])
 
 
@@ -300,7 +303,7 @@ def WriteEndToEndReport(out_dir: Path, report: dict) -> Path:
                     f"{Fmt(s.get('Q1_paper_mean'), '.3f')} | "
                     f"{Fmt(s.get('Q1_ddg_mean'), '.3f')} | "
                     f"{Fmt(s['PN_mm_mean'], '.2f')} | {Fmt(s['div_deg'], '.1f')} | "
-                    f"{PAPER_SUCCESS[setting] if objects == 2 else '—'} |")
+                    f"{PAPER_SUCCESS.get(setting, '—') if objects == 2 else '—'} |")
     (out_dir / "end_to_end.md").write_text(
         f"End-to-end (reach + lift, UR10e arm), {objects} objects per scene, controller "
         f"{_Controller(config)}, seed {config['seed']}, {report['seconds'] / 60:.1f} min\n\n"

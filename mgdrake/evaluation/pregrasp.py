@@ -48,7 +48,7 @@ import numpy as np
 import torch
 
 from mgdrake.diffusion.sampler import DEFAULT_CHECKPOINT_DIR, DiffusionSampler
-from mgdrake.diffusion.splits import SETTINGS, SettingCombinations
+from mgdrake.diffusion.splits import PAPER_SETTINGS, SETTINGS, SettingCombinations
 from mgdrake.diffusion.warm_start import WarmStartedDfcSampler
 from mgdrake.errors import MgdrakeError
 from mgdrake.executor import Executor
@@ -244,9 +244,10 @@ def EvaluatePregrasp(sampler_kind: str, num_scenes: int, seed: int, out_dir: Pat
                      grasps_per_scene: int = 16, timing_batch: int = 256,
                      refine: bool = True, program_workers: int = 1,
                      checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR,
-                     settings: tuple[str, ...] = SETTINGS, sampler=None, refiner=None,
+                     settings: tuple[str, ...] = PAPER_SETTINGS, sampler=None, refiner=None,
                      progress=None, executor: Executor | None = None) -> dict:
-    """Evaluates a pre-grasp sampler on Gen-Pl, Gen-Com and Gen-Geo (module docstring).
+    """Evaluates a pre-grasp sampler on Gen-Pl, Gen-Com and Gen-Geo (module docstring; also
+    Gen-Geo-P when ``settings`` names it).
 
     Args:
         sampler_kind: ``diffusion`` or ``dfc``.
@@ -397,7 +398,7 @@ def AddPregraspArguments(parser) -> None:
     group.add_argument("--program-workers", type=int, default=1)
     group.add_argument("--checkpoint", type=Path, default=DEFAULT_CHECKPOINT_DIR,
                        help="diffusion checkpoint directory")
-    group.add_argument("--settings", default=",".join(SETTINGS),
+    group.add_argument("--settings", default=",".join(PAPER_SETTINGS),
                        help="comma-separated subset of " + ",".join(SETTINGS))
 
 
