@@ -25,7 +25,8 @@ then the reach and the lift simulated ``--trials`` times under the perturbation 
 ``Gen-`` rows with the diffusion sampler (``--checkpoint``); ``-Pl`` are training pairs,
 ``-Com`` the held-out pairs, ``-Geo`` the out-of-domain objects, ``-Geo-P`` random pairs of
 the procedural out-of-domain objects (``objects/ood_procedural``). A scene whose pipeline fails
-counts as failed trials. It writes ``DIR/end_to_end.json``, ``.md`` and ``.png`` (see
+counts as failed trials. Each scene's result goes to ``DIR/scenes/`` as it finishes, and the
+same command again resumes from them. It writes ``DIR/end_to_end.json``, ``.md`` and ``.png`` (see
 ``mgdrake.evaluation.end_to_end``).
 
 ``--pregrasps`` takes a PreGrasp YAML file or a Grasp'Em dataset directory. Each pre-grasp
@@ -157,8 +158,9 @@ def RunEndToEnd(args: argparse.Namespace, executor: Executor | None = None) -> d
         settings=[r for r in args.rows.split(",") if r], num_scenes=args.num_scenes,
         num_objects=args.num_objects, trials=args.trials, seed=args.seed, workers=args.workers,
         pipeline=pipeline, pregrasp_cache=str(args.pregrasp_cache or "")).Validate()
+    # Each scene's result is kept as it finishes: the same command again resumes.
     report = EvaluateEndToEnd(config, progress=lambda line: print(line, file=sys.stderr),
-                              executor=executor)
+                              executor=executor, records_dir=args.out / "scenes")
     path = WriteEndToEndReport(args.out, report)
     print(f"wrote {path}", file=sys.stderr)
     return report["settings"]

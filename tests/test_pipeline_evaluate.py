@@ -112,6 +112,34 @@ def test_a_failed_pipeline_counts_its_trials_as_failures_and_is_reported(tmp_pat
     assert (tmp_path / "end_to_end.png").stat().st_size > 0
 
 
+def test_a_rerun_reads_the_finished_scenes_and_a_changed_request_runs_anew(tmp_path,
+                                                                           monkeypatch):
+    from mgdrake.evaluation import end_to_end
+    pipeline = LoadPipelineScenario(
+        "EndToEnd", text="{proposal: {batch_size: 4, steps: 10, refine_steps: 2}, "
+                         "selection: {rounds: 1}}")
+    config = EndToEndConfig(settings=["Syn-Pl"], num_scenes=2, trials=2, pipeline=pipeline)
+    records = tmp_path / "scenes"
+    first = EvaluateEndToEnd(config, progress=lambda line: None, records_dir=records)
+    assert len(list(records.glob("Syn-Pl_*.json"))) == 2
+    assert all(s["provenance"]["commit"] == first["provenance"]["commit"]
+               for s in first["scenes"])
+
+    def NotRun(task):
+        raise AssertionError(f"scene {task.index} ran again")
+
+    monkeypatch.setattr(end_to_end, "_RunSceneInWorker", NotRun)
+    lines = []
+    again = EvaluateEndToEnd(config, progress=lines.append, records_dir=records)
+    assert lines == [f"2 of 2 scenes read from {records}; running 0"]
+    assert again["scenes"] == first["scenes"] and again["settings"] == first["settings"]
+    # Another trial count changes every scene's result: nothing is reused.
+    with pytest.raises(AssertionError, match="ran again"):
+        EvaluateEndToEnd(EndToEndConfig(settings=["Syn-Pl"], num_scenes=2, trials=3,
+                                        pipeline=pipeline),
+                         progress=lambda line: None, records_dir=records)
+
+
 def test_a_perturbed_trial_starts_from_the_moved_objects():
     pregrasps = [p for p in LoadPreGrasps(FIXTURE) if len(p.scene.objects) == 2]
     reach = PlanFirstReachable(pregrasps, finger_opening=OPENING, progress=lambda line: None)

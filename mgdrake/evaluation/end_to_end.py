@@ -19,6 +19,12 @@ Scenes are independent tasks (``SceneTask`` in, a dict out), run in spawned proc
 scene seeds start at ``SCENE_SEED_OFFSET`` so that the placements differ from the seeds the
 Grasp'Em dataset was synthesised with (unseen placements).
 
+With ``records_dir`` each finished scene is written to its own file there as it comes back
+(with the commit that made it), and a rerun of the same evaluation reads those instead of
+running them again: a long evaluation resumes. A scene's file is keyed by everything that
+changes its result (its objects and seed, the trials, the seed, the pipeline), so a changed
+request runs its scenes anew.
+
 ``WriteEndToEndReport`` writes ``end_to_end.json``, ``end_to_end.md`` and ``end_to_end.png``.
 """
 
@@ -48,6 +54,7 @@ from mgdrake.pipeline.run import (
     ScenarioProposer,
 )
 from mgdrake.provenance import RunProvenance, Stamped
+from mgdrake.run_dir import AtomicWrite
 from mgdrake.torch_threads import UseTorchThreads
 
 # The paper's six rows, then the procedural out-of-domain pairs (``splits.ProceduralPairs``;
@@ -244,17 +251,49 @@ def SummarizeSetting(scenes: list[dict], trials: int) -> dict:
     }
 
 
+def SceneRecordPath(task: SceneTask, records_dir: Path) -> Path:
+    """The file of one scene's result, keyed by everything that changes it (module docstring)."""
+    config = asdict(task.config)
+    for independent in ("settings", "num_scenes", "workers", "pregrasp_cache"):
+        config.pop(independent)
+    key = json.dumps([task.setting, task.index, task.objects, task.scene_seed, config],
+                     sort_keys=True)
+    digest = hashlib.sha1(key.encode()).hexdigest()[:12]
+    return Path(records_dir) / f"{task.setting}_{task.index:03d}_{digest}.json"
+
+
 def EvaluateEndToEnd(config: EndToEndConfig, progress=print, *,
-                     executor: Executor | None = None) -> dict:
+                     executor: Executor | None = None,
+                     records_dir: Path | None = None) -> dict:
     """Runs every scene of every setting; returns the report (see the module docstring).
 
     The scenes run on ``executor`` (e.g. Ray tasks; left open) if given, else on
-    ``config.workers`` local processes; the results come back here, in order."""
+    ``config.workers`` local processes; the results come back here, in order.
+
+    Args:
+        config: what to evaluate.
+        progress: called with one line per scene.
+        executor: where the scenes run (None: ``config.workers`` local processes).
+        records_dir: per-scene result files: written as scenes finish, read back by a rerun
+            (None: none; the evaluation starts over).
+    """
     started = RunProvenance()
     tasks = MakeSceneTasks(config)
-    results = []
+    paths = [None] * len(tasks)
+    if records_dir is not None:
+        Path(records_dir).mkdir(parents=True, exist_ok=True)
+        paths = [SceneRecordPath(t, records_dir) for t in tasks]
+    results = [json.loads(path.read_text()) for path in paths if path and path.exists()]
+    todo = [(t, path) for t, path in zip(tasks, paths) if not (path and path.exists())]
+    if results:
+        progress(f"{len(results)} of {len(tasks)} scenes read from {records_dir}; running "
+                 f"{len(todo)}")
 
-    def Done(result: dict) -> None:
+    def Done(path: Path | None, result: dict) -> None:
+        if path is not None:
+            # Which code made it: a resumed evaluation may span commits.
+            result["provenance"] = {k: started[k] for k in ("commit", "dirty", "date")}
+            AtomicWrite(path, json.dumps(result, indent=1))
         results.append(result)
         wins = sum(t["success"] for t in result["trials"])
         note = (f"{wins}/{config.trials} lifted" if result["stage"] == "done"
@@ -265,8 +304,9 @@ def EvaluateEndToEnd(config: EndToEndConfig, progress=print, *,
 
     start = time.perf_counter()
     with GivenOrLocal(executor, workers=config.workers) as runner:
-        for result in runner.Map(_RunSceneInWorker, tasks):
-            Done(result)
+        for (_, path), result in zip(todo, runner.Map(_RunSceneInWorker,
+                                                      [t for t, _ in todo])):
+            Done(path, result)
     results.sort(key=lambda r: (SETTINGS.index(r["setting"]), r["index"]))
     return Stamped({
         "config": asdict(config),
