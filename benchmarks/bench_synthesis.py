@@ -12,6 +12,11 @@ diffusion sample (the ``diffusion+dfc`` sampler, ``mgdrake.diffusion.warm_start`
 sampling is timed with the synthesis, the checkpoint load is not). ``release`` sets the
 run beside the released code's throughput measured on the same CPU model
 (``benchmarks/data/release_timing.json``), or says it was not measured there.
+``machine_probe`` times what the DFC step is bound by on this machine (``MachineProbe``): the
+step is about 3000 small tensor ops whose cost does not depend on the batch (RESULTS,
+"Profile of one synthesis step"), so a machine's per-op dispatch time, not its arithmetic
+throughput, sets our speed; the probe records both, so that throughputs measured on two
+machines can be set beside their probes.
 """
 
 import argparse
@@ -41,6 +46,49 @@ from mgdrake.scene import SampleTabletopScene  # noqa: E402
 
 
 RELEASE_TIMING = Path(__file__).with_name("data") / "release_timing.json"
+
+
+def MachineProbe(*, ops: int = 20_000, repeats: int = 5) -> dict:
+    """The per-op cost of small tensor work and the arithmetic throughput of this machine.
+
+    Returns:
+        {"small_op_us": median microseconds of one elementwise multiply of two (64, 3)
+        tensors, no autograd; "small_op_autograd_us": the same with autograd recording it
+        and its backward, per op; "matmul_gflops": one 512 x 512 float32 matrix product's
+        rate; "torch_threads"}: medians over ``repeats`` timed runs.
+    """
+    a, b = torch.rand(64, 3), torch.rand(64, 3)
+
+    def Timed(function, count: int) -> float:
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            function(count)
+            times.append((time.perf_counter() - start) / count)
+        return float(np.median(times))
+
+    def Plain(count: int) -> None:
+        with torch.no_grad():
+            for _ in range(count):
+                torch.mul(a, b)
+
+    def Recorded(count: int) -> None:
+        x = a.clone().requires_grad_(True)
+        y = x
+        for _ in range(count):
+            y = y * b
+        y.sum().backward()
+
+    m = torch.rand(512, 512)
+
+    def Matmul(count: int) -> None:
+        for _ in range(count):
+            torch.mm(m, m)
+
+    return {"small_op_us": 1e6 * Timed(Plain, ops),
+            "small_op_autograd_us": 1e6 * Timed(Recorded, ops // 10),
+            "matmul_gflops": 2 * 512 ** 3 / Timed(Matmul, 50) / 1e9,
+            "torch_threads": torch.get_num_threads()}
 
 
 def ReleaseComparison(cpu_model: str, accepted_per_s: float) -> dict:
@@ -135,6 +183,7 @@ def main() -> None:
         "div_deg": DiversityDeg(np.concatenate(joints)) if joints else None,
     }
     out["release"] = ReleaseComparison(started["machine"]["cpu"], accepted / wall)
+    out["machine_probe"] = MachineProbe()
     print(json.dumps(out, indent=1))
     if args.report is not None:
         args.report.write_text(json.dumps(Stamped(out, started=started, checkpoints=[

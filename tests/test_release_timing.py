@@ -25,3 +25,9 @@ def test_a_run_is_set_beside_the_releases_best_on_its_cpu_model():
 def test_a_cpu_model_the_release_was_not_timed_on_says_so():
     out = ReleaseComparison("Apple M2", 1.0)
     assert "ratio_per_process" not in out and "not timed" in out["note"]
+
+
+def test_the_machine_probe_times_small_ops_and_arithmetic():
+    probe = bench_synthesis.MachineProbe(ops=200, repeats=2)
+    assert 0 < probe["small_op_us"] < probe["small_op_autograd_us"] < 1e4
+    assert probe["matmul_gflops"] > 0.1 and probe["torch_threads"] >= 1
