@@ -19,12 +19,9 @@ to a largest extent drawn uniformly in ``SIZE_RANGE_M``, decomposed (the user-me
 """
 
 import argparse
-import hashlib
 import json
 import shutil
-import subprocess
 import sys
-import tarfile
 import tempfile
 import time
 import warnings
@@ -35,40 +32,23 @@ import yaml
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.objects import DEFAULT_DENSITY, DEFAULT_FRICTION, GetObjectSpec
+from mgdrake.objects.pybullet_archive import (
+    ARCHIVE,
+    REQUIREMENT,
+    SHA256,
+    ArchiveError,
+    CheckedArchive,
+    ExtractMeshes,
+    FetchArchive,
+)
 from mgdrake.objects.resting import RestingPoses
 from mgdrake.objects.scan import LoadUserMesh, MeshRepairWarning
 from mgdrake.provenance import RunProvenance, Stamped
 
 OBJECTS_DIR = Path(__file__).resolve().parent
 OUT_DIR = OBJECTS_DIR / "ood_procedural"
-REQUIREMENT = "pybullet==3.2.7"
-ARCHIVE = "pybullet-3.2.7.tar.gz"
-# Measured on the archive pip served for the requirement (80,508,379 bytes).
-SHA256 = "042879db8d101ac7590dee475fc6aded508b85fe1273fdbbfde1d88bd200e14f"
-LICENCE_MEMBER = "pybullet-3.2.7/LICENSE.txt"
 SIZE_RANGE_M = (0.04, 0.09)
 SPLIT = "ood_procedural"
-
-
-def FetchArchive(directory: Path) -> Path:
-    """Downloads the pybullet source archive with pip and checks its sha256."""
-    subprocess.run([sys.executable, "-m", "pip", "download", "--no-deps", "--no-binary",
-                    ":all:", REQUIREMENT, "-d", str(directory)], check=True)
-    archive = directory / ARCHIVE
-    digest = hashlib.sha256(archive.read_bytes()).hexdigest()
-    if digest != SHA256:
-        raise SystemExit(f"{archive}: sha256 {digest}, expected {SHA256}; not using it")
-    return archive
-
-
-def Extract(archive: Path, directory: Path) -> tuple[list[Path], Path]:
-    """The random_urdfs meshes and the licence file, extracted to ``directory``."""
-    with tarfile.open(archive) as tar:
-        members = [m for m in tar.getmembers()
-                   if "/random_urdfs/" in m.name and m.name.endswith(".obj")]
-        tar.extractall(directory, members=members + [tar.getmember(LICENCE_MEMBER)],
-                       filter="data")
-    return sorted(directory / m.name for m in members), directory / LICENCE_MEMBER
 
 
 def _Reason(error: Exception) -> str:
@@ -107,11 +87,11 @@ def main(argv: list[str] | None = None) -> int:
     warnings.simplefilter("ignore", MeshRepairWarning)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        archive = args.archive or FetchArchive(tmp)
-        digest = hashlib.sha256(archive.read_bytes()).hexdigest()
-        if digest != SHA256:
-            raise SystemExit(f"{archive}: sha256 {digest}, expected {SHA256}; not using it")
-        meshes, licence = Extract(archive, tmp / "src")
+        try:
+            archive = CheckedArchive(args.archive) if args.archive else FetchArchive(tmp)
+        except ArchiveError as e:
+            raise SystemExit(str(e)) from e
+        meshes, licence = ExtractMeshes(archive, tmp / "src")
         load_check: dict[str, int] = {}
         loaded = []
         for path in meshes:
