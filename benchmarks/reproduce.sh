@@ -22,12 +22,12 @@
 #             perturbed trials (RESULTS, "Lifting", "On program-refined pre-grasps":
 #             model-based 73.5 %, squeeze 71.5 %, direct 0.5 %) and the 62 unseen-placement
 #             pre-grasps x 5 (RESULTS, "Learned lifting teacher", "On unseen placements":
-#             model-based 76.1 %, residual teacher 67.4 %, direct 0.3 %).
+#             model-based 76.1 %, residual teacher 67.4 %, direct 0.3 %); reproduced at a0e0468
+#             (2026-12-24): 73.0 / 71.0 / 0.5 % and 77.4 / 67.1 / 0.3 %.
 #   syn-pl    the end-to-end Syn-Pl row on 30 new scenes x 5 perturbed trials, one proposal
 #             round. Scenes 0-9 were used to tune the reach; scenes 10-29 are untuned, so
-#             report the two groups apart. The figure beside it (README, RESULTS "End to end
-#             with the arm"): 71 % on 20 scenes with three proposal rounds, before the wrist
-#             fix (64 % on scenes 0-9, 78 % on 10-19).
+#             report the two groups apart. At a0e0468 (2026-12-24): 66 % on 10-29, 52 % on
+#             0-9 (77 % and 30 % at 9d2eb17; one standard error about 10 points on 20 scenes).
 
 set -euo pipefail
 
@@ -122,7 +122,7 @@ case "${TABLE}" in
     Step syn-pl env MGDRAKE_TORCH_THREADS=1 "${PYTHON}" apps/evaluate.py --end-to-end --rows Syn-Pl \
       --num-scenes 30 --trials 5 --seed 0 --rounds 1 --workers 2 --out "${OUT}"
     COMPARE=("${OUT}/end_to_end.json: Syn-Pl success over 30 x 5, and apart (its scenes[].index, trials[].success) for scenes 0-9 (used to tune the reach) and 10-29 (untuned)"
-             "against 71 % on 20 scenes x 5 with three proposal rounds, before the wrist fix: 64 % on scenes 0-9, 78 % on 10-19 (benchmarks/end_to_end_synpl_2026-12-16_funnel_20scenes.json)")
+             "against 66 % on scenes 10-29 and 52 % on 0-9 at a0e0468 (benchmarks/data/reproduce/syn-pl_2026-12-24_033956/end_to_end.json; 77 / 30 % at 9d2eb17); one standard error about 10 points on 20 scenes")
     ;;
 esac
 
