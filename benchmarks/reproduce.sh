@@ -14,10 +14,10 @@
 #
 # Tables:
 #   main-job  three runs in a row of the default main job under /usr/bin/time (RESULTS,
-#             "The main job", the entry of 2026-12-23: median 33.1 s wall at ebb5f9a on an
-#             idle 2-core AMD EPYC, each a success with the same heights bit for bit, cube
-#             20.01 cm, cylinder 20.02 cm; the b3fd95a tree took 91.6 s on the 2-core Intel
-#             Xeon of 2026-12-21 and 39.0 s on that EPYC).
+#             "The main job": median 22.2 s wall at 539da70 on an idle 2-core AMD EPYC on
+#             2026-12-24, each a success with the same heights bit for bit, cube 19.79 cm,
+#             cylinder 19.15 cm; 33.1 s at ebb5f9a on 2026-12-23; the b3fd95a tree took
+#             91.6 s on the 2-core Intel Xeon of 2026-12-21 and 39.0 s on that EPYC).
 #   lift      the README's two floating-hand lifting rows: the 40 program-refined pairs x 5
 #             perturbed trials (RESULTS, "Lifting", "On program-refined pre-grasps":
 #             model-based 73.5 %, squeeze 71.5 %, direct 0.5 %) and the 62 unseen-placement
@@ -105,8 +105,8 @@ case "${TABLE}" in
       Step "run${n}" /usr/bin/time -f "%e s wall %U user %S sys %M KB" -o "${OUT}/run${n}_time.txt" \
         "${PYTHON}" apps/plan_and_lift.py --report "${OUT}/run${n}.json"
     done
-    COMPARE=("wall: ${OUT}/run{1,2,3}_time.txt (median of 3) against 33.1 s at ebb5f9a on an idle 2-core AMD EPYC"
-             "outcome: success and object_heights_m in ${OUT}/run{1,2,3}.json (cube 0.20007, cylinder 0.20024 m, equal bit for bit in the three runs)")
+    COMPARE=("wall: ${OUT}/run{1,2,3}_time.txt (median of 3) against 22.2 s at 539da70 on an idle 2-core AMD EPYC"
+             "outcome: success and object_heights_m in ${OUT}/run{1,2,3}.json (cube 0.19793, cylinder 0.19153 m at 539da70, equal bit for bit in the three runs)")
     ;;
   lift)
     Step refined env MGDRAKE_TORCH_THREADS=1 "${PYTHON}" apps/evaluate.py --lift --controller all \
