@@ -55,3 +55,28 @@ def test_two_procedural_objects_are_placed_and_grasped_at():
         return
     assert all(c.scene.Specs()[0].name == objects[0] for c in candidates)
     assert all(c.metrics["PN_mm"] < 1.0 for c in candidates)
+
+
+def test_a_procedural_object_keeps_its_size_in_a_pregrasp_record_and_a_dataset_entry():
+    # The split keeps the source meshes with their scales (about 0.005), so a record's mesh
+    # scale must not be applied again on top of the registry's when the spec is rebuilt.
+    from mgdrake.diffusion.pointcloud import SpecFor
+    from mgdrake.diffusion.toy_data import ToyGraspBatch
+    from mgdrake.grasp.pregrasp import PreGraspsFromBatch
+    from mgdrake.hand.hand_model import HandModel
+    from mgdrake.objects import GetObjectSpec, ScaleArgument
+    hand = HandModel()
+    names = NAMES[:2]
+    registry = LoadRegistry()
+    batch = ToyGraspBatch(names, 2, seed=0, hand=hand)
+    assert list(batch.object_scales) == [registry[n].scale for n in names]
+    for pregrasp in PreGraspsFromBatch(batch, hand.link_names):
+        for spec, name in zip(pregrasp.scene.Specs(), names):
+            assert spec.extent == pytest.approx(registry[name].extent)
+    for name, scale in zip(batch.object_names, batch.object_scales):
+        assert SpecFor(name, scale).extent == pytest.approx(registry[name].extent)
+    # A library object at another size and a mesh path keep theirs too.
+    half = GetObjectSpec("cube", scale=0.5)
+    assert ScaleArgument("cube", half.scale) == pytest.approx(0.5)
+    assert ScaleArgument("cube", registry["cube"].scale) is None
+    assert ScaleArgument("/tmp/scan.obj", 0.001) == 0.001

@@ -15,7 +15,7 @@ import torch
 
 from mgdrake.diffusion.config import EncoderConfig
 from mgdrake.diffusion.pointnet2 import EncoderGroups
-from mgdrake.objects import GetObjectSpec, ObjectSpec
+from mgdrake.objects import GetObjectSpec, ObjectSpec, ScaleArgument
 
 Groups = list[tuple[torch.Tensor, torch.Tensor]]
 from mgdrake.objects.mesh import SampleSurfacePoints
@@ -93,7 +93,7 @@ def SelectViews(views: ObjectViews, bank_index: torch.Tensor,
 
 def SpecFor(name: str, scale: float) -> ObjectSpec:
     """The object spec of a dataset entry (registry name or mesh path, with its scale)."""
-    return GetObjectSpec(name, scale=float(scale))
+    return GetObjectSpec(name, scale=ScaleArgument(name, scale))
 
 
 def SubsetIndices(batch: int, bank_size: int, num_points: int,

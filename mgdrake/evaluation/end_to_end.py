@@ -23,7 +23,8 @@ With ``records_dir`` each finished scene is written to its own file there as it 
 (with the commit that made it), and a rerun of the same evaluation reads those instead of
 running them again: a long evaluation resumes. A scene's file is keyed by everything that
 changes its result (its objects and seed, the trials, the seed, the pipeline), so a changed
-request runs its scenes anew.
+request runs its scenes anew. The code is not in the key: each file records its commit, and a
+run after a code change that should not reuse them needs a new directory.
 
 ``WriteEndToEndReport`` writes ``end_to_end.json``, ``end_to_end.md`` and ``end_to_end.png``.
 """

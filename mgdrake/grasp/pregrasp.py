@@ -18,6 +18,7 @@ from pydrake.all import Quaternion, RigidTransform
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 
 from mgdrake.errors import MgdrakeError
+from mgdrake.objects import ScaleArgument
 from mgdrake.run_dir import AtomicWrite
 from mgdrake.scene import SceneObject, TabletopScene
 from mgdrake.typed_yaml import YAML_ERRORS, LoadTypedYaml, NonFiniteProblem
@@ -170,8 +171,9 @@ def PreGraspsFromBatch(batch, link_names: list[str]) -> list[PreGrasp]:
         objects = []
         for o, name in enumerate(batch.object_names):
             t, wxyz = _Pose(batch.X_WO[i, o])
+            # The batch stores each spec's mesh scale; the scene takes GetObjectSpec's.
             objects.append(SceneObject(name=name, translation=t, quaternion_wxyz=wxyz,
-                                       scale=float(batch.object_scales[o])))
+                                       scale=ScaleArgument(name, batch.object_scales[o])))
         t, wxyz = _Pose(batch.X_WH[i])
         contacts = [ObjectContacts(links=[link_names[k] for k in batch.contact_link[i, o]],
                                    p_L=batch.contact_p_L[i, o].tolist())

@@ -41,6 +41,7 @@ from mgdrake.objects.registry import (
     ObjectNames,
     ObjectSpec,
     RegistryError,
+    ScaleArgument,
 )
 
 __all__ = [
@@ -58,6 +59,7 @@ __all__ = [
     "LoadMeshFile",
     "LoadRegistry",
     "MESH_SUFFIXES",
+    "ScaleArgument",
     "MeshHash",
     "ObjectColor",
     "ObjectNames",

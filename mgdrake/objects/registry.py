@@ -404,6 +404,29 @@ def GetObjectSpec(
     return spec
 
 
+def ScaleArgument(name_or_path: str | os.PathLike, mesh_scale: float, *,
+                  registry: dict[str, ObjectSpec] | None = None) -> float | None:
+    """The ``scale`` argument of ``GetObjectSpec`` (and ``SceneObject.scale``) that rebuilds a
+    spec whose mesh scale (``ObjectSpec.scale``, what datasets and pre-grasp files store) is
+    ``mesh_scale``.
+
+    ``GetObjectSpec``'s ``scale`` is relative to the object's nominal size: a mesh file's own
+    units, or a registry object's registry size. A registry object stored at mesh scale 0.005
+    (the procedural split keeps the source files and their scales) is rebuilt by the factor
+    over its registry scale, not by 0.005 again.
+
+    Returns:
+        ``mesh_scale`` for a mesh path; for a registry name, the factor over its registry
+        scale, or None when that is the registry's own (to rounding).
+    """
+    text = os.fspath(name_or_path)
+    registry = LoadRegistry() if registry is None else registry
+    if text not in registry:
+        return float(mesh_scale)
+    factor = float(mesh_scale) / registry[text].scale
+    return None if abs(factor - 1.0) < 1e-9 else factor
+
+
 def _Known(registry: dict[str, ObjectSpec]) -> str:
     """The library's names, and how many more the large splits hold."""
     library = [name for name, spec in registry.items() if spec.split in ("train", "ood")]
