@@ -174,7 +174,9 @@ def main() -> None:
                     load = list(os.getloadavg())
                     run = {**RunOne(scenario_name=args.scenario_name, kind=kind, seed=seed,
                                     sampler=sampler, budget=budget),
-                           "load_at_start": load}
+                           "load_at_start": load,
+                           # Which code made it: a resumed run may span commits.
+                           "provenance": {k: started[k] for k in ("commit", "dirty", "date")}}
                     AtomicWrite(path, json.dumps(run, indent=1))
                     runs.append(run)
                     print(f"{path.stem}: {'lifted' if run['success'] else run['stage']}, "
