@@ -142,7 +142,8 @@ def main(argv: list[str] | None = None) -> int:
         record = CheckMesh(mesh, out_dir=args.out, size_m=args.size_cm / 100, steps=args.steps,
                            refine_steps=args.refine_steps, seed=args.seed,
                            timeout_s=args.timeout)
-        record["commit"] = started["commit"]
+        # Which code made it, as every per-item record here says (a resumed run may span commits).
+        record["provenance"] = {k: started[k] for k in ("commit", "dirty", "date")}
         AtomicWrite(records_dir / f"{mesh.stem}.json", json.dumps(record, indent=1))
         print(f"{mesh.stem}: {record['outcome']} ({record['seconds']:.0f} s) "
               f"{record['error'][:120]}", file=sys.stderr, flush=True)
