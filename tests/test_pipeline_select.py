@@ -298,3 +298,18 @@ def test_the_scenarios_reach_settings_plan_the_reach(arm_trials):
     p_approach = planning.EvalBodyPoseInWorld(context, palm).translation()
     back_off = np.linalg.norm(p_approach - reach.pregrasp.X_WH.translation())
     assert back_off == pytest.approx(0.08, abs=2e-3)
+
+
+def test_the_syn_rows_run_a_synthesising_sampler_and_the_gen_rows_diffusion():
+    def Sampler(setting: str, configured: str) -> str:
+        pipeline = LoadPipelineScenario(
+            "EndToEnd", text=f"{{proposal: {{sampler: '{configured}'}}}}")
+        task = SceneTask(setting=setting, index=0, objects=["cube", "cylinder"], scene_seed=5,
+                         config=EndToEndConfig(settings=[setting], pipeline=pipeline))
+        return SceneScenario(task).proposal.sampler
+
+    assert Sampler("Syn-Pl", "dfc") == "dfc"
+    assert Sampler("Syn-Pl", "diffusion+dfc") == "diffusion+dfc"  # the warm-started chains
+    assert Sampler("Syn-Geo-P", "diffusion") == "dfc"  # a Syn row never runs the bare sampler
+    assert Sampler("Gen-Pl", "dfc") == "diffusion"
+    assert Sampler("Gen-Com", "diffusion+dfc") == "diffusion"

@@ -89,7 +89,8 @@ class EndToEndConfig:
             ``pipeline.perturbation``).
         seed: seed of the combinations, placements, samplers and perturbations.
         pipeline: the pipeline run on every scene (its scene, sampler and seed are set per
-            scene: DFC for the ``Syn-`` rows, the diffusion sampler for the ``Gen-`` rows);
+            scene: for the ``Syn-`` rows DFC, or its own sampler where that synthesises
+            (``RowSampler``), the diffusion sampler for the ``Gen-`` rows);
             default: ``mgdrake/pipeline/scenarios.yaml``'s ``EndToEnd``.
         pregrasp_cache: directory of saved proposals ("": none).
         workers: parallel scene processes.
@@ -173,8 +174,25 @@ def SceneScenario(task: SceneTask) -> PipelineScenario:
     sampler."""
     scenario = ScenarioForScene(task.config.pipeline, objects=task.objects,
                                 seed=task.scene_seed)
-    scenario.proposal.sampler = "dfc" if task.setting.startswith("Syn") else "diffusion"
+    scenario.proposal.sampler = RowSampler(task.setting, scenario.proposal.sampler)
     return scenario
+
+
+# Samplers that synthesise (DFC's Langevin chains), from random starts or diffusion samples.
+SYNTHESIS_SAMPLERS = ("dfc", "diffusion+dfc")
+
+
+def RowSampler(setting: str, configured: str) -> str:
+    """The sampler a row runs: the ``Gen-`` rows the diffusion sampler; the ``Syn-`` rows
+    the configured one where it synthesises (``SYNTHESIS_SAMPLERS``), else DFC.
+
+    Args:
+        setting: a row of ``SETTINGS``.
+        configured: the pipeline scenario's ``proposal.sampler``.
+    """
+    if not setting.startswith("Syn"):
+        return "diffusion"
+    return configured if configured in SYNTHESIS_SAMPLERS else "dfc"
 
 
 def RunScene(task: SceneTask, progress=None) -> dict:
