@@ -14,7 +14,11 @@ writes ``out_dir/pregrasp.json``::
                 "seconds_per_256": float, "seconds_per_256_method": str, "scenes": [...]},
      "Gen-Com": ..., "Gen-Geo": ..., "config": {...}}
 
-and ``out_dir/pregrasp.md`` with the same numbers as a table. Definitions (``metrics``):
+and ``out_dir/pregrasp.md`` with the same numbers as a table. With ``hold``, the solved
+pre-grasps also go through the six-direction hold test (``systems/hold_test.py``) and
+"after_solved" gains "hold_rate" (all six held) and "hold_directions_mean". Each placement's
+record goes to ``out_dir/scenes`` (reused by a later run with the same request: the
+evaluation resumes) and its solved pre-grasps to ``out_dir/pregrasps``. Definitions (``metrics``):
 Q1 is the mean over grasps of the minimum over objects; PN_mm the mean over grasps of the
 deepest penetration; div_deg the paper's Div over all grasps of the setting (std of each of
 the 22 joints, averaged, degrees). Q1 uses each record's assigned contacts; Q1_paper is the
@@ -53,13 +57,15 @@ from mgdrake.diffusion.warm_start import WarmStartedDfcSampler
 from mgdrake.errors import MgdrakeError
 from mgdrake.executor import Executor
 from mgdrake.grasp.metrics import DiversityDeg, GraspMetrics
-from mgdrake.grasp.pregrasp import HandArrays, PreGrasp
+from mgdrake.grasp.pregrasp import HandArrays, PreGrasp, SavePreGrasps
 from mgdrake.grasp.program import OptimizePreGrasps
 from mgdrake.grasp.proposals import SynthesizePreGrasps
 from mgdrake.grasp.synthesis import SynthesisConfig
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.provenance import RunProvenance, Stamped
+from mgdrake.run_dir import AtomicWrite
 from mgdrake.scene import SampleTabletopScene, TabletopScene
+from systems.hold_test import HoldTestConfig, RunHoldTests
 
 SAMPLER_KINDS = ("diffusion", "dfc", "diffusion+dfc")
 # Evaluation scene seeds start here; synthesis task seeds are below 2**31 - 1 but are
@@ -84,6 +90,7 @@ class EvaluationSettings:
         refine: run the pre-grasp program for "after".
         program_workers: parallel processes for the program.
         checkpoint_dir: the diffusion checkpoint.
+        hold: the six-direction hold test ran on the solved pre-grasps.
     """
 
     sampler_kind: str
@@ -94,6 +101,7 @@ class EvaluationSettings:
     refine: bool
     program_workers: int
     checkpoint_dir: str
+    hold: bool = False
 
 
 class DfcSampler:
@@ -182,62 +190,131 @@ def _Summary(measured: list[dict[str, np.ndarray]], q: list[np.ndarray]) -> dict
             "contact_ratio": Mean("contact_ratio"), "num_grasps": int(len(joints))}
 
 
+def _Lists(measured: dict[str, np.ndarray]) -> dict[str, list[float]]:
+    return {k: [float(x) for x in v] for k, v in measured.items()}
+
+
+def _Arrays(lists: dict[str, list[float]]) -> dict[str, np.ndarray]:
+    return {k: np.asarray(v, float) for k, v in lists.items()}
+
+
+def _Joints(pregrasps: list[PreGrasp]) -> list[list[float]]:
+    return [[float(x) for x in g.finger_positions] for g in pregrasps]
+
+
+def _EvaluateScene(setting: str, i: int, combination, *, scene_seed: int, sample_seed: int,
+                   grasps: int, sampler, hand: HandModel, refiner, program_workers: int,
+                   hold: HoldTestConfig | None, hold_workers: int, pregrasps_dir: Path | None
+                   ) -> dict:
+    """One placement's record: what was proposed and measured, before and after the program
+    (JSON-ready, so that a later run can resume from it)."""
+    scene = SampleTabletopScene(list(combination), seed=scene_seed)
+    start = time.perf_counter()
+    proposed = sampler.sample(scene, grasps, seed=sample_seed)
+    record = {"objects": list(combination), "seed": scene_seed, "proposed": len(proposed),
+              "seconds": time.perf_counter() - start,
+              "before": _Lists(MeasurePreGrasps(hand, proposed)),
+              "q_before": _Joints(proposed), "refined": False, "refiner_error": None}
+    if refiner is None or not proposed:
+        return record
+    try:
+        results = refiner(proposed, workers=program_workers)
+    except Exception as e:  # noqa: BLE001  (a program failure must not lose "before")
+        record["refiner_error"] = f"the pre-grasp program raised {type(e).__name__}: {e}"
+        return record
+    refined = [r.pregrasp for r in results]
+    solved = [r.pregrasp for r in results if r.success]
+    record.update(refined=True, successes=sum(bool(r.success) for r in results),
+                  attempts=len(results), after=_Lists(MeasurePreGrasps(hand, refined)),
+                  q_after=_Joints(refined), kept=_Lists(MeasurePreGrasps(hand, solved)),
+                  q_kept=_Joints(solved))
+    if pregrasps_dir is not None and solved:
+        SavePreGrasps(pregrasps_dir / f"{setting}_{i:03d}.yaml", solved)
+    if hold is not None:
+        held = RunHoldTests(solved, config=hold, workers=hold_workers) if solved else []
+        record["hold_directions"] = [r.directions_held for r in held]
+        record["hold"] = [bool(r.hold) for r in held]
+    return record
+
+
 def _EvaluateSetting(setting: str, s_index: int, *, sampler, hand: HandModel, refiner,
                      reason: str | None, num_scenes: int, seed: int, grasps_per_scene: int,
-                     timing_batch: int, program_workers: int, say):
+                     timing_batch: int, program_workers: int, say,
+                     hold: HoldTestConfig | None = None, records_dir: Path | None = None,
+                     request: dict | None = None):
     """One setting's entry; returns (entry, refiner, reason), the refiner dropped (with the
-    reason) when it raised, so the remaining settings report "before" only."""
+    reason) when it raised, so the remaining settings report "before" only.
+
+    Each placement's record is kept in ``records_dir`` (with the request it answers) and
+    reused by a later run with the same request, so an interrupted evaluation resumes."""
     combinations = SettingCombinations(setting)
-    before, after, q_before, q_after, scenes = [], [], [], [], []
-    kept, q_kept = [], []  # the program's solved results: what the pipeline keeps
-    successes = attempts = 0
-    seconds = 0.0
+    records = []
     timing = None
     for i in range(num_scenes):
         combination = combinations[i % len(combinations)]
         scene_seed = _SCENE_SEED_BASE + 1_000_003 * seed + 10_007 * s_index + i
-        scene = SampleTabletopScene(list(combination), seed=scene_seed)
         if i == 0 and timing_batch > 0:
             start = time.perf_counter()
-            sampler.sample(scene, timing_batch, seed=seed)
+            sampler.sample(SampleTabletopScene(list(combination), seed=scene_seed),
+                           timing_batch, seed=seed)
             timing = time.perf_counter() - start
-        start = time.perf_counter()
-        proposed = sampler.sample(scene, grasps_per_scene,
-                                  seed=seed * 7_919 + 1_009 * s_index + i)
-        seconds += time.perf_counter() - start
-        before.append(MeasurePreGrasps(hand, proposed))
-        q_before += [np.stack([g.finger_positions for g in proposed])] if proposed else []
-        scenes.append({"objects": list(combination), "seed": scene_seed,
-                       "proposed": len(proposed)})
-        if refiner is not None and proposed:
-            try:
-                results = refiner(proposed, workers=program_workers)
-            except Exception as e:  # noqa: BLE001  (a program failure must not lose "before")
-                refiner, reason = None, (f"the pre-grasp program raised "
-                                         f"{type(e).__name__}: {e}")
-            else:
-                refined = [r.pregrasp for r in results]
-                successes += sum(bool(r.success) for r in results)
-                attempts += len(results)
-                after.append(MeasurePreGrasps(hand, refined))
-                q_after.append(np.stack([g.finger_positions for g in refined]))
-                solved = [r.pregrasp for r in results if r.success]
-                kept.append(MeasurePreGrasps(hand, solved))
-                q_kept += [np.stack([g.finger_positions for g in solved])] if solved else []
+        path = records_dir / f"{setting}_{i:03d}.json" if records_dir is not None else None
+        key = dict(request or {}, setting=setting, index=i, refine=refiner is not None,
+                   hold=None if hold is None else asdict(hold))
+        record = None
+        if path is not None and path.exists():
+            saved = json.loads(path.read_text())
+            record = saved["record"] if saved.get("request") == key else None
+        if record is None:
+            record = _EvaluateScene(
+                setting, i, combination, scene_seed=scene_seed,
+                sample_seed=seed * 7_919 + 1_009 * s_index + i, grasps=grasps_per_scene,
+                sampler=sampler, hand=hand,
+                refiner=refiner, program_workers=program_workers, hold=hold,
+                hold_workers=program_workers,
+                pregrasps_dir=records_dir.parent / "pregrasps" if records_dir else None)
+            if path is not None:
+                AtomicWrite(path, json.dumps(Stamped({"request": key, "record": record},
+                                                     started=RunProvenance())))
+        if record["refiner_error"]:
+            refiner, reason = None, record["refiner_error"]
+        records.append(record)
         say(f"{setting} scene {i + 1}/{num_scenes} {'+'.join(combination)}: "
-            f"{len(proposed)} proposed")
-    grasps = num_scenes * grasps_per_scene
-    entry = {"before": _Summary(before, q_before), "after": None, "after_solved": None,
+            f"{record['proposed']} proposed")
+    return _SettingEntry(records, timing=timing, timing_batch=timing_batch,
+                         grasps=num_scenes * grasps_per_scene,
+                         grasps_per_scene=grasps_per_scene, refined=refiner is not None,
+                         reason=reason), refiner, reason
+
+
+def _SettingEntry(records: list[dict], *, timing: float | None, timing_batch: int, grasps: int,
+                  grasps_per_scene: int, refined: bool, reason: str | None) -> dict:
+    """A setting's entry from its placements' records."""
+    def Part(name):
+        return [_Arrays(r[name]) for r in records if r.get(name) is not None], [
+            np.asarray(r["q_" + name], float).reshape(-1, 22) for r in records
+            if r.get("q_" + name)]
+
+    seconds = sum(r["seconds"] for r in records)
+    entry = {"before": _Summary(*Part("before")), "after": None, "after_solved": None,
              "after_reason": reason,
              "seconds_per_256": timing if timing is not None else 256 * seconds / grasps,
              "seconds_per_256_method": f"one call of {timing_batch}" if timing is not None
-             else f"extrapolated from calls of {grasps_per_scene}", "scenes": scenes}
-    if refiner is not None:
-        entry["after"] = dict(_Summary(after, q_after),
-                              success_rate=successes / attempts if attempts else None)
-        entry["after_solved"] = _Summary(kept, q_kept)
+             else f"extrapolated from calls of {grasps_per_scene}",
+             "scenes": [{k: r[k] for k in ("objects", "seed", "proposed")} for r in records]}
+    if refined:
+        attempts = sum(r.get("attempts", 0) for r in records)
+        entry["after"] = dict(_Summary(*Part("after")), success_rate=(
+            sum(r.get("successes", 0) for r in records) / attempts if attempts else None))
+        entry["after_solved"] = _Summary(*Part("kept"))
         entry["after_reason"] = None
-    return entry, refiner, reason
+        if any("hold_directions" in r for r in records):
+            counts = np.array([c for r in records for c in r.get("hold_directions", [])])
+            held = np.array([h for r in records for h in r.get("hold", [])], float)
+            entry["after_solved"].update(
+                hold_rate=float(held.mean()) if held.size else None,
+                hold_directions_mean=float(counts.mean()) if counts.size else None)
+    return entry
 
 
 def EvaluatePregrasp(sampler_kind: str, num_scenes: int, seed: int, out_dir: Path, *,
@@ -245,7 +322,8 @@ def EvaluatePregrasp(sampler_kind: str, num_scenes: int, seed: int, out_dir: Pat
                      refine: bool = True, program_workers: int = 1,
                      checkpoint_dir: Path = DEFAULT_CHECKPOINT_DIR,
                      settings: tuple[str, ...] = PAPER_SETTINGS, sampler=None, refiner=None,
-                     progress=None, executor: Executor | None = None) -> dict:
+                     progress=None, executor: Executor | None = None,
+                     hold: HoldTestConfig | None = None) -> dict:
     """Evaluates a pre-grasp sampler on Gen-Pl, Gen-Com and Gen-Geo (module docstring; also
     Gen-Geo-P when ``settings`` names it).
 
@@ -266,6 +344,13 @@ def EvaluatePregrasp(sampler_kind: str, num_scenes: int, seed: int, out_dir: Pat
         progress: optional callable taking a line of text.
         executor: runs the program's grasps (e.g. as Ray tasks; left open) instead of
             ``program_workers`` local processes.
+        hold: also run the six-direction hold test (``systems/hold_test.py``) on the solved
+            pre-grasps with these settings (``program_workers`` processes); their
+            "after_solved" then has "hold_rate" and "hold_directions_mean".
+
+    Each placement's record is written to ``out_dir/scenes`` and its solved pre-grasps to
+    ``out_dir/pregrasps``; a later call with the same request and ``out_dir`` reuses the
+    records, so an interrupted evaluation resumes (use a new ``out_dir`` after a code change).
 
     Returns:
         The JSON dictionary that was written.
@@ -291,14 +376,23 @@ def EvaluatePregrasp(sampler_kind: str, num_scenes: int, seed: int, out_dir: Pat
     report: dict = {"config": asdict(EvaluationSettings(
         sampler_kind=sampler_kind, num_scenes=num_scenes, seed=seed,
         grasps_per_scene=grasps_per_scene, timing_batch=timing_batch, refine=refine,
-        program_workers=program_workers, checkpoint_dir=str(checkpoint_dir)))}
+        program_workers=program_workers, checkpoint_dir=str(checkpoint_dir),
+        hold=hold is not None))}
+    out_dir = Path(out_dir)
+    (out_dir / "scenes").mkdir(parents=True, exist_ok=True)
+    (out_dir / "pregrasps").mkdir(exist_ok=True)
+    # What a placement's record answers: a record made for another request is made again.
+    request = {"sampler_kind": sampler_kind, "sampler": type(sampler).__name__,
+               "refiner": getattr(getattr(refiner, "func", refiner), "__name__",
+                                  type(refiner).__name__),
+               "checkpoint_dir": str(checkpoint_dir), "seed": seed,
+               "grasps_per_scene": grasps_per_scene}
     for s_index, setting in enumerate(settings):
         report[setting], refiner, reason = _EvaluateSetting(
             setting, s_index, sampler=sampler, hand=hand, refiner=refiner, reason=reason,
             num_scenes=num_scenes, seed=seed, grasps_per_scene=grasps_per_scene,
-            timing_batch=timing_batch, program_workers=program_workers, say=say)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+            timing_batch=timing_batch, program_workers=program_workers, say=say, hold=hold,
+            records_dir=out_dir / "scenes", request=request)
     checkpoints = [checkpoint_dir] if sampler_kind != "dfc" else []
     (out_dir / "pregrasp.json").write_text(json.dumps(
         Stamped(report, started=started, checkpoints=checkpoints), indent=1))
@@ -310,8 +404,9 @@ def _SolvedCell(entry: dict | None) -> str:
     if not entry or entry.get("PN_mm") is None:
         return "n/a"
     ddg = entry.get("Q1_ddg")  # absent from reports written before it was measured
+    hold = entry.get("hold_rate")  # only where the hold test ran
     return (f"{entry['Q1_paper']:.3f} / {'n/a' if ddg is None else f'{ddg:.3f}'} / "
-            f"{entry['PN_mm']:.2f}")
+            f"{entry['PN_mm']:.2f}" + ("" if hold is None else f" / hold {hold:.1%}"))
 
 
 def MarkdownTable(report: dict) -> str:
@@ -329,7 +424,7 @@ def MarkdownTable(report: dict) -> str:
              f"setting, seed {config['seed']}. Cells: before -> after the program.", "",
              "| setting | Q1 | Q1 (paper's convention) | Q1 (Liu et al.) | PN (mm) | Div (deg) "
              "| contact ratio | s / 256 | after | solved only: Q1 (paper's) / Q1 (Liu et al.) / "
-             "PN (mm) |",
+             "PN (mm) [/ hold rate] |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for setting in SETTINGS:
         if setting not in report:
@@ -400,6 +495,8 @@ def AddPregraspArguments(parser) -> None:
                        help="diffusion checkpoint directory")
     group.add_argument("--settings", default=",".join(PAPER_SETTINGS),
                        help="comma-separated subset of " + ",".join(SETTINGS))
+    group.add_argument("--hold", action="store_true",
+                       help="run the six-direction hold test on the solved pre-grasps")
 
 
 def RunPregraspEvaluation(args, *, executor: Executor | None = None) -> dict:
@@ -412,7 +509,8 @@ def RunPregraspEvaluation(args, *, executor: Executor | None = None) -> dict:
                             checkpoint_dir=args.checkpoint,
                             settings=tuple(s for s in args.settings.split(",") if s),
                             progress=lambda line: print(line, file=sys.stderr, flush=True),
-                            executor=executor)
+                            executor=executor,
+                            hold=HoldTestConfig() if args.hold else None)
 
 
 def main(argv: list[str] | None = None) -> int:
