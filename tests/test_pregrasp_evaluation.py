@@ -61,3 +61,12 @@ def test_the_hold_rate_of_the_solved_pregrasps_and_resuming(grasps, tmp_path):
     common["hold"] = HoldTestConfig(directions=["+z"], gravity_s=0.3)
     EvaluatePregrasp("dfc", 3, 0, tmp_path, sampler=sampler, **common)
     assert sampler.calls == 5
+
+
+def test_procedural_placements_are_a_draw_of_pairs_not_the_first_object_s():
+    from mgdrake.evaluation.pregrasp import _Combinations
+
+    drawn = _Combinations("Gen-Geo-P", 0)[:20]
+    assert len({name for pair in drawn for name in pair}) >= 30  # not 20 pairs of one object
+    assert drawn == _Combinations("Gen-Geo-P", 0)[:20] != _Combinations("Gen-Geo-P", 1)[:20]
+    assert _Combinations("Gen-Pl", 0) == _Combinations("Gen-Pl", 1)  # the paper rows: in turn

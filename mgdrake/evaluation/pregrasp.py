@@ -1,7 +1,8 @@
 """Pre-grasp evaluation in the style of the paper's Table II: Gen-Pl, Gen-Com, Gen-Geo.
 
 ``EvaluatePregrasp(sampler_kind, num_scenes, seed, out_dir)`` samples ``num_scenes`` unseen
-placements per setting (``splits.SettingCombinations``, combinations taken in turn, scenes
+placements per setting (``splits.SettingCombinations``, combinations taken in turn, from a
+seeded draw of them for the procedural pairs, scenes
 from ``SampleTabletopScene`` with seeds far from the synthesis tasks'), proposes
 ``grasps_per_scene`` pre-grasps on each with the diffusion sampler (or DFC), measures them
 exactly, and, when the pre-grasp program is available, refines them and measures again. It
@@ -237,6 +238,21 @@ def _EvaluateScene(setting: str, i: int, combination, *, scene_seed: int, sample
     return record
 
 
+# Settings whose combinations are many pairs listed object by object (the procedural split's
+# thousands): their placements take a seeded draw of them, not the first ones in turn, which
+# would all share the first object.
+_DRAWN_SETTINGS = ("Gen-Geo-P",)
+
+
+def _Combinations(setting: str, seed: int) -> list[tuple[str, ...]]:
+    combinations = SettingCombinations(setting)
+    if setting in _DRAWN_SETTINGS:
+        order = np.random.default_rng([seed, SETTINGS.index(setting)]).permutation(
+            len(combinations))
+        combinations = [combinations[k] for k in order]
+    return combinations
+
+
 def _EvaluateSetting(setting: str, s_index: int, *, sampler, hand: HandModel, refiner,
                      reason: str | None, num_scenes: int, seed: int, grasps_per_scene: int,
                      timing_batch: int, program_workers: int, say,
@@ -247,7 +263,7 @@ def _EvaluateSetting(setting: str, s_index: int, *, sampler, hand: HandModel, re
 
     Each placement's record is kept in ``records_dir`` (with the request it answers) and
     reused by a later run with the same request, so an interrupted evaluation resumes."""
-    combinations = SettingCombinations(setting)
+    combinations = _Combinations(setting, seed)
     records = []
     timing = None
     for i in range(num_scenes):
