@@ -76,3 +76,45 @@ def test_the_warm_started_sampler_proposes_through_the_committed_checkpoint():
     with pytest.raises(NoPreGraspError, match="cube"):
         ProposePreGrasps(scene, config=config, seed=0, progress=lines.append)
     assert any("diffusion+dfc" in line for line in lines), lines
+
+
+def test_batches_are_drawn_until_enough_candidates_lift(monkeypatch):
+    import mgdrake.pipeline.propose as propose
+    fixtures = LoadPreGrasps(FIXTURE)[4:8]  # cube + cylinder pre-grasps
+    monkeypatch.setattr(propose, "SampleCandidates",
+                        lambda scene, *, config, seed: LoadPreGrasps(FIXTURE)[4:8])
+
+    def Attempts(min_lifting):
+        config = ProposalConfig(attempts=3, optimize=False, simulate_top_k=4,
+                                lift_controller="squeeze", min_lifting=min_lifting)
+        ranked, info = ProposePreGrasps(fixtures[0].scene, config=config, seed=5,
+                                        progress=lambda line: None)
+        return info["attempts"], sum(g.metrics["trial_lift_success"] > 0 for g in ranked)
+
+    attempts, lifting = Attempts(1)
+    assert attempts == 1 and 1 <= lifting < 4  # some of the four lift, not all
+    # Asking for one more than a batch gives draws a second batch (the same grasps again).
+    assert Attempts(lifting + 1) == (2, 2 * lifting)
+
+
+def test_the_warm_start_points_the_fingers_where_the_arm_s_dfc_chains_start(monkeypatch):
+    """On the arm the synthesis starts its chains with the fingers away from the UR10e's base;
+    the diffusion samples that warm-start it are drawn in the same range of directions."""
+    import numpy as np
+
+    from mgdrake.diffusion import warm_start
+    from mgdrake.diffusion.canonical import PalmYaw
+    from mgdrake.pipeline.propose import ARM_FINGER_DIRECTION, ArmProposalConfig
+
+    starts = []
+    monkeypatch.setattr(warm_start, "SynthesizePreGrasps",
+                        lambda hand, scene, **kwargs: starts.append(kwargs["initial"]) or [])
+    synthesis = ArmProposalConfig(2, sampler="diffusion+dfc").synthesis
+    assert synthesis.finger_direction == ARM_FINGER_DIRECTION
+    scene = SampleTabletopScene(["cube", "cylinder"], seed=0)
+    warm_start.WarmStartedDfcSampler(config=synthesis).sample(scene, 16, seed=3)
+    yaw = np.degrees(PalmYaw(starts[0].R_WH.numpy(), np.array([0.0, 0.0, 1.0])))
+    heading = np.degrees(np.arctan2(ARM_FINGER_DIRECTION[1], ARM_FINGER_DIRECTION[0]))
+    off = (yaw - heading + 180.0) % 360.0 - 180.0
+    assert np.abs(off).max() <= synthesis.finger_spread_deg + 2.0  # the model's own error
+    assert off.std() > synthesis.finger_spread_deg / 4  # spread over the range, not one yaw

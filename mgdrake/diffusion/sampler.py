@@ -113,8 +113,8 @@ class DiffusionSampler:
                     for level in range(len(chosen[0][1].groups))])
         return torch.cat([p for p, _ in chosen]), views
 
-    def sample(self, scene: TabletopScene, n: int, palm_direction=None, seed: int = 0
-               ) -> list[PreGrasp]:
+    def sample(self, scene: TabletopScene, n: int, palm_direction=None, seed: int = 0, *,
+               palm_spread_deg: float = 0.0) -> list[PreGrasp]:
         """``n`` candidate pre-grasps for ``scene`` (see the module docstring).
 
         Args:
@@ -123,6 +123,8 @@ class DiffusionSampler:
             palm_direction: the desired palm direction in the world (2- or 3-vector, only its
                 horizontal projection counts), or None for random directions.
             seed: the random seed; the same seed gives the same pre-grasps.
+            palm_spread_deg: with a palm direction, each sample's direction is drawn
+                uniformly within this many degrees of it (0: all exactly along it).
 
         Returns:
             n PreGrasp records, in sampling order.
@@ -147,6 +149,8 @@ class DiffusionSampler:
                 yaw = np.full(n, DirectionYaw(palm_direction))
             except ValueError as e:
                 raise DiffusionError(str(e)) from e
+            if palm_spread_deg > 0:  # (no draw at 0: the samples stay as they were)
+                yaw = yaw + np.radians(palm_spread_deg) * rng.uniform(-1.0, 1.0, n)
         X_WO = np.stack([o.X_WO.GetAsMatrix4() for o in scene.objects])
         X_WC = CanonicalFrames(SceneCentre(np.broadcast_to(X_WO[:, :3, 3], (n, O, 3))), yaw)
         X_CO = torch.as_tensor(Inverse(X_WC)[:, None] @ X_WO[None], dtype=torch.float32)

@@ -47,8 +47,17 @@ class WarmStartedDfcSampler:
 
     def sample(self, scene: TabletopScene, n: int, palm_direction=None,
                seed: int = 0) -> list[PreGrasp]:
-        """Up to ``n`` accepted pre-grasps (``palm_direction`` steers the diffusion samples)."""
-        proposals = self.diffusion.sample(scene, n, palm_direction=palm_direction, seed=seed)
+        """Up to ``n`` accepted pre-grasps.
+
+        ``palm_direction`` steers the diffusion samples; without it they take the synthesis
+        config's ``finger_direction`` (the direction DFC's own chains start in, within its
+        ``finger_spread_deg``), where it has one: on the arm, fingers away from its base.
+        """
+        spread = 0.0
+        if palm_direction is None and self.config.finger_direction is not None:
+            palm_direction, spread = self.config.finger_direction, self.config.finger_spread_deg
+        proposals = self.diffusion.sample(scene, n, palm_direction=palm_direction, seed=seed,
+                                          palm_spread_deg=spread)
         names = "+".join(o.name for o in scene.objects)
         return SynthesizePreGrasps(self.hand, scene, seed=seed,
                                    config=replace(self.config, batch_size=n), method=METHOD,

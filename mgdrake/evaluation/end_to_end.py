@@ -163,7 +163,10 @@ def _CachePath(task: SceneTask, scenario: PipelineScenario, round_: int = 0) -> 
     proposal = scenario.proposal
     key = json.dumps([task.objects, task.scene_seed, proposal.sampler, proposal.batch_size,
                       proposal.steps, proposal.refine_steps, proposal.diffusion_checkpoint]
-                     + ([round_] if round_ else []))
+                     + ([round_] if round_ else [])
+                     # (appended only where not 1, so that earlier caches keep their keys)
+                     + ([f"min_lifting={proposal.min_lifting}"]
+                        if proposal.min_lifting != 1 else []))
     digest = hashlib.sha1(key.encode()).hexdigest()[:12]
     return (Path(task.config.pregrasp_cache)
             / f"{task.setting}_{task.index:03d}_{digest}.yaml")

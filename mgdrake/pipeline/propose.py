@@ -62,9 +62,12 @@ class ProposalConfig:
             reach, unperturbed, ``lift_controller``) and rank the ones that lift first: the
             energies barely predict which grasps hold (docs/ARCHITECTURE.md); 0 skips it.
         lift_controller: the controller of those trial lifts.
-        attempts: batches drawn (each with a new seed) until one yields a candidate that
-            survives the program and, with ``simulate_top_k``, lifts every object in its
-            trial; the candidates of all attempts are ranked together.
+        attempts: batches drawn (each with a new seed) until ``min_lifting`` candidates
+            survive the program and, with ``simulate_top_k``, lift every object in their
+            trials; the candidates of all attempts are ranked together.
+        min_lifting: how many such candidates end the drawing of batches (1: the first
+            one; more gives the arm trials that many to choose from before the round
+            runs out, at the cost of a further batch only where the first yields fewer).
     """
 
     sampler: str = "dfc"
@@ -78,12 +81,13 @@ class ProposalConfig:
     simulate_top_k: int = 8
     lift_controller: str = "model_based"
     attempts: int = 3
+    min_lifting: int = 1
 
 
 def ArmProposalConfig(num_objects: int, *, sampler: str = "dfc", optimize: bool = True,
                       batch_size: int = 64, steps: int | None = None,
                       refine_steps: int | None = None,
-                      diffusion_checkpoint: str = "") -> ProposalConfig:
+                      diffusion_checkpoint: str = "", min_lifting: int = 1) -> ProposalConfig:
     """The proposal settings of the arm pipeline (``apps/plan_and_lift.py``, its evaluation).
 
     Args:
@@ -94,10 +98,12 @@ def ArmProposalConfig(num_objects: int, *, sampler: str = "dfc", optimize: bool 
         steps: DFC Langevin steps (None: 600 for up to two objects, 1000 for more).
         refine_steps: DFC refinement steps (None: 150 for up to two objects, 200 for more).
         diffusion_checkpoint: the diffusion checkpoint directory ("": the committed one).
+        min_lifting: candidates that must lift in their trials before batches stop.
     """
     many = num_objects > 2
     return ProposalConfig(
         sampler=sampler, optimize=optimize, diffusion_checkpoint=diffusion_checkpoint,
+        min_lifting=min_lifting,
         synthesis=SynthesisConfig(
             batch_size=batch_size, langevin_steps=steps or (MANY_STEPS if many else FEW_STEPS),
             refine_steps=refine_steps or (MANY_REFINE_STEPS if many else FEW_REFINE_STEPS),
@@ -185,8 +191,9 @@ def ProposePreGrasps(scene: TabletopScene, *, config: ProposalConfig = ProposalC
                      seed: int = 0, progress=print) -> tuple[list[PreGrasp], dict]:
     """Samples, refines and ranks pre-grasps for a scene.
 
-    A batch whose candidates all fail the program (or all drop an object in their trial
-    lift) is followed by another with a new seed, up to ``config.attempts`` batches.
+    A batch that leaves fewer than ``config.min_lifting`` candidates that survive the
+    program and lift every object in their trial lifts is followed by another with a new
+    seed, up to ``config.attempts`` batches.
 
     Args:
         scene: the objects on the table.
@@ -205,13 +212,15 @@ def ProposePreGrasps(scene: TabletopScene, *, config: ProposalConfig = ProposalC
     info: dict = {}
     for attempt in range(max(1, config.attempts)):
         if attempt:
-            progress(f"attempt {attempt + 1} of {config.attempts}: no candidate lifts every "
-                     f"object yet; sampling another batch")
+            progress(f"attempt {attempt + 1} of {config.attempts}: "
+                     f"{sum(_Lifts(c, config) for c in candidates)} of the "
+                     f"{config.min_lifting} candidates needed lift every object; sampling "
+                     f"another batch")
         found, more = _ProposeOnce(scene, config, seed + 7919 * attempt, progress)
         info = {k: info.get(k, 0) + v for k, v in more.items()}
         info["attempts"] = attempt + 1
         candidates += found
-        if any(_Lifts(c, config) for c in found):
+        if sum(_Lifts(c, config) for c in candidates) >= config.min_lifting:
             break
     if not candidates:
         raise NoPreGraspError(

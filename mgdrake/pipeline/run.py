@@ -102,6 +102,9 @@ class ProposalRequest:
         optimize: refine the candidates with the Drake pre-grasp program.
         pregrasps: a saved pre-grasp YAML file to use instead of sampling ("": sample); its
             first scene is the run's scene.
+        min_lifting: batches are drawn (up to three a round) until this many candidates
+            lift every object in their floating-hand trial lifts
+            (``ProposalConfig.min_lifting``).
     """
 
     sampler: str = "dfc"
@@ -111,6 +114,7 @@ class ProposalRequest:
     refine_steps: int | None = None
     optimize: bool = True
     pregrasps: str = ""
+    min_lifting: int = 1
 
 
 @dataclass
@@ -225,6 +229,8 @@ class PipelineScenario:
              or self.lift.controller not in CONTROLLERS,
              "lift.object_poses: estimated needs lift.cameras: true (or use object_poses: "
              "privileged)"),
+            (self.proposal.min_lifting >= 1,
+             f"proposal.min_lifting must be >= 1, got {self.proposal.min_lifting}"),
             (0.0 <= self.selection.finger_opening <= 1.0,
              f"selection.finger_opening must be in [0, 1], got "
              f"{self.selection.finger_opening}"),
@@ -409,7 +415,7 @@ def ScenarioProposer(scenario: PipelineScenario, scene: TabletopScene, *, progre
     config = ArmProposalConfig(
         len(scene.objects), sampler=request.sampler, optimize=request.optimize,
         batch_size=request.batch_size, steps=request.steps, refine_steps=request.refine_steps,
-        diffusion_checkpoint=request.diffusion_checkpoint)
+        diffusion_checkpoint=request.diffusion_checkpoint, min_lifting=request.min_lifting)
 
     def Propose(round_: int) -> tuple[list, dict]:
         return ProposePreGrasps(scene, config=config, seed=RoundSeed(scenario.seed, round_),
