@@ -52,3 +52,8 @@ class ScenarioError(MgdrakeError, ValueError):
 
 class RenderingUnavailableError(MgdrakeError, RuntimeError):
     """The cameras cannot render on this machine (the headless EGL library is missing)."""
+
+
+class SimulationDivergedError(MgdrakeError, RuntimeError):
+    """A simulation's state is no longer finite (contact forces blew up): its result is
+    meaningless, and Drake would abort the process on the next state it sets."""

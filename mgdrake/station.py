@@ -34,7 +34,7 @@ from pydrake.all import (
 )
 from pydrake.common.yaml import yaml_dump_typed
 
-from mgdrake.errors import ScenarioError
+from mgdrake.errors import ScenarioError, SimulationDivergedError
 from mgdrake.objects import AddObject
 from mgdrake.robot import (
     ARM_INSTANCE,
@@ -138,6 +138,22 @@ def SetPalmPose(plant: MultibodyPlant, context: Context, X_WH: RigidTransform) -
     plant.SetPositions(context, q)
 
 
+def RequireFiniteState(x: np.ndarray, time_s: float) -> np.ndarray:
+    """``x``, checked before a system copies it into a plant context.
+
+    Drake's ``SetPositionsAndVelocities`` aborts the whole process on a non-finite state,
+    which a simulation whose contact forces blew up produces; this raises instead, so that
+    a batch of simulations loses one result, not every one.
+
+    Raises:
+        SimulationDivergedError: ``x`` has a NaN or an infinite entry.
+    """
+    if not np.all(np.isfinite(x)):
+        raise SimulationDivergedError(f"the simulation diverged at t = {time_s:.3f} s: the "
+                                      f"plant state has non-finite entries")
+    return x
+
+
 class GravityFeedforward(LeafSystem):
     """Outputs the actuation that cancels gravity on every actuated joint.
 
@@ -154,7 +170,7 @@ class GravityFeedforward(LeafSystem):
         self.DeclareVectorOutputPort("actuation", plant.num_actuators(), self._CalcActuation)
 
     def _CalcActuation(self, context: Context, output: BasicVector) -> None:
-        x = self.get_input_port(0).Eval(context)
+        x = RequireFiniteState(self.get_input_port(0).Eval(context), context.get_time())
         self._plant.SetPositionsAndVelocities(self._plant_context, x)
         tau_g = self._plant.CalcGravityGeneralizedForces(self._plant_context)
         output.SetFromVector(-self._B.T @ tau_g)

@@ -16,7 +16,9 @@ pre-grasp by its base servos):
    station stays as built) and gravity, at its usual strength, points along +x, -x, +y,
    -y, +z or -z for ``gravity_s``;
 4. the direction is held if every object ends within ``max_translation_m`` and
-   ``max_rotation_deg`` of its reference.
+   ``max_rotation_deg`` of its reference. A simulation that diverges (its state stops being
+   finite: ``mgdrake.station.RequireFiniteState``) holds nothing, and is named in
+   ``diverged``.
 
 Every direction starts from a copy of the state at the end of the squeeze, so they are
 independent. The simulation has no random input: the result is a function of the task.
@@ -34,7 +36,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from pydrake.all import CollisionFilterDeclaration, GeometrySet, Simulator
 
-from mgdrake.errors import MgdrakeError
+from mgdrake.errors import MgdrakeError, SimulationDivergedError
 from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.robot import PALM_LINK, TABLE_INSTANCE
@@ -125,6 +127,8 @@ class HoldResult:
             its pose at the end of the squeeze [m].
         rotation_deg: per direction, each object's rotation there [deg].
         seconds: wall time of the simulations [s].
+        diverged: the simulations whose state stopped being finite ("squeeze" or
+            directions): those directions count as not held, with NaN displacements.
     """
 
     index: int
@@ -134,6 +138,7 @@ class HoldResult:
     translation_m: dict[str, list[float]]
     rotation_deg: dict[str, list[float]]
     seconds: float
+    diverged: list[str] = field(default_factory=list)
 
 
 def RunHoldTest(task: HoldTask) -> HoldResult:
@@ -161,15 +166,29 @@ def RunHoldTest(task: HoldTask) -> HoldResult:
         return [X_WH.InvertAndCompose(plant.EvalBodyPoseInWorld(plant_context, body))
                 for body in episode.object_bodies]
 
-    Simulator(diagram, episode.context).AdvanceTo(controller.squeeze_s)
+    held, translation, rotation, diverged = {}, {}, {}, []
+    lost = [float("nan")] * len(episode.object_bodies)
+
+    def Diverged(name: str) -> None:
+        diverged.append(name)
+        for direction in config.directions if name == "squeeze" else [name]:
+            held[direction], translation[direction], rotation[direction] = False, lost, lost
+
+    try:
+        Simulator(diagram, episode.context).AdvanceTo(controller.squeeze_s)
+    except SimulationDivergedError:
+        Diverged("squeeze")
     squeezed = episode.context
-    X_HO_squeezed = InPalm(squeezed)
-    held, translation, rotation = {}, {}, {}
-    for name in config.directions:
+    X_HO_squeezed = [] if diverged else InPalm(squeezed)
+    for name in [] if diverged else config.directions:
         context = squeezed.Clone()
         _IgnoreTable(plant, scene_graph, context)
         plant.mutable_gravity_field().set_gravity_vector(gravity * np.asarray(DIRECTIONS[name]))
-        Simulator(diagram, context).AdvanceTo(controller.squeeze_s + config.gravity_s)
+        try:
+            Simulator(diagram, context).AdvanceTo(controller.squeeze_s + config.gravity_s)
+        except SimulationDivergedError:
+            Diverged(name)
+            continue
         moves = [X0.InvertAndCompose(X1) for X0, X1 in zip(X_HO_squeezed, InPalm(context))]
         translation[name] = [float(np.linalg.norm(X.translation())) for X in moves]
         rotation[name] = [float(np.degrees(X.rotation().ToAngleAxis().angle())) for X in moves]
@@ -178,7 +197,7 @@ def RunHoldTest(task: HoldTask) -> HoldResult:
     count = sum(held.values())
     return HoldResult(index=task.index, directions_held=count, hold=count == len(held),
                       held=held, translation_m=translation, rotation_deg=rotation,
-                      seconds=time.perf_counter() - start)
+                      seconds=time.perf_counter() - start, diverged=diverged)
 
 
 def _IgnoreTable(plant, scene_graph, context) -> None:

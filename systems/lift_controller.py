@@ -55,6 +55,7 @@ from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.grasp_forces import GraspForceQp
 from mgdrake.objects import SampleSurfacePointsAndNormals
 from mgdrake.robot import BASE_INSTANCE, HAND_INSTANCE, WRIST_JOINTS
+from mgdrake.station import RequireFiniteState
 
 NUM_HAND = 20
 SURFACE_POINTS = 2000  # contact_normals "surface": points sampled on each object's surface
@@ -195,7 +196,7 @@ class LiftController(LeafSystem):
     def _SetModelState(self, context: Context, x: np.ndarray, t: float) -> None:
         """The controller's model at the plant state, with the objects where the configured
         source says they are (estimated: as the ``object_poses`` input reports them now)."""
-        self._plant.SetPositionsAndVelocities(self._context, x)
+        self._plant.SetPositionsAndVelocities(self._context, RequireFiniteState(x, t))
         if self._config.object_poses != "estimated":
             return
         if not self._poses_port.HasValue(context):

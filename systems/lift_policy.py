@@ -96,6 +96,7 @@ from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.observations import ObservationBuilder, ObservationGoals
 from mgdrake.lifting.policy import ACTION_SIZE, LiftPolicy
 from mgdrake.robot import ARM_INSTANCE, BASE_INSTANCE, WRIST_JOINTS
+from mgdrake.station import RequireFiniteState
 from systems.lift_controller import NUM_DRIVEN, NUM_HAND, LiftController
 from systems.lifting_station import LiftingStationPlant
 
@@ -248,7 +249,8 @@ class LiftPolicySystem(LeafSystem):
             raise PolicyInputError("LiftPolicySystem: connect the station's 'contact_results' "
                                    "output to the policy's 'contact_results' input")
         self._context.SetTime(context.get_time())
-        self._plant.SetPositionsAndVelocities(self._context, self._state_port.Eval(context))
+        self._plant.SetPositionsAndVelocities(self._context, RequireFiniteState(
+            self._state_port.Eval(context), context.get_time()))
         cloud = None
         if self._cloud_port is not None:
             if not self._cloud_port.HasValue(context):

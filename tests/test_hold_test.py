@@ -72,3 +72,31 @@ def test_bad_settings_and_unknown_objects_are_clear_errors(pregrasps):
     unknown.scene.objects[0].name = "teapot_that_is_not_there"
     with pytest.raises(UnknownObjectError, match="teapot_that_is_not_there"):
         RunHoldTest(HoldTask(pregrasp=unknown))
+
+
+def test_a_diverging_simulation_holds_nothing_and_is_named(pregrasps, monkeypatch):
+    """A simulation whose state stops being finite raises (Drake would abort the process on
+    it), and the hold test counts that direction as lost instead of crashing the batch."""
+    import numpy as np
+    from pydrake.all import Simulator
+
+    import systems.hold_test as hold_test
+    from mgdrake.errors import SimulationDivergedError
+    from mgdrake.station import RequireFiniteState
+
+    with pytest.raises(SimulationDivergedError, match="diverged at t = 1.250 s"):
+        RequireFiniteState(np.array([0.0, np.nan]), 1.25)
+    calls = []
+
+    class DivergesOnPlusX(Simulator):
+        def AdvanceTo(self, t):
+            calls.append(t)
+            if len(calls) == 2:  # the squeeze, then "+x"
+                raise SimulationDivergedError("blew up")
+            return super().AdvanceTo(t)
+
+    monkeypatch.setattr(hold_test, "Simulator", DivergesOnPlusX)
+    result = RunHoldTest(HoldTask(pregrasp=pregrasps[HOLDS],
+                                  config=HoldTestConfig(directions=["+x", "-z"])))
+    assert result.diverged == ["+x"] and result.held == {"+x": False, "-z": True}
+    assert np.isnan(result.translation_m["+x"]).all() and result.directions_held == 1
