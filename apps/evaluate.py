@@ -156,7 +156,7 @@ def RunEndToEnd(args: argparse.Namespace, executor: Executor | None = None) -> d
     pipeline.perturbation = PerturbationFromArguments(args, pipeline.perturbation)
     config = EndToEndConfig(
         settings=[r for r in args.rows.split(",") if r], num_scenes=args.num_scenes,
-        num_objects=args.num_objects, trials=args.trials, seed=args.seed, workers=args.workers,
+        first_scene=args.first_scene, num_objects=args.num_objects, trials=args.trials, seed=args.seed, workers=args.workers,
         pipeline=pipeline, pregrasp_cache=str(args.pregrasp_cache or "")).Validate()
     # Each scene's result is kept as it finishes: the same command again resumes.
     report = EvaluateEndToEnd(config, progress=lambda line: print(line, file=sys.stderr),
@@ -199,6 +199,9 @@ def main(argv: list[str] | None = None) -> int:
     end_to_end.add_argument(
         "--scenario_text", default="",
         help="YAML overrides of that scenario, e.g. '{selection: {arm_trials: 0}}'")
+    end_to_end.add_argument(
+        "--first-scene", type=int, default=EndToEndConfig.first_scene,
+        help="index of the first scene of each row (scene i is the same whatever the range)")
     end_to_end.add_argument("--arm-trials", type=int, default=None,
                             help="shorthand for the scenario's selection.arm_trials")
     end_to_end.add_argument("--rounds", type=int, default=None,

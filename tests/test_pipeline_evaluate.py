@@ -12,6 +12,7 @@ from mgdrake.evaluation.end_to_end import (
     EndToEndError,
     EvaluateEndToEnd,
     MakeSceneTasks,
+    SceneRecordPath,
     SummarizeSetting,
     WriteEndToEndReport,
 )
@@ -60,6 +61,18 @@ def test_procedural_rows_draw_distinct_procedural_pairs():
                                                              num_scenes=3, seed=0))] == [
         t.objects for t in MakeSceneTasks(EndToEndConfig(settings=["Syn-Geo", "Syn-Geo-P"],
                                                          num_scenes=3, seed=0))[:3]]
+
+
+def test_a_later_range_of_scenes_is_the_same_scenes_and_records():
+    full = EndToEndConfig(settings=["Syn-Geo-P"], num_scenes=6, seed=0)
+    later = EndToEndConfig(settings=["Syn-Geo-P"], num_scenes=2, first_scene=4, seed=0)
+    tasks, tail = MakeSceneTasks(full), MakeSceneTasks(later)
+    assert [(t.index, t.objects, t.scene_seed) for t in tail] == [
+        (t.index, t.objects, t.scene_seed) for t in tasks[4:]]
+    # A scene's record does not depend on the range it was run in (it resumes either way).
+    assert SceneRecordPath(tail[0], Path("r")) == SceneRecordPath(tasks[4], Path("r"))
+    with pytest.raises(EndToEndError, match="scenes 999 to 1000"):
+        EndToEndConfig(num_scenes=2, first_scene=999).Validate()
 
 
 def test_three_object_scenes_draw_distinct_training_objects():

@@ -83,6 +83,9 @@ class EndToEndConfig:
     Attributes:
         settings: rows of ``SETTINGS``.
         num_scenes: scenes per setting.
+        first_scene: the index of the first (the scenes before it are drawn and skipped,
+            so scene i is the same scene whatever the range: e.g. 40 to evaluate on the
+            scenes after those a fix was chosen on).
         num_objects: objects per scene; other than 2 only for the placement rows (Syn-Pl,
             Gen-Pl), whose scenes then draw distinct training objects (paper Sec. IV-E).
         trials: perturbed reach-and-lift simulations per scene (perturbation ranges:
@@ -98,6 +101,7 @@ class EndToEndConfig:
 
     settings: list[str] = field(default_factory=lambda: ["Syn-Pl"])
     num_scenes: int = 10
+    first_scene: int = 0
     num_objects: int = 2
     trials: int = 5
     seed: int = 0
@@ -116,6 +120,10 @@ class EndToEndConfig:
         if self.num_objects != 2 and any(not s.endswith("-Pl") for s in self.settings):
             raise EndToEndError(f"{self.num_objects} objects per scene: only the placement "
                                 f"rows (Syn-Pl, Gen-Pl) are defined for other than pairs")
+        if self.first_scene < 0 or self.first_scene + self.num_scenes > 1000:
+            raise EndToEndError(f"scenes {self.first_scene} to "
+                                f"{self.first_scene + self.num_scenes - 1}: each setting "
+                                f"has scenes 0 to 999")
         if self.num_scenes < 1 or self.trials < 1:
             raise EndToEndError(f"need at least one scene and one trial, got "
                                 f"{self.num_scenes} scenes x {self.trials} trials")
@@ -151,8 +159,10 @@ def MakeSceneTasks(config: EndToEndConfig) -> list[SceneTask]:
     tasks = []
     for s, setting in enumerate(config.settings):
         rng = np.random.default_rng([config.seed, SETTINGS.index(setting)])
-        for i in range(config.num_scenes):
-            objects = _Combination(setting, rng, config.num_objects)
+        for i in range(config.first_scene + config.num_scenes):
+            objects = _Combination(setting, rng, config.num_objects)  # drawn for every i
+            if i < config.first_scene:
+                continue
             tasks.append(SceneTask(setting=setting, index=i, objects=objects,
                                    scene_seed=SCENE_SEED_OFFSET + 1000 * s + i, config=config))
     return tasks
@@ -276,7 +286,7 @@ def SummarizeSetting(scenes: list[dict], trials: int) -> dict:
 def SceneRecordPath(task: SceneTask, records_dir: Path) -> Path:
     """The file of one scene's result, keyed by everything that changes it (module docstring)."""
     config = asdict(task.config)
-    for independent in ("settings", "num_scenes", "workers", "pregrasp_cache"):
+    for independent in ("settings", "num_scenes", "first_scene", "workers", "pregrasp_cache"):
         config.pop(independent)
     key = json.dumps([task.setting, task.index, task.objects, task.scene_seed, config],
                      sort_keys=True)
