@@ -17,9 +17,9 @@ thing changed at a time, to separate the two ways a grasp scores low:
   ``binding_towards_other``: its horizontal cosine with the direction from the other object
   (near 1 would mean the missing contact is on the side the objects share).
 
-It prints one JSON object (and writes it to ``--out`` with the run's provenance): the means
-over objects and over grasps (minimum over objects, as reported), the candidate counts within
-1 and 3 mm, and the binding axes' histogram.
+It prints a JSON summary: the means over objects and over grasps (minimum over objects, as
+reported), the candidate counts within 1 and 3 mm, and the binding axes' histogram; ``--out``
+gets it with the run's provenance and one row per object.
 """
 
 import argparse
@@ -123,10 +123,10 @@ def main() -> None:
     if towards:
         out["binding_towards_other_mean"] = float(np.mean(towards))
         out["binding_towards_other_above_half"] = int(np.sum(np.array(towards) > 0.5))
-    text = json.dumps(out, indent=1)
-    print(text)
+    # The summary on stdout; the per-object rows only in the file.
+    print(json.dumps({k: v for k, v in out.items() if k != "rows"}, indent=1))
     if args.out:
-        args.out.write_text(text + "\n")
+        args.out.write_text(json.dumps(out, indent=1) + "\n")
 
 
 if __name__ == "__main__":

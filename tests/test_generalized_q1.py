@@ -149,3 +149,27 @@ def test_pregrasp_evaluation_reports_q1_ddg_and_names_an_unknown_object(hand, cu
     unknown.scene.objects[0].name = "teapot_that_is_not_there"
     with pytest.raises(UnknownObjectError, match="teapot_that_is_not_there"):
         MeasurePreGrasps(hand, [unknown])
+
+
+def test_the_limits_benchmark_changes_one_thing_at_a_time():
+    """benchmarks/q1ddg_limits.py: its as-measured value is the metric's, and each variant
+    only adds contacts or weight, so it can only score higher."""
+    import torch
+    from conftest import CUBE_AND_CYLINDER, PREGRASPS_SMALL, LoadBenchmark
+
+    from mgdrake.evaluation.pregrasp import ContactPointsW
+    from mgdrake.grasp.metrics import GraspMetrics
+    from mgdrake.grasp.pregrasp import HandArrays, LoadPreGrasps
+
+    limits = LoadBenchmark("q1ddg_limits")
+    grasp = LoadPreGrasps(PREGRASPS_SMALL)[CUBE_AND_CYLINDER]
+    hand = HandModel(dtype=torch.float64)
+    rows = limits.ObjectRows(hand, grasp, GeneralizedQ1Config())
+    measured = GraspMetrics(hand, *HandArrays([grasp]), ContactPointsW(hand, [grasp]),
+                            grasp.scene.Specs(), [o.X_WO for o in grasp.scene.objects])
+    assert [r["object"] for r in rows] == ["cube", "cylinder"]
+    for row, expected in zip(rows, measured["Q1_ddg_per_object"][0]):
+        assert row["Q1_ddg"] == pytest.approx(expected, abs=1e-9)
+        assert row["near_weigh_one"] >= row["Q1_ddg"] - 1e-12
+        assert row["union"] >= max(row["Q1_ddg"], row["assigned"]) - 1e-12
+        assert row["binding_axis"][0] in "xyz" and -1.0 <= row["binding_towards_other"] <= 1.0
