@@ -140,7 +140,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.report:
         args.report.parent.mkdir(parents=True, exist_ok=True)
         args.report.write_text(json.dumps(Stamped(report.ToJson(), started=started,
-                                                  checkpoints=[report.policy_checkpoint]),
+                                                  checkpoints=[report.policy_checkpoint,
+                                                               report.diffusion_checkpoint]),
                                           indent=1))
         print(f"wrote {args.report}")
     if report.stage != "done":

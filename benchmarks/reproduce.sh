@@ -14,10 +14,11 @@
 #
 # Tables:
 #   main-job  three runs in a row of the default main job under /usr/bin/time (RESULTS,
-#             "The main job": median 22.2 s wall at 539da70 on an idle 2-core AMD EPYC on
-#             2026-12-24, each a success with the same heights bit for bit, cube 19.79 cm,
-#             cylinder 19.15 cm; 33.1 s at ebb5f9a on 2026-12-23; the b3fd95a tree took
-#             91.6 s on the 2-core Intel Xeon of 2026-12-21 and 39.0 s on that EPYC).
+#             "The main job"): with the default proposals (DFC started from diffusion
+#             samples) median 49.2 s wall on an idle 2-core AMD EPYC on 2026-12-24 (the
+#             2e53450 tree with that sampler), each a success with the same heights, cube
+#             20.14 cm, cylinder 19.07 cm; DFC from random starts 35.9 s on that machine
+#             (22.2 s at 539da70 in an earlier session, cube 19.79 cm, cylinder 19.15 cm).
 #   lift      the README's two floating-hand lifting rows: the 40 program-refined pairs x 5
 #             perturbed trials (RESULTS, "Lifting", "On program-refined pre-grasps":
 #             model-based 73.5 %, squeeze 71.5 %, direct 0.5 %) and the 62 unseen-placement
@@ -26,8 +27,10 @@
 #             (2026-12-24): 73.0 / 71.0 / 0.5 % and 77.4 / 67.1 / 0.3 %.
 #   syn-pl    the end-to-end Syn-Pl row on 30 new scenes x 5 perturbed trials, one proposal
 #             round. Scenes 0-9 were used to tune the reach; scenes 10-29 are untuned, so
-#             report the two groups apart. At a0e0468 (2026-12-24): 66 % on 10-29, 52 % on
-#             0-9 (77 % and 30 % at 9d2eb17; one standard error about 10 points on 20 scenes).
+#             report the two groups apart. With the default proposals (DFC started from
+#             diffusion samples, e246c78 with that sampler, 2026-12-24): 83 % on 10-29, 84 %
+#             on 0-9; with DFC from random starts at a0e0468: 66 % and 52 % (one standard
+#             error about 10 points on 20 scenes).
 
 set -euo pipefail
 
@@ -105,8 +108,8 @@ case "${TABLE}" in
       Step "run${n}" /usr/bin/time -f "%e s wall %U user %S sys %M KB" -o "${OUT}/run${n}_time.txt" \
         "${PYTHON}" apps/plan_and_lift.py --report "${OUT}/run${n}.json"
     done
-    COMPARE=("wall: ${OUT}/run{1,2,3}_time.txt (median of 3) against 22.2 s at 539da70 on an idle 2-core AMD EPYC"
-             "outcome: success and object_heights_m in ${OUT}/run{1,2,3}.json (cube 0.19793, cylinder 0.19153 m at 539da70, equal bit for bit in the three runs)")
+    COMPARE=("wall: ${OUT}/run{1,2,3}_time.txt (median of 3) against 49.2 s on an idle 2-core AMD EPYC (benchmarks/data/main_job_diffusion_dfc_2026-12-24/)"
+             "outcome: success and object_heights_m in ${OUT}/run{1,2,3}.json (cube 0.20136, cylinder 0.19071 m, equal in the three runs there)")
     ;;
   lift)
     Step refined env MGDRAKE_TORCH_THREADS=1 "${PYTHON}" apps/evaluate.py --lift --controller all \
@@ -122,7 +125,7 @@ case "${TABLE}" in
     Step syn-pl env MGDRAKE_TORCH_THREADS=1 "${PYTHON}" apps/evaluate.py --end-to-end --rows Syn-Pl \
       --num-scenes 30 --trials 5 --seed 0 --rounds 1 --workers 2 --out "${OUT}"
     COMPARE=("${OUT}/end_to_end.json: Syn-Pl success over 30 x 5, and apart (its scenes[].index, trials[].success) for scenes 0-9 (used to tune the reach) and 10-29 (untuned)"
-             "against 66 % on scenes 10-29 and 52 % on 0-9 at a0e0468 (benchmarks/data/reproduce/syn-pl_2026-12-24_033956/end_to_end.json; 77 / 30 % at 9d2eb17); one standard error about 10 points on 20 scenes")
+             "against 83 % on scenes 10-29 and 84 % on 0-9 (benchmarks/data/end_to_end_synpl_diffusion_dfc_direction_2026-12-24/end_to_end.json; DFC from random starts: 66 / 52 % at a0e0468); one standard error about 10 points on 20 scenes")
     ;;
 esac
 

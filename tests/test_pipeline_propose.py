@@ -118,3 +118,16 @@ def test_the_warm_start_points_the_fingers_where_the_arm_s_dfc_chains_start(monk
     off = (yaw - heading + 180.0) % 360.0 - 180.0
     assert np.abs(off).max() <= synthesis.finger_spread_deg + 2.0  # the model's own error
     assert off.std() > synthesis.finger_spread_deg / 4  # spread over the range, not one yaw
+
+
+def test_the_warm_start_falls_back_to_dfc_beyond_the_model_s_object_count(monkeypatch):
+    from mgdrake.diffusion import warm_start
+
+    calls = []
+    monkeypatch.setattr(warm_start, "SynthesizePreGrasps",
+                        lambda hand, scene, **kwargs: calls.append(kwargs) or [])
+    sampler = warm_start.WarmStartedDfcSampler()
+    many = sampler.diffusion.config.denoiser.max_objects + 1
+    scene = SampleTabletopScene(["cube", "cube", "cube", "cube", "cube"][:many], seed=0)
+    assert sampler.sample(scene, 4, seed=1) == []
+    assert calls[0]["method"] == "dfc" and "initial" not in calls[0]

@@ -313,3 +313,16 @@ def test_the_syn_rows_run_a_synthesising_sampler_and_the_gen_rows_diffusion():
     assert Sampler("Syn-Geo-P", "diffusion") == "dfc"  # a Syn row never runs the bare sampler
     assert Sampler("Gen-Pl", "dfc") == "diffusion"
     assert Sampler("Gen-Com", "diffusion+dfc") == "diffusion"
+
+
+def test_the_report_names_the_diffusion_checkpoint_its_sampler_reads():
+    """So that a report's provenance can record the checkpoint's sha256."""
+    def Report(sampler: str):
+        scenario = LoadPipelineScenario("Default", text=(
+            f"{{scene: {{objects: [no_such_object, cube]}}, proposal: {{sampler: '{sampler}'}}}}"))
+        return RunPipeline(scenario, progress=lambda line: None)
+
+    warm = Report("diffusion+dfc")
+    assert warm.stage == "scene" and Path(warm.diffusion_checkpoint).name == "diffusion"
+    assert Path(warm.diffusion_checkpoint).exists()
+    assert Report("dfc").diffusion_checkpoint == ""

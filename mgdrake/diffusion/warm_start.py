@@ -51,14 +51,20 @@ class WarmStartedDfcSampler:
 
         ``palm_direction`` steers the diffusion samples; without it they take the synthesis
         config's ``finger_direction`` (the direction DFC's own chains start in, within its
-        ``finger_spread_deg``), where it has one: on the arm, fingers away from its base.
+        ``finger_spread_deg``), where it has one: on the arm, fingers away from its base. A
+        scene with more objects than the model takes gets plain DFC chains (method "dfc").
         """
+        names = "+".join(o.name for o in scene.objects)
+        if len(scene.objects) > self.diffusion.config.denoiser.max_objects:
+            # More objects than the model takes: DFC's chains start their own way.
+            return SynthesizePreGrasps(self.hand, scene, seed=seed,
+                                       config=replace(self.config, batch_size=n),
+                                       method="dfc", task_key=f"{METHOD}:{names}")
         spread = 0.0
         if palm_direction is None and self.config.finger_direction is not None:
             palm_direction, spread = self.config.finger_direction, self.config.finger_spread_deg
         proposals = self.diffusion.sample(scene, n, palm_direction=palm_direction, seed=seed,
                                           palm_spread_deg=spread)
-        names = "+".join(o.name for o in scene.objects)
         return SynthesizePreGrasps(self.hand, scene, seed=seed,
                                    config=replace(self.config, batch_size=n), method=METHOD,
                                    task_key=f"{METHOD}:{names}",

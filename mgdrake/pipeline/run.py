@@ -31,6 +31,7 @@ import numpy as np
 from pydrake.all import Meshcat
 from pydrake.common.yaml import yaml_load_typed
 
+from mgdrake.diffusion.sampler import DEFAULT_CHECKPOINT_DIR
 from mgdrake.errors import MgdrakeError, ScenarioError
 from mgdrake.grasp.pregrasp import LoadPreGrasps, SavePreGrasps
 from mgdrake.grasp.provenance import ProcessStamp
@@ -94,9 +95,12 @@ class ProposalRequest:
     """Where the candidate pre-grasps come from.
 
     Attributes:
-        sampler: one of ``SAMPLERS`` ("dfc", "diffusion", "diffusion+dfc").
+        sampler: one of ``SAMPLERS`` ("dfc", "diffusion", "diffusion+dfc"). The default,
+            DFC's chains started from the committed diffusion checkpoint's samples, lifted 83 %
+            of the untuned Syn-Pl trials on the arm against 66 % for DFC from random starts
+            (benchmarks/RESULTS.md, "DFC warm-started by diffusion, end to end").
         diffusion_checkpoint: the diffusion checkpoint directory ("": the committed one).
-        batch_size: DFC chains.
+        batch_size: DFC chains (one per diffusion sample with "diffusion+dfc").
         steps: DFC Langevin steps (None: the budget for the object count).
         refine_steps: DFC refinement steps (None: the budget for the object count).
         optimize: refine the candidates with the Drake pre-grasp program.
@@ -107,7 +111,7 @@ class ProposalRequest:
             (``ProposalConfig.min_lifting``).
     """
 
-    sampler: str = "dfc"
+    sampler: str = "diffusion+dfc"
     diffusion_checkpoint: str = ""
     batch_size: int = 64
     steps: int | None = None
@@ -323,6 +327,8 @@ class PipelineReport:
         sampler: the proposals' sampler (or ``file:PATH``).
         controller: the controller that lifted (after any fallback).
         policy_checkpoint: its checkpoint ("" for the model-based family).
+        diffusion_checkpoint: the diffusion checkpoint the sampler read ("" for DFC alone
+            or saved proposals).
         pregrasp: the executed candidate's metrics.
         reach: the executed reach (planning time, attempts, duration).
         rounds: proposal rounds drawn.
@@ -345,6 +351,7 @@ class PipelineReport:
     sampler: str = ""
     controller: str = ""
     policy_checkpoint: str = ""
+    diffusion_checkpoint: str = ""
     pregrasp: dict = field(default_factory=dict)
     reach: dict = field(default_factory=dict)
     rounds: int = 0
@@ -382,6 +389,7 @@ class PipelineReport:
             "sampler": self.sampler,
             "controller": self.controller,
             "policy_checkpoint": self.policy_checkpoint,
+            "diffusion_checkpoint": self.diffusion_checkpoint,
             "objects": self.objects,
             "rounds": self.rounds,
             "trials": [vars(t) for t in self.trials],
@@ -497,7 +505,9 @@ def RunPipeline(scenario: PipelineScenario, *, scene: TabletopScene | None = Non
     """
     request = scenario.proposal
     report = PipelineReport(seed=scenario.seed, sampler=(
-        f"file:{request.pregrasps}" if request.pregrasps else request.sampler))
+        f"file:{request.pregrasps}" if request.pregrasps else request.sampler),
+        diffusion_checkpoint=str(request.diffusion_checkpoint or DEFAULT_CHECKPOINT_DIR)
+        if "diffusion" in request.sampler and not request.pregrasps else "")
     start = time.perf_counter()
     try:
         scenario.Validate()

@@ -3,8 +3,9 @@
 # fields with --scenario_text '{selection: {arm_trials: 0}}'. Omitted fields take the
 # dataclasses' defaults, which are the only place a default is defined.
 
-# The main job: a cube and a cylinder, DFC proposals, arm trials, the model-based lift with
-# the three RGB-D cameras, on the objects' poses as the cameras estimate them.
+# The main job: a cube and a cylinder, DFC proposals started from diffusion samples, arm
+# trials, the model-based lift with the three RGB-D cameras, on the objects' poses as the
+# cameras estimate them.
 Default: {}
 
 # Three random training objects (DFC gets the larger budget for more than two objects).
