@@ -156,7 +156,8 @@ def RunEndToEnd(args: argparse.Namespace, executor: Executor | None = None) -> d
     pipeline.perturbation = PerturbationFromArguments(args, pipeline.perturbation)
     config = EndToEndConfig(
         settings=[r for r in args.rows.split(",") if r], num_scenes=args.num_scenes,
-        first_scene=args.first_scene, num_objects=args.num_objects, trials=args.trials, seed=args.seed, workers=args.workers,
+        first_scene=args.first_scene, num_objects=args.num_objects, trials=args.trials,
+        seed=args.seed, workers=args.workers,
         pipeline=pipeline, pregrasp_cache=str(args.pregrasp_cache or "")).Validate()
     # Each scene's result is kept as it finishes: the same command again resumes.
     report = EvaluateEndToEnd(config, progress=lambda line: print(line, file=sys.stderr),

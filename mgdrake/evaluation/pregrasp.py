@@ -19,7 +19,9 @@ and ``out_dir/pregrasp.md`` with the same numbers as a table. With ``hold``, the
 pre-grasps also go through the six-direction hold test (``systems/hold_test.py``) and
 "after_solved" gains "hold_rate" (all six held) and "hold_directions_mean". Each placement's
 record goes to ``out_dir/scenes`` (reused by a later run with the same request: the
-evaluation resumes) and its solved pre-grasps to ``out_dir/pregrasps``. Definitions (``metrics``):
+evaluation resumes) and its solved pre-grasps to ``out_dir/pregrasps``.
+
+Definitions (``metrics``):
 Q1 is the mean over grasps of the minimum over objects; PN_mm the mean over grasps of the
 deepest penetration; div_deg the paper's Div over all grasps of the setting (std of each of
 the 22 joints, averaged, degrees). Q1 uses each record's assigned contacts; Q1_paper is the
