@@ -60,3 +60,48 @@ def test_a_target_inside_an_object_has_no_collision_free_solution(arm):
     violated = str(error.value).split("violated: ")[1].rstrip(")").split(", ")
     assert "collision clearance" in violated
     assert not any("drake::" in v or "<=" in v for v in violated)
+
+
+def _AboveTheCube(scene) -> RigidTransform:
+    cube = scene.objects[0].translation
+    return RigidTransform(PALM_DOWN, [cube[0] - 0.04, cube[1], cube[2] + 0.07])
+
+
+def test_a_solve_leaves_the_context_as_it_was(arm):
+    plant, context, scene = arm
+    q_before = plant.GetPositions(context).copy()
+    # Drake's IK writes the configurations it evaluates into the context; a failed solve
+    # used to leave its last one there, and the next solve (the pipeline's fallback with
+    # the grasp's own fingers) started from it and failed too.
+    with pytest.raises(UnreachableError):
+        SolveArmIk(plant, context, RigidTransform(PALM_DOWN, scene.objects[0].translation),
+                   np.zeros(22))
+    assert np.array_equal(plant.GetPositions(context), q_before)
+    q = SolveArmIk(plant, context, _AboveTheCube(scene), np.zeros(22))
+    assert np.array_equal(plant.GetPositions(context), q_before)
+    assert not np.allclose(q, q_before)
+
+
+def _FingerAtLimit(plant) -> tuple[int, str, float]:
+    """(index in HandModel order, name, lower limit) of the thumb's middle joint, which
+    can sit at its lower limit with the other fingers straight."""
+    name = "THJ2"
+    low = plant.GetJointByName(name, plant.GetModelInstanceByName("shadow_hand")
+                               ).position_lower_limits()[0]
+    assert low < 0.0
+    return HandModel().finger_joints.index(name), name, low
+
+
+def test_a_finger_a_rounding_error_beyond_its_limit_is_held_at_it(arm):
+    plant, context, scene = arm
+    i, name, low = _FingerAtLimit(plant)
+    fingers = np.zeros(22)
+    # float32 kinematics (DFC) and SNOPT's feasibility tolerance leave fingers 1e-8 rad
+    # beyond their limits; fixed there, they made every solve infeasible.
+    fingers[i] = low - 1e-8
+    q = SolveArmIk(plant, context, _AboveTheCube(scene), fingers)
+    hand = plant.GetModelInstanceByName("shadow_hand")
+    assert q[plant.GetJointByName(name, hand).position_start()] == low
+    fingers[i] = low - 0.1
+    with pytest.raises(UnreachableError, match=f"finger joint {name} .* outside its limits"):
+        SolveArmIk(plant, context, _AboveTheCube(scene), fingers)

@@ -92,7 +92,11 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
     start = time.perf_counter()
     diagram, planning = MakePlanningPlant(pregrasps[0].scene)
     context = planning.GetMyContextFromRoot(diagram.CreateDefaultContext())
-    home = Scenario().arm_positions if arm_positions is None else arm_positions
+    planning.SetPositions(context, planning.GetModelInstanceByName(ARM_INSTANCE),
+                          Scenario().arm_positions if arm_positions is None else arm_positions)
+    # The whole home configuration (the hand at its default joints too): every try starts
+    # from it, not from what the previous try's planners left in the context.
+    q_home = planning.GetPositions(context)
     reasons = [] if reasons is None else reasons
     for attempt, pregrasp in enumerate(pregrasps[:max_attempts], start=1):
         # Each finger is put clear on its own (``ArrivalFingers``): an opened finger can swing
@@ -105,7 +109,7 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
                  else ("own fingers",))
         all_opened = OpenedFingers(pregrasp.finger_positions, finger_opening)
         for label in tries:
-            planning.SetPositions(context, planning.GetModelInstanceByName(ARM_INSTANCE), home)
+            planning.SetPositions(context, q_home)
             try:
                 fingers = {"all fingers": all_opened,
                            "own fingers": np.asarray(pregrasp.finger_positions)}.get(label)
@@ -118,8 +122,7 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
                         reasons.append(str(e))
                         progress(f"reach: candidate {attempt}: unreachable ({str(e)[:200]})")
                         break
-                    planning.SetPositions(context, planning.GetModelInstanceByName(
-                        ARM_INSTANCE), home)
+                    planning.SetPositions(context, q_home)
                 plan = PlanReach(planning, context, pregrasp.X_WH, fingers, config=config,
                                  seed=seed)
             except UnreachableError as e:

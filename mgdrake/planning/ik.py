@@ -25,6 +25,8 @@ from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE, WRIST_JOINTS
 
 # The UR10e's published reach (1.3 m) plus the forearm and palm of the hand (0.29 m).
 ARM_REACH = 1.3 + 0.29
+# How far beyond a joint limit a fixed finger may lie and still count as at it [rad].
+LIMIT_TOLERANCE = 1e-6
 
 
 class UnreachableError(MgdrakeError, RuntimeError):
@@ -89,17 +91,51 @@ def SolveArmIk(plant: MultibodyPlant, context, X_WH: RigidTransform,
         The plant's full position vector (arm, hand, objects as in ``context``).
 
     Raises:
-        UnreachableError: the target is outside the workspace or no seed found a
-            collision-free solution.
+        UnreachableError: the target is outside the workspace, a finger lies beyond its
+            joint limits, or no seed found a collision-free solution.
     """
     _CheckWorkspace(plant, context, X_WH)
+    q_context = plant.GetPositions(context)
+    try:
+        return _SolveArmIk(plant, context, X_WH, finger_positions, config=config, seed=seed,
+                           q_home=q_context if q_nominal is None else np.asarray(q_nominal),
+                           accept_first=accept_first)
+    finally:
+        # Drake's IK writes every configuration it evaluates into ``context``; a caller's
+        # next solve would start from (and be drawn towards) the last one of this solve.
+        plant.SetPositions(context, q_context)
 
+
+def _FixedFingers(plant: MultibodyPlant, finger_positions: np.ndarray) -> dict[int, float]:
+    """{position index: value} of the finger joints, held within their limits.
+
+    Pre-grasps come from float32 kinematics (DFC, the diffusion sampler) or from a solver
+    with a feasibility tolerance, so a finger at its limit may lie 1e-8 rad beyond it; fixed
+    there, it would contradict the joint-limit bound and make every solve infeasible.
+
+    Raises:
+        UnreachableError: a finger lies further than ``LIMIT_TOLERANCE`` beyond its limits.
+    """
+    hand = plant.GetModelInstanceByName(HAND_INSTANCE)
+    fixed = {}
+    for name, value in zip(HandModel().finger_joints, finger_positions):
+        joint = plant.GetJointByName(name, hand)
+        low, high = joint.position_lower_limits()[0], joint.position_upper_limits()[0]
+        if not low - LIMIT_TOLERANCE <= value <= high + LIMIT_TOLERANCE:
+            raise UnreachableError(f"finger joint {name} is at {value:.4f} rad, outside its "
+                                   f"limits [{low:.4f}, {high:.4f}]")
+        fixed[joint.position_start()] = float(np.clip(value, low, high))
+    return fixed
+
+
+def _SolveArmIk(plant: MultibodyPlant, context, X_WH: RigidTransform,
+                finger_positions: np.ndarray, *, config: IkConfig, seed: int,
+                q_home: np.ndarray, accept_first: bool) -> np.ndarray:
+    """``SolveArmIk`` once the workspace is checked (it changes ``context``)."""
     hand = plant.GetModelInstanceByName(HAND_INSTANCE)
     arm = plant.GetModelInstanceByName(ARM_INSTANCE)
-    q_home = plant.GetPositions(context) if q_nominal is None else np.asarray(q_nominal)
     q_context = plant.GetPositions(context)
-    fixed = {plant.GetJointByName(name, hand).position_start(): value
-             for name, value in zip(HandModel().finger_joints, finger_positions)}
+    fixed = _FixedFingers(plant, finger_positions)
     arm_indices = [plant.get_joint(j).position_start() for j in plant.GetJointIndices(arm)
                    if plant.get_joint(j).num_positions() == 1]
     wrist_indices = [plant.GetJointByName(name, hand).position_start() for name in WRIST_JOINTS]
