@@ -94,9 +94,13 @@ def test_retracted_fingers_back_their_contacts_off_along_the_normals(at_pregrasp
     before = np.concatenate([g.gap for g in geometry])[fingers]
     after = np.concatenate([g.gap for g in PreGraspContactGeometry(planning, moved)])[fingers]
     # Every finger contact leaves its surface by about the 3 mm asked (the damped solve and the
-    # surface's curvature take a little off), and the couplings hold.
+    # surface's curvature take a little off; where a coupled finger has two contacts, the
+    # least-squares compromise moves one of them further), and the couplings hold.
     assert len(before) >= 2
-    np.testing.assert_allclose(after - before, 0.003, atol=0.0012)
+    moved_off = after - before
+    assert moved_off.min() >= 0.003 - 0.0012
+    assert np.median(moved_off) == pytest.approx(0.003, abs=0.0006)
+    assert moved_off.max() <= 2 * 0.003
     for follower, leader, ratio, _ in HandModel().couplings:
         assert retracted[follower] == pytest.approx(ratio * retracted[leader])
     assert not np.allclose(retracted, own)

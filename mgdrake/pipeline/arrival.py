@@ -128,6 +128,10 @@ def CoupledLeastSquaresStep(A: list[np.ndarray], b: np.ndarray,
     return step
 
 
+# Step shares tried, largest first, until one leaves a repelled finger clearer.
+BACKTRACKING = (1.0, 0.5, 0.25)
+
+
 def RepelledFingers(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
                     finger_positions: np.ndarray, *, min_gap: float,
                     iterations: int = 20, max_step_rad: float = 0.1,
@@ -172,22 +176,42 @@ def RepelledFingers(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
                      if f in local]
         q = np.array(q_pregrasp, dtype=float)
         q[columns] = fingers
+        horizon = min_gap + margin
+        # The finger keeps its clearest iterate: a linearised step can overshoot into
+        # another surface.
+        best, best_clearance = q[columns[rows]].copy(), -np.inf
         for _ in range(iterations):
             planning.SetPositions(context, q)
             A, b = [], []
-            for body, p_B, n_W, distance in _NearPairs(planning, context, bodies,
-                                                       min_gap + margin):
+            for body, p_B, n_W, distance in _NearPairs(planning, context, bodies, horizon):
                 J = planning.CalcJacobianTranslationalVelocity(
                     context, JacobianWrtVariable.kQDot, planning.get_body(body).body_frame(),
                     p_B, world, world)[:, columns[rows]]
                 A.append(n_W @ J)
-                b.append(min_gap + margin - distance)
+                b.append(horizon - distance)
+            clearance = horizon - max(b, default=0.0)
+            if clearance > best_clearance:
+                best, best_clearance = q[columns[rows]].copy(), clearance
             if not A or max(b) <= margin:
                 break
             step = CoupledLeastSquaresStep(A, np.array(b), couplings, damping)
             step *= min(1.0, max_step_rad / max(np.abs(step).max(), 1e-12))
-            q[columns[rows]] = np.clip(q[columns[rows]] + step, lower[rows], upper[rows])
-        fingers[rows] = q[columns[rows]]
+            # Halve a step that leaves the finger less clear; where none helps, take the
+            # whole step (the next linearisation may find the way out).
+            for scale in BACKTRACKING:
+                q_try = q.copy()
+                q_try[columns[rows]] = np.clip(q[columns[rows]] + scale * step, lower[rows],
+                                               upper[rows])
+                if _BodiesClearance(planning, context, q_try, bodies, horizon) > clearance:
+                    break
+            else:
+                q_try[columns[rows]] = np.clip(q[columns[rows]] + step, lower[rows],
+                                               upper[rows])
+            q = q_try
+        planning.SetPositions(context, q)
+        if _BodiesClearance(planning, context, q, bodies, horizon) > best_clearance:
+            best = q[columns[rows]].copy()
+        fingers[rows] = best
     planning.SetPositions(context, q_pregrasp)
     return fingers
 
@@ -261,10 +285,15 @@ def FreeFingers(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
 
 
 def ArrivalFingers(planning: MultibodyPlant, context, pregrasp: PreGrasp,
-                   finger_opening: float, *, ik: IkConfig, seed: int) -> np.ndarray:
+                   finger_opening: float, *, ik: IkConfig, seed: int
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """Where a reach to ``pregrasp`` leaves the fingers: ``FreeFingers`` over
     ``ArrivalCandidates``, at an arm configuration that puts the palm at the pre-grasp
     (solved with every finger opened, or else with the grasp's own).
+
+    Returns:
+        (the 22 finger joints, the plant's positions they were chosen at): the planner's
+        IK for the arrival may start from the latter (``PlanReach``'s ``goal_start``).
 
     Raises:
         UnreachableError: no arm configuration puts the palm there with either hand.
@@ -276,7 +305,7 @@ def ArrivalFingers(planning: MultibodyPlant, context, pregrasp: PreGrasp,
         q = SolveArmIk(planning, context, pregrasp.X_WH, pregrasp.finger_positions,
                        config=ik, seed=seed)
     return FreeFingers(planning, context, q, pregrasp.finger_positions,
-                       ArrivalCandidates(planning, context, q, pregrasp, finger_opening))
+                       ArrivalCandidates(planning, context, q, pregrasp, finger_opening)), q
 
 
 def _BodiesClearance(planning: MultibodyPlant, context, q: np.ndarray, bodies: set,

@@ -110,13 +110,15 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
         all_opened = OpenedFingers(pregrasp.finger_positions, finger_opening)
         for label in tries:
             planning.SetPositions(context, q_home)
+            goal_start = None
             try:
                 fingers = {"all fingers": all_opened,
                            "own fingers": np.asarray(pregrasp.finger_positions)}.get(label)
                 if label == "per finger":
                     try:
-                        fingers = ArrivalFingers(planning, context, pregrasp, finger_opening,
-                                                 ik=config.ik, seed=seed)
+                        fingers, goal_start = ArrivalFingers(planning, context, pregrasp,
+                                                             finger_opening, ik=config.ik,
+                                                             seed=seed)
                     except UnreachableError as e:
                         # Neither hand has an arm configuration: the others' IK would fail too.
                         reasons.append(str(e))
@@ -124,7 +126,7 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
                         break
                     planning.SetPositions(context, q_home)
                 plan = PlanReach(planning, context, pregrasp.X_WH, fingers, config=config,
-                                 seed=seed)
+                                 seed=seed, goal_start=goal_start)
             except UnreachableError as e:
                 reasons.append(str(e))
                 progress(f"reach: candidate {attempt}, {label}: unreachable "

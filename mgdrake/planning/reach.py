@@ -182,7 +182,7 @@ def _MinimumDistanceAlong(plant: MultibodyPlant, context, trajectory, samples: i
 
 def PlanReach(plant: MultibodyPlant, context, X_WH: RigidTransform,
               finger_positions: np.ndarray, *, config: ReachConfig = ReachConfig(),
-              seed: int = 0) -> ReachPlan:
+              seed: int = 0, goal_start: np.ndarray | None = None) -> ReachPlan:
     """Plans home -> approach -> pre-grasp for a planning plant (objects welded).
 
     Args:
@@ -192,6 +192,10 @@ def PlanReach(plant: MultibodyPlant, context, X_WH: RigidTransform,
         finger_positions: the pre-grasp's 22 finger joints (HandModel order).
         config: planner settings.
         seed: IK seed.
+        goal_start: an arm configuration already found at ``X_WH`` (another hand's IK):
+            the pre-grasp's IK starts there, and solves from home only if that fails. From
+            home, the seeds that succeed may all lie on another branch of the arm (one
+            measured 3.2 rad from home at the shoulder), whose path then fails.
 
     Returns:
         The plan.
@@ -207,7 +211,16 @@ def PlanReach(plant: MultibodyPlant, context, X_WH: RigidTransform,
     index = {n: plant.GetJointByName(n, hand).position_start() for n in hand_model.finger_joints}
     couplings = [(index[hand_model.finger_joints[f]], index[hand_model.finger_joints[l]], r)
                  for f, l, r, _ in hand_model.couplings]
-    q_goal = SolveArmIk(plant, context, X_WH, finger_positions, config=config.ik, seed=seed)
+    q_goal = None
+    if goal_start is not None:
+        try:
+            q_goal = SolveArmIk(plant, context, X_WH, finger_positions, config=config.ik,
+                                seed=seed, q_nominal=goal_start, accept_first=True)
+        except UnreachableError:
+            pass
+    if q_goal is None:
+        q_goal = SolveArmIk(plant, context, X_WH, finger_positions, config=config.ik,
+                            seed=seed)
     # Back off along the back of the hand (+y of the palm frame; the palm faces -y).
     X_WA = X_WH @ RigidTransform([0.0, config.approach_offset, 0.0])
     X_WC = X_WH @ RigidTransform([0.0, config.contact_offset, 0.0])
