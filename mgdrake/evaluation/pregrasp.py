@@ -207,10 +207,10 @@ def _Joints(pregrasps: list[PreGrasp]) -> list[list[float]]:
 
 def _EvaluateScene(setting: str, i: int, combination, *, scene_seed: int, sample_seed: int,
                    grasps: int, sampler, hand: HandModel, refiner, program_workers: int,
-                   hold: HoldTestConfig | None, hold_workers: int, pregrasps_dir: Path | None
-                   ) -> dict:
+                   hold: HoldTestConfig | None, pregrasps_dir: Path | None) -> dict:
     """One placement's record: what was proposed and measured, before and after the program
-    (JSON-ready, so that a later run can resume from it)."""
+    (JSON-ready, so that a later run can resume from it). The program and the hold tests
+    share ``program_workers``."""
     scene = SampleTabletopScene(list(combination), seed=scene_seed)
     start = time.perf_counter()
     proposed = sampler.sample(scene, grasps, seed=sample_seed)
@@ -234,7 +234,7 @@ def _EvaluateScene(setting: str, i: int, combination, *, scene_seed: int, sample
     if pregrasps_dir is not None and solved:
         SavePreGrasps(pregrasps_dir / f"{setting}_{i:03d}.yaml", solved)
     if hold is not None:
-        held = RunHoldTests(solved, config=hold, workers=hold_workers) if solved else []
+        held = RunHoldTests(solved, config=hold, workers=program_workers) if solved else []
         record["hold_directions"] = [r.directions_held for r in held]
         record["hold"] = [bool(r.hold) for r in held]
     return record
@@ -289,7 +289,6 @@ def _EvaluateSetting(setting: str, s_index: int, *, sampler, hand: HandModel, re
                 sample_seed=seed * 7_919 + 1_009 * s_index + i, grasps=grasps_per_scene,
                 sampler=sampler, hand=hand,
                 refiner=refiner, program_workers=program_workers, hold=hold,
-                hold_workers=program_workers,
                 pregrasps_dir=records_dir.parent / "pregrasps" if records_dir else None)
             if path is not None:
                 AtomicWrite(path, json.dumps(Stamped({"request": key, "record": record},

@@ -210,17 +210,18 @@ def ProposePreGrasps(scene: TabletopScene, *, config: ProposalConfig = ProposalC
     """
     candidates: list[PreGrasp] = []
     info: dict = {}
+    lifting = 0  # candidates so far that survive the program and lift in their trial
     for attempt in range(max(1, config.attempts)):
         if attempt:
-            progress(f"attempt {attempt + 1} of {config.attempts}: "
-                     f"{sum(_Lifts(c, config) for c in candidates)} of the "
+            progress(f"attempt {attempt + 1} of {config.attempts}: {lifting} of the "
                      f"{config.min_lifting} candidates needed lift every object; sampling "
                      f"another batch")
         found, more = _ProposeOnce(scene, config, seed + 7919 * attempt, progress)
         info = {k: info.get(k, 0) + v for k, v in more.items()}
         info["attempts"] = attempt + 1
         candidates += found
-        if sum(_Lifts(c, config) for c in candidates) >= config.min_lifting:
+        lifting += sum(_Lifts(c, config) for c in found)
+        if lifting >= config.min_lifting:
             break
     if not candidates:
         raise NoPreGraspError(
