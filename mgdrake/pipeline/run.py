@@ -129,7 +129,10 @@ class SelectionRequest:
         arm_trials: reachable candidates tried in simulation (reach and lift, unperturbed);
             the first that lifts every object is executed (0: the first reachable, untried).
         rounds: with arm trials, proposal batches drawn at most until a candidate lifts
-            every object in all its arm trials.
+            every object in all its arm trials. One round (up to three batches of
+            proposals within it) lifted 88 % of the untuned Syn-Pl trials end to end
+            (benchmarks/RESULTS.md, "Reachable pre-grasps that the IK called
+            unreachable"); a second round costs a whole proposal again.
         robust_trials: with arm trials, perturbed trials of each candidate that lifts
             unperturbed; candidates are ranked by the share that lift every object.
         finger_opening: how far a finger that backing its contacts off does not clear is
@@ -140,7 +143,7 @@ class SelectionRequest:
     """
 
     arm_trials: int = 3
-    rounds: int = 2
+    rounds: int = 1
     robust_trials: int = 0
     finger_opening: float = 0.2
     reach: ReachConfig = field(default_factory=ReachConfig)

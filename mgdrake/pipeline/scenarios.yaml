@@ -20,11 +20,8 @@ Vision:
     cameras: true
 
 # The end-to-end evaluation's pipeline (apps/evaluate.py --end-to-end): no cameras (10x
-# faster), so the controller reads the simulation's object poses, and up to three proposal
-# rounds.
+# faster), so the controller reads the simulation's object poses.
 EndToEnd:
-  selection:
-    rounds: 3
   lift:
     cameras: false
     object_poses: privileged
