@@ -7,7 +7,8 @@ from pydrake.all import RigidTransform, RollPitchYaw
 from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.planning.execute import ExecuteReach
-from mgdrake.planning.ik import UnreachableError
+from mgdrake.planning import ik as ik_module
+from mgdrake.planning.ik import SolveArmIk, UnreachableError
 from mgdrake.planning.planning_plant import MakePlanningPlant
 from mgdrake.planning.reach import PlanReach, ReachConfig
 from mgdrake.planning.timing import TimedPath, TimeLegs
@@ -188,3 +189,26 @@ def test_fingers_that_wrap_their_object_close_onto_the_pregrasp_itself():
     assert plan.contact_clearance == plan.tail_clearance
     np.testing.assert_allclose(plan.trajectory.value(plan.trajectory.end_time())[:, 0],
                                plan.q_goal, atol=1e-6)
+
+
+def test_the_pregrasp_ik_starts_from_a_given_arm_configuration(planning, monkeypatch):
+    """``goal_start`` (the arrival's own IK solution) is where the pre-grasp's IK starts and
+    what it stays near: one solve, on that arm branch, not six from home."""
+    plant, context, scene = planning
+    X_WH = _BesideTheCube(scene)
+    fingers = _Fingers(HandModel(), 0.2)
+    goal_start = SolveArmIk(plant, context, X_WH, np.zeros(22))
+    starts = []
+    solve = ik_module.Solve
+
+    def Recorded(prog, start, options):
+        starts.append(np.array(start))
+        return solve(prog, start, options)
+
+    monkeypatch.setattr(ik_module, "Solve", Recorded)
+    plan = PlanReach(plant, context, X_WH, fingers, goal_start=goal_start)
+    arm = [plant.get_joint(j).position_start()
+           for j in plant.GetJointIndices(plant.GetModelInstanceByName(ARM_INSTANCE))
+           if plant.get_joint(j).num_positions() == 1]
+    np.testing.assert_allclose(starts[0][arm], goal_start[arm])
+    assert np.abs(plan.q_goal[arm] - goal_start[arm]).max() < 0.1
