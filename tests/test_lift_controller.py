@@ -1,5 +1,6 @@
 """Short lift episodes on fixture pre-grasps with the three controllers, and observations."""
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -52,10 +53,14 @@ def test_arm_mounted_hand_lifts_by_differential_ik_and_reports_unreachable_grasp
     task.hand = "arm"
     result = RunLiftEpisode(task)
     assert result.success and result.error is None
-    task = _Task(pregrasps[CUBE_AND_CYLINDER], "squeeze")  # its palm pose is out of the arm's IK
+    # The pair's palm pose lifted 2.5 m past the arm's base: beyond its reach.
+    pair = pregrasps[CUBE_AND_CYLINDER]
+    far = dataclasses.replace(pair, palm_translation=[*pair.palm_translation[:2], 2.5])
+    task = _Task(far, "squeeze")
     task.hand = "arm"
     result = RunLiftEpisode(task)
-    assert not result.success and result.error.startswith("UnreachableError")
+    assert not result.success and result.error.startswith("UnreachableError"), result.error
+    assert "beyond its reach" in result.error
 
 
 def test_controller_is_a_50_hz_discrete_update_and_observations_follow_table_one(pregrasps):

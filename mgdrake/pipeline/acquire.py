@@ -430,6 +430,10 @@ def ReachCorrection(planning: MultibodyPlant, q_end: np.ndarray, pregrasp: PreGr
     fingers = [planning.GetJointByName(name, hand).position_start()
                for name in FingerJointNames()]
     delta[fingers] = np.subtract(corrected.finger_positions, pregrasp.finger_positions)
+    # A finger that arrives at its limit stays there: the grasp's change would carry it
+    # past (1.7e-5 rad past the thumb's on the default scene, which the export refuses).
+    delta = np.clip(q_end + delta, planning.GetPositionLowerLimits(),
+                    planning.GetPositionUpperLimits()) - q_end
     arm_change = np.abs(np.delete(delta, fingers)).max()
     if arm_change > MAX_ARM_CORRECTION_RAD:
         raise UnreachableError(f"the corrected palm pose needs an arm joint to move "
