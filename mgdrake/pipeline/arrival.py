@@ -198,16 +198,13 @@ def RepelledFingers(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
             step *= min(1.0, max_step_rad / max(np.abs(step).max(), 1e-12))
             # Halve a step that leaves the finger less clear; where none helps, take the
             # whole step (the next linearisation may find the way out).
+            tries = []
             for scale in BACKTRACKING:
-                q_try = q.copy()
-                q_try[columns[rows]] = np.clip(q[columns[rows]] + scale * step, lower[rows],
-                                               upper[rows])
-                if _BodiesClearance(planning, context, q_try, bodies, horizon) > clearance:
-                    break
-            else:
-                q_try[columns[rows]] = np.clip(q[columns[rows]] + step, lower[rows],
-                                               upper[rows])
-            q = q_try
+                tries.append(q.copy())
+                tries[-1][columns[rows]] = np.clip(q[columns[rows]] + scale * step,
+                                                   lower[rows], upper[rows])
+            q = next((q_try for q_try in tries if _BodiesClearance(
+                planning, context, q_try, bodies, horizon) > clearance), tries[0])
         planning.SetPositions(context, q)
         if _BodiesClearance(planning, context, q, bodies, horizon) > best_clearance:
             best = q[columns[rows]].copy()
