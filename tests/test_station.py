@@ -2,7 +2,12 @@
 
 import numpy as np
 import pytest
-from pydrake.all import MultibodyPlantConfig, Simulator
+from pydrake.all import (
+    ExternallyAppliedSpatialForce,
+    MultibodyPlantConfig,
+    Simulator,
+    SpatialForce,
+)
 
 from mgdrake.errors import ScenarioError
 from mgdrake.hand.hand_model import HandModel
@@ -94,3 +99,27 @@ def test_scenario_yaml_round_trip_and_errors():
         MakeStation(Scenario(finger_positions=[0.0] * 3))
     with pytest.raises(ScenarioError, match="invalid scenario YAML"):
         Scenario.from_yaml("hand: floating\nno_such_field: 1\n")
+
+
+@pytest.mark.parametrize("hand", ["floating", "arm"])
+def test_the_palm_yields_under_a_push_as_little_on_the_arm_as_on_the_floating_base(hand):
+    # A squeeze whose finger forces do not balance pushes on the palm; a soft arm let it
+    # yield millimetres, which moved the objects out of the grasp. 10 N along each axis
+    # must move the palm less than 1 mm once it settles, on either variant.
+    station = MakeStation(Scenario(hand=hand))
+    plant = station.GetSubsystemByName("plant")
+    palm = plant.GetBodyByName("palm")
+    for axis in np.eye(3):
+        context = station.CreateDefaultContext()
+        FixDesiredStatesToDefaults(station, context)
+        plant_context = plant.GetMyContextFromRoot(context)
+        p0 = plant.EvalBodyPoseInWorld(plant_context, palm).translation()
+        push = ExternallyAppliedSpatialForce()
+        push.body_index = palm.index()
+        push.p_BoBq_B = np.zeros(3)
+        push.F_Bq_W = SpatialForce(np.zeros(3), 10.0 * axis)
+        plant.get_applied_spatial_force_input_port().FixValue(plant_context, [push])
+        Simulator(station, context).AdvanceTo(1.0)
+        moved = plant.EvalBodyPoseInWorld(plant_context, palm).translation() - p0
+        assert moved @ axis > 0  # it was pushed, and yields the way it was pushed
+        assert 1000 * np.linalg.norm(moved) < 1.0, (hand, axis, 1000 * moved)

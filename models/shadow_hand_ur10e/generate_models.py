@@ -158,9 +158,14 @@ UR10E_EFFORT = [330.0, 330.0, 150.0, 56.0, 56.0, 56.0]
 UR10E_LIMITS = [2 * math.pi, 2 * math.pi, math.pi, 2 * math.pi, 2 * math.pi, 2 * math.pi]
 UR10E_MASS = [7.369, 13.051, 3.989, 2.1, 1.98, 0.615]
 UR10E_RADIUS = [0.075, 0.075, 0.06, 0.045, 0.045, 0.045]
-# Position-servo gains for the arm's PD actuators (the real arm runs a stiff joint servo).
-UR10E_KP = [4000.0, 4000.0, 2000.0, 500.0, 500.0, 500.0]
-UR10E_KD = [400.0, 400.0, 200.0, 30.0, 30.0, 30.0]
+# Position-servo gains for the arm's PD actuators. The real arm runs a stiff joint servo; these
+# hold the palm (with the hand's wrist servos at their station gain) at 12-22 kN/m in its
+# softest directions, like the floating hand's base (20 kN/m). A tenth of these gains held it
+# at 1.2-2.3 kN/m, so a squeeze pushed the palm 1-5 mm off its pose and the objects out of
+# the grasp (benchmarks/RESULTS.md, "A stiff arm"). The damping keeps each joint's damping
+# ratio of those gains (scaled by sqrt(10)).
+UR10E_KP = [40000.0, 40000.0, 20000.0, 5000.0, 5000.0, 5000.0]
+UR10E_KD = [1265.0, 1265.0, 632.0, 95.0, 95.0, 95.0]
 
 # Floating base: 3 prismatic + 3 revolute joints, PD actuated (gains measured here, critically
 # damped for the 4.92 kg hand and its ~0.36 kg m^2 inertia about the palm).
