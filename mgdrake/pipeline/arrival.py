@@ -197,7 +197,7 @@ def RepelledFingers(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
             step = CoupledLeastSquaresStep(A, np.array(b), couplings, damping)
             step *= min(1.0, max_step_rad / max(np.abs(step).max(), 1e-12))
             # Halve a step that leaves the finger less clear; where none helps, take the
-            # whole step (the next linearisation may find the way out).
+            # first try, the whole step (the next linearisation may find the way out).
             tries = []
             for scale in BACKTRACKING:
                 tries.append(q.copy())

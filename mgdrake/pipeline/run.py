@@ -156,9 +156,11 @@ class LiftRequest:
     Attributes:
         controller: ``PIPELINE_CONTROLLERS`` (the model-based family, "teacher", "policy").
         policy_checkpoint: a learned controller's checkpoint directory ("": its default).
-        lift_height_m: commanded palm rise [m]. On the default scene the objects rose
-            11.1 / 10.0 cm for 0.15 m and 16.2 / 15.0 cm for 0.20 m: the arm's PD tracking
-            falls short.
+        lift_height_m: commanded palm rise [m]; a lift succeeds with every object 10 cm
+            up. Chosen when the arm's tracking fell short (objects rose 10-11 cm for
+            0.15 m, before the wrist servos were stiffened). The arm now delivers the rise
+            (the palm's median 0.1998 m of 0.20 on the transfer benchmark), and 0.15 m
+            lifted no better on four tuning scenes after the wrist fix.
         cameras: simulate the three RGB-D cameras (needed by the vision policy and by
             estimated object poses).
         object_poses: where the model-based controllers read the objects' poses:
