@@ -14,11 +14,9 @@
 #
 # Tables:
 #   main-job  three runs in a row of the default main job under /usr/bin/time (RESULTS,
-#             "The main job"): with the default proposals (DFC started from diffusion
-#             samples) median 49.2 s wall on an idle 2-core AMD EPYC on 2026-12-24 (the
-#             2e53450 tree with that sampler), each a success with the same heights, cube
-#             20.14 cm, cylinder 19.07 cm; DFC from random starts 35.9 s on that machine
-#             (22.2 s at 539da70 in an earlier session, cube 19.79 cm, cylinder 19.15 cm).
+#             "The main job"): median 29.3 s wall on an idle 2-core AMD EPYC on 2026-12-24
+#             at 6bb20ac (the stiff arm), each a success with the same heights, cube
+#             19.99 cm, cylinder 19.76 cm.
 #   lift      the README's two floating-hand lifting rows: the 40 program-refined pairs x 5
 #             perturbed trials (RESULTS, "Lifting", "On program-refined pre-grasps":
 #             model-based 73.5 %, squeeze 71.5 %, direct 0.5 %) and the 62 unseen-placement
@@ -108,8 +106,8 @@ case "${TABLE}" in
       Step "run${n}" /usr/bin/time -f "%e s wall %U user %S sys %M KB" -o "${OUT}/run${n}_time.txt" \
         "${PYTHON}" apps/plan_and_lift.py --report "${OUT}/run${n}.json"
     done
-    COMPARE=("wall: ${OUT}/run{1,2,3}_time.txt (median of 3) against 49.2 s on an idle 2-core AMD EPYC (benchmarks/data/main_job_diffusion_dfc_2026-12-24/)"
-             "outcome: success and object_heights_m in ${OUT}/run{1,2,3}.json (cube 0.20136, cylinder 0.19071 m, equal in the three runs there)")
+    COMPARE=("wall: ${OUT}/run{1,2,3}_time.txt (median of 3) against 29.3 s on an idle 2-core AMD EPYC (benchmarks/data/reproduce/main-job_2026-12-24_183507/)"
+             "outcome: success and object_heights_m in ${OUT}/run{1,2,3}.json (cube 0.19991, cylinder 0.19764 m, equal in the three runs there)")
     ;;
   lift)
     Step refined env MGDRAKE_TORCH_THREADS=1 "${PYTHON}" apps/evaluate.py --lift --controller all \
