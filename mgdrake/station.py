@@ -35,6 +35,7 @@ from pydrake.all import (
 from pydrake.common.yaml import yaml_dump_typed
 
 from mgdrake.errors import ScenarioError, SimulationDivergedError
+from mgdrake.hand.urdf import LoadUrdf
 from mgdrake.objects import AddObject
 from mgdrake.robot import (
     ARM_INSTANCE,
@@ -44,6 +45,7 @@ from mgdrake.robot import (
     PALM_LINK,
     WRIST_JOINTS,
     AddRobot,
+    HAND_URDF,
     FingerJointNames,
 )
 from mgdrake.scene import TabletopScene
@@ -174,6 +176,38 @@ class GravityFeedforward(LeafSystem):
         self._plant.SetPositionsAndVelocities(self._plant_context, x)
         tau_g = self._plant.CalcGravityGeneralizedForces(self._plant_context)
         output.SetFromVector(-self._B.T @ tau_g)
+
+
+def ServoLagTimes(plant: MultibodyPlant, instance) -> np.ndarray:
+    """How far behind a moving command each of ``instance``'s PD servos runs [s].
+
+    A servo u = kp (q_d - q) + kd (v_d - v) that moves its joint at the commanded speed v_d
+    must also push against the joint's damping b v_d, and the joints coupled to it (the
+    hand's distal J0 follows J1 through a coupler constraint, ratio r, so its damping loads
+    J1 by r^2 b_J0). The PD term supplies that force only from a position error, so the
+    joint trails its command by (b + r^2 b_J0) / kp seconds of travel. The hand's finger
+    servos (kp 1 N m/rad, J1 loaded by 0.2 N m s/rad) trail by 0.1-0.2 s: 6 deg at a
+    closing leg's 30 deg/s. The arm's stiff servos trail by under a millisecond.
+
+    Returns:
+        One lag per actuator of ``instance``, in ``plant.GetJointActuatorIndices(instance)``
+        order [s]. The couplings are the hand URDF's ``<mimic>`` joints, the only
+        model with any.
+    """
+    followers: dict[str, list[tuple[str, float]]] = {}
+    if plant.GetModelInstanceName(instance) == HAND_INSTANCE:
+        for joint in LoadUrdf(HAND_URDF).joints:
+            if joint.mimic is not None:
+                followers.setdefault(joint.mimic[0], []).append((joint.name, joint.mimic[1]))
+    lags = []
+    for index in plant.GetJointActuatorIndices(instance):
+        actuator = plant.get_joint_actuator(index)
+        joint = actuator.joint()
+        damping = joint.default_damping() + sum(
+            ratio ** 2 * plant.GetJointByName(name, instance).default_damping()
+            for name, ratio in followers.get(joint.name(), []))
+        lags.append(damping / actuator.get_controller_gains().p)
+    return np.array(lags)
 
 
 def _SetDefaults(plant: MultibodyPlant, scenario: Scenario, hand_model_instance) -> None:

@@ -3,7 +3,9 @@
 The timed path becomes a cubic-Hermite ``PiecewisePolynomial`` played by a
 ``TrajectorySource``; selector gains route its positions and velocities to the station's
 ``arm.desired_state`` and ``hand.desired_state`` ports (the PD actuators track them, with
-gravity feed-forward). After the motion and a short settle, it reports the palm's arrival
+gravity feed-forward). Each commanded position leads the path by its servo's lag
+(``mgdrake.station.ServoLagTimes``) times the path's speed, so the joints move on the
+planned, collision-checked path rather than behind it. After the motion and a short settle, it reports the palm's arrival
 error and how far each object moved.
 """
 
@@ -22,7 +24,7 @@ from pydrake.all import (
 
 from mgdrake.planning.timing import TimedPath
 from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE
-from mgdrake.station import MakeStation, Scenario
+from mgdrake.station import MakeStation, Scenario, ServoLagTimes
 
 PLAYBACK_RATE_HZ = 100.0  # the played reach's samples (cubic Hermite in between)
 
@@ -36,15 +38,17 @@ class ExecutionResult:
 
 
 def _Selector(planning: MultibodyPlant, station_plant: MultibodyPlant, instance) -> np.ndarray:
-    """Maps planning [q; v] to the desired state [q_d; v_d] of ``instance``'s actuators."""
+    """Maps planning [q; v] to the desired state [q_d; v_d] of ``instance``'s actuators,
+    with q_d = q + lag v: the position leads by each servo's lag (``ServoLagTimes``)."""
     n = planning.num_positions()
     rows = []
     for index in station_plant.GetJointActuatorIndices(instance):
         joint = station_plant.get_joint_actuator(index).joint()
         rows.append(planning.GetJointByName(joint.name()).position_start())
     S = np.zeros((2 * len(rows), 2 * n))
-    for k, i in enumerate(rows):
+    for k, (i, lag) in enumerate(zip(rows, ServoLagTimes(station_plant, instance))):
         S[k, i] = 1.0
+        S[k, n + i] = lag
         S[len(rows) + k, n + i] = 1.0
     return S
 
