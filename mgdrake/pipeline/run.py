@@ -128,6 +128,11 @@ class SelectionRequest:
     Attributes:
         arm_trials: reachable candidates tried in simulation (reach and lift, unperturbed);
             the first that lifts every object is executed (0: the first reachable, untried).
+            One: on the 20 untuned Syn-Pl scenes the first arm trial lifted in 19, and in
+            the twentieth no second or third trial did either, so three trials executed
+            the same candidates and lifted the same trials (benchmarks/RESULTS.md, "Syn-Pl
+            with the servo-lag lead, and one arm trial"). The main job's trial is its
+            execution, reused.
         rounds: with arm trials, proposal batches drawn at most until a candidate lifts
             every object in all its arm trials. One round (up to three batches of
             proposals within it) lifted 88 % of the untuned Syn-Pl trials end to end
@@ -142,7 +147,7 @@ class SelectionRequest:
         reach: the reach planner's settings (``mgdrake.planning.reach.ReachConfig``).
     """
 
-    arm_trials: int = 3
+    arm_trials: int = 1
     rounds: int = 1
     robust_trials: int = 0
     finger_opening: float = 0.2

@@ -9,16 +9,17 @@
 Default: {}
 
 # Three random training objects (DFC gets the larger budget for more than two objects).
-# Batches are drawn until two candidates lift, and a second round follows where every arm
-# trial drops an object: at these settings three objects lift 56 % end to end on ten untuned
-# scenes (benchmarks/RESULTS.md, "Three objects"); one round of single-candidate batches
-# lifted 30 % on ten others.
+# Batches are drawn until two candidates lift, up to three are tried on the arm, and a second
+# round follows where every arm trial drops an object: at these settings three objects lift
+# 56 % end to end on ten untuned scenes (benchmarks/RESULTS.md, "Three objects"); one round
+# of single-candidate batches lifted 30 % on ten others.
 ThreeObjects:
   scene:
     num_objects: 3
   proposal:
     min_lifting: 2
   selection:
+    arm_trials: 3
     rounds: 2
 
 # The vision student lifts, from the cameras' fused point cloud.

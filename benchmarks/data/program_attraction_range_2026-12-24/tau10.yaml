@@ -1,0 +1,1 @@
+attraction_thresholds: [0.01, 0.005, 0.002, 0.001]
