@@ -219,21 +219,12 @@ def test_the_fingers_follow_a_moving_command_on_the_path_not_behind_it(planning)
     # moving command by 0.1-0.2 s of travel: a closing leg's 30 deg/s left the ring finger
     # 6 deg behind its collision-checked path, into an object. The played command leads by
     # that lag (ServoLagTimes), so the joints stay on the path.
-    from pydrake.all import DiagramBuilder, PiecewisePolynomial, Simulator
+    from pydrake.all import PiecewisePolynomial, Simulator
 
-    from mgdrake.planning.execute import AddReachCommands, StationPositions
-    from mgdrake.station import MakeStation, ServoLagTimes
+    from mgdrake.planning.execute import BuildReachPlayback
+    from mgdrake.station import ServoLagTimes
 
     plant, context, scene = planning
-    station = MakeStation(Scenario(hand="arm", scene=scene))
-    station_plant = station.GetSubsystemByName("plant")
-    hand = station_plant.GetModelInstanceByName(HAND_INSTANCE)
-    lags = dict(zip([station_plant.get_joint_actuator(a).name()
-                     for a in station_plant.GetJointActuatorIndices(hand)],
-                    ServoLagTimes(station_plant, hand)))
-    # The coupled J1 carries its distal joint's damping too: twice the lag of J2.
-    assert lags["RFJ1"] == pytest.approx(0.2) and lags["RFJ2"] == pytest.approx(0.1)
-    assert lags["WRJ0"] < 0.01
     # Every finger closes half its range in 1 s (up to 45 deg/s), the arm held still.
     q0 = plant.GetPositions(context)
     q1 = q0.copy()
@@ -244,16 +235,16 @@ def test_the_fingers_follow_a_moving_command_on_the_path_not_behind_it(planning)
         [0.0, 1.0], np.stack([q0, q1], axis=1), zero_end_point_derivatives=True)
     times = np.linspace(0.0, 1.0, 101)
     timed = TimedPath(path=path, t=times, s=times, s_dot=np.ones_like(times))
-    builder = DiagramBuilder()
-    builder.AddNamedSystem("station", station)
-    for port, output in AddReachCommands(builder, station_plant=station_plant,
-                                         planning=plant, timed=timed).items():
-        builder.Connect(output, station.GetInputPort(port))
-    diagram = builder.Build()
-    root = diagram.CreateDefaultContext()
+    diagram, root, station_plant = BuildReachPlayback(Scenario(hand="arm", scene=scene),
+                                                      planning=plant, timed=timed)
     plant_context = station_plant.GetMyContextFromRoot(root)
-    station_plant.SetPositions(plant_context, StationPositions(
-        plant, station_plant, q0, station_plant.GetPositions(plant_context)))
+    hand = station_plant.GetModelInstanceByName(HAND_INSTANCE)
+    lags = dict(zip([station_plant.get_joint_actuator(a).name()
+                     for a in station_plant.GetJointActuatorIndices(hand)],
+                    ServoLagTimes(station_plant, hand)))
+    # The coupled J1 carries its distal joint's damping too: twice the lag of J2.
+    assert lags["RFJ1"] == pytest.approx(0.2) and lags["RFJ2"] == pytest.approx(0.1)
+    assert lags["WRJ0"] < 0.01
     simulator = Simulator(diagram, root)
     worst = 0.0
     for t in np.arange(0.05, 1.2, 0.05):

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.all import (
+    Context,
+    Diagram,
     DiagramBuilder,
     MatrixGain,
     MultibodyPlant,
@@ -124,18 +126,12 @@ def StationPositions(planning: MultibodyPlant, station_plant: MultibodyPlant,
                               q_target=q_station)
 
 
-def ExecuteReach(scenario: Scenario, planning: MultibodyPlant, timed: TimedPath,
-                 X_WH_target, *, settle: float = 0.5,
-                 rate: float = PLAYBACK_RATE_HZ) -> ExecutionResult:
-    """Simulates the timed reach from the path's first configuration.
+def BuildReachPlayback(scenario: Scenario, *, planning: MultibodyPlant, timed: TimedPath,
+                       rate: float = PLAYBACK_RATE_HZ) -> tuple[Diagram, Context, MultibodyPlant]:
+    """The station of ``scenario`` playing the timed reach (``AddReachCommands``).
 
-    Args:
-        scenario: the arm-variant scenario (its scene holds the objects).
-        planning: the planning plant the path was planned with (joint names are matched).
-        timed: the timed joint path.
-        X_WH_target: the pre-grasp palm pose, for the arrival error.
-        settle: simulated time after the motion [s].
-        rate: sampling rate of the played trajectory [Hz].
+    Returns:
+        (the diagram, its context at the path's first configuration, the station's plant).
     """
     builder = DiagramBuilder()
     station = builder.AddNamedSystem("station", MakeStation(scenario))
@@ -149,6 +145,25 @@ def ExecuteReach(scenario: Scenario, planning: MultibodyPlant, timed: TimedPath,
     # Start exactly at the path's first configuration.
     plant.SetPositions(plant_context, StationPositions(
         planning, plant, timed.Position(0.0), plant.GetPositions(plant_context)))
+    return diagram, context, plant
+
+
+def ExecuteReach(scenario: Scenario, planning: MultibodyPlant, timed: TimedPath,
+                 X_WH_target, *, settle: float = 0.5,
+                 rate: float = PLAYBACK_RATE_HZ) -> ExecutionResult:
+    """Simulates the timed reach from the path's first configuration.
+
+    Args:
+        scenario: the arm-variant scenario (its scene holds the objects).
+        planning: the planning plant the path was planned with (joint names are matched).
+        timed: the timed joint path.
+        X_WH_target: the pre-grasp palm pose, for the arrival error.
+        settle: simulated time after the motion [s].
+        rate: sampling rate of the played trajectory [Hz].
+    """
+    diagram, context, plant = BuildReachPlayback(scenario, planning=planning, timed=timed,
+                                                 rate=rate)
+    plant_context = plant.GetMyContextFromRoot(context)
     objects = [plant.GetBodyByName(name) for name in scenario.scene.InstanceNames()]
     before = [plant.EvalBodyPoseInWorld(plant_context, b).translation() for b in objects]
     Simulator(diagram, context).AdvanceTo(timed.duration + settle)
