@@ -42,10 +42,10 @@ from mgdrake.robot import (
     BASE_INSTANCE,
     BASE_JOINTS,
     HAND_INSTANCE,
+    HAND_URDF,
     PALM_LINK,
     WRIST_JOINTS,
     AddRobot,
-    HAND_URDF,
     FingerJointNames,
 )
 from mgdrake.scene import TabletopScene

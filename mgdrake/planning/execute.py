@@ -5,8 +5,8 @@ The timed path becomes a cubic-Hermite ``PiecewisePolynomial`` played by a
 ``arm.desired_state`` and ``hand.desired_state`` ports (the PD actuators track them, with
 gravity feed-forward). Each commanded position leads the path by its servo's lag
 (``mgdrake.station.ServoLagTimes``) times the path's speed, so the joints move on the
-planned, collision-checked path rather than behind it. After the motion and a short settle, it reports the palm's arrival
-error and how far each object moved.
+planned, collision-checked path rather than behind it. After the motion and a short
+settle, ``ExecuteReach`` reports the palm's arrival error and how far each object moved.
 """
 
 from dataclasses import dataclass
