@@ -8,7 +8,8 @@ one written by ``apps/synthesize.py``; ``--per-pair`` caps how many), runs
 ``program.OptimizePreGrasps`` on each and prints one JSON object: per pair and overall, the
 solved fraction, PN (exact, mm) before and after with the fraction of solved grasps at or
 below 0.5 mm, Q1 and contact ratio before and after, and the seconds per grasp (program
-setup and solve; the per-scene plant and SDF grids are built once and reported apart).
+setup and solve; the per-scene plant and SDF grids are built once and reported apart),
+with ``provenance`` (commit, dirty flag, date, machine and its load at the start).
 """
 
 import argparse
@@ -24,6 +25,7 @@ from mgdrake.dataset.store import ReadDataset
 from mgdrake.grasp.pregrasp import PreGraspsFromBatch
 from mgdrake.grasp.program import PreGraspProgram, ProgramConfig
 from mgdrake.hand.hand_model import HandModel
+from mgdrake.provenance import RunProvenance, Stamped
 
 
 def _Stats(results, before, after) -> dict:
@@ -69,6 +71,7 @@ def main() -> None:
     parser.add_argument("--config", help="ProgramConfig YAML file (default: ProgramConfig())")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     args = parser.parse_args()
+    started = RunProvenance()
     torch.set_num_threads(args.threads)
     config = (ProgramConfig.from_yaml(open(args.config).read()) if args.config
               else ProgramConfig())
@@ -101,7 +104,7 @@ def main() -> None:
         "overall": _Stats(*every),
         "per_pair": per_pair,
     }
-    print(json.dumps(out, indent=1))
+    print(json.dumps(Stamped(out, started=started), indent=1))
 
 
 if __name__ == "__main__":
