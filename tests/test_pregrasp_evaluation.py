@@ -57,6 +57,10 @@ def test_the_hold_rate_of_the_solved_pregrasps_and_resuming(grasps, tmp_path):
     again = EvaluatePregrasp("dfc", 2, 0, tmp_path, sampler=sampler, **common)
     assert sampler.calls == 2
     assert again["Gen-Pl"] == report["Gen-Pl"]
+    # ... also from another checkout: DFC reads no checkpoint, so its path is not the request.
+    EvaluatePregrasp("dfc", 2, 0, tmp_path, sampler=sampler, checkpoint_dir=tmp_path / "elsewhere",
+                     **common)
+    assert sampler.calls == 2
     # Another request (three placements; another hold test) proposes again where it differs.
     common["hold"] = HoldTestConfig(directions=["+z"], gravity_s=0.3)
     EvaluatePregrasp("dfc", 3, 0, tmp_path, sampler=sampler, **common)

@@ -65,7 +65,7 @@ from mgdrake.grasp.program import OptimizePreGrasps
 from mgdrake.grasp.proposals import SynthesizePreGrasps
 from mgdrake.grasp.synthesis import SynthesisConfig
 from mgdrake.hand.hand_model import HandModel
-from mgdrake.provenance import RunProvenance, Stamped
+from mgdrake.provenance import FileSha256, RunProvenance, Stamped
 from mgdrake.run_dir import AtomicWrite
 from mgdrake.scene import SampleTabletopScene, TabletopScene
 from systems.hold_test import HoldTestConfig, RunHoldTests
@@ -402,8 +402,11 @@ def EvaluatePregrasp(sampler_kind: str, num_scenes: int, seed: int, out_dir: Pat
     request = {"sampler_kind": sampler_kind, "sampler": type(sampler).__name__,
                "refiner": getattr(getattr(refiner, "func", refiner), "__name__",
                                   type(refiner).__name__),
-               "checkpoint_dir": str(checkpoint_dir), "seed": seed,
-               "grasps_per_scene": grasps_per_scene}
+               # The weights' digest, not the directory's path: a record answers the same
+               # request from any checkout (DFC reads no checkpoint).
+               "checkpoint_sha256": (FileSha256(checkpoint_dir) if sampler_kind != "dfc"
+                                     else None),
+               "seed": seed, "grasps_per_scene": grasps_per_scene}
     for s_index, setting in enumerate(settings):
         report[setting], refiner, reason = _EvaluateSetting(
             setting, s_index, sampler=sampler, hand=hand, refiner=refiner, reason=reason,
