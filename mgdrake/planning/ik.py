@@ -42,15 +42,6 @@ class IkConfig:
         seed_noise: standard deviation of the seed perturbations [rad].
         position_tolerance: allowed palm position error (Euclidean) [m].
         orientation_tolerance: allowed palm orientation error [rad].
-        position_weight: weight of the squared palm position error in the cost [1/m^2].
-        orientation_weight: weight of 1 - cos(palm orientation error) in the cost. The
-            tolerances only bound the error; with the cost's pull towards the home
-            configuration alone every solution lay on their edge (the arm's palm 0.4 mm and
-            0.57 deg off every pre-grasp, where the floating hand is exact: a fingertip
-            10 cm out moves about 1 mm, ``benchmarks/RESULTS.md``). At these weights the
-            cost's gradient at an error of 0.01 mm or 0.2 mrad matches the home pull's at
-            a radian from home, so the palm lands on its target wherever the collision
-            constraint and the joint limits allow it.
         min_distance: signed-distance lower bound between all collision pairs [m]; slightly
             negative so a pre-grasp may touch its objects (within 1 mm).
         influence_distance: pairs farther apart than this are ignored by the constraint [m].
@@ -60,8 +51,6 @@ class IkConfig:
     seed_noise: float = 0.4
     position_tolerance: float = 5e-4
     orientation_tolerance: float = 0.01
-    position_weight: float = 1e5
-    orientation_weight: float = 1e4
     min_distance: float = -0.001
     influence_distance: float = 0.02
 
@@ -165,10 +154,6 @@ def _SolveArmIk(plant: MultibodyPlant, context, X_WH: RigidTransform,
                              X_WH.translation() - box, X_WH.translation() + box)
     ik.AddOrientationConstraint(palm, RotationMatrix(), plant.world_frame(),
                                 X_WH.rotation(), config.orientation_tolerance)
-    ik.AddPositionCost(plant.world_frame(), X_WH.translation(), palm, np.zeros(3),
-                       config.position_weight * np.eye(3))
-    ik.AddOrientationCost(plant.world_frame(), X_WH.rotation(), palm, RotationMatrix(),
-                          config.orientation_weight)
     ik.AddMinimumDistanceLowerBoundConstraint(config.min_distance, config.influence_distance)
     for i in range(plant.num_positions()):
         if i in fixed:
