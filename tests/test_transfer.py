@@ -40,3 +40,15 @@ def test_looking_first_runs_with_the_scenarios_settings_in_the_variants_mode(rea
     plain = ArmTrial("arm", reach, controller=LiftControllerConfig(lift_height_m=0.2),
                      perturbation=None, acquisition=scenario)
     assert "acquisition" not in plain and plain["success"]
+
+
+def test_the_arm_at_the_pregrasp_lifts_without_a_reach(reach):
+    # The bisection variant starts the arm at its IK solution with the grasp's fingers: no
+    # approach, so nothing can be lost in it.
+    out = ArmTrial("arm_at_pregrasp", reach, controller=LiftControllerConfig(lift_height_m=0.2),
+                   perturbation=None)
+    assert out["success"] and out["lost"] == [""]
+    assert "approach" not in out["world_mm"]  # a zero-length phase, as on the floating hand
+    with pytest.raises(ValueError, match="estimated"):
+        ArmTrial("arm_at_pregrasp", reach, perturbation=None,
+                 controller=LiftControllerConfig(object_poses="estimated"))

@@ -15,7 +15,8 @@ import numpy as np
 
 from mgdrake.diffusion.splits import SettingCombinations
 from mgdrake.lifting.controller_config import LiftControllerConfig
-from mgdrake.lifting.perturbation import SamplePerturbation
+from mgdrake.grasp.pregrasp import PreGrasp
+from mgdrake.lifting.perturbation import Perturbation, SamplePerturbation
 from mgdrake.pipeline.acquire import AcquisitionConfig
 from mgdrake.pipeline.run import (
     CachedProposer,
@@ -26,9 +27,12 @@ from mgdrake.pipeline.run import (
     ScenarioProposer,
 )
 from mgdrake.pipeline.simulate import SimulateReachAndLift
+from mgdrake.planning.ik import SolveArmIk
+from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE
+from mgdrake.station import MakeStation
 from mgdrake.torch_threads import UseTorchThreads
 from systems.episode_funnel import PhaseFunnel, PhaseTimes, RecordEpisode
-from systems.lift_episode import BuildLiftEpisode
+from systems.lift_episode import BuildLiftEpisode, EpisodeScenario
 
 # The arm's executions: the reach and the lift in one go ("arm"); a closing leg on the plan
 # after the reach ("arm_close"); closed-loop acquisition: look again, re-plan, close
@@ -36,7 +40,10 @@ from systems.lift_episode import BuildLiftEpisode
 # corrected pre-grasp ("arm_look_first"; mgdrake.pipeline.acquire).
 VARIANT_MODES = {"arm": "off", "arm_close": "close", "arm_acquire": "look_again",
                  "arm_look_first": "look_first"}  # each variant's acquisition mode
-ARM_VARIANTS = tuple(VARIANT_MODES)
+# A bisection, not a pipeline: the arm started at its IK solution for the pre-grasp, with the
+# pre-grasp's fingers and no reach, so the lift is measured without what the reach leaves.
+AT_PREGRASP = "arm_at_pregrasp"
+ARM_VARIANTS = (*VARIANT_MODES, AT_PREGRASP)
 
 # Scene seeds of the transfer benchmark: evaluation scenes are never used to tune a fix;
 # tuning scenes are (neither set overlaps the end-to-end evaluation's or Grasp'Em's seeds).
@@ -165,6 +172,9 @@ def ArmTrial(variant: str, reach, *, controller, perturbation,
     variant's mode)."""
     if variant not in ARM_VARIANTS:
         raise ValueError(f"unknown arm variant '{variant}': use {', '.join(ARM_VARIANTS)}")
+    if variant == AT_PREGRASP:
+        return ArmAtPreGraspTrial(reach.pregrasp, controller=controller,
+                                  perturbation=perturbation)
     config = dataclasses.replace(acquisition or AcquisitionConfig(), mode=VARIANT_MODES[variant])
     # Cameras where something looks: the acquisition, or a controller on estimated poses.
     outcome = SimulateReachAndLift(reach, controller=controller,
@@ -174,3 +184,40 @@ def ArmTrial(variant: str, reach, *, controller, perturbation,
     if outcome.acquisition is not None:
         out["acquisition"] = dataclasses.asdict(outcome.acquisition)
     return out
+
+
+def ArmStartAtPreGrasp(pregrasp: PreGrasp, perturbation: Perturbation | None) -> np.ndarray:
+    """The arm station's positions at the pre-grasp without a reach: the arm's IK solution
+    for the planned scene (the trial's moved objects may leave the fingers no clearance for
+    an IK of their own), with the objects where the trial puts them."""
+    planned = MakeStation(EpisodeScenario(pregrasp, None, hand="arm"))
+    plant = planned.GetSubsystemByName("plant")
+    context = plant.GetMyContextFromRoot(planned.CreateDefaultContext())
+    plant.SetPositions(context, SolveArmIk(plant, context, pregrasp.X_WH,
+                                           pregrasp.finger_positions))
+    moved = MakeStation(EpisodeScenario(pregrasp, perturbation, hand="arm"))
+    moved_plant = moved.GetSubsystemByName("plant")
+    start = moved_plant.CreateDefaultContext()
+    for name in (ARM_INSTANCE, HAND_INSTANCE):
+        moved_plant.SetPositions(start, moved_plant.GetModelInstanceByName(name),
+                                 plant.GetPositions(context, plant.GetModelInstanceByName(name)))
+    return moved_plant.GetPositions(start)
+
+
+def ArmAtPreGraspTrial(pregrasp: PreGrasp, *, controller: LiftControllerConfig,
+                       perturbation: Perturbation | None) -> dict:
+    """The ``arm_at_pregrasp`` variant's funnel: the arm's lift from the pre-grasp itself.
+
+    Raises:
+        ValueError: a controller on estimated poses (this variant has no cameras).
+    """
+    if controller.needs_cameras:
+        raise ValueError(f"the {AT_PREGRASP} variant lifts on the plant's object poses; "
+                         f"its controller reads estimated ones")
+    episode = BuildLiftEpisode(pregrasp=pregrasp, hand="arm", controller=controller,
+                               perturbation=perturbation,
+                               q_start=ArmStartAtPreGrasp(pregrasp, perturbation))
+    return dataclasses.asdict(PhaseFunnel(RecordEpisode(episode), pregrasp, PhaseTimes(
+        approach_end_s=episode.start_s, lift_start_s=episode.start_s,
+        squeeze_s=controller.squeeze_s, lift_s=episode.controller.lift_s,
+        end_s=episode.end_s)))
