@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from mgdrake.diffusion.splits import SettingCombinations
-from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.grasp.pregrasp import PreGrasp
+from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.perturbation import Perturbation, SamplePerturbation
 from mgdrake.pipeline.acquire import AcquisitionConfig
 from mgdrake.pipeline.run import (
