@@ -7,8 +7,8 @@ the pre-grasp's (perturbed) scene with the hand at its palm pose and joints, con
 controller's squeeze-lift-hold timeline and reads the success monitor.
 
 The floating hand is the paper's protocol (the hand is placed at the pre-grasp; no reach).
-The arm variant first solves the UR10e's IK for the palm pose (``mgdrake.planning.ik``) and
-starts the arm there.
+The arm variant first solves the UR10e's IK for the palm pose (``mgdrake.planning.ik``) in the
+planned scene and starts the arm there (``ArmAtPreGraspPositions``).
 
 The ``policy`` controller runs the learned policy instead: ``LiftPolicySystem`` (named
 "lift_policy") built from ``LoadPolicyCheckpoint(task.policy_checkpoint)`` and wired like the
@@ -60,7 +60,7 @@ from mgdrake.planning.driver_joints import LoadDriverJointsConfig
 from mgdrake.planning.execute import AddReachCommands, StationPositions
 from mgdrake.planning.timing import TimedPath
 from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE, PALM_LINK, FingerJointNames
-from mgdrake.station import Scenario
+from mgdrake.station import MakeStation, Scenario
 from systems.lift_controller import LiftController
 from systems.lift_policy import AddLiftPolicy
 from systems.lifting_station import (
@@ -277,10 +277,11 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
 
     The lifting station holds the pre-grasp's scene (moved by ``perturbation``). Without a
     reach the hand starts at the pre-grasp: the floating hand at its palm pose, the arm at
-    the UR10e's IK solution for it. With a reach, the arm and hand start at the path's
-    first configuration and follow it (``PhaseSwitch`` on ``arm.desired_state`` and
-    ``hand.desired_state``) until ``reach.end_s``; the lifter then starts from the reach's
-    end with the pre-grasp's own fingers (the reach may stop short of them).
+    the UR10e's IK solution for it (``ArmAtPreGraspPositions``). With a reach, the arm and
+    hand start at the path's first configuration and follow it (``PhaseSwitch`` on
+    ``arm.desired_state`` and ``hand.desired_state``) until ``reach.end_s``; the lifter
+    then starts from the reach's end with the pre-grasp's own fingers (the reach may stop
+    short of them).
 
     Args:
         pregrasp: the pre-grasp.
@@ -344,7 +345,8 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
         start_s = reach.end_s
     else:
         if q_start is None:
-            q_start = _ArmStart(station, pregrasp) if hand == "arm" else q_default
+            q_start = (ArmAtPreGraspPositions(pregrasp, perturbation) if hand == "arm"
+                       else q_default)
         q_lift = q_start
         start_s = controller.start_time_s
     if hand == "arm" and player is None and policy is None:
@@ -486,12 +488,33 @@ def LoadEpisodePolicy(checkpoint: str | None, *, cameras: bool):
     return policy
 
 
-def _ArmStart(lifting, pregrasp: PreGrasp) -> np.ndarray:
+def ArmAtPreGraspPositions(pregrasp: PreGrasp,
+                           perturbation: Perturbation | None = None) -> np.ndarray:
+    """The arm station's positions with the UR10e at the pre-grasp and no reach: the arm's
+    IK solution for the planned scene, with the objects where ``perturbation`` puts them.
+
+    The IK is solved where the pre-grasp was planned, not in the trial's moved scene: moved
+    objects may leave the fingers no clearance for an IK of their own, and every trial of a
+    pre-grasp then starts the arm at the same configuration.
+
+    Raises:
+        UnreachableError: the arm cannot reach the pre-grasp.
+    """
     from mgdrake.planning.ik import SolveArmIk  # SNOPT only where the arm is used
-    plant = LiftingStationPlant(lifting)
-    diagram_context = lifting.CreateDefaultContext()
-    plant_context = plant.GetMyContextFromRoot(diagram_context)
-    return SolveArmIk(plant, plant_context, pregrasp.X_WH, pregrasp.finger_positions)
+    planned = MakeStation(EpisodeScenario(pregrasp, None, hand="arm"))
+    plant = planned.GetSubsystemByName("plant")
+    context = plant.GetMyContextFromRoot(planned.CreateDefaultContext())
+    plant.SetPositions(context, SolveArmIk(plant, context, pregrasp.X_WH,
+                                           pregrasp.finger_positions))
+    if perturbation is None:
+        return plant.GetPositions(context)
+    moved = MakeStation(EpisodeScenario(pregrasp, perturbation, hand="arm"))
+    moved_plant = moved.GetSubsystemByName("plant")
+    start = moved_plant.CreateDefaultContext()
+    for name in (ARM_INSTANCE, HAND_INSTANCE):
+        moved_plant.SetPositions(start, moved_plant.GetModelInstanceByName(name),
+                                 plant.GetPositions(context, plant.GetModelInstanceByName(name)))
+    return moved_plant.GetPositions(start)
 
 
 def RunLiftEpisode(task: EpisodeTask) -> EpisodeResult:

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from mgdrake.evaluation.transfer import ARM_VARIANTS, ArmTrial
+from mgdrake.evaluation.transfer import ARM_VARIANTS, ArmAtPreGraspTrial, ArmTrial
 from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.pipeline.acquire import AcquisitionConfig
@@ -45,10 +45,22 @@ def test_looking_first_runs_with_the_scenarios_settings_in_the_variants_mode(rea
 def test_the_arm_at_the_pregrasp_lifts_without_a_reach(reach):
     # The bisection variant starts the arm at its IK solution with the grasp's fingers: no
     # approach, so nothing can be lost in it.
-    out = ArmTrial("arm_at_pregrasp", reach, controller=LiftControllerConfig(lift_height_m=0.2),
-                   perturbation=None)
+    controller = LiftControllerConfig(lift_height_m=0.2)
+    out = ArmTrial("arm_at_pregrasp", reach, controller=controller, perturbation=None)
     assert out["success"] and out["lost"] == [""]
     assert "approach" not in out["world_mm"]  # a zero-length phase, as on the floating hand
     with pytest.raises(ValueError, match="estimated"):
         ArmTrial("arm_at_pregrasp", reach, perturbation=None,
                  controller=LiftControllerConfig(object_poses="estimated"))
+    # With a part of the reach's end state put back it starts elsewhere, so the squeeze
+    # leaves the cube elsewhere in the hand; the fixture's grasp still lifts from either.
+    for variant in ("arm_at_pregrasp_arrival", "arm_at_pregrasp_pushed"):
+        spliced = ArmTrial(variant, reach, controller=controller, perturbation=None)
+        assert spliced["success"], variant
+        assert spliced["in_hand_mm"]["squeeze"] != out["in_hand_mm"]["squeeze"], variant
+
+
+def test_an_unknown_part_of_the_reach_state_is_a_clear_error(reach):
+    with pytest.raises(ValueError, match="unknown parts of the reach's end state: .'palm'"):
+        ArmAtPreGraspTrial(reach, controller=LiftControllerConfig(), perturbation=None,
+                           from_reach=("palm",))

@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 
 from mgdrake.diffusion.splits import SettingCombinations
-from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.perturbation import Perturbation, SamplePerturbation
 from mgdrake.pipeline.acquire import AcquisitionConfig
@@ -27,12 +26,10 @@ from mgdrake.pipeline.run import (
     ScenarioProposer,
 )
 from mgdrake.pipeline.simulate import SimulateReachAndLift
-from mgdrake.planning.ik import SolveArmIk
-from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE
-from mgdrake.station import MakeStation
+from mgdrake.robot import HAND_INSTANCE, FingerJointNames
 from mgdrake.torch_threads import UseTorchThreads
 from systems.episode_funnel import PhaseFunnel, PhaseTimes, RecordEpisode
-from systems.lift_episode import BuildLiftEpisode, EpisodeScenario
+from systems.lift_episode import BuildLiftEpisode, ReachPrefix
 
 # The arm's executions: the reach and the lift in one go ("arm"); a closing leg on the plan
 # after the reach ("arm_close"); closed-loop acquisition: look again, re-plan, close
@@ -40,10 +37,13 @@ from systems.lift_episode import BuildLiftEpisode, EpisodeScenario
 # corrected pre-grasp ("arm_look_first"; mgdrake.pipeline.acquire).
 VARIANT_MODES = {"arm": "off", "arm_close": "close", "arm_acquire": "look_again",
                  "arm_look_first": "look_first"}  # each variant's acquisition mode
-# A bisection, not a pipeline: the arm started at its IK solution for the pre-grasp, with the
-# pre-grasp's fingers and no reach, so the lift is measured without what the reach leaves.
-AT_PREGRASP = "arm_at_pregrasp"
-ARM_VARIANTS = (*VARIANT_MODES, AT_PREGRASP)
+# Bisections, not pipelines: the arm started at its IK solution for the pre-grasp with the
+# grasp's fingers and no reach, so the lift is measured without what the reach leaves; then
+# with one part of the reach's end state put back: its fingers (the lift closing them onto
+# the grasp's, as after the reach) or its objects (where the approach and settle left them).
+AT_PREGRASP_VARIANTS = {"arm_at_pregrasp": (), "arm_at_pregrasp_arrival": ("fingers",),
+                        "arm_at_pregrasp_pushed": ("objects",)}
+ARM_VARIANTS = (*VARIANT_MODES, *AT_PREGRASP_VARIANTS)
 
 # Scene seeds of the transfer benchmark: evaluation scenes are never used to tune a fix;
 # tuning scenes are (neither set overlaps the end-to-end evaluation's or Grasp'Em's seeds).
@@ -172,9 +172,9 @@ def ArmTrial(variant: str, reach, *, controller, perturbation,
     variant's mode)."""
     if variant not in ARM_VARIANTS:
         raise ValueError(f"unknown arm variant '{variant}': use {', '.join(ARM_VARIANTS)}")
-    if variant == AT_PREGRASP:
-        return ArmAtPreGraspTrial(reach.pregrasp, controller=controller,
-                                  perturbation=perturbation)
+    if variant in AT_PREGRASP_VARIANTS:
+        return ArmAtPreGraspTrial(reach, controller=controller, perturbation=perturbation,
+                                  from_reach=AT_PREGRASP_VARIANTS[variant])
     config = dataclasses.replace(acquisition or AcquisitionConfig(), mode=VARIANT_MODES[variant])
     # Cameras where something looks: the acquisition, or a controller on estimated poses.
     outcome = SimulateReachAndLift(reach, controller=controller,
@@ -186,37 +186,54 @@ def ArmTrial(variant: str, reach, *, controller, perturbation,
     return out
 
 
-def ArmStartAtPreGrasp(pregrasp: PreGrasp, perturbation: Perturbation | None) -> np.ndarray:
-    """The arm station's positions at the pre-grasp without a reach: the arm's IK solution
-    for the planned scene (the trial's moved objects may leave the fingers no clearance for
-    an IK of their own), with the objects where the trial puts them."""
-    planned = MakeStation(EpisodeScenario(pregrasp, None, hand="arm"))
-    plant = planned.GetSubsystemByName("plant")
-    context = plant.GetMyContextFromRoot(planned.CreateDefaultContext())
-    plant.SetPositions(context, SolveArmIk(plant, context, pregrasp.X_WH,
-                                           pregrasp.finger_positions))
-    moved = MakeStation(EpisodeScenario(pregrasp, perturbation, hand="arm"))
-    moved_plant = moved.GetSubsystemByName("plant")
-    start = moved_plant.CreateDefaultContext()
-    for name in (ARM_INSTANCE, HAND_INSTANCE):
-        moved_plant.SetPositions(start, moved_plant.GetModelInstanceByName(name),
-                                 plant.GetPositions(context, plant.GetModelInstanceByName(name)))
-    return moved_plant.GetPositions(start)
+def ReachEndPositions(reach, *, controller: LiftControllerConfig,
+                      perturbation: Perturbation | None) -> np.ndarray:
+    """The arm station's positions where the reach hands over to the lift: the reach and its
+    settle simulated as the ``arm`` variant's (``ReachPrefix``'s settle), without cameras."""
+    episode = BuildLiftEpisode(pregrasp=reach.pregrasp, hand="arm", controller=controller,
+                               perturbation=perturbation,
+                               reach=ReachPrefix(planning=reach.planning, timed=reach.timed))
+    RecordEpisode(episode, until_s=episode.start_s)
+    return episode.plant.GetPositions(episode.plant.GetMyContextFromRoot(episode.context))
 
 
-def ArmAtPreGraspTrial(pregrasp: PreGrasp, *, controller: LiftControllerConfig,
-                       perturbation: Perturbation | None) -> dict:
-    """The ``arm_at_pregrasp`` variant's funnel: the arm's lift from the pre-grasp itself.
+def ArmAtPreGraspTrial(reach, *, controller: LiftControllerConfig,
+                       perturbation: Perturbation | None,
+                       from_reach: tuple[str, ...] = ()) -> dict:
+    """An ``AT_PREGRASP_VARIANTS`` funnel: the arm's lift from the reach's pre-grasp itself
+    (``ArmAtPreGraspPositions``), with ``from_reach``'s parts of the reach's end state
+    (``ReachEndPositions``) put in the plant's start: "fingers" (the controller still
+    closes onto the grasp's own) and "objects".
 
     Raises:
-        ValueError: a controller on estimated poses (this variant has no cameras).
+        ValueError: a controller on estimated poses (these variants have no cameras), or an
+            unknown part.
     """
     if controller.needs_cameras:
-        raise ValueError(f"the {AT_PREGRASP} variant lifts on the plant's object poses; "
-                         f"its controller reads estimated ones")
+        raise ValueError("the arm-at-pre-grasp variants lift on the plant's object poses; "
+                         "its controller reads estimated ones")
+    unknown = set(from_reach) - {"fingers", "objects"}
+    if unknown:
+        raise ValueError(f"unknown parts of the reach's end state: {sorted(unknown)}; use "
+                         f"'fingers' or 'objects'")
+    pregrasp = reach.pregrasp
     episode = BuildLiftEpisode(pregrasp=pregrasp, hand="arm", controller=controller,
-                               perturbation=perturbation,
-                               q_start=ArmStartAtPreGrasp(pregrasp, perturbation))
+                               perturbation=perturbation)
+    if from_reach:
+        # The plant only: the controller was built on the pre-grasp's start, as after a reach.
+        plant = episode.plant
+        context = plant.GetMyMutableContextFromRoot(episode.context)
+        ended = plant.CreateDefaultContext()
+        plant.SetPositions(ended, ReachEndPositions(reach, controller=controller,
+                                                    perturbation=perturbation))
+        if "fingers" in from_reach:
+            hand = plant.GetModelInstanceByName(HAND_INSTANCE)
+            for name in FingerJointNames():
+                joint = plant.GetJointByName(name, hand)
+                joint.set_angle(context, joint.get_angle(ended))
+        for name in (pregrasp.scene.InstanceNames() if "objects" in from_reach else ()):
+            instance = plant.GetModelInstanceByName(name)
+            plant.SetPositions(context, instance, plant.GetPositions(ended, instance))
     return dataclasses.asdict(PhaseFunnel(RecordEpisode(episode), pregrasp, PhaseTimes(
         approach_end_s=episode.start_s, lift_start_s=episode.start_s,
         squeeze_s=controller.squeeze_s, lift_s=episode.controller.lift_s,
