@@ -35,6 +35,8 @@ from mgdrake.provenance import RunProvenance
 from mgdrake.worker_pool import SpawnedPool
 from systems.episode_funnel import PHASES
 
+INSIDE_MM = 1.0  # a trial whose hand starts deeper than this inside an object is counted
+
 
 def _Plain(value):
     """numpy scalars (and arrays) as plain JSON values."""
@@ -43,6 +45,18 @@ def _Plain(value):
 
 def _Rate(trials: list[dict], hand: str) -> float | None:
     return float(np.mean([t[hand]["success"] for t in trials])) if trials else None
+
+
+def _StartPenetration(funnels: list[dict]) -> dict | None:
+    """How many trials started with the hand over ``INSIDE_MM`` inside an object, and the
+    median of each trial's deepest start penetration; None for records made before the
+    funnel measured it."""
+    deepest = [max(f["start_penetration_mm"]) for f in funnels
+               if f.get("start_penetration_mm")]
+    if not deepest or len(deepest) < len(funnels):
+        return None
+    return {"trials_over_mm": INSIDE_MM, "trials": int(np.sum(np.array(deepest) > INSIDE_MM)),
+            "median_deepest_mm": float(np.median(deepest))}
 
 
 def Summarize(scenes: list[dict]) -> dict:
@@ -74,6 +88,7 @@ def Summarize(scenes: list[dict]) -> dict:
                                                      for t in trials])) if trials else None,
                 "palm_rise_m_median": float(np.median([t[hand]["palm_rise_m"]
                                                        for t in trials])) if trials else None,
+                "start_penetration": _StartPenetration([t[hand] for t in trials]),
             }
         summary[condition] = entry
     return summary

@@ -13,7 +13,11 @@ and the objects at the control rate; ``PhaseFunnel`` turns the samples into, per
   moved that far but did not rise is lost in the lift);
 - during the lift and hold, the palm's position error from its commanded path (the
   desired base or arm joints through the plant's kinematics) and the palm's achieved rise
-  against the commanded one.
+  against the commanded one;
+- how deep the hand is inside each object when the lifter starts: a hand placed at the
+  pre-grasp (the floating hand, the arm started at it) starts inside objects that the
+  trial's perturbation moved, and its contacts push them out at once; a hand that reached
+  them cannot start there.
 """
 
 from dataclasses import dataclass, field
@@ -42,6 +46,8 @@ class EpisodeRecord:
             before the lift starts).
         success: the success monitor's verdict at the end.
         heights_m: each object's final rise [m].
+        start_penetration_mm: per object, the deepest penetration of the hand into it when
+            the lifter starts (``HandPenetrationMm``); empty when the record starts later.
     """
 
     times_s: np.ndarray
@@ -50,6 +56,7 @@ class EpisodeRecord:
     X_WH_commanded: list
     success: bool
     heights_m: list[float]
+    start_penetration_mm: list[float] = field(default_factory=list)
 
 
 @dataclass
@@ -83,6 +90,25 @@ def _CommandedPalm(episode: LiftEpisode, plant_context, scratch) -> RigidTransfo
         PALM_LINK, plant.GetModelInstanceByName(HAND_INSTANCE)))
 
 
+def HandPenetrationMm(episode: LiftEpisode) -> list[float]:
+    """Per object, the deepest penetration of any hand body into it now [mm] (0: none)."""
+    plant = episode.plant
+    plant_context = plant.GetMyContextFromRoot(episode.context)
+    query = plant.get_geometry_query_input_port().Eval(plant_context)
+    inspector = query.inspector()
+    hand = set(plant.GetBodyIndices(plant.GetModelInstanceByName(HAND_INSTANCE)))
+    objects = [body.index() for body in episode.object_bodies]
+    deepest = [0.0] * len(objects)
+    for pair in query.ComputePointPairPenetration():
+        a, b = (plant.GetBodyFromFrameId(inspector.GetFrameId(g)).index()
+                for g in (pair.id_A, pair.id_B))
+        for body, other in ((a, b), (b, a)):
+            if body in objects and other in hand:
+                k = objects.index(body)
+                deepest[k] = max(deepest[k], 1000.0 * pair.depth)
+    return deepest
+
+
 def RecordEpisode(episode: LiftEpisode, *, period_s: float = 0.02,
                   until_s: float | None = None,
                   commanded_from_s: float | None = None) -> EpisodeRecord:
@@ -103,9 +129,12 @@ def RecordEpisode(episode: LiftEpisode, *, period_s: float = 0.02,
     times = np.append(np.arange(start, until_s - 1e-9, period_s), until_s)  # ends at until_s
     X_WH, X_WO, commanded = [], [], []
     from_s = episode.start_s if commanded_from_s is None else commanded_from_s
+    penetration = []
     for k, t in enumerate(times):
         if k:  # the first sample is the start itself: AdvanceTo(start) would take a step
             simulator.AdvanceTo(float(t))
+        if not penetration and start - 1e-9 <= episode.start_s <= t + 1e-9:
+            penetration = HandPenetrationMm(episode)
         X_WH.append(plant.EvalBodyPoseInWorld(plant_context, palm))
         X_WO.append([plant.EvalBodyPoseInWorld(plant_context, b) for b in episode.object_bodies])
         commanded.append(_CommandedPalm(episode, plant_context, scratch)
@@ -113,7 +142,8 @@ def RecordEpisode(episode: LiftEpisode, *, period_s: float = 0.02,
     success = bool(episode.diagram.GetOutputPort("success").Eval(episode.context)[0])
     heights = episode.diagram.GetOutputPort("lift_heights").Eval(episode.context)
     return EpisodeRecord(times_s=times, X_WH=X_WH, X_WO=X_WO, X_WH_commanded=commanded,
-                         success=success, heights_m=[float(h) for h in heights])
+                         success=success, heights_m=[float(h) for h in heights],
+                         start_penetration_mm=penetration)
 
 
 def ConcatenateRecords(first: EpisodeRecord, second: EpisodeRecord) -> EpisodeRecord:
@@ -123,7 +153,8 @@ def ConcatenateRecords(first: EpisodeRecord, second: EpisodeRecord) -> EpisodeRe
         times_s=np.concatenate([first.times_s, second.times_s[1:]]),
         X_WH=first.X_WH + second.X_WH[1:], X_WO=first.X_WO + second.X_WO[1:],
         X_WH_commanded=first.X_WH_commanded + second.X_WH_commanded[1:],
-        success=second.success, heights_m=second.heights_m)
+        success=second.success, heights_m=second.heights_m,
+        start_penetration_mm=second.start_penetration_mm or first.start_penetration_mm)
 
 
 @dataclass
@@ -142,6 +173,8 @@ class Funnel:
         palm_error_mm: the palm's largest and mean distance from its commanded position
             during the lift and hold [mm].
         palm_rise_m: the palm's rise from the squeeze's end to the episode's end [m].
+        start_penetration_mm: per object, how deep the hand was inside it when the lifter
+            started [mm] (``EpisodeRecord``'s).
     """
 
     success: bool
@@ -153,6 +186,7 @@ class Funnel:
     lost: list[str] = field(default_factory=list)
     palm_error_mm: dict = field(default_factory=dict)
     palm_rise_m: float = 0.0
+    start_penetration_mm: list[float] = field(default_factory=list)
 
 
 def PhaseFunnel(record: EpisodeRecord, pregrasp: PreGrasp, phases: PhaseTimes, *,
@@ -172,7 +206,8 @@ def PhaseFunnel(record: EpisodeRecord, pregrasp: PreGrasp, phases: PhaseTimes, *
 
     X_HO_planned, X_HO_executed = InHand(pregrasp), InHand(executed or pregrasp)
     start = record.X_WO[0]
-    funnel = Funnel(success=record.success, heights_m=record.heights_m)
+    funnel = Funnel(success=record.success, heights_m=record.heights_m,
+                    start_penetration_mm=list(record.start_penetration_mm))
     ends = phases.Ends()
     index = {name: int(np.searchsorted(record.times_s, t - 1e-9)) for name, t in ends.items()}
     # A phase is present when it lasts: the floating hand has no approach and no settle.

@@ -8,6 +8,7 @@ from pydrake.all import RigidTransform, RotationMatrix
 
 from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.lifting.controller_config import LiftControllerConfig
+from mgdrake.lifting.perturbation import Perturbation
 from systems.episode_funnel import EpisodeRecord, PhaseFunnel, PhaseTimes, RecordEpisode
 from systems.lift_episode import BuildLiftEpisode
 
@@ -57,3 +58,20 @@ def test_an_object_turned_in_place_shows_in_the_rotation_not_the_distance():
     assert funnel.in_hand_deg["squeeze"][0] == pytest.approx(0.0, abs=1e-6)
     assert funnel.in_hand_deg["hold"][0] == pytest.approx(30.0, abs=1e-6)
     assert funnel.in_hand_mm["hold"][0] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_a_hand_placed_at_the_pregrasp_starts_inside_an_object_the_trial_moved():
+    # The cube moved 5 mm (the protocol's largest move) along x and y in turn: the enclosing
+    # fingers on one side then start inside it; unperturbed they rest on its surface.
+    cube = LoadPreGrasps(FIXTURE)[0]
+    placed = RecordEpisode(BuildLiftEpisode(pregrasp=cube, hand="floating",
+                                            controller=CONTROLLER), until_s=0.0)
+    assert len(placed.start_penetration_mm) == 1 and placed.start_penetration_mm[0] < 1.0
+    deepest = 0.0
+    for offset in ([0.005, 0.0], [-0.005, 0.0], [0.0, 0.005], [0.0, -0.005]):
+        moved = Perturbation(offsets_m=[offset], yaws_deg=[0.0], mass_scale=[1.0])
+        record = RecordEpisode(BuildLiftEpisode(pregrasp=cube, hand="floating",
+                                                controller=CONTROLLER, perturbation=moved),
+                               until_s=0.0)
+        deepest = max(deepest, record.start_penetration_mm[0])
+    assert deepest > 2.0
