@@ -33,6 +33,7 @@ from mgdrake.grasp.pregrasp import PreGrasp
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.lifting.contacts import CachedHandModel, LinkFinger, PreGraspContactGeometry
 from mgdrake.planning.ik import IkConfig, SolveArmIk, UnreachableError
+from mgdrake.planning.planning_plant import HandSelfClearance
 from mgdrake.robot import HAND_INSTANCE
 
 RETRACTS_M = (0.003, 0.0015)  # normal back-offs, the first candidates tried [m]
@@ -250,10 +251,17 @@ def ArrivalCandidates(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
 
 def FreeFingers(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
                 finger_positions: np.ndarray, candidates: list[np.ndarray], *,
-                min_gap: float = ARRIVAL_GAP_M) -> np.ndarray:
+                min_gap: float = ARRIVAL_GAP_M,
+                self_clearance: float | None = None) -> np.ndarray:
     """The pre-grasp's fingers, each taken from the first of ``candidates`` at which that
     finger alone stays ``min_gap`` clear of the objects and the table; a finger clear at
     none of them keeps the pre-grasp's joints.
+
+    With a ``self_clearance`` a candidate must also keep the finger that far from the rest
+    of the hand (the fingers chosen before it where they were put), or no closer than its
+    own grasp joints come: a finger moved clear of its object on its own can swing into a
+    neighbour (tuning scene 33's ring finger went 2.7 mm into the middle one,
+    ``benchmarks/RESULTS.md``).
 
     Args:
         planning: the planning plant.
@@ -262,19 +270,39 @@ def FreeFingers(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
         finger_positions: the pre-grasp's 22 finger joints (HandModel order).
         candidates: 22-joint finger configurations, preferred first.
         min_gap: the clearance a finger needs to count as clear [m].
+        self_clearance: the finger's clearance from the rest of the hand [m]; None: none
+            asked (the fingers may end inside each other).
     """
     hand_model = CachedHandModel()
     hand = planning.GetModelInstanceByName(HAND_INSTANCE)
     fingers = np.array(finger_positions, dtype=float)
+    all_joints = [planning.GetJointByName(name, hand) for name in hand_model.finger_joints]
+    if self_clearance is not None and not np.all(np.isfinite(fingers)):
+        raise ValueError("FreeFingers: a self clearance needs every finger's own joints")
     for prefix in dict.fromkeys(name[:2] for name in hand_model.finger_joints):
         rows = [i for i, name in enumerate(hand_model.finger_joints) if name.startswith(prefix)]
         joints = [planning.GetJointByName(hand_model.finger_joints[i], hand) for i in rows]
         bodies = {joint.child_body().index() for joint in joints}
-        for candidate in candidates:
+        links = {planning.get_body(b).name() for b in bodies}
+
+        def At(finger: np.ndarray) -> np.ndarray:
+            # This finger at ``finger``; for the self check, the others where chosen so far.
             q = np.array(q_pregrasp, dtype=float)
+            if self_clearance is not None:
+                for i, joint in enumerate(all_joints):
+                    q[joint.position_start()] = fingers[i]
             for i, joint in zip(rows, joints):
-                q[joint.position_start()] = candidate[i]
-            if _BodiesClearance(planning, context, q, bodies, min_gap) >= min_gap:
+                q[joint.position_start()] = finger[i]
+            return q
+
+        horizon = max(self_clearance or 0.0, 0.0)
+        apart = (None if self_clearance is None else min(
+            self_clearance, HandSelfClearance(At(fingers), links=links, horizon=horizon)))
+        for candidate in candidates:
+            q = At(candidate)
+            if _BodiesClearance(planning, context, q, bodies, min_gap) >= min_gap and (
+                    apart is None
+                    or HandSelfClearance(q, links=links, horizon=horizon) >= apart):
                 fingers[rows] = candidate[rows]
                 break
     planning.SetPositions(context, q_pregrasp)
@@ -282,11 +310,12 @@ def FreeFingers(planning: MultibodyPlant, context, q_pregrasp: np.ndarray,
 
 
 def ArrivalFingers(planning: MultibodyPlant, context, pregrasp: PreGrasp,
-                   finger_opening: float, *, ik: IkConfig, seed: int
-                   ) -> tuple[np.ndarray, np.ndarray]:
+                   finger_opening: float, *, ik: IkConfig, seed: int,
+                   self_clearance: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Where a reach to ``pregrasp`` leaves the fingers: ``FreeFingers`` over
     ``ArrivalCandidates``, at an arm configuration that puts the palm at the pre-grasp
-    (solved with every finger opened, or else with the grasp's own).
+    (solved with every finger opened, or else with the grasp's own). ``self_clearance``:
+    ``FreeFingers``'.
 
     Returns:
         (the 22 finger joints, the plant's positions they were chosen at): the planner's
@@ -302,7 +331,8 @@ def ArrivalFingers(planning: MultibodyPlant, context, pregrasp: PreGrasp,
         q = SolveArmIk(planning, context, pregrasp.X_WH, pregrasp.finger_positions,
                        config=ik, seed=seed)
     return FreeFingers(planning, context, q, pregrasp.finger_positions,
-                       ArrivalCandidates(planning, context, q, pregrasp, finger_opening)), q
+                       ArrivalCandidates(planning, context, q, pregrasp, finger_opening),
+                       self_clearance=self_clearance), q
 
 
 def _BodiesClearance(planning: MultibodyPlant, context, q: np.ndarray, bodies: set,

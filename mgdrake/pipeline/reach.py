@@ -116,9 +116,9 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
                            "own fingers": np.asarray(pregrasp.finger_positions)}.get(label)
                 if label == "per finger":
                     try:
-                        fingers, goal_start = ArrivalFingers(planning, context, pregrasp,
-                                                             finger_opening, ik=config.ik,
-                                                             seed=seed)
+                        fingers, goal_start = ArrivalFingers(
+                            planning, context, pregrasp, finger_opening, ik=config.ik,
+                            seed=seed, self_clearance=config.hand_self_clearance)
                     except UnreachableError as e:
                         # Neither hand has an arm configuration: the others' IK would fail too.
                         reasons.append(str(e))

@@ -38,6 +38,7 @@ from pydrake.all import (
 
 from mgdrake.hand.hand_model import HandModel
 from mgdrake.planning.ik import IkConfig, SolveArmIk, UnreachableError
+from mgdrake.planning.planning_plant import HandSelfClearance, HandSelfPlant
 from mgdrake.robot import HAND_INSTANCE
 
 
@@ -70,6 +71,10 @@ class ReachConfig:
         min_duration, max_duration: bounds on each leg's duration [s].
         path_check_tolerance: how far below the clearance the densely checked path may dip
             between the optimiser's collision samples [m].
+        hand_self_clearance: how close the hand's links may come to each other along a leg
+            (``MakeHandSelfPlant``), or as close as the leg's ends come if that is closer:
+            grasps whose fingers touch each other keep their reach [m]; None: no bound (the
+            fingers may pass through each other).
         ik: the IK settings of the approach and pre-grasp configurations.
     """
 
@@ -85,6 +90,7 @@ class ReachConfig:
     min_duration: float = 0.5
     max_duration: float = 8.0
     path_check_tolerance: float = 0.002
+    hand_self_clearance: float | None = None
     ik: IkConfig = field(default_factory=IkConfig)
 
 
@@ -106,7 +112,9 @@ def _Leg(plant: MultibodyPlant, context, q_start: np.ndarray, q_end: np.ndarray,
          clearance: float, config: ReachConfig, couplings: list[tuple[int, int, float]],
          funnel: tuple[float, float] | None = None):
     """One B-spline leg; ``funnel`` (share, bound): a different bound over its first share,
-    falling to ``clearance`` over the rest (``_SampleBound``)."""
+    falling to ``clearance`` over the rest (``_SampleBound``). With a
+    ``hand_self_clearance`` the hand's links keep it from each other at the same samples
+    (or as close as the leg's ends come)."""
     nq = plant.num_positions()
     trajopt = KinematicTrajectoryOptimization(nq, config.num_control_points)
     prog = trajopt.get_mutable_prog()
@@ -126,12 +134,22 @@ def _Leg(plant: MultibodyPlant, context, q_start: np.ndarray, q_end: np.ndarray,
         for k in range(control.shape[1]):
             prog.AddLinearEqualityConstraint(control[follower, k] - ratio * control[leader, k], 0)
     constraints = {}  # one per distinct bound: the funnel's samples share theirs
+    apart = None
+    if config.hand_self_clearance is not None:
+        _, self_plant, self_context = HandSelfPlant()
+        horizon = max(config.hand_self_clearance, 0.0)
+        self_bound = min(config.hand_self_clearance,
+                         *(HandSelfClearance(q, horizon=horizon) for q in (q_start, q_end)))
+        apart = MinimumDistanceLowerBoundConstraint(self_plant, self_bound, self_context,
+                                                    None, 0.01)
     for s in np.linspace(0, 1, config.collision_samples)[1:-1]:
         bound = _SampleBound(s, clearance, funnel)
         if bound not in constraints:
             constraints[bound] = MinimumDistanceLowerBoundConstraint(plant, bound, context,
                                                                      None, 0.02)
         trajopt.AddPathPositionConstraint(constraints[bound], s)
+        if apart is not None:
+            trajopt.AddPathPositionConstraint(apart, s)
     bounds = [clearance] if funnel is None else [clearance, funnel[1]]
     guess = BsplineTrajectory(trajopt.basis(),
                               np.linspace(q_start, q_end, config.num_control_points).T)
@@ -152,6 +170,13 @@ def _Leg(plant: MultibodyPlant, context, q_start: np.ndarray, q_end: np.ndarray,
     if worst < min(bounds) - config.path_check_tolerance:
         raise UnreachableError(f"the optimised path passes {-worst * 1000:.1f} mm into an "
                                f"obstacle between its collision samples")
+    if apart is None:
+        return trajectory
+    closest = _MinimumDistanceAlong(self_plant, self_context, trajectory,
+                                    5 * config.collision_samples)
+    if closest < self_bound - config.path_check_tolerance:
+        raise UnreachableError(f"the optimised path passes the fingers {-closest * 1000:.1f} "
+                               f"mm into each other between its collision samples")
     return trajectory
 
 
