@@ -7,11 +7,12 @@ geometry, so the plant's positions are exactly the 6 arm joints and the 24 hand 
 The hand's collisions with itself are filtered out by default: the open hand's fingers are
 2 mm apart, which would cap every clearance bound of the planners at 2 mm, while what the
 reach must keep its distance from is the objects (whose placement is uncertain by a few
-millimetres) and the table. The fingers are kept from passing through each other by a bound
-of its own, on ``MakeHandSelfPlant``'s plant: a path between two configurations free of
-self-contact need not be (a planned reach passed the middle and ring fingers' proximal
-phalanges 5.9 mm through each other, and in simulation they pushed each other 0.2 rad off
-the path, into an object; ``benchmarks/RESULTS.md``).
+millimetres) and the table. A bound of its own, on ``MakeHandSelfPlant``'s plant, can keep
+the fingers from passing through each other (``ReachConfig.hand_self_clearance``, off by
+default): a path between two configurations free of self-contact need not be, and fingers
+chosen one by one need not be either (a planned reach passed the middle and ring fingers'
+proximal phalanges 5.9 mm through each other, and in simulation they pushed each other 0.2
+rad off the path, into an object; ``benchmarks/RESULTS.md``).
 """
 
 import functools
