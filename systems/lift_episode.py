@@ -345,7 +345,7 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
         start_s = reach.end_s
     else:
         if q_start is None:
-            q_start = (ArmAtPreGraspPositions(pregrasp, perturbation) if hand == "arm"
+            q_start = (ArmAtPreGraspPositions(pregrasp, plant) if hand == "arm"
                        else q_default)
         q_lift = q_start
         start_s = controller.start_time_s
@@ -488,10 +488,9 @@ def LoadEpisodePolicy(checkpoint: str | None, *, cameras: bool):
     return policy
 
 
-def ArmAtPreGraspPositions(pregrasp: PreGrasp,
-                           perturbation: Perturbation | None = None) -> np.ndarray:
-    """The arm station's positions with the UR10e at the pre-grasp and no reach: the arm's
-    IK solution for the planned scene, with the objects where ``perturbation`` puts them.
+def ArmAtPreGraspPositions(pregrasp: PreGrasp, plant: MultibodyPlant) -> np.ndarray:
+    """An arm station plant's default positions (its objects where its scenario puts them)
+    with the UR10e and hand at the pre-grasp: the arm's IK solution for the planned scene.
 
     The IK is solved where the pre-grasp was planned, not in the trial's moved scene: moved
     objects may leave the fingers no clearance for an IK of their own, and every trial of a
@@ -502,19 +501,15 @@ def ArmAtPreGraspPositions(pregrasp: PreGrasp,
     """
     from mgdrake.planning.ik import SolveArmIk  # SNOPT only where the arm is used
     planned = MakeStation(EpisodeScenario(pregrasp, None, hand="arm"))
-    plant = planned.GetSubsystemByName("plant")
-    context = plant.GetMyContextFromRoot(planned.CreateDefaultContext())
-    plant.SetPositions(context, SolveArmIk(plant, context, pregrasp.X_WH,
-                                           pregrasp.finger_positions))
-    if perturbation is None:
-        return plant.GetPositions(context)
-    moved = MakeStation(EpisodeScenario(pregrasp, perturbation, hand="arm"))
-    moved_plant = moved.GetSubsystemByName("plant")
-    start = moved_plant.CreateDefaultContext()
+    planned_plant = planned.GetSubsystemByName("plant")
+    solved = planned_plant.GetMyContextFromRoot(planned.CreateDefaultContext())
+    planned_plant.SetPositions(solved, SolveArmIk(planned_plant, solved, pregrasp.X_WH,
+                                                  pregrasp.finger_positions))
+    start = plant.CreateDefaultContext()
     for name in (ARM_INSTANCE, HAND_INSTANCE):
-        moved_plant.SetPositions(start, moved_plant.GetModelInstanceByName(name),
-                                 plant.GetPositions(context, plant.GetModelInstanceByName(name)))
-    return moved_plant.GetPositions(start)
+        plant.SetPositions(start, plant.GetModelInstanceByName(name), planned_plant.GetPositions(
+            solved, planned_plant.GetModelInstanceByName(name)))
+    return plant.GetPositions(start)
 
 
 def RunLiftEpisode(task: EpisodeTask) -> EpisodeResult:
