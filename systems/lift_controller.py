@@ -22,6 +22,16 @@ not once per step). Three behaviours, chosen by ``LiftControllerConfig.controlle
   the QP forces alone lifted fewer pre-grasps than the plain squeeze). All ramp in over
   ``squeeze_s``; then the palm rises while the QP keeps holding.
 
+With a ``closing_lead_s``, whatever the law, the squeeze's first ``closing_lead_s`` lead the
+finger targets beyond the pre-grasp's joints by a multiple of each finger's distance from
+them, as measured at the squeeze's start (``ClosingLeadGains``; beyond a deadband of
+``LEAD_DEADBAND_RAD``): the soft finger servos (0.1-0.2 s of lag) then cover that distance
+in ``closing_lead_s``, together. On the floating hand, which starts at the pre-grasp, the
+lead is zero. After a reach, whose fingers arrive 1.5-3 mm off their contacts, fingers that
+close on the plain step meet their objects one after another, and a round object can roll
+out of the grasp; the lead did not lift more on the transfer benchmark's tuning scenes
+(``benchmarks/RESULTS.md``), so it is off by default.
+
 The model-based QP reads the objects' poses from the plant state (``object_poses:
 privileged``) or from the ``object_poses`` input (``estimated``: a list of X_WO in scene order,
 an ``ObjectPoseEstimator``'s; a tracker with the palm as its ``carrier`` reports its last
@@ -55,11 +65,30 @@ from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.lifting.grasp_forces import GraspForceQp
 from mgdrake.objects import SampleSurfacePointsAndNormals
 from mgdrake.robot import BASE_INSTANCE, HAND_INSTANCE, WRIST_JOINTS
-from mgdrake.station import RequireFiniteState
+from mgdrake.station import RequireFiniteState, ServoLagTimes
 
 NUM_HAND = 20
 SURFACE_POINTS = 2000  # contact_normals "surface": points sampled on each object's surface
 NUM_DRIVEN = 6
+# A finger this close to its pre-grasp joint when the squeeze starts is at its contact: no
+# lead (the floating hand starts there, and its servos read it up to 0.001 rad off) [rad].
+LEAD_DEADBAND_RAD = 0.005
+
+
+def ClosingLeadGains(lags_s: np.ndarray, lead_s: float) -> np.ndarray:
+    """Per servo, the lead g (a target q_c + g (q_c - q_0)) that brings a first-order servo
+    of lag ``lags_s`` from q_0 to q_c in ``lead_s``: the servo covers 1 - exp(-t / lag) of
+    its distance to the target, so g = 1 / (exp(lead_s / lag) - 1); zero without a lead.
+
+    Raises:
+        ValueError: a lag that is not positive.
+    """
+    lags_s = np.asarray(lags_s, dtype=float)
+    if np.any(lags_s <= 0):
+        raise ValueError(f"servo lags must be positive, got {lags_s}")
+    if lead_s <= 0:
+        return np.zeros_like(lags_s)
+    return 1.0 / np.expm1(lead_s / lags_s)
 
 
 class LiftController(LeafSystem):
@@ -89,6 +118,10 @@ class LiftController(LeafSystem):
         self._q_pre = np.asarray(q_start)[self._q_index]
         self._actuated_fingers = [k for k, name in enumerate(self._act.joint_names)
                                   if name not in WRIST_JOINTS]
+        self._lead_gains = np.zeros(NUM_HAND)
+        self._lead_gains[self._actuated_fingers] = ClosingLeadGains(
+            ServoLagTimes(plant, plant.GetModelInstanceByName(HAND_INSTANCE)),
+            config.closing_lead_s)[self._actuated_fingers]
         if hand_variant == "floating":
             self._lift = FloatingBaseLift(
                 plant, self._DrivenStart(plant, q_start, BASE_INSTANCE),
@@ -129,6 +162,9 @@ class LiftController(LeafSystem):
         initial = np.concatenate([self._q_pre, np.zeros(NUM_HAND),
                                   *self._lift.Targets(0.0)])
         self._command = self.DeclareDiscreteState(initial)
+        # Where the squeeze found the hand's joints, then 1 once it has: the closing lead's
+        # distances (the first update at or after start_time_s fills it).
+        self._closing_from = self.DeclareDiscreteState(np.append(self._q_pre, 0.0))
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / config.rate_hz, 0.0, self._Update)
         self.DeclareVectorOutputPort("hand.desired_state", 2 * NUM_HAND, self._CalcHand,
                                      prerequisites_of_calc={self.xd_ticket()})
@@ -189,9 +225,27 @@ class LiftController(LeafSystem):
             q_hand = self._q_pre + ramp * config.squeeze_offset_rad * self._closing
         elif config.controller == "model_based":
             q_hand = self._ModelBasedTargets(context, x, t, ramp)
+        q_hand = q_hand + self._ClosingLead(context, discrete_state, x, t)
         q_hand = np.clip(q_hand, self._act.lower, self._act.upper)
-        discrete_state.set_value(np.concatenate([q_hand, np.zeros(NUM_HAND), q_drv, v_drv]))
+        discrete_state.set_value(self._command,
+                                 np.concatenate([q_hand, np.zeros(NUM_HAND), q_drv, v_drv]))
         return EventStatus.Succeeded()
+
+    def _ClosingLead(self, context: Context, discrete_state: DiscreteValues, x: np.ndarray,
+                     t: float) -> np.ndarray:
+        """The finger targets' lead at squeeze time ``t`` (see the module docstring); the
+        first call at or after the squeeze's start records where the joints are."""
+        closing_from = context.get_discrete_state(self._closing_from).value()
+        if t < 0.0:
+            return np.zeros(NUM_HAND)
+        if closing_from[-1] == 0.0:
+            closing_from = np.append(np.asarray(x)[self._q_index], 1.0)
+            discrete_state.set_value(self._closing_from, closing_from)
+        if t >= self._config.closing_lead_s:
+            return np.zeros(NUM_HAND)
+        distance = self._q_pre - closing_from[:-1]
+        return self._lead_gains * np.sign(distance) * np.maximum(
+            np.abs(distance) - LEAD_DEADBAND_RAD, 0.0)
 
     def _SetModelState(self, context: Context, x: np.ndarray, t: float) -> None:
         """The controller's model at the plant state, with the objects where the configured

@@ -69,6 +69,14 @@ class LiftControllerConfig:
         pyramid_sides: model_based: facets of the linearised friction cones.
         torque_margin: model_based: fraction of each finger's effort limit it may command.
         max_offset_rad: model_based: joint targets stay within this of the pre-grasp [rad].
+        closing_lead_s: the time in which every finger should cover its distance from where
+            the squeeze finds it to the pre-grasp's joints: over the squeeze's first
+            ``closing_lead_s`` each finger's target leads the pre-grasp's joints by the
+            distance times 1 / (exp(closing_lead_s / lag) - 1), the lead that brings a servo
+            with that lag (``mgdrake.station.ServoLagTimes``: 0.1-0.2 s for the fingers) there
+            in that time, so that fingers a reach left millimetres off their contacts close
+            onto them together and fast, as from the contacts; a finger that starts at the
+            pre-grasp gets no lead (0: no lead) [s].
         start_time_s: simulation time at which the squeeze starts; before it the controller
             holds the pre-grasp (``apps/plan_and_lift.py`` starts it after the reach) [s].
         object_poses: model_based: where the grasp-force QP reads the objects' poses:
@@ -101,6 +109,7 @@ class LiftControllerConfig:
     pyramid_sides: int = 8
     torque_margin: float = 0.95
     max_offset_rad: float = 0.8
+    closing_lead_s: float = 0.0
     start_time_s: float = 0.0
     object_poses: str = "privileged"
     pose_update_period_s: float = 0.1
@@ -133,6 +142,9 @@ class LiftControllerConfig:
             raise ControllerConfigError(f"object_poses must be one of "
                                         f"{', '.join(OBJECT_POSE_SOURCES)}, got "
                                         f"'{self.object_poses}'")
+        if not 0.0 <= self.closing_lead_s <= self.squeeze_s:
+            raise ControllerConfigError(f"closing_lead_s must lie in [0, squeeze_s = "
+                                        f"{self.squeeze_s}], got {self.closing_lead_s}")
         if self.pose_update_period_s <= 0:
             raise ControllerConfigError("pose_update_period_s must be positive")
         if self.contact_normals not in CONTACT_NORMALS:

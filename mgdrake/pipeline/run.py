@@ -176,6 +176,8 @@ class LiftRequest:
             the lift (``LiftControllerConfig.track_through_lift``).
         contact_normals: the grasp-force QP's contact normals
             (``LiftControllerConfig.contact_normals``).
+        closing_lead_s: how fast the fingers the reach left off their contacts close onto
+            them (``LiftControllerConfig.closing_lead_s``; 0: the plain step) [s].
     """
 
     controller: str = "model_based"
@@ -186,6 +188,7 @@ class LiftRequest:
     track_through_lift: bool = field(
         default_factory=lambda: LiftControllerConfig().track_through_lift)
     contact_normals: str = field(default_factory=lambda: LiftControllerConfig().contact_normals)
+    closing_lead_s: float = field(default_factory=lambda: LiftControllerConfig().closing_lead_s)
 
     def ControllerConfig(self, controller: str = "model_based") -> LiftControllerConfig:
         """The lifting controller's settings for this request (``controller``: the resolved
@@ -193,7 +196,8 @@ class LiftRequest:
         return LiftControllerConfig(controller=controller, lift_height_m=self.lift_height_m,
                                     object_poses=self.object_poses,
                                     track_through_lift=self.track_through_lift,
-                                    contact_normals=self.contact_normals)
+                                    contact_normals=self.contact_normals,
+                                    closing_lead_s=self.closing_lead_s)
 
 
 @dataclass
