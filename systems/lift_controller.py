@@ -22,15 +22,15 @@ not once per step). Three behaviours, chosen by ``LiftControllerConfig.controlle
   the QP forces alone lifted fewer pre-grasps than the plain squeeze). All ramp in over
   ``squeeze_s``; then the palm rises while the QP keeps holding.
 
-With a ``closing_lead_s``, whatever the law, the squeeze's first ``closing_lead_s`` lead the
+Whatever the law, the squeeze's first ``closing_lead_s`` (0.15 s by default) lead the
 finger targets beyond the pre-grasp's joints by a multiple of each finger's distance from
 them, as measured at the squeeze's start (``ClosingLeadGains``; beyond a deadband of
 ``LEAD_DEADBAND_RAD``): the soft finger servos (0.1-0.2 s of lag) then cover that distance
 in ``closing_lead_s``, together. On the floating hand, which starts at the pre-grasp, the
 lead is zero. After a reach, whose fingers arrive 1.5-3 mm off their contacts, fingers that
 close on the plain step meet their objects one after another, and a round object can roll
-out of the grasp; the lead did not lift more on the transfer benchmark's tuning scenes
-(``benchmarks/RESULTS.md``), so it is off by default.
+out of the grasp; on the transfer benchmark the lead lifted 2.5 +- 2.2 points more on the
+tuning scenes and 1.5 +- 1.5 on the evaluation scenes (``benchmarks/RESULTS.md``).
 
 The model-based QP reads the objects' poses from the plant state (``object_poses:
 privileged``) or from the ``object_poses`` input (``estimated``: a list of X_WO in scene order,

@@ -76,7 +76,8 @@ class LiftControllerConfig:
             with that lag (``mgdrake.station.ServoLagTimes``: 0.1-0.2 s for the fingers) there
             in that time, so that fingers a reach left millimetres off their contacts close
             onto them together and fast, as from the contacts; a finger that starts at the
-            pre-grasp gets no lead (0: no lead) [s].
+            pre-grasp gets no lead (0: no lead; 0.15 s lifted a little more on the
+            transfer benchmark, ``benchmarks/RESULTS.md``) [s].
         start_time_s: simulation time at which the squeeze starts; before it the controller
             holds the pre-grasp (``apps/plan_and_lift.py`` starts it after the reach) [s].
         object_poses: model_based: where the grasp-force QP reads the objects' poses:
@@ -109,7 +110,7 @@ class LiftControllerConfig:
     pyramid_sides: int = 8
     torque_margin: float = 0.95
     max_offset_rad: float = 0.8
-    closing_lead_s: float = 0.0
+    closing_lead_s: float = 0.15
     start_time_s: float = 0.0
     object_poses: str = "privileged"
     pose_update_period_s: float = 0.1
