@@ -23,7 +23,8 @@ OPENING = 0.15  # of the way to the open hand: the fingers start 0.02-0.1 rad of
 
 
 def test_the_lead_brings_a_first_order_servo_to_its_goal_in_the_lead_time():
-    lags, lead, q0, q_goal = np.array([0.1, 0.2]), 0.06, np.array([0.3, -0.2]), np.array([0.5, 0.1])
+    lags, lead = np.array([0.1, 0.2]), 0.06
+    q0, q_goal = np.array([0.3, -0.2]), np.array([0.5, 0.1])
     target = q_goal + ClosingLeadGains(lags, lead) * (q_goal - q0)
     reached = target + (q0 - target) * np.exp(-lead / lags)  # the servo's step response
     np.testing.assert_allclose(reached, q_goal, atol=1e-12)
@@ -35,9 +36,10 @@ def test_the_lead_brings_a_first_order_servo_to_its_goal_in_the_lead_time():
 
 
 def _FingerCommands(lead_s: float, opening: float, until_s: float):
-    """(the commanded hand joints at ``until_s``, the fingers' joints there, the
-    pre-grasp's, the rows of the finger actuators) of the model-based controller on the
-    floating hand, its fingers started ``opening`` of the way to the open hand."""
+    """(the commanded hand joints at ``until_s``, the joints there, the pre-grasp's, the
+    rows of the finger actuators, the servos' lags, the joints' (lower, upper) limits), all
+    in actuator order, of the model-based controller on the floating hand, its fingers
+    started ``opening`` of the way to the open hand."""
     pregrasp = LoadPreGrasps(FIXTURE)[CUBE_AND_CYLINDER]
     task = EpisodeTask(pregrasp=pregrasp,
                        controller=LiftControllerConfig(closing_lead_s=lead_s),
@@ -64,13 +66,13 @@ def _FingerCommands(lead_s: float, opening: float, until_s: float):
 
 
 def test_a_hand_at_the_pre_grasp_gets_no_lead():
-    with_lead, *_ = _FingerCommands(0.06, 0.0, 0.04)
+    with_lead, *_ = _FingerCommands(LiftControllerConfig().closing_lead_s, 0.0, 0.04)
     without, *_ = _FingerCommands(0.0, 0.0, 0.04)
     np.testing.assert_array_equal(with_lead, without)
 
 
 def test_fingers_started_open_lead_their_targets_and_close_faster():
-    lead_s = 0.06
+    lead_s = LiftControllerConfig().closing_lead_s  # the default
     command, _, q_pre, rows, lags, (lower, upper) = _FingerCommands(lead_s, OPENING, 0.02)
     plain, *_ = _FingerCommands(0.0, OPENING, 0.02)
     opened_by = q_pre - _FingerCommands(0.0, OPENING, 0.0)[1]
@@ -83,10 +85,12 @@ def test_fingers_started_open_lead_their_targets_and_close_faster():
     # (The servos read the joints up to 0.001 rad off where they were set.)
     np.testing.assert_allclose(lead[inside], (ClosingLeadGains(lags, lead_s) * beyond)[inside],
                                rtol=0.05, atol=0.003)
-    # Where the fingers are when the lead ends: nearer the pre-grasp than without it (the
-    # servos are not quite first order, and some fingers meet their objects first).
-    _, q_led, *_ = _FingerCommands(lead_s, OPENING, lead_s)
-    _, q_plain, *_ = _FingerCommands(0.0, OPENING, lead_s)
+    # Where the fingers are when a short lead ends: nearer the pre-grasp than without it
+    # (the servos are not quite first order, and some fingers meet their objects first; by
+    # the default's 0.15 s most fingers have met them either way).
+    short_s = 0.06
+    _, q_led, *_ = _FingerCommands(short_s, OPENING, short_s)
+    _, q_plain, *_ = _FingerCommands(0.0, OPENING, short_s)
     left_led = np.abs(q_pre - q_led)[moved].mean()
     left_plain = np.abs(q_pre - q_plain)[moved].mean()
     assert left_led < 0.75 * left_plain, (left_led, left_plain)  # measured: 0.028 against 0.044
