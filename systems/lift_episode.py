@@ -345,8 +345,10 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
         start_s = reach.end_s
     else:
         if q_start is None:
-            q_start = (ArmAtPreGraspPositions(pregrasp, plant) if hand == "arm"
-                       else q_default)
+            # An unperturbed episode's own station holds the planned scene.
+            q_start = (ArmAtPreGraspPositions(
+                pregrasp, plant, planned_station=station if perturbation is None else None)
+                if hand == "arm" else q_default)
         q_lift = q_start
         start_s = controller.start_time_s
     if hand == "arm" and player is None and policy is None:
@@ -488,7 +490,8 @@ def LoadEpisodePolicy(checkpoint: str | None, *, cameras: bool):
     return policy
 
 
-def ArmAtPreGraspPositions(pregrasp: PreGrasp, plant: MultibodyPlant) -> np.ndarray:
+def ArmAtPreGraspPositions(pregrasp: PreGrasp, plant: MultibodyPlant, *,
+                           planned_station: Diagram | None = None) -> np.ndarray:
     """An arm station plant's default positions (its objects where its scenario puts them)
     with the UR10e and hand at the pre-grasp: the arm's IK solution for the planned scene.
 
@@ -496,13 +499,23 @@ def ArmAtPreGraspPositions(pregrasp: PreGrasp, plant: MultibodyPlant) -> np.ndar
     objects may leave the fingers no clearance for an IK of their own, and every trial of a
     pre-grasp then starts the arm at the same configuration.
 
+    Args:
+        pregrasp: the pre-grasp.
+        plant: the episode's station plant.
+        planned_station: the station diagram that holds ``plant``, where its scene is the
+            planned one (an unperturbed episode's): the IK is solved there; None: a station
+            of the planned scene is built for it.
+
     Raises:
         UnreachableError: the arm cannot reach the pre-grasp.
     """
     from mgdrake.planning.ik import SolveArmIk  # SNOPT only where the arm is used
-    planned = MakeStation(EpisodeScenario(pregrasp, None, hand="arm"))
-    planned_plant = planned.GetSubsystemByName("plant")
-    solved = planned_plant.GetMyContextFromRoot(planned.CreateDefaultContext())
+    if planned_station is None:
+        planned_station = MakeStation(EpisodeScenario(pregrasp, None, hand="arm"))
+        planned_plant = planned_station.GetSubsystemByName("plant")
+    else:
+        planned_plant = plant
+    solved = planned_plant.GetMyContextFromRoot(planned_station.CreateDefaultContext())
     planned_plant.SetPositions(solved, SolveArmIk(planned_plant, solved, pregrasp.X_WH,
                                                   pregrasp.finger_positions))
     start = plant.CreateDefaultContext()
