@@ -13,6 +13,7 @@ tried (``_Fallback``): a round object's side pose is spread over many hull facet
 roll, and the pose it holds (a bulb upright on its base) is one trimesh finds unlikely.
 """
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -46,6 +47,11 @@ _CHECK_PERIOD_S = 0.5
 # downward direction must be to a failed one's to count as the same roll (``_Fallback``).
 _MAX_FALLBACK = 100
 _SAME_FACET_DEG = 10.0
+# The check's bounds and plant step (RestingPoses' defaults).
+SETTLE_TIME_S = 1.0
+MAX_DRIFT_M = 1.5e-3
+MAX_TILT_RAD = float(np.radians(3.0))
+TIME_STEP_S = 0.01
 
 
 def _Drift(X: RigidTransform, X0: RigidTransform) -> tuple[float, float]:
@@ -54,7 +60,7 @@ def _Drift(X: RigidTransform, X0: RigidTransform) -> tuple[float, float]:
             float(X.rotation().InvertAndCompose(X0.rotation()).ToAngleAxis().angle()))
 
 
-def _Holds(spec: ObjectSpec, X_TO: np.ndarray, config: MultibodyPlantConfig, *,
+def PoseHolds(spec: ObjectSpec, X_TO: np.ndarray, config: MultibodyPlantConfig, *,
            settle_time: float, hold_time: float, max_drift: float, max_tilt: float) -> bool:
     """Whether the object dropped at X_TO settles within the bounds by ``settle_time`` and
     then stays within them of its settled pose until ``hold_time`` (checked every
@@ -96,10 +102,10 @@ def _CacheKey(spec: ObjectSpec, parameters: dict) -> str:
 
 
 @lru_cache(maxsize=64)
-def RestingPoses(spec: ObjectSpec, *, min_probability: float = 0.02, settle_time: float = 1.0,
-                 hold_time: float = HOLD_TIME_S,
-                 max_drift: float = 1.5e-3, max_tilt: float = np.radians(3.0),
-                 time_step: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
+def RestingPoses(spec: ObjectSpec, *, min_probability: float = 0.02,
+                 settle_time: float = SETTLE_TIME_S, hold_time: float = HOLD_TIME_S,
+                 max_drift: float = MAX_DRIFT_M, max_tilt: float = MAX_TILT_RAD,
+                 time_step: float = TIME_STEP_S) -> tuple[np.ndarray, np.ndarray]:
     """Poses X_TO (object on the plane z = 0, origin at its COM) that the object holds.
 
     Args:
@@ -127,11 +133,10 @@ def RestingPoses(spec: ObjectSpec, *, min_probability: float = 0.02, settle_time
     record = json.loads(entry.read_text()) if entry.is_file() else {}
     # An entry that kept nothing from before the fallback existed is checked again.
     if not record or (not record["kept"] and "fallback" not in record):
-        config = MultibodyPlantConfig(time_step=time_step, discrete_contact_approximation="sap",
-                                      contact_model="point")
+        config = _PlantConfig(time_step)
 
         def Holds(i: int) -> bool:
-            return _Holds(spec, transforms[i], config, settle_time=settle_time,
+            return PoseHolds(spec, transforms[i], config, settle_time=settle_time,
                           hold_time=hold_time, max_drift=max_drift, max_tilt=max_tilt)
 
         keep = [int(i) for i in candidates if Holds(i)]
@@ -151,6 +156,28 @@ def RestingPoses(spec: ObjectSpec, *, min_probability: float = 0.02, settle_time
                              f"mesh and convex pieces")
     kept = probs[keep]
     return transforms[keep], kept / kept.sum()
+
+
+def _PlantConfig(time_step: float) -> MultibodyPlantConfig:
+    """The station's contact settings (SAP, point contact)."""
+    return MultibodyPlantConfig(time_step=time_step, discrete_contact_approximation="sap",
+                                contact_model="point")
+
+
+def RestingPoseRobustness(spec: ObjectSpec, *, frictions: list[float],
+                          mass_scales: list[float]) -> list[list[bool]]:
+    """Whether each pose ``RestingPoses`` keeps (in its order) still holds with the object's
+    friction coefficient and mass changed, as the lifting protocol changes them per trial:
+    row k, column (i, j) flattened over ``frictions`` x ``mass_scales``. The check is the
+    one ``RestingPoses`` makes (its default bounds, ``hold_time`` ``HOLD_TIME_S``); a pose
+    that fails some column can roll away in a trial while the arm reaches."""
+    poses, _ = RestingPoses(spec)
+    config = _PlantConfig(TIME_STEP_S)
+    return [[PoseHolds(dataclasses.replace(spec, friction=mu, mass=spec.mass * scale), X_TO,
+                       config, settle_time=SETTLE_TIME_S, hold_time=HOLD_TIME_S,
+                       max_drift=MAX_DRIFT_M, max_tilt=MAX_TILT_RAD)
+             for mu in frictions for scale in mass_scales]
+            for X_TO in poses]
 
 
 def _Fallback(transforms: np.ndarray, order: list[int], holds) -> tuple[list[int], list[int]]:
