@@ -5,12 +5,19 @@ from pathlib import Path
 
 import pytest
 
-from mgdrake.evaluation.transfer import ARM_VARIANTS, ArmAtPreGraspTrial, ArmTrial
+from mgdrake.evaluation.transfer import (
+    ARM_VARIANTS,
+    ArmAtPreGraspTrial,
+    ArmTrial,
+    FloatingTrial,
+    PlannedArrivalFingers,
+)
 from mgdrake.grasp.pregrasp import LoadPreGrasps
 from mgdrake.lifting.controller_config import LiftControllerConfig
 from mgdrake.pipeline.acquire import AcquisitionConfig
 from mgdrake.pipeline.reach import PlanFirstReachable
 from mgdrake.pipeline.run import SelectionRequest
+from mgdrake.robot import FingerJointNames
 
 FIXTURE = Path(__file__).with_name("data") / "pregrasps_small.yaml"
 
@@ -64,3 +71,21 @@ def test_an_unknown_part_of_the_reach_state_is_a_clear_error(reach):
     with pytest.raises(ValueError, match="unknown parts of the reach's end state: .'palm'"):
         ArmAtPreGraspTrial(reach, controller=LiftControllerConfig(), perturbation=None,
                            from_reach=("palm",))
+
+
+def test_the_floating_hand_closes_from_the_reachs_arrival_fingers(reach):
+    # The floating hand started with the fingers where the reach plans them to arrive: they
+    # start off the grasp's joints (the planned arrival is clear of the cube), and the
+    # controller closes them onto the grasp, which still lifts the fixture's cube.
+    controller = LiftControllerConfig(lift_height_m=0.2)
+    arrival = PlannedArrivalFingers(reach)
+    grasp = dict(zip(FingerJointNames(), reach.pregrasp.finger_positions))
+    assert max(abs(arrival[n] - grasp[n]) for n in grasp) > 0.01
+    at_grasp = FloatingTrial(reach.pregrasp, controller=controller, perturbation=None)
+    closing = FloatingTrial(reach.pregrasp, controller=controller, perturbation=None,
+                            finger_positions=arrival)
+    assert at_grasp["success"] and closing["success"]
+    assert closing["in_hand_mm"]["squeeze"] != at_grasp["in_hand_mm"]["squeeze"]
+    assert max(closing["start_penetration_mm"]) < max(at_grasp["start_penetration_mm"])
+    with pytest.raises(ValueError, match="unknown arm variant 'floating_arrival'"):
+        ArmTrial("floating_arrival", reach, controller=controller, perturbation=None)

@@ -43,7 +43,11 @@ VARIANT_MODES = {"arm": "off", "arm_close": "close", "arm_acquire": "look_again"
 # the grasp's, as after the reach) or its objects (where the approach and settle left them).
 AT_PREGRASP_VARIANTS = {"arm_at_pregrasp": (), "arm_at_pregrasp_arrival": ("fingers",),
                         "arm_at_pregrasp_pushed": ("objects",)}
-ARM_VARIANTS = (*VARIANT_MODES, *AT_PREGRASP_VARIANTS)
+# The other way round: the floating hand at the pre-grasp's palm pose with the fingers where
+# the reach plans them to arrive (off their contacts, clear of the planned objects), so that
+# it closes from where a reaching hand must ("floating_arrival"), not from its contacts.
+FLOATING_VARIANTS = ("floating_arrival",)
+ARM_VARIANTS = (*VARIANT_MODES, *AT_PREGRASP_VARIANTS, *FLOATING_VARIANTS)
 
 # Scene seeds of the transfer benchmark: evaluation scenes are never used to tune a fix;
 # tuning scenes are (neither set overlaps the end-to-end evaluation's or Grasp'Em's seeds).
@@ -147,21 +151,54 @@ def RunTransferScene(task: TransferTask, progress=None) -> dict:
     # The arm's lift is the pipeline's: its height, and where it reads the object poses.
     arm = scenario.lift.ControllerConfig()
     for perturbation in TrialPerturbations(task, scenario):
-        episode = BuildLiftEpisode(pregrasp=pregrasp, hand="floating", controller=floating,
-                                   perturbation=perturbation)
-        trial = {"perturbed": perturbation is not None, "floating": dataclasses.asdict(
-            PhaseFunnel(RecordEpisode(episode), pregrasp, PhaseTimes(
-                approach_end_s=0.0, lift_start_s=0.0, squeeze_s=floating.squeeze_s,
-                lift_s=floating.lift_s, end_s=episode.end_s)))}
+        trial = {"perturbed": perturbation is not None,
+                 "floating": FloatingTrial(pregrasp, controller=floating,
+                                           perturbation=perturbation)}
         for variant in task.variants:
-            trial[variant] = ArmTrial(variant, reach, controller=arm,
-                                      perturbation=perturbation,
-                                      acquisition=scenario.acquisition)
+            trial[variant] = (
+                FloatingTrial(pregrasp, controller=floating, perturbation=perturbation,
+                              finger_positions=PlannedArrivalFingers(reach))
+                if variant in FLOATING_VARIANTS else
+                ArmTrial(variant, reach, controller=arm, perturbation=perturbation,
+                         acquisition=scenario.acquisition))
         out["trials"].append(trial)
         quiet(f"scene {task.index}: " + ", ".join(
             f"{k} {trial[k]['success']}" for k in ("floating", *task.variants)))
     out["seconds"] = time.perf_counter() - start
     return out
+
+
+def FloatingTrial(pregrasp, *, controller: LiftControllerConfig,
+                  perturbation: Perturbation | None,
+                  finger_positions: dict[str, float] | None = None) -> dict:
+    """The floating hand's funnel at the pre-grasp (the lifting protocol), or, with
+    ``finger_positions`` (finger joint name: angle), with those fingers put into the plant's
+    start: the controller, built on the pre-grasp, still closes onto the grasp's own."""
+    episode = BuildLiftEpisode(pregrasp=pregrasp, hand="floating", controller=controller,
+                               perturbation=perturbation)
+    if finger_positions is not None:
+        SetFingerJoints(episode, finger_positions)
+    return dataclasses.asdict(PhaseFunnel(RecordEpisode(episode), pregrasp, PhaseTimes(
+        approach_end_s=0.0, lift_start_s=0.0, squeeze_s=controller.squeeze_s,
+        lift_s=controller.lift_s, end_s=episode.end_s)))
+
+
+def PlannedArrivalFingers(reach) -> dict[str, float]:
+    """The finger joints at the planned reach's end (where it brings them, off their
+    contacts), by name."""
+    q_end = reach.timed.Position(reach.timed.duration)
+    hand = reach.planning.GetModelInstanceByName(HAND_INSTANCE)
+    return {name: float(q_end[reach.planning.GetJointByName(name, hand).position_start()])
+            for name in FingerJointNames()}
+
+
+def SetFingerJoints(episode, finger_positions: dict[str, float]) -> None:
+    """Puts finger joint angles (by name) into an episode's plant start."""
+    plant = episode.plant
+    context = plant.GetMyMutableContextFromRoot(episode.context)
+    hand = plant.GetModelInstanceByName(HAND_INSTANCE)
+    for name, angle in finger_positions.items():
+        plant.GetJointByName(name, hand).set_angle(context, angle)
 
 
 def ArmTrial(variant: str, reach, *, controller, perturbation,
@@ -170,8 +207,9 @@ def ArmTrial(variant: str, reach, *, controller, perturbation,
     pipeline does (``SimulateReachAndLift``): its funnel, and for the acquisition variants
     what the acquisition did (``acquisition``'s settings, e.g. the scenario's, with the
     variant's mode)."""
-    if variant not in ARM_VARIANTS:
-        raise ValueError(f"unknown arm variant '{variant}': use {', '.join(ARM_VARIANTS)}")
+    if variant not in ARM_VARIANTS or variant in FLOATING_VARIANTS:
+        raise ValueError(f"unknown arm variant '{variant}': use "
+                         f"{', '.join(v for v in ARM_VARIANTS if v not in FLOATING_VARIANTS)}")
     if variant in AT_PREGRASP_VARIANTS:
         return ArmAtPreGraspTrial(reach, controller=controller, perturbation=perturbation,
                                   from_reach=AT_PREGRASP_VARIANTS[variant])
@@ -228,9 +266,8 @@ def ArmAtPreGraspTrial(reach, *, controller: LiftControllerConfig,
                                                     perturbation=perturbation))
         if "fingers" in from_reach:
             hand = plant.GetModelInstanceByName(HAND_INSTANCE)
-            for name in FingerJointNames():
-                joint = plant.GetJointByName(name, hand)
-                joint.set_angle(context, joint.get_angle(ended))
+            SetFingerJoints(episode, {name: plant.GetJointByName(name, hand).get_angle(ended)
+                                      for name in FingerJointNames()})
         for name in (pregrasp.scene.InstanceNames() if "objects" in from_reach else ()):
             instance = plant.GetModelInstanceByName(name)
             plant.SetPositions(context, instance, plant.GetPositions(ended, instance))
