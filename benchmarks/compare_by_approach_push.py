@@ -53,17 +53,19 @@ def Compare(arm_dir: Path, other_dir: Path, *, other_hand: str, arm_hand: str = 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--arm", type=Path, required=True, help="a run with the arm variant")
+    parser.add_argument("--arm", type=Path, required=True, help="a run with an arm variant")
+    parser.add_argument("--arm-hand", default="arm",
+                        help="the arm execution of --arm whose approach bins the trials")
     parser.add_argument("--other", type=Path, required=True)
     parser.add_argument("--other-hand", default="floating",
                         help="the execution of --other to compare (floating or a variant)")
     args = parser.parse_args(argv)
-    table = Compare(args.arm, args.other, other_hand=args.other_hand)
+    table = Compare(args.arm, args.other, other_hand=args.other_hand, arm_hand=args.arm_hand)
     for condition, bins in table.items():
         print(condition)
         for b in bins:
-            print(f"  [{b['from_mm']:g}, {b['to_mm']:g}) mm: {b['trials']} trials, arm "
-                  f"{b['arm']}, {args.other_hand} {b[args.other_hand]}")
+            print(f"  [{b['from_mm']:g}, {b['to_mm']:g}) mm: {b['trials']} trials, "
+                  f"{args.arm_hand} {b[args.arm_hand]}, {args.other_hand} {b[args.other_hand]}")
     return 0
 
 
