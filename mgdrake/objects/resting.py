@@ -61,7 +61,8 @@ def _Drift(X: RigidTransform, X0: RigidTransform) -> tuple[float, float]:
 
 
 def PoseHolds(spec: ObjectSpec, X_TO: np.ndarray, config: MultibodyPlantConfig, *,
-           settle_time: float, hold_time: float, max_drift: float, max_tilt: float) -> bool:
+              settle_time: float, hold_time: float, max_drift: float, max_tilt: float
+              ) -> bool:
     """Whether the object dropped at X_TO settles within the bounds by ``settle_time`` and
     then stays within them of its settled pose until ``hold_time`` (checked every
     ``_CHECK_PERIOD_S``; it stops at the first miss). Settling may rock the object by a
