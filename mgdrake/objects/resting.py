@@ -138,7 +138,7 @@ def RestingPoses(spec: ObjectSpec, *, min_probability: float = 0.02,
 
         def Holds(i: int) -> bool:
             return PoseHolds(spec, transforms[i], config, settle_time=settle_time,
-                          hold_time=hold_time, max_drift=max_drift, max_tilt=max_tilt)
+                             hold_time=hold_time, max_drift=max_drift, max_tilt=max_tilt)
 
         keep = [int(i) for i in candidates if Holds(i)]
         record = {"object": spec.name, "parameters": parameters,
