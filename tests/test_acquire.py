@@ -28,7 +28,7 @@ from mgdrake.pipeline.acquire import (
 )
 from mgdrake.planning.ik import UnreachableError
 from mgdrake.planning.planning_plant import MakePlanningPlant
-from mgdrake.pipeline.acquire import MovedScene
+from mgdrake.pipeline.tail_intrusion import MovedScene
 from mgdrake.pipeline.arrival import ARRIVAL_GAP_M, _BodiesClearance
 from mgdrake.pipeline.reach import PlanFirstReachable
 from mgdrake.pipeline.run import SelectionRequest
@@ -70,14 +70,17 @@ def test_the_corrected_pregrasp_moves_with_its_object(cube):
     assert PreGraspProgram(corrected.scene).Measure(corrected)["PN_mm"] < 1.0
 
 
-def _Acquire(cube, reach, mode: str, correction: str = "program"):
-    """The moved cube's approach simulated to the acquisition's time, then the acquisition
-    (no fallback allowed: the cube is in view); returns (approach, lift, info, time)."""
-    moved = Perturbation(offsets_m=[SHIFT[:2].tolist()], yaws_deg=[0.0], friction=[0.9],
+def _Acquire(cube, reach, mode: str, correction: str = "program", *, shift=SHIFT,
+             correct_above_m: float | None = None, expected_shift_mm: float | None = None):
+    """The cube's approach, moved by ``shift``, simulated to the acquisition's time, then the
+    acquisition (no fallback allowed: the cube is in view); returns (approach, lift, info,
+    time)."""
+    moved = Perturbation(offsets_m=[list(shift[:2])], yaws_deg=[0.0], friction=[0.9],
                          mass_scale=[1.0])
     controller = LiftControllerConfig(lift_height_m=0.2)
     cameras = LoadLiftingStationConfig("WithCameras")
-    config = AcquisitionConfig(mode=mode, correction=correction)
+    config = AcquisitionConfig(mode=mode, correction=correction,
+                               correct_above_m=correct_above_m).Validate()
     approach = BuildLiftEpisode(pregrasp=cube, hand="arm", controller=controller,
                                 perturbation=moved, station_config=cameras,
                                 reach=ReachPrefix(planning=reach.planning, timed=reach.timed),
@@ -89,7 +92,8 @@ def _Acquire(cube, reach, mode: str, correction: str = "program"):
         lift, info = AcquireGrasp(approach, reach=reach, controller=controller, config=config,
                                   perturbation=moved, station_config=cameras)
     assert info.estimated == [True] and info.estimation_error_mm[0] < 1.0
-    expected_shift_mm = 0.0 if correction == "clear" else 1000 * np.linalg.norm(SHIFT)
+    if expected_shift_mm is None:
+        expected_shift_mm = 0.0 if correction == "clear" else 1000 * np.linalg.norm(shift)
     assert info.solved and abs(info.palm_shift_mm - expected_shift_mm) < 2.0
     return approach, lift, info, looks_at
 
@@ -139,6 +143,31 @@ def test_looking_first_corrects_the_rest_of_the_reach_for_the_moved_cube(cube, r
     assert np.linalg.norm(X_WH.translation() - lift.pregrasp.X_WH.translation()) < 1e-4
     record = RecordEpisode(lift)
     assert record.success and min(record.heights_m) >= 0.10
+
+
+def test_looking_first_keeps_the_plan_where_the_moved_cube_stays_out_of_its_way(cube, reach):
+    """The cube moved 5 mm away from the fingers (+x): the rest of the reach comes no deeper
+    into it than planned, so the gated look plays the plan; moved 5 mm the other way, the
+    reach would come 3.5 mm into it, and the gate corrects the grasp."""
+    approach, lift, info, looks_at = _Acquire(
+        cube, reach, "look_first", shift=np.array([0.005, 0.0, 0.0]), correct_above_m=0.001,
+        expected_shift_mm=0.0)
+    assert not info.corrected and info.tail_intrusion_mm == pytest.approx(0.0, abs=0.05)
+    assert lift.pregrasp is reach.pregrasp
+    tail = lift.reach.timed
+    assert tail.Position(tail.duration) == pytest.approx(
+        reach.timed.Position(reach.timed.duration), abs=1e-12)
+    shift = np.array([-0.005, 0.0, 0.0])
+    approach, lift, info, looks_at = _Acquire(cube, reach, "look_first", shift=shift,
+                                              correct_above_m=0.001)
+    assert info.corrected and info.tail_intrusion_mm > 2.0
+    assert lift.pregrasp is not reach.pregrasp
+
+
+def test_a_negative_correction_gate_is_a_clear_error():
+    with pytest.raises(AcquisitionError, match="correct_above_m must be a non-negative "
+                                               "depth, got -0.001"):
+        AcquisitionConfig(mode="look_first", correct_above_m=-0.001).Validate()
 
 
 def _FingerClearances(planning, context, q) -> dict[str, float]:

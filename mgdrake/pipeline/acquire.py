@@ -19,7 +19,10 @@ back with the fingers open, before anything has come near the objects: the rest 
 reach is played shifted onto the corrected pre-grasp (``ShiftedReachTail``), so the fingers
 come in on where the objects are, not where they were planned (objects moved a few
 millimetres after planning were hit and pushed by the fingers on the way in,
-``benchmarks/RESULTS.md``).
+``benchmarks/RESULTS.md``). With ``correct_above_m`` it corrects only where the rest of the
+planned reach would come that much deeper into the estimated objects than planned
+(``mgdrake.pipeline.tail_intrusion``), and plays the plan where the objects moved out of its
+way.
 
 ``mgdrake.pipeline.simulate.SimulateReachAndLift`` runs the approach, these steps and the
 closing leg (or the rest of the reach) plus the lift (``AcquisitionConfig``).
@@ -53,12 +56,12 @@ from mgdrake.pipeline.arrival import (
     RepelledFingers,
     RetractedFingers,
 )
+from mgdrake.pipeline.tail_intrusion import MovedScene, TailIntrusion
 from mgdrake.planning.execute import CopyJointPositions
 from mgdrake.planning.ik import UnreachableError
 from mgdrake.planning.planning_plant import MakePlanningPlant
 from mgdrake.planning.timing import TimedPath, TimePath
 from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE, PALM_LINK, FingerJointNames
-from mgdrake.scene import SceneObject, TabletopScene
 from systems.lift_episode import BuildLiftEpisode, LiftEpisode, ReachPrefix
 from systems.lifting_station import LiftingStationConfig
 from systems.object_pose_estimator import ObjectPoseEstimatorConfig
@@ -109,6 +112,10 @@ class AcquisitionConfig:
             ``ClearedArrivalChange``: the fingers come in clear of where the objects are,
             and the squeeze closes the chosen grasp on them, as the floating hand's does;
             after the reach, ``look_again``, it closes on the plan).
+        correct_above_m: looking first, correct only where the rest of the planned reach
+            would come more than this much deeper into the estimated objects than into the
+            planned ones (``TailIntrusion``), and play it as planned elsewhere [m]; None:
+            correct every time. The other modes do not read it.
         finger_speed_radps: the closing leg's largest finger joint speed [rad/s].
         arm_speed_radps: the closing leg's largest arm joint speed [rad/s].
         settle_s: time between the closing leg's end and the lift's start [s].
@@ -119,6 +126,7 @@ class AcquisitionConfig:
     program: ProgramConfig = field(default_factory=lambda: ProgramConfig(
         regularizer_weight=10.0, trust_translation=0.01, trust_rotation=0.1, measure=False))
     correction: str = "program"
+    correct_above_m: float | None = None
     finger_speed_radps: float = 1.0
     arm_speed_radps: float = 0.5
     settle_s: float = 0.1
@@ -152,17 +160,13 @@ class AcquisitionConfig:
         if self.correction not in CORRECTIONS:
             raise AcquisitionError(f"acquisition.correction must be one of "
                                    f"{', '.join(CORRECTIONS)}, got '{self.correction}'")
+        if self.correct_above_m is not None and self.correct_above_m < 0:
+            raise AcquisitionError(f"acquisition.correct_above_m must be a non-negative "
+                                   f"depth, got {self.correct_above_m}")
         if min(self.finger_speed_radps, self.arm_speed_radps) <= 0 or self.settle_s < 0:
             raise AcquisitionError("the closing leg's speeds must be positive and its settle "
                                    "non-negative")
         return self
-
-
-def MovedScene(scene: TabletopScene, X_WO: list[RigidTransform]) -> TabletopScene:
-    """The scene with its objects at the poses ``X_WO`` (scene order)."""
-    return TabletopScene(objects=[
-        SceneObject.FromPose(o.name, X, scale=o.scale, target_size=o.target_size)
-        for o, X in zip(scene.objects, X_WO)], seed=scene.seed)
 
 
 def CorrectPreGrasp(pregrasp: PreGrasp, X_WO: list[RigidTransform], *,
@@ -451,6 +455,11 @@ class Acquisition:
             estimate, or the plan when not estimated) from the simulated truth (simulation
             only: a real cell cannot know it) [mm].
         solved: whether the corrected pre-grasp's program solved.
+        corrected: whether the pre-grasp was corrected (False: the plan kept, e.g. where
+            the rest of the reach stays out of the estimated objects, ``correct_above_m``).
+        tail_intrusion_mm: looking first, how much deeper than planned the rest of the
+            planned reach comes into the estimated objects (``TailIntrusion``) [mm]; None
+            when not checked.
         palm_shift_mm: how far the corrected palm pose is from the planned one [mm].
         closing_s: the closing leg's (or the rest of the reach's) duration [s].
         seconds: wall time of estimation, program and planning [s].
@@ -459,6 +468,8 @@ class Acquisition:
     estimated: list[bool]
     estimation_error_mm: list[float]
     solved: bool
+    corrected: bool
+    tail_intrusion_mm: float | None
     palm_shift_mm: float
     closing_s: float
     seconds: float
@@ -527,11 +538,15 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
     plant_context = plant.GetMyContextFromRoot(context)
     truth = [plant.EvalBodyPoseInWorld(plant_context, b) for b in approach.object_bodies]
     pregrasp = reach.pregrasp
+    intrusion = None
     if config.looks_again:
         estimates = EstimateObjectPoses(approach)
         X_WO = [e.X_WO for e in estimates]
         estimated = [bool(e.estimable) for e in estimates]
-        if config.correction == "clear":
+        if config.looks_first and config.correct_above_m is not None:
+            intrusion = TailIntrusion(reach, X_WO, from_s=context.get_time())
+        keeps_plan = intrusion is not None and intrusion <= config.correct_above_m
+        if keeps_plan or config.correction == "clear":
             corrected, solved = pregrasp, True
         elif config.correction == "follow":
             q_planned = ArmConfigurationFor(reach.planning,
@@ -542,11 +557,15 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
     else:
         X_WO = [o.X_WO for o in pregrasp.scene.objects]
         estimated, corrected, solved = [False] * len(X_WO), pregrasp, True
+        keeps_plan = True
     q_now = plant.GetPositions(plant_context)
     if config.looks_first:
         # The rest of the reach keeps the first diagram's settle before the lift.
         settle_s = approach.reach.settle_s
-        if config.correction == "clear":
+        if keeps_plan:
+            closing = ShiftedReachTail(reach.timed, from_s=context.get_time(),
+                                       delta=np.zeros(reach.planning.num_positions()))
+        elif config.correction == "clear":
             closing = ShiftedReachTail(reach.timed, from_s=context.get_time(),
                                        delta=ClearedArrivalChange(reach, X_WO))
         else:
@@ -569,7 +588,10 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
         estimated=estimated,
         estimation_error_mm=[1000.0 * float(np.linalg.norm(X.translation() - T.translation()))
                              for X, T in zip(X_WO, truth)],
-        solved=bool(solved), palm_shift_mm=1000.0 * float(np.linalg.norm(
+        solved=bool(solved),
+        corrected=not keeps_plan and (config.looks_first or config.correction != "clear"),
+        tail_intrusion_mm=None if intrusion is None else 1000.0 * intrusion,
+        palm_shift_mm=1000.0 * float(np.linalg.norm(
             corrected.X_WH.translation() - pregrasp.X_WH.translation())),
         closing_s=closing.duration, seconds=time.perf_counter() - start)
 
