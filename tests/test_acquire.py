@@ -24,11 +24,12 @@ from mgdrake.pipeline.acquire import (
     CorrectPreGrasp,
     FollowedPreGrasp,
     ReachCorrection,
+    ReplannedReachTail,
     ShiftedReachTail,
 )
 from mgdrake.planning.ik import UnreachableError
 from mgdrake.planning.planning_plant import MakePlanningPlant
-from mgdrake.pipeline.tail_intrusion import MovedScene
+from mgdrake.pipeline.tail_intrusion import MovedScene, Penetrations
 from mgdrake.pipeline.arrival import ARRIVAL_GAP_M, _BodiesClearance
 from mgdrake.pipeline.reach import PlanFirstReachable
 from mgdrake.pipeline.run import SelectionRequest
@@ -164,6 +165,53 @@ def test_looking_first_keeps_the_plan_where_the_moved_cube_stays_out_of_its_way(
     assert lift.pregrasp is not reach.pregrasp
 
 
+def _Deepest(scene, q_samples, obj: str) -> float:
+    """The deepest penetration into the object ``obj`` over the samples [m]."""
+    return max([0.0] + [d for sample in Penetrations(scene, q_samples)
+                        for pair, d in sample.items() if obj in pair])
+
+
+def test_the_replanned_way_in_keeps_clear_of_the_moved_cube():
+    """The default pair's cube moved 5 mm towards the middle finger: the planned rest of the
+    reach would come 3.3 mm into it; planned again for the cube where it is (the middle
+    finger's arrival cleared of it), the rest of the reach starts where the plan is at the
+    approach pose, does not touch the cube, ends on the same palm pose, and keeps the
+    cylinder's planned contact (0.9 mm) as it was."""
+    pair = LoadPreGrasps(DEFAULT_PREGRASPS)[0]
+    reach = PlanFirstReachable([pair], finger_opening=SelectionRequest().finger_opening,
+                               progress=lambda line: None)
+    X_WO = [o.X_WO for o in pair.scene.objects]
+    X_WO[0] = RigidTransform(X_WO[0].rotation(), X_WO[0].translation() + [0.0, -0.005, 0.0])
+    moved = MovedScene(pair.scene, X_WO)
+    tail = ReplannedReachTail(reach, X_WO)
+    t_a = ApproachPoseTime(reach.timed)
+    replanned = [tail.Position(t) for t in np.linspace(0.0, tail.duration, 41)]
+    planned = [reach.timed.Position(t) for t in np.linspace(t_a, reach.timed.duration, 41)]
+    assert _Deepest(moved, planned, "cube") > 0.003
+    assert _Deepest(moved, replanned, "cube") < 1e-4
+    assert _Deepest(moved, replanned, "cylinder") < 0.0011
+    assert tail.Position(0.0) == pytest.approx(reach.timed.Position(t_a), abs=1e-9)
+    planning = reach.planning
+    context = planning.CreateDefaultContext()
+    palm = planning.GetBodyByName(PALM_LINK, planning.GetModelInstanceByName(HAND_INSTANCE))
+    poses = []
+    for q in (tail.Position(tail.duration), reach.timed.Position(reach.timed.duration)):
+        planning.SetPositions(context, q)
+        poses.append(planning.CalcRelativeTransform(context, planning.world_frame(),
+                                                    palm.body_frame()).translation())
+    assert np.linalg.norm(poses[0] - poses[1]) < 1e-9
+
+
+def test_looking_first_and_replanning_the_way_in_keeps_the_grasp_and_lifts(cube, reach):
+    approach, lift, info, looks_at = _Acquire(cube, reach, "look_first", correction="replan",
+                                              expected_shift_mm=0.0)
+    assert lift.pregrasp is reach.pregrasp and info.corrected
+    assert lift.reach.timed.Position(0.0) == pytest.approx(
+        reach.timed.Position(looks_at), abs=1e-6)
+    record = RecordEpisode(lift)
+    assert record.success and min(record.heights_m) >= 0.10
+
+
 def test_a_negative_correction_gate_is_a_clear_error():
     with pytest.raises(AcquisitionError, match="correct_above_m must be a non-negative "
                                                "depth, got -0.001"):
@@ -269,5 +317,6 @@ def test_the_followed_pregrasp_moves_each_fingers_contacts_with_its_own_object()
 
 def test_an_unknown_correction_is_a_clear_error():
     with pytest.raises(AcquisitionError, match="acquisition.correction must be one of "
-                                               "program, follow, clear, got 'guess'"):
+                                               "program, follow, clear, replan, got "
+                                               "'guess'"):
         AcquisitionConfig(correction="guess").Validate()

@@ -56,10 +56,12 @@ from mgdrake.pipeline.arrival import (
     RepelledFingers,
     RetractedFingers,
 )
+from mgdrake.pipeline.reach import TimeReachPath
 from mgdrake.pipeline.tail_intrusion import MovedScene, TailIntrusion
 from mgdrake.planning.execute import CopyJointPositions
 from mgdrake.planning.ik import UnreachableError
 from mgdrake.planning.planning_plant import MakePlanningPlant
+from mgdrake.planning.reach import PlanClosingLegs
 from mgdrake.planning.timing import TimedPath, TimePath
 from mgdrake.robot import ARM_INSTANCE, HAND_INSTANCE, PALM_LINK, FingerJointNames
 from systems.lift_episode import BuildLiftEpisode, LiftEpisode, ReachPrefix
@@ -67,7 +69,7 @@ from systems.lifting_station import LiftingStationConfig
 from systems.object_pose_estimator import ObjectPoseEstimatorConfig
 
 ACQUISITION_MODES = ("off", "close", "look_again", "look_first")
-CORRECTIONS = ("program", "follow", "clear")
+CORRECTIONS = ("program", "follow", "clear", "replan")
 PALM_STEP_SCALE_M = 0.01  # FollowedPreGrasp: a unit of the palm's step, in metres
 # The largest arm joint change a correction may ask of the reach's end [rad]: the program's
 # trust region (1 cm, 0.1 rad) needs far less; more is Newton steps that left the arm's
@@ -111,7 +113,11 @@ class AcquisitionConfig:
             the fingers' arrival chosen again for the estimated poses,
             ``ClearedArrivalChange``: the fingers come in clear of where the objects are,
             and the squeeze closes the chosen grasp on them, as the floating hand's does;
-            after the reach, ``look_again``, it closes on the plan).
+            after the reach, ``look_again``, it closes on the plan) or, looking first,
+            "replan" (the grasp kept and its arrival cleared as "clear" does, and the rest of
+            the reach planned again for the estimated poses, ``ReplannedReachTail``: the
+            closing leg's funnel keeps its clearance from where the objects are, not from
+            where they were planned).
         correct_above_m: looking first, correct only where the rest of the planned reach
             would come more than this much deeper into the estimated objects than into the
             planned ones (``TailIntrusion``), and play it as planned elsewhere [m]; None:
@@ -419,6 +425,46 @@ def ClearedArrivalChange(reach, X_WO: list[RigidTransform]) -> np.ndarray:
     return delta
 
 
+def ReplannedReachTail(reach, X_WO: list[RigidTransform]) -> TimedPath:
+    """The rest of the reach from its approach pose, planned again for objects now at
+    ``X_WO``, to the same palm poses: the fingers' arrival cleared of the moved objects
+    (``ClearedArrivalChange``), and the closing leg's funnel and the last leg's bounds
+    (``mgdrake.planning.reach.PlanClosingLegs``, the reach's own settings) kept from where the
+    objects are now. Its clock starts at the approach pose.
+
+    The floating hand at the planned palm pose with the fingers where the reach plans them to
+    arrive lifts 25 of the 27 evaluation trials that the plain reach pushed 8 mm or more on
+    the way in (the plain reach 14, ``benchmarks/RESULTS.md``): the planned grasp holds the
+    moved objects; it is the way in that must change.
+
+    Raises:
+        UnreachableError: no such path (e.g. the approach pose is now too near an object).
+    """
+    delta = ClearedArrivalChange(reach, X_WO)
+    plan = reach.plan
+    diagram, moved = MakePlanningPlant(MovedScene(reach.pregrasp.scene, X_WO))
+    context = moved.GetMyMutableContextFromRoot(diagram.CreateDefaultContext())
+    q_goal = np.asarray(reach.timed.Position(reach.timed.duration), dtype=float) + delta
+    q_contact = None if plan.q_contact is None else np.asarray(plan.q_contact) + delta
+    # A finger that no arrival candidate clears stays inside a moved object at the end: the
+    # legs may come as deep as their ends are (the planner's final bound keeps them there
+    # over the last of the closing leg only).
+    deepest = min(_Closest(moved, context, q) for q in (q_contact, q_goal) if q is not None)
+    config = dataclasses.replace(reach.config, final_clearance=min(
+        reach.config.final_clearance, deepest - reach.config.goal_margin))
+    path = PlanClosingLegs(moved, context, np.asarray(plan.q_approach), q_contact, q_goal,
+                           config=config)
+    return TimeReachPath(reach.planning, path)
+
+
+def _Closest(plant: MultibodyPlant, context, q: np.ndarray) -> float:
+    """The smallest signed distance of the planning plant at ``q`` (0 when nothing
+    touches) [m]."""
+    plant.SetPositions(context, q)
+    query = plant.get_geometry_query_input_port().Eval(context)
+    return min([0.0] + [p.distance for p in query.ComputeSignedDistancePairwiseClosestPoints(0.0)])
+
+
 def ReachCorrection(planning: MultibodyPlant, q_end: np.ndarray, pregrasp: PreGrasp,
                     corrected: PreGrasp) -> np.ndarray:
     """The joint change that moves a reach's end ``q_end`` onto the corrected pre-grasp: the
@@ -546,7 +592,7 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
         if config.looks_first and config.correct_above_m is not None:
             intrusion = TailIntrusion(reach, X_WO, from_s=context.get_time())
         keeps_plan = intrusion is not None and intrusion <= config.correct_above_m
-        if keeps_plan or config.correction == "clear":
+        if keeps_plan or config.correction in ("clear", "replan"):
             corrected, solved = pregrasp, True
         elif config.correction == "follow":
             q_planned = ArmConfigurationFor(reach.planning,
@@ -568,6 +614,8 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
         elif config.correction == "clear":
             closing = ShiftedReachTail(reach.timed, from_s=context.get_time(),
                                        delta=ClearedArrivalChange(reach, X_WO))
+        elif config.correction == "replan":
+            closing, solved = _ReplannedOrPlanned(reach, X_WO, from_s=context.get_time())
         else:
             closing, corrected, solved = _RestOfReach(reach, corrected, solved,
                                                       from_s=context.get_time())
@@ -589,7 +637,8 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
         estimation_error_mm=[1000.0 * float(np.linalg.norm(X.translation() - T.translation()))
                              for X, T in zip(X_WO, truth)],
         solved=bool(solved),
-        corrected=not keeps_plan and (config.looks_first or config.correction != "clear"),
+        corrected=not keeps_plan and (config.looks_first
+                                      or config.correction not in ("clear", "replan")),
         tail_intrusion_mm=None if intrusion is None else 1000.0 * intrusion,
         palm_shift_mm=1000.0 * float(np.linalg.norm(
             corrected.X_WH.translation() - pregrasp.X_WH.translation())),
@@ -610,6 +659,19 @@ def _ClosingLeg(plant, q_now, reach, corrected: PreGrasp, solved: bool,
         closing = PlanClosingLeg(planning=reach.planning, corrected=reach.pregrasp,
                                  q_planning_now=q_planning_now, config=config)
         return closing, reach.pregrasp, False
+
+
+def _ReplannedOrPlanned(reach, X_WO: list[RigidTransform], *, from_s: float
+                        ) -> tuple[TimedPath, bool]:
+    """(the rest of the reach planned again for ``X_WO``, True), or, where no path is
+    found, (the rest of the planned reach, False) with an ``AcquisitionWarning``."""
+    try:
+        return ReplannedReachTail(reach, X_WO), True
+    except UnreachableError as e:
+        warnings.warn(f"{e}; the rest of the reach as planned", AcquisitionWarning,
+                      stacklevel=3)
+        return ShiftedReachTail(reach.timed, from_s=from_s,
+                                delta=np.zeros(reach.planning.num_positions())), False
 
 
 def _RestOfReach(reach, corrected: PreGrasp, solved: bool, *, from_s: float

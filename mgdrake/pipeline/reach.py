@@ -6,7 +6,7 @@ Candidates are tried best first; a candidate is skipped when the arm cannot reac
 
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.all import MultibodyPlant
@@ -48,12 +48,18 @@ class Reach:
     # ``ReachableCandidates``) and the opening it was planned with.
     arrival: str = "own fingers"
     finger_opening: float = 0.0
+    config: ReachConfig = field(default_factory=ReachConfig)  # the planner's settings
 
 
 def TimeReach(planning: MultibodyPlant, plan: ReachPlan) -> TimedPath:
     """Jerk-limited timing of a planned path, leg by leg, within the plant's velocity limits."""
+    return TimeReachPath(planning, plan.trajectory)
+
+
+def TimeReachPath(planning: MultibodyPlant, path) -> TimedPath:
+    """``TimeReach`` of any path of legs in the planning plant's coordinates."""
     nq = planning.num_positions()
-    return TimeLegs(plan.trajectory, max_velocity=planning.GetVelocityUpperLimits(),
+    return TimeLegs(path, max_velocity=planning.GetVelocityUpperLimits(),
                     max_acceleration=np.full(nq, MAX_ACCELERATION),
                     max_jerk=np.full(nq, MAX_JERK))
 
@@ -136,7 +142,7 @@ def ReachableCandidates(pregrasps: list[PreGrasp], *, finger_opening: float,
                      f"{plan.plan_time_s:.2f} s")
             yield Reach(pregrasp, planning, plan, TimeReach(planning, plan), attempt,
                         time.perf_counter() - start, arrival=label,
-                        finger_opening=finger_opening)
+                        finger_opening=finger_opening, config=config)
             break
 
 

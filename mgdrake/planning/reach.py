@@ -231,11 +231,6 @@ def PlanReach(plant: MultibodyPlant, context, X_WH: RigidTransform,
     """
     start = time.perf_counter()
     q_home = plant.GetPositions(context)
-    hand_model = HandModel()
-    hand = plant.GetModelInstanceByName(HAND_INSTANCE)
-    index = {n: plant.GetJointByName(n, hand).position_start() for n in hand_model.finger_joints}
-    couplings = [(index[hand_model.finger_joints[f]], index[hand_model.finger_joints[l]], r)
-                 for f, l, r, _ in hand_model.couplings]
     q_goal = None
     if goal_start is not None:
         try:
@@ -251,8 +246,8 @@ def PlanReach(plant: MultibodyPlant, context, X_WH: RigidTransform,
     X_WC = X_WH @ RigidTransform([0.0, config.contact_offset, 0.0])
     approach_ik = IkConfig(**{**config.ik.__dict__, "min_distance": config.clearance})
     # Started from the pre-grasp's solution: the same arm configuration branch, one solve.
-    q_approach = SolveArmIk(plant, context, X_WA, np.zeros(len(index)), config=approach_ik,
-                            seed=seed, q_nominal=q_goal, accept_first=True)
+    q_approach = SolveArmIk(plant, context, X_WA, np.zeros(len(finger_positions)),
+                            config=approach_ik, seed=seed, q_nominal=q_goal, accept_first=True)
     tail = TailClearance(plant, context, q_goal, config)
     try:
         q_contact = SolveArmIk(plant, context, X_WC, finger_positions, config=config.ik,
@@ -263,19 +258,59 @@ def PlanReach(plant: MultibodyPlant, context, X_WH: RigidTransform,
         # pre-grasp itself.
         q_contact, contact_bound = None, tail
     plant.SetPositions(context, q_home)
-    funnel = (config.closing_funnel, config.closing_clearance)
-    legs = [_Leg(plant, context, q_home, q_approach, config.clearance, config, couplings)]
-    if q_contact is None:
-        legs.append(_Leg(plant, context, q_approach, q_goal, tail, config, couplings,
-                         funnel=funnel))
-    else:
-        legs += [_Leg(plant, context, q_approach, q_contact, contact_bound, config, couplings,
-                      funnel=funnel),
-                 _Leg(plant, context, q_contact, q_goal, tail, config, couplings)]
+    legs = [_Leg(plant, context, q_home, q_approach, config.clearance, config,
+                 _Couplings(plant))]
+    closing = _ClosingLegs(plant, context, q_approach, q_contact, q_goal,
+                           bounds=(contact_bound, tail), config=config)
     plant.SetPositions(context, q_home)
-    trajectory = CompositeTrajectory(_Consecutive(legs))
+    trajectory = CompositeTrajectory(_Consecutive(legs + closing))
     return ReachPlan(trajectory, q_home, q_approach, q_contact, q_goal,
                      time.perf_counter() - start, contact_bound, tail)
+
+
+def _Couplings(plant: MultibodyPlant) -> list[tuple[int, int, float]]:
+    """The hand's coupled finger joints as (follower, leader, ratio) position indices."""
+    hand_model = HandModel()
+    hand = plant.GetModelInstanceByName(HAND_INSTANCE)
+    index = {n: plant.GetJointByName(n, hand).position_start() for n in hand_model.finger_joints}
+    return [(index[hand_model.finger_joints[f]], index[hand_model.finger_joints[l]], r)
+            for f, l, r, _ in hand_model.couplings]
+
+
+def _ClosingLegs(plant: MultibodyPlant, context, q_approach: np.ndarray,
+                 q_contact: np.ndarray | None, q_goal: np.ndarray, *,
+                 bounds: tuple[float, float], config: ReachConfig) -> list[BsplineTrajectory]:
+    """The closing leg from the approach pose (in the funnel) to the contact pose, and the
+    last leg to the pre-grasp; without a contact pose one closing leg to the pre-grasp.
+    ``bounds``: (the closing leg's bound after its funnel, the last leg's bound)."""
+    couplings = _Couplings(plant)
+    contact_bound, tail = bounds
+    funnel = (config.closing_funnel, config.closing_clearance)
+    if q_contact is None:
+        return [_Leg(plant, context, q_approach, q_goal, tail, config, couplings,
+                     funnel=funnel)]
+    return [_Leg(plant, context, q_approach, q_contact, contact_bound, config, couplings,
+                 funnel=funnel),
+            _Leg(plant, context, q_contact, q_goal, tail, config, couplings)]
+
+
+def PlanClosingLegs(plant: MultibodyPlant, context, q_approach: np.ndarray,
+                    q_contact: np.ndarray | None, q_goal: np.ndarray, *,
+                    config: ReachConfig = ReachConfig()) -> CompositeTrajectory:
+    """The legs of a reach from its approach pose on, planned again in ``plant`` (e.g. with
+    the objects where the cameras see them now) between the same kind of configurations:
+    the closing leg in its funnel, then the last leg (``PlanReach``'s).
+
+    Raises:
+        UnreachableError: no path within the bounds (for instance an end configuration
+            inside an object).
+    """
+    tail = TailClearance(plant, context, q_goal, config)
+    contact_bound = tail if q_contact is None else TailClearance(plant, context, q_contact,
+                                                                  config)
+    return CompositeTrajectory(_Consecutive(_ClosingLegs(
+        plant, context, q_approach, q_contact, q_goal, bounds=(contact_bound, tail),
+        config=config)))
 
 
 def _Consecutive(legs: list[BsplineTrajectory]) -> list[BsplineTrajectory]:
