@@ -37,7 +37,7 @@ from mgdrake.evaluation.transfer import (
     TrialPerturbations,
 )
 from mgdrake.lifting.perturbation import PerturbScene
-from mgdrake.pipeline.acquire import ApproachPoseTime
+from mgdrake.pipeline.reach_tail import ApproachPoseTime
 from mgdrake.pipeline.run import RunPipeline
 from mgdrake.pipeline.tail_intrusion import TailIntrusions
 from mgdrake.provenance import RunProvenance

@@ -18,11 +18,13 @@ from mgdrake.pipeline.acquire import (
     AcquisitionConfig,
     AcquisitionError,
     AcquisitionTime,
+    CorrectPreGrasp,
+    FollowedPreGrasp,
+)
+from mgdrake.pipeline.reach_tail import (
     ApproachPoseTime,
     ArmConfigurationFor,
     ClearedArrivalChange,
-    CorrectPreGrasp,
-    FollowedPreGrasp,
     ReachCorrection,
     ReplannedReachTail,
     ShiftedReachTail,

@@ -8,8 +8,8 @@ import pytest
 from pydrake.all import RigidTransform
 
 from mgdrake.grasp.pregrasp import LoadPreGrasps
-from mgdrake.pipeline.acquire import ApproachPoseTime
 from mgdrake.pipeline.reach import PlanFirstReachable
+from mgdrake.pipeline.reach_tail import ApproachPoseTime
 from mgdrake.pipeline.run import SelectionRequest
 from mgdrake.pipeline.tail_intrusion import Penetrations, TailIntrusion, TailIntrusions
 
