@@ -35,6 +35,7 @@ from mgdrake.pipeline.tail_intrusion import MovedScene, Penetrations
 from mgdrake.pipeline.arrival import ARRIVAL_GAP_M, _BodiesClearance
 from mgdrake.pipeline.reach import PlanFirstReachable
 from mgdrake.pipeline.run import SelectionRequest
+from mgdrake.pipeline.simulate import SimulateReachAndLift
 from mgdrake.robot import HAND_INSTANCE, PALM_LINK, FingerJointNames
 from systems.episode_funnel import RecordEpisode
 from systems.lift_episode import BuildLiftEpisode, ReachPrefix
@@ -212,6 +213,28 @@ def test_looking_first_and_replanning_the_way_in_keeps_the_grasp_and_lifts(cube,
         reach.timed.Position(looks_at), abs=1e-6)
     record = RecordEpisode(lift)
     assert record.success and min(record.heights_m) >= 0.10
+
+
+def test_a_replanned_reach_of_another_duration_ends_the_approach_where_it_ends():
+    """The default pair's cube moved (4, -3) mm: the rest of the reach, planned again, is
+    shorter than the plan's, and the episode's phases follow it: the settle between the
+    reach's end and the lift is there, and the approach ends with the re-planned reach."""
+    pair = LoadPreGrasps(DEFAULT_PREGRASPS)[0]
+    reach = PlanFirstReachable([pair], finger_opening=SelectionRequest().finger_opening,
+                               progress=lambda line: None)
+    moved = Perturbation(offsets_m=[SHIFT[:2].tolist(), [0.0, 0.0]], yaws_deg=[0.0, 0.0],
+                         friction=[0.9, 0.9], mass_scale=[1.0, 1.0])
+    outcome = SimulateReachAndLift(
+        reach, controller=LiftControllerConfig(lift_height_m=0.05, lift_s=0.5, hold_s=0.1),
+        cameras=False, perturbation=moved,
+        acquisition=AcquisitionConfig(mode="look_first", correction="replan"))
+    tail = outcome.closing_leg
+    assert outcome.acquisition.solved and tail.timed.duration < (
+        reach.timed.duration - ApproachPoseTime(reach.timed) - 0.05)
+    assert outcome.phase_ends_s["approach"] == pytest.approx(
+        tail.start_s + tail.timed.duration)
+    assert outcome.phase_ends_s["settle"] > outcome.phase_ends_s["approach"]
+    assert "settle" in outcome.funnel.world_mm
 
 
 def test_a_negative_correction_gate_is_a_clear_error():

@@ -166,7 +166,11 @@ def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
     if meshcat is not None:
         meshcat.StopRecording()
         meshcat.PublishRecording()
-    phases = PhaseTimes(approach_end_s=reach.timed.duration, lift_start_s=episode.start_s,
+    # Looking first plays the rest of the reach in the second diagram, re-planned perhaps to
+    # another duration: the reach ends where that ends.
+    approach_end_s = (episode.reach.start_s + episode.reach.timed.duration
+                      if acquisition.looks_first else reach.timed.duration)
+    phases = PhaseTimes(approach_end_s=approach_end_s, lift_start_s=episode.start_s,
                         squeeze_s=controller.squeeze_s, lift_s=episode.controller.lift_s,
                         end_s=episode.end_s)
     funnel = PhaseFunnel(record, reach.pregrasp, phases, executed=executed)
