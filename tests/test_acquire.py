@@ -205,6 +205,17 @@ def test_the_replanned_way_in_keeps_clear_of_the_moved_cube():
     assert np.linalg.norm(poses[0] - poses[1]) < 1e-9
 
 
+def test_a_way_in_to_a_finger_no_arrival_clears_is_not_replanned(reach):
+    """The fixture's cube moved 5 mm into the thumb, which no arrival candidate clears: its
+    end would lie 3.5 mm inside the cube, deeper than the planner's final bound, so no path
+    is bent to it (the acquisition then plays the plan)."""
+    X = reach.pregrasp.scene.objects[0].X_WO
+    X_WO = [RigidTransform(X.rotation(), X.translation() + [-0.005, 0.0, 0.0])]
+    with pytest.raises(UnreachableError, match=r"a finger ends 3\.\d mm inside a moved "
+                                               r"object and no arrival candidate clears it"):
+        ReplannedReachTail(reach, X_WO)
+
+
 def test_looking_first_and_replanning_the_way_in_keeps_the_grasp_and_lifts(cube, reach):
     approach, lift, info, looks_at = _Acquire(cube, reach, "look_first", correction="replan",
                                               expected_shift_mm=0.0)

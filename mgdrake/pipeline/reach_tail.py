@@ -197,7 +197,9 @@ def ReplannedReachTail(reach, X_WO: list[RigidTransform]) -> TimedPath:
     moved objects; it is the way in that must change.
 
     Raises:
-        UnreachableError: no such path (e.g. the approach pose is now too near an object).
+        UnreachableError: no such path (e.g. the approach pose is now too near an object),
+            or a finger would end deeper in a moved object than the planner's
+            ``final_clearance`` allows, no arrival candidate clearing it.
     """
     delta = ClearedArrivalChange(reach, X_WO)
     plan = reach.plan
@@ -205,14 +207,15 @@ def ReplannedReachTail(reach, X_WO: list[RigidTransform]) -> TimedPath:
     context = moved.GetMyMutableContextFromRoot(diagram.CreateDefaultContext())
     q_goal = np.asarray(reach.timed.Position(reach.timed.duration), dtype=float) + delta
     q_contact = None if plan.q_contact is None else np.asarray(plan.q_contact) + delta
-    # A finger that no arrival candidate clears stays inside a moved object at the end: the
-    # legs may come as deep as their ends are (the planner's final bound keeps them there
-    # over the last of the closing leg only).
+    # A finger that no arrival candidate clears stays inside a moved object at the end. A
+    # path bent to reach that end may come as deep over the whole of the closing leg's last
+    # fifth (tuning scene 6 pushed a duck 24 mm, ``benchmarks/RESULTS.md``): refuse instead.
     deepest = min(_Closest(moved, context, q) for q in (q_contact, q_goal) if q is not None)
-    config = dataclasses.replace(reach.config, final_clearance=min(
-        reach.config.final_clearance, deepest - reach.config.goal_margin))
+    if deepest < reach.config.final_clearance:
+        raise UnreachableError(f"a finger ends {-1000 * deepest:.1f} mm inside a moved object "
+                               f"and no arrival candidate clears it")
     path = PlanClosingLegs(moved, context, np.asarray(plan.q_approach), q_contact, q_goal,
-                           config=config)
+                           config=reach.config)
     return TimeReachPath(reach.planning, path)
 
 
