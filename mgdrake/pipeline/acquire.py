@@ -52,6 +52,7 @@ from mgdrake.pipeline.reach_tail import (
     ApproachPoseTime,
     ArmConfigurationFor,
     ClearedArrivalChange,
+    PlannedReachTail,
     ReachCorrection,
     ReplannedReachTail,
     ShiftedReachTail,
@@ -396,8 +397,7 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
         # The rest of the reach keeps the first diagram's settle before the lift.
         settle_s = approach.reach.settle_s
         if keeps_plan:
-            closing = ShiftedReachTail(reach.timed, from_s=context.get_time(),
-                                       delta=np.zeros(reach.planning.num_positions()))
+            closing = PlannedReachTail(reach.timed, from_s=context.get_time())
         elif config.correction == "clear":
             closing = ShiftedReachTail(reach.timed, from_s=context.get_time(),
                                        delta=ClearedArrivalChange(reach, X_WO))
@@ -457,8 +457,7 @@ def _ReplannedOrPlanned(reach, X_WO: list[RigidTransform], *, from_s: float
     except UnreachableError as e:
         warnings.warn(f"{e}; the rest of the reach as planned", AcquisitionWarning,
                       stacklevel=3)
-        return ShiftedReachTail(reach.timed, from_s=from_s,
-                                delta=np.zeros(reach.planning.num_positions())), False
+        return PlannedReachTail(reach.timed, from_s=from_s), False
 
 
 def _RestOfReach(reach, corrected: PreGrasp, solved: bool, *, from_s: float

@@ -141,6 +141,12 @@ def ShiftedReachTail(timed: TimedPath, *, from_s: float, delta: np.ndarray) -> T
                      timed.s_dot[start:])
 
 
+def PlannedReachTail(timed: TimedPath, *, from_s: float) -> TimedPath:
+    """The rest of the timed reach from ``from_s`` as planned (``ShiftedReachTail`` with no
+    change)."""
+    return ShiftedReachTail(timed, from_s=from_s, delta=np.zeros(timed.Position(0.0).size))
+
+
 def ClearedArrivalChange(reach, X_WO: list[RigidTransform]) -> np.ndarray:
     """The joint change, at the reach's end, that keeps its fingers clear of objects now at
     ``X_WO``: a finger still ``KEEP_GAP_M`` clear where the reach brings it keeps it;
