@@ -22,7 +22,8 @@ millimetres after planning were hit and pushed by the fingers on the way in,
 ``benchmarks/RESULTS.md``). With ``correct_above_m`` it corrects only where the rest of the
 planned reach would come that much deeper into the estimated objects than planned
 (``mgdrake.pipeline.tail_intrusion``), and plays the plan where the objects moved out of its
-way.
+way; with ``correct_objects: intruding`` the grasp is corrected for the objects the reach
+would meet alone, the others kept where they were planned, so that the palm moves less.
 
 ``mgdrake.pipeline.simulate.SimulateReachAndLift`` runs the approach, these steps and the
 closing leg (or the rest of the reach) plus the lift (``AcquisitionConfig``).
@@ -57,7 +58,7 @@ from mgdrake.pipeline.reach_tail import (
     ReplannedReachTail,
     ShiftedReachTail,
 )
-from mgdrake.pipeline.tail_intrusion import MovedScene, TailIntrusion
+from mgdrake.pipeline.tail_intrusion import MovedScene, ObjectTailIntrusions
 from mgdrake.planning.execute import CopyJointPositions
 from mgdrake.planning.ik import UnreachableError
 from mgdrake.planning.timing import TimedPath, TimePath
@@ -68,6 +69,8 @@ from systems.object_pose_estimator import ObjectPoseEstimatorConfig
 
 ACQUISITION_MODES = ("off", "close", "look_again", "look_first")
 CORRECTIONS = ("program", "follow", "clear", "replan")
+GRASP_CORRECTIONS = ("program", "follow")  # the corrections that change the grasp itself
+CORRECTED_OBJECTS = ("all", "intruding")
 PALM_STEP_SCALE_M = 0.01  # FollowedPreGrasp: a unit of the palm's step, in metres
 # Jerk-limited timing of the closing leg (the reach's own acceleration and jerk limits).
 CLOSING_ACCELERATION = 3.0  # rad/s^2
@@ -114,6 +117,12 @@ class AcquisitionConfig:
             would come more than this much deeper into the estimated objects than into the
             planned ones (``TailIntrusion``), and play it as planned elsewhere [m]; None:
             correct every time. The other modes do not read it.
+        correct_objects: with ``correct_above_m``, which objects the grasp is corrected for
+            ("program" and "follow"): "all" (every estimated pose) or "intruding" (only the
+            objects that the rest of the planned reach would come more than
+            ``correct_above_m`` deeper into, ``ObjectTailIntrusions``; the others keep
+            their planned poses, so the grasp does not chase their few millimetres). "clear"
+            and "replan" keep the grasp and always clear the way from every estimate.
         finger_speed_radps: the closing leg's largest finger joint speed [rad/s].
         arm_speed_radps: the closing leg's largest arm joint speed [rad/s].
         settle_s: time between the closing leg's end and the lift's start [s].
@@ -125,6 +134,7 @@ class AcquisitionConfig:
         regularizer_weight=10.0, trust_translation=0.01, trust_rotation=0.1, measure=False))
     correction: str = "program"
     correct_above_m: float | None = None
+    correct_objects: str = "all"
     finger_speed_radps: float = 1.0
     arm_speed_radps: float = 0.5
     settle_s: float = 0.1
@@ -161,10 +171,31 @@ class AcquisitionConfig:
         if self.correct_above_m is not None and self.correct_above_m < 0:
             raise AcquisitionError(f"acquisition.correct_above_m must be a non-negative "
                                    f"depth, got {self.correct_above_m}")
+        if self.correct_objects not in CORRECTED_OBJECTS:
+            raise AcquisitionError(f"acquisition.correct_objects must be one of "
+                                   f"{', '.join(CORRECTED_OBJECTS)}, got "
+                                   f"'{self.correct_objects}'")
+        if self.correct_objects == "intruding" and self.correct_above_m is None:
+            raise AcquisitionError("acquisition.correct_objects: intruding needs "
+                                   "correct_above_m (the depth that says which objects "
+                                   "intrude)")
         if min(self.finger_speed_radps, self.arm_speed_radps) <= 0 or self.settle_s < 0:
             raise AcquisitionError("the closing leg's speeds must be positive and its settle "
                                    "non-negative")
         return self
+
+
+def GraspCorrectionPoses(pregrasp: PreGrasp, X_WO: list[RigidTransform],
+                         intrusions: np.ndarray | None, config: AcquisitionConfig
+                         ) -> list[RigidTransform]:
+    """The object poses that the grasp is corrected for: the estimates ``X_WO``, or with
+    ``correct_objects: intruding`` the estimates of the objects whose ``intrusions`` (per
+    object, ``ObjectTailIntrusions``) are over ``correct_above_m`` and the planned poses of
+    the others (scene order)."""
+    if config.correct_objects == "all":
+        return list(X_WO)
+    return [X if d > config.correct_above_m else o.X_WO
+            for X, d, o in zip(X_WO, intrusions, pregrasp.scene.objects)]
 
 
 def CorrectPreGrasp(pregrasp: PreGrasp, X_WO: list[RigidTransform], *,
@@ -294,6 +325,8 @@ class Acquisition:
         tail_intrusion_mm: looking first, how much deeper than planned the rest of the
             planned reach comes into the estimated objects (``TailIntrusion``) [mm]; None
             when not checked.
+        object_intrusions_mm: the same per object (``ObjectTailIntrusions``) [mm]; None
+            when not checked.
         palm_shift_mm: how far the corrected palm pose is from the planned one [mm].
         closing_s: the closing leg's (or the rest of the reach's) duration [s].
         seconds: wall time of estimation, program and planning [s].
@@ -304,6 +337,7 @@ class Acquisition:
     solved: bool
     corrected: bool
     tail_intrusion_mm: float | None
+    object_intrusions_mm: list[float] | None
     palm_shift_mm: float
     closing_s: float
     seconds: float
@@ -372,26 +406,29 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
     plant_context = plant.GetMyContextFromRoot(context)
     truth = [plant.EvalBodyPoseInWorld(plant_context, b) for b in approach.object_bodies]
     pregrasp = reach.pregrasp
-    intrusion = None
+    intrusions = None
     if config.looks_again:
         estimates = EstimateObjectPoses(approach)
         X_WO = [e.X_WO for e in estimates]
         estimated = [bool(e.estimable) for e in estimates]
         if config.looks_first and config.correct_above_m is not None:
-            intrusion = TailIntrusion(reach, X_WO, from_s=context.get_time())
-        keeps_plan = intrusion is not None and intrusion <= config.correct_above_m
-        if keeps_plan or config.correction in ("clear", "replan"):
-            corrected, solved = pregrasp, True
-        elif config.correction == "follow":
-            q_planned = ArmConfigurationFor(reach.planning,
-                                            reach.timed.Position(reach.timed.duration), pregrasp)
-            corrected, solved = FollowedPreGrasp(reach.planning, q_planned, pregrasp, X_WO), True
-        else:
-            corrected, solved = CorrectPreGrasp(pregrasp, X_WO, config=config.program)
+            intrusions = ObjectTailIntrusions(reach, X_WO, from_s=context.get_time())
+        keeps_plan = intrusions is not None and intrusions.max() <= config.correct_above_m
     else:
         X_WO = [o.X_WO for o in pregrasp.scene.objects]
-        estimated, corrected, solved = [False] * len(X_WO), pregrasp, True
-        keeps_plan = True
+        estimated, keeps_plan = [False] * len(X_WO), True
+    # Looking again after the reach, "clear" and "replan" close on the plan.
+    corrects = not keeps_plan and (config.looks_first
+                                   or config.correction in GRASP_CORRECTIONS)
+    corrected, solved = pregrasp, True
+    if corrects and config.correction in GRASP_CORRECTIONS:
+        X_grasp = GraspCorrectionPoses(pregrasp, X_WO, intrusions, config)
+        if config.correction == "follow":
+            q_planned = ArmConfigurationFor(reach.planning,
+                                            reach.timed.Position(reach.timed.duration), pregrasp)
+            corrected = FollowedPreGrasp(reach.planning, q_planned, pregrasp, X_grasp)
+        else:
+            corrected, solved = CorrectPreGrasp(pregrasp, X_grasp, config=config.program)
     q_now = plant.GetPositions(plant_context)
     if config.looks_first:
         # The rest of the reach keeps the first diagram's settle before the lift.
@@ -424,9 +461,10 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
         estimation_error_mm=[1000.0 * float(np.linalg.norm(X.translation() - T.translation()))
                              for X, T in zip(X_WO, truth)],
         solved=bool(solved),
-        corrected=not keeps_plan and (config.looks_first
-                                      or config.correction not in ("clear", "replan")),
-        tail_intrusion_mm=None if intrusion is None else 1000.0 * intrusion,
+        corrected=corrects,
+        tail_intrusion_mm=None if intrusions is None else 1000.0 * float(intrusions.max()),
+        object_intrusions_mm=None if intrusions is None else [1000.0 * float(d)
+                                                              for d in intrusions],
         palm_shift_mm=1000.0 * float(np.linalg.norm(
             corrected.X_WH.translation() - pregrasp.X_WH.translation())),
         closing_s=closing.duration, seconds=time.perf_counter() - start)

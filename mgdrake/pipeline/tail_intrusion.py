@@ -13,7 +13,9 @@ the objects where they are now, and in one with them where they were planned, an
 how much deeper than planned any hand link comes into any object. Looking first corrects the
 pre-grasp only where that is more than ``AcquisitionConfig.correct_above_m``; elsewhere it
 keeps the plan (a correction that re-plans a grasp that was fine lost as many trials as it
-won, ``benchmarks/RESULTS.md``).
+won, ``benchmarks/RESULTS.md``). ``ObjectTailIntrusions`` says which objects would be met, so
+that a correction can move the grasp for those alone
+(``AcquisitionConfig.correct_objects``).
 """
 
 import numpy as np
@@ -51,6 +53,19 @@ def Penetrations(scene: TabletopScene, q_samples: list[np.ndarray]) -> list[dict
     return depths
 
 
+def _ExtraDepths(reach, X_WO: list[RigidTransform], *, from_s: float, samples: int
+                 ) -> tuple[np.ndarray, list[dict]]:
+    """(sample times, per sample {(body, body): how much deeper that pair is with the objects
+    at ``X_WO`` than where the reach was planned [m]}, for the pairs penetrating at X_WO)."""
+    times = np.linspace(from_s, reach.timed.duration, samples)
+    q_samples = [np.asarray(reach.timed.Position(t), dtype=float) for t in times]
+    scene = reach.pregrasp.scene
+    planned = Penetrations(scene, q_samples)
+    moved = Penetrations(MovedScene(scene, X_WO), q_samples)
+    return times, [{pair: depth - p.get(pair, 0.0) for pair, depth in m.items()}
+                   for m, p in zip(moved, planned)]
+
+
 def TailIntrusions(reach, X_WO: list[RigidTransform], *, from_s: float,
                    samples: int = TAIL_SAMPLES) -> tuple[np.ndarray, np.ndarray]:
     """(times, intrusion at each): how much deeper than the plan's the rest of the reach
@@ -70,17 +85,23 @@ def TailIntrusions(reach, X_WO: list[RigidTransform], *, from_s: float,
     Returns:
         The sample times [s] and intrusions [m] (zero where nothing comes in deeper).
     """
-    times = np.linspace(from_s, reach.timed.duration, samples)
-    q_samples = [np.asarray(reach.timed.Position(t), dtype=float) for t in times]
-    scene = reach.pregrasp.scene
-    planned = Penetrations(scene, q_samples)
-    moved = Penetrations(MovedScene(scene, X_WO), q_samples)
-    intrusions = np.array([max([0.0] + [depth - p.get(pair, 0.0) for pair, depth in m.items()])
-                           for m, p in zip(moved, planned)])
-    return times, intrusions
+    times, extra = _ExtraDepths(reach, X_WO, from_s=from_s, samples=samples)
+    return times, np.array([max([0.0] + list(sample.values())) for sample in extra])
 
 
 def TailIntrusion(reach, X_WO: list[RigidTransform], *, from_s: float,
                   samples: int = TAIL_SAMPLES) -> float:
     """The deepest of ``TailIntrusions`` over the rest of the reach [m]."""
     return float(TailIntrusions(reach, X_WO, from_s=from_s, samples=samples)[1].max())
+
+
+def ObjectTailIntrusions(reach, X_WO: list[RigidTransform], *, from_s: float,
+                         samples: int = TAIL_SAMPLES) -> np.ndarray:
+    """Per object (scene order), the deepest of ``TailIntrusions``' terms over the pairs
+    that hold that object [m]: which objects the rest of the reach would meet. Their
+    largest is ``TailIntrusion``, since moving the objects changes no other pair."""
+    _, extra = _ExtraDepths(reach, X_WO, from_s=from_s, samples=samples)
+    # An object's planning body is named by its model instance (``MakePlanningPlant``).
+    names = reach.pregrasp.scene.InstanceNames()
+    return np.array([max([0.0] + [d for sample in extra for pair, d in sample.items()
+                                  if name in pair]) for name in names])
