@@ -28,7 +28,6 @@ import sys
 from concurrent.futures import as_completed
 from pathlib import Path
 
-import numpy as np
 
 from mgdrake.evaluation.transfer import (
     SceneKey,
@@ -37,7 +36,7 @@ from mgdrake.evaluation.transfer import (
     TrialPerturbations,
 )
 from mgdrake.lifting.perturbation import PerturbScene
-from mgdrake.pipeline.reach_tail import ApproachPoseTime
+from mgdrake.pipeline.reach_tail import ApproachPoseTime, LegEndTime
 from mgdrake.pipeline.run import RunPipeline
 from mgdrake.pipeline.tail_intrusion import TailIntrusions
 from mgdrake.provenance import RunProvenance
@@ -63,11 +62,8 @@ def SceneIntrusions(task) -> dict:
     out["reach_s"] = reach.timed.duration
     from_s = ApproachPoseTime(reach.timed)
     # The last leg (contact pose to pre-grasp) moves the palm with the fingers still.
-    path = reach.timed.path
-    legs = path.get_number_of_segments()
-    contact_s = (float(reach.timed.t[np.searchsorted(reach.timed.s,
-                                                     path.segment(1).end_time() - 1e-12)])
-                 if legs > 2 else reach.timed.duration)
+    contact_s = (LegEndTime(reach.timed, 1) if reach.timed.path.get_number_of_segments() > 2
+                 else reach.timed.duration)
     for perturbation in TrialPerturbations(task, scenario):
         if perturbation is None:
             out["intrusion_mm"].append(None)

@@ -85,11 +85,17 @@ def ArmConfigurationFor(planning: MultibodyPlant, q_planning: np.ndarray,
                            f"{np.degrees(np.linalg.norm(error[:3])):.2f} deg off)")
 
 
+def LegEndTime(timed: TimedPath, leg: int) -> float:
+    """When a timed reach ends its leg ``leg`` (0: the approach pose, where it rests; 1, of
+    a three-leg reach: the contact pose; ``mgdrake.planning.reach.PlanReach``) [s]."""
+    s_end = timed.path.segment(leg).end_time()
+    return float(timed.t[np.searchsorted(timed.s, s_end - 1e-12)])
+
+
 def ApproachPoseTime(timed: TimedPath) -> float:
     """When a timed reach is at its approach pose: the end of its first leg, where it rests
-    (``mgdrake.planning.reach.PlanReach``) [s]."""
-    s_approach = timed.path.segment(0).end_time()
-    return float(timed.t[np.searchsorted(timed.s, s_approach - 1e-12)])
+    [s]."""
+    return LegEndTime(timed, 0)
 
 
 class _ShiftedPath:
@@ -147,7 +153,15 @@ def PlannedReachTail(timed: TimedPath, *, from_s: float) -> TimedPath:
     return ShiftedReachTail(timed, from_s=from_s, delta=np.zeros(timed.Position(0.0).size))
 
 
-def ClearedArrivalChange(reach, X_WO: list[RigidTransform]) -> np.ndarray:
+def MovedPlanningPlant(reach, X_WO: list[RigidTransform]) -> tuple:
+    """(diagram, plant, context): the reach's planning plant with the objects at ``X_WO``
+    (the diagram is returned to keep the plant and its context alive)."""
+    diagram, plant = MakePlanningPlant(MovedScene(reach.pregrasp.scene, X_WO))
+    return diagram, plant, plant.GetMyMutableContextFromRoot(diagram.CreateDefaultContext())
+
+
+def ClearedArrivalChange(reach, X_WO: list[RigidTransform], *, moved_plant: tuple | None = None
+                         ) -> np.ndarray:
     """The joint change, at the reach's end, that keeps its fingers clear of objects now at
     ``X_WO``: a finger still ``KEEP_GAP_M`` clear where the reach brings it keeps it;
     another takes the first of its arrival candidates (``mgdrake.pipeline.arrival``) clear of
@@ -157,6 +171,7 @@ def ClearedArrivalChange(reach, X_WO: list[RigidTransform]) -> np.ndarray:
         reach: the planned reach (``mgdrake.pipeline.reach.Reach``); one whose fingers did
             not arrive per finger (all opened, or the grasp's own) is left as it is.
         X_WO: the objects' poses now (scene order).
+        moved_plant: ``MovedPlanningPlant(reach, X_WO)`` when the caller has it already.
 
     Returns:
         The change in the planning plant's coordinates (zero but at the finger joints).
@@ -167,8 +182,7 @@ def ClearedArrivalChange(reach, X_WO: list[RigidTransform]) -> np.ndarray:
         return delta
     moved = dataclasses.replace(reach.pregrasp,
                                 scene=MovedScene(reach.pregrasp.scene, X_WO))
-    diagram, planning = MakePlanningPlant(moved.scene)
-    context = planning.GetMyContextFromRoot(diagram.CreateDefaultContext())
+    diagram, planning, context = moved_plant or MovedPlanningPlant(reach, X_WO)
     hand = planning.GetModelInstanceByName(HAND_INSTANCE)
     fingers = [planning.GetJointByName(n, hand).position_start() for n in FingerJointNames()]
     arrived = q_end[fingers]
@@ -207,10 +221,10 @@ def ReplannedReachTail(reach, X_WO: list[RigidTransform]) -> TimedPath:
             or a finger would end deeper in a moved object than the planner's
             ``final_clearance`` allows, no arrival candidate clearing it.
     """
-    delta = ClearedArrivalChange(reach, X_WO)
+    moved_plant = MovedPlanningPlant(reach, X_WO)
+    diagram, moved, context = moved_plant
+    delta = ClearedArrivalChange(reach, X_WO, moved_plant=moved_plant)
     plan = reach.plan
-    diagram, moved = MakePlanningPlant(MovedScene(reach.pregrasp.scene, X_WO))
-    context = moved.GetMyMutableContextFromRoot(diagram.CreateDefaultContext())
     q_goal = np.asarray(reach.timed.Position(reach.timed.duration), dtype=float) + delta
     q_contact = None if plan.q_contact is None else np.asarray(plan.q_contact) + delta
     # A finger that no arrival candidate clears stays inside a moved object at the end. A
