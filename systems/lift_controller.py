@@ -149,6 +149,12 @@ class LiftController(LeafSystem):
                 min_normal_force=config.min_normal_force_n,
                 pyramid_sides=config.pyramid_sides),
                 [plant.GetBodyByName(link, hand).index() for link in geometry.links]))
+        # contact_normals "link": each contact's planned normal in its link's frame, from the
+        # model at the start (the hand at the pre-grasp, the objects where they were planned).
+        self._link_normals = [np.array([
+            plant.EvalBodyPoseInWorld(self._context, plant.get_body(link)).rotation()
+            .inverse().multiply(n) for link, n in zip(links, n_W)])
+            for (_, _, _, links), n_W in zip(self._objects, self._NormalsInWorld(self._context))]
         self._contact_fingers = {LinkFinger(link) for g, _, _, _ in self._objects
                                  for link in g.links} - {None}
         self._closing = self._ClosingDirections()
@@ -192,6 +198,12 @@ class LiftController(LeafSystem):
     def _NormalsInWorld(self, context: Context) -> list[np.ndarray]:
         return [self._plant.EvalBodyPoseInWorld(context, self._plant.get_body(body))
                 .rotation().multiply(g.n_O.T).T for g, body, _, _ in self._objects]
+
+    def _LinkNormalsInWorld(self, context: Context) -> list[np.ndarray]:
+        """The planned normals turned with their contact links (``contact_normals: link``)."""
+        return [np.array([self._plant.EvalBodyPoseInWorld(context, self._plant.get_body(link))
+                          .rotation().multiply(n_L) for link, n_L in zip(links, normals)])
+                for (_, _, _, links), normals in zip(self._objects, self._link_normals)]
 
     def _SurfaceNormalsInWorld(self, k: int, X_WO: RigidTransform, p_W: np.ndarray
                                ) -> np.ndarray:
@@ -267,7 +279,9 @@ class LiftController(LeafSystem):
         a_z *= config.lift_height_m
         forces = []
         plant = self._plant
-        planned = None if self._surfaces else self._NormalsInWorld(self._context)
+        planned = (None if self._surfaces else self._LinkNormalsInWorld(self._context)
+                   if self._config.contact_normals == "link"
+                   else self._NormalsInWorld(self._context))
         for k, (geometry, body, qp, links) in enumerate(self._objects):
             body = plant.get_body(body)
             X_WO = plant.EvalBodyPoseInWorld(self._context, body)

@@ -134,3 +134,37 @@ def test_surface_normals_match_the_planned_ones_and_ignore_a_turn_about_the_cyli
     assert np.abs(turned_surface - surface).max() < 0.2
     with pytest.raises(ControllerConfigError, match="contact_normals"):
         LiftControllerConfig(contact_normals="guessed").Validate()
+
+
+def test_link_normals_are_the_planned_ones_at_the_pregrasp_and_turn_with_their_links(
+        pregrasps):
+    """``contact_normals: link``: at the pre-grasp each contact's normal is the planned one;
+    with the object moved and turned 30 degrees they stay put (they do not read the object's
+    pose), and with a finger bent they turn with its link."""
+    pregrasp = pregrasps[CUBE_AND_CYLINDER]
+    task = EpisodeTask(pregrasp=pregrasp, controller=LiftControllerConfig(contact_normals="link"),
+                       perturbation=Perturbation.Identity(2))
+    lifter = BuildEpisode(task).lifter
+    plant = lifter._plant
+    context = lifter._context  # the controller's own model, at the pre-grasp
+    planned, linked = lifter._NormalsInWorld(context), lifter._LinkNormalsInWorld(context)
+    for n_planned, n_linked in zip(planned, linked):
+        assert n_linked == pytest.approx(n_planned, abs=1e-12)
+    (geometry, body, _, links) = lifter._objects[1]
+    moved = context.Clone()
+    X_WO = plant.EvalBodyPoseInWorld(moved, plant.get_body(body))
+    plant.SetFreeBodyPose(moved, plant.get_body(body), X_WO @ RigidTransform(
+        RotationMatrix.MakeZRotation(np.radians(30.0)), [0.01, 0.0, 0.0]))
+    assert lifter._LinkNormalsInWorld(moved)[1] == pytest.approx(linked[1], abs=1e-12)
+    assert np.abs(lifter._NormalsInWorld(moved)[1] - planned[1]).max() > 0.3
+    # A finger joint bent: the normals of that finger's contacts turn with its links, the
+    # others stay.
+    names = geometry.links
+    finger = next(name for name in names if name.startswith(("ff", "mf", "rf", "lf")))
+    joint = plant.GetJointByName(finger[:2].upper() + "J3")
+    bent = context.Clone()
+    joint.set_angle(bent, joint.get_angle(bent) + 0.3)
+    turned = lifter._LinkNormalsInWorld(bent)[1]
+    for k, name in enumerate(names):
+        angle = np.degrees(np.arccos(np.clip(turned[k] @ linked[1][k], -1, 1)))
+        assert (angle > 3.0) if name.startswith(finger[:2]) else (angle < 1e-6)

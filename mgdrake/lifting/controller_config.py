@@ -42,7 +42,7 @@ class ControllerConfigError(MgdrakeError, ValueError):
 # Where the model-based controller reads the objects' poses (LiftControllerConfig.object_poses).
 OBJECT_POSE_SOURCES = ("privileged", "estimated")
 # Where its grasp-force QP takes the contact normals (LiftControllerConfig.contact_normals).
-CONTACT_NORMALS = ("planned", "surface")
+CONTACT_NORMALS = ("planned", "surface", "link")
 
 
 @dataclass
@@ -94,7 +94,10 @@ class LiftControllerConfig:
             pre-grasp's, turned with the object's pose) or "surface" (the object's surface
             normal nearest each contact point where the contact link is now, in the object's
             pose: a turn of a round object about its axis, which a partial view does not fix,
-            then changes nothing, and a contact that slid takes the normal where it is).
+            then changes nothing, and a contact that slid takes the normal where it is) or
+            "link" (the pre-grasp's normal held fixed in the frame of the link that makes the
+            contact, as a hand that feels its contacts would take it: the normals no longer
+            depend on the object's pose, only the object's centre of mass does).
     """
 
     controller: str = "model_based"
