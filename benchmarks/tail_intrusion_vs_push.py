@@ -28,7 +28,6 @@ import sys
 from concurrent.futures import as_completed
 from pathlib import Path
 
-
 from mgdrake.evaluation.transfer import (
     SceneKey,
     TransferScene,

@@ -151,7 +151,7 @@ class LiftController(LeafSystem):
                 [plant.GetBodyByName(link, hand).index() for link in geometry.links]))
         # contact_normals "link": each contact's planned normal in its link's frame, from the
         # model at the start (the hand at the pre-grasp, the objects where they were planned).
-        self._link_normals = [np.array([
+        self._link_normals = [] if config.contact_normals != "link" else [np.array([
             plant.EvalBodyPoseInWorld(self._context, plant.get_body(link)).rotation()
             .inverse().multiply(n) for link, n in zip(links, n_W)])
             for (_, _, _, links), n_W in zip(self._objects, self._NormalsInWorld(self._context))]
@@ -279,9 +279,12 @@ class LiftController(LeafSystem):
         a_z *= config.lift_height_m
         forces = []
         plant = self._plant
-        planned = (None if self._surfaces else self._LinkNormalsInWorld(self._context)
-                   if self._config.contact_normals == "link"
-                   else self._NormalsInWorld(self._context))
+        if config.contact_normals == "surface":
+            planned = None  # taken per object below, where its contacts are now
+        elif config.contact_normals == "link":
+            planned = self._LinkNormalsInWorld(self._context)
+        else:
+            planned = self._NormalsInWorld(self._context)
         for k, (geometry, body, qp, links) in enumerate(self._objects):
             body = plant.get_body(body)
             X_WO = plant.EvalBodyPoseInWorld(self._context, body)
