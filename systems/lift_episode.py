@@ -270,6 +270,7 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
                      reach: ReachPrefix | None = None, meshcat: Meshcat | None = None,
                      log_period_s: float | None = None,
                      pose_estimator: ObjectPoseEstimatorConfig | None = None,
+                     tracker_estimator: ObjectPoseEstimatorConfig | None = None,
                      q_start: np.ndarray | None = None,
                      command_log_period_s: float | None = None,
                      player: LeafSystem | None = None) -> LiftEpisode:
@@ -301,8 +302,9 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
         pose_estimator: add an ``ObjectPoseEstimator`` on the station's cameras, seeded by
             the pre-grasp's (planned) object poses; needs cameras. A controller with
             ``object_poses: estimated`` gets a tracker of its own ("object_pose_tracker",
-            with these settings or the defaults, updating every ``pose_update_period_s``
-            over the squeeze).
+            updating every ``pose_update_period_s`` over the squeeze).
+        tracker_estimator: the controller's tracker's fit settings (its timing is the
+            controller's); None: ``pose_estimator``'s, or the defaults.
         q_start: the plant's positions at the start (e.g. the state an earlier simulation
             ended in); None: the reach's first configuration, or the pre-grasp.
         command_log_period_s: log the lifter's commands at this period (its control
@@ -401,7 +403,7 @@ def BuildLiftEpisode(*, pregrasp: PreGrasp, hand: str, controller: LiftControlle
         tracker = AddObjectPoseEstimator(
             builder, lifting_station=station, config=config, scene=pregrasp.scene,
             estimator_config=replace(
-                pose_estimator or ObjectPoseEstimatorConfig(),
+                tracker_estimator or pose_estimator or ObjectPoseEstimatorConfig(),
                 update_period_s=controller.pose_update_period_s, start_time_s=start_s,
                 stop_time_s=(None if controller.track_through_lift
                              else start_s + controller.squeeze_s)),

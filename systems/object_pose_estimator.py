@@ -61,6 +61,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import open3d as o3d
+import trimesh
 from pydrake.all import (
     AbstractValue,
     AngleAxis,
@@ -88,6 +89,13 @@ from systems.lifting_station import LiftingStationConfig, LiftingStationPlant
 # Labels the renderer reserves (empty pixels, unlabelled geometry, ...): never an object's.
 _RESERVED_LABELS = {int(RenderLabel.kEmpty), int(RenderLabel.kDoNotRender),
                     int(RenderLabel.kDontCare), int(RenderLabel.kUnspecified)}
+# Where an object of revolution's turn about its axis comes from (ObjectPoseEstimatorConfig).
+REVOLUTION_TURNS = ("fit", "seed")
+# An object is of revolution when its surface sample, turned about the candidate axis, lies
+# within this distance of the surface (95th percentile) [m]: the bulb, pear, cylinder and
+# bottle lie within 0.8 mm at any turn, the knob and the strawberry 2-4 mm off, the others
+# more than 7 mm.
+REVOLUTION_TOLERANCE_M = 0.001
 
 
 class PoseEstimationError(MgdrakeError, ValueError):
@@ -128,6 +136,11 @@ class ObjectPoseEstimatorConfig:
             explains at most this share fewer points (0: the fit as ICP leaves it); see
             ``FitObjectPose``. Off by default: at 0.02 the estimated-pose lift gained
             nothing on the transfer benchmark's tuning scenes (``benchmarks/RESULTS.md``).
+        revolution_turn: for an object shaped by revolution about an axis (a bulb, a pear,
+            a cylinder: ``ObjectModel.revolution``), whose turn about that axis no view
+            fixes: "fit" takes the turn ICP leaves, "seed" keeps the seed's (the planned
+            pose's, carried with the palm when tracking) and takes only the rest of the
+            fit's rotation (``TurnLikeSeed``).
     """
 
     min_points: int = 30
@@ -142,6 +155,7 @@ class ObjectPoseEstimatorConfig:
     stop_time_s: float | None = None
     sample_seed: int = 0
     rotation_prior_fitness: float = 0.0
+    revolution_turn: str = "fit"
 
     def Validate(self) -> "ObjectPoseEstimatorConfig":
         """Returns self, or raises PoseEstimationError naming the bad field."""
@@ -154,6 +168,9 @@ class ObjectPoseEstimatorConfig:
         if not 0.0 <= self.rotation_prior_fitness <= 1.0:
             raise PoseEstimationError(f"rotation_prior_fitness must be in [0, 1], got "
                                       f"{self.rotation_prior_fitness}")
+        if self.revolution_turn not in REVOLUTION_TURNS:
+            raise PoseEstimationError(f"revolution_turn must be one of {REVOLUTION_TURNS}, "
+                                      f"got '{self.revolution_turn}'")
         if self.model_points < 100:
             raise PoseEstimationError(f"model_points must be >= 100, got {self.model_points}")
         distances = np.asarray(self.correspondence_distances_m, float)
@@ -240,10 +257,13 @@ class ObjectModel:
         points: (N, 3) points on the visual mesh [m].
         normals: (N, 3) the mesh's face normals there (exact, unlike normals estimated from
             a sparse sample).
+        revolution: for a shape of revolution, (a_O, p_OA): its axis's unit direction and a
+            point on it, in the object frame (``RevolutionAxis``); None otherwise.
     """
 
     points: np.ndarray
     normals: np.ndarray
+    revolution: tuple[np.ndarray, np.ndarray] | None = None
 
     def __post_init__(self):
         self.cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(self.points))
@@ -254,7 +274,9 @@ class ObjectModel:
     def FromSpec(spec: ObjectSpec, *, num_points: int, seed: int) -> "ObjectModel":
         """Samples ``num_points`` evenly over the object's visual mesh."""
         points, normals = SampleSurfacePointsAndNormals(spec, num_points, seed=seed)
-        return ObjectModel(points=points, normals=normals)
+        model = ObjectModel(points=points, normals=normals)
+        model.revolution = RevolutionAxis(spec.LoadMesh(), model)
+        return model
 
     def SurfaceDistances(self, p_O: np.ndarray, *, max_distance: float) -> np.ndarray:
         """Each point's distance to the surface (points in the object frame [m]).
@@ -268,6 +290,47 @@ class ObjectModel:
         plane[found] = np.abs(np.sum((p_O[found] - self.points[i[found]])
                                      * self.normals[i[found]], axis=1))
         return plane
+
+
+def RevolutionAxis(mesh: trimesh.Trimesh, model: ObjectModel
+                   ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The axis of a shape of revolution, (a_O, p_OA), or None if the shape is not one.
+
+    The candidate is the mesh's principal axis of inertia whose moment differs from the
+    other two (the two others are equal for a shape of revolution), through its centre of
+    mass; the shape is of revolution when its surface sample, turned about it by 30, 60, 90
+    and 137 degrees, stays within ``REVOLUTION_TOLERANCE_M`` of the surface.
+    """
+    moments = mesh.principal_inertia_components
+    axes = mesh.principal_inertia_vectors
+    # The axis whose two other moments are closest to each other.
+    k = int(np.argmin([abs(moments[(i + 1) % 3] - moments[(i + 2) % 3]) for i in range(3)]))
+    a_O, p_OA = np.asarray(axes[k], float), np.asarray(mesh.center_mass, float)
+    for degrees in (30.0, 60.0, 90.0, 137.0):
+        R = RotationMatrix(AngleAxis(np.radians(degrees), a_O)).matrix()
+        turned = (model.points - p_OA) @ R.T + p_OA
+        distances = model.SurfaceDistances(turned, max_distance=10 * REVOLUTION_TOLERANCE_M)
+        if np.percentile(distances, 95) > REVOLUTION_TOLERANCE_M:
+            return None
+    return a_O, p_OA
+
+
+def TurnLikeSeed(X_WO: RigidTransform, X_WO_seed: RigidTransform,
+                 revolution: tuple[np.ndarray, np.ndarray]) -> RigidTransform:
+    """``X_WO`` with its turn about the object's axis of revolution replaced by the seed's.
+
+    The fit's rotation relative to the seed, R_SO = R_WS^T R_WO, splits into a swing (which
+    tilts the axis, and which the points fix) and a twist about the axis a_O (which they do
+    not); the twist is undone about the axis through p_OA, which leaves the shape, and so
+    the fit to the points, unchanged.
+    """
+    a_O, p_OA = revolution
+    R_SO = (X_WO_seed.rotation().inverse() @ X_WO.rotation()).ToQuaternion()
+    # Swing-twist split: the twist's quaternion is the rotation's projected on the axis.
+    twist = 2.0 * np.arctan2(np.dot([R_SO.x(), R_SO.y(), R_SO.z()], a_O), R_SO.w())
+    R_untwist = RotationMatrix(AngleAxis(-twist, a_O))
+    X_untwist = RigidTransform(R_untwist, p_OA - R_untwist.multiply(p_OA))
+    return X_WO @ X_untwist
 
 
 @contextmanager
@@ -301,8 +364,9 @@ def FitObjectPose(p_W: np.ndarray, model: ObjectModel, X_WO_seed: RigidTransform
     Returns:
         (X_WO, fitness, rmse_m): the fitted pose, the share of the points that are inliers
         and the inliers' RMS distance to the model's surface [m] (nan without inliers).
-        With ``rotation_prior_fitness``, its rotation turned back towards the seed's where
-        the points do not fix it (``RotationTowardsSeed``).
+        With ``revolution_turn: seed``, an object of revolution keeps its seed's turn about
+        its axis (``TurnLikeSeed``); with ``rotation_prior_fitness``, its rotation is turned
+        back towards the seed's where the points do not fix it (``RotationTowardsSeed``).
     """
     p_W = np.asarray(p_W, float)
     source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p_W))
@@ -319,6 +383,8 @@ def FitObjectPose(p_W: np.ndarray, model: ObjectModel, X_WO_seed: RigidTransform
                 registration.ICPConvergenceCriteria(max_iteration=config.max_iterations)
             ).transformation
     X_WO = RigidTransform(np.asarray(X_OW)).inverse()
+    if config.revolution_turn == "seed" and model.revolution is not None:
+        X_WO = TurnLikeSeed(X_WO, X_WO_seed, model.revolution)
     fitness, rmse = FitQuality(p_W, model, X_WO, config)
     if config.rotation_prior_fitness > 0:
         X_WO, fitness, rmse = RotationTowardsSeed(p_W, model, X_WO, fitness, rmse, X_WO_seed,

@@ -9,7 +9,7 @@ import dataclasses
 import numpy as np
 import pytest
 from cpu_contention import CpuContention
-from pydrake.all import DiagramBuilder, RigidTransform, RotationMatrix, Simulator
+from pydrake.all import AngleAxis, DiagramBuilder, RigidTransform, RotationMatrix, Simulator
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.lifting.perturbation import Perturbation, PerturbScene
@@ -32,6 +32,7 @@ from systems.object_pose_estimator import (
     ObjectPoseEstimatorConfig,
     PoseEstimationError,
     RotationTowardsSeed,
+    TurnLikeSeed,
 )
 
 # A few millimetres and degrees off the plan, as the lifting protocol's perturbations are.
@@ -215,3 +216,40 @@ def test_a_fit_turned_about_an_axis_the_points_do_not_fix_turns_back_to_its_seed
     plain = dataclasses.replace(config, rotation_prior_fitness=0.0)
     X_plain, _, _ = FitObjectPose(p_W, model, fit, plain)
     assert _Errors(X_plain, fit, axisymmetric=False)[1] < 0.5
+
+
+@pytest.mark.parametrize("name, of_revolution", [("bulb", True), ("cylinder", True),
+                                                 ("cube", False), ("duck", False)])
+def test_an_object_of_revolution_is_found_by_its_axis(name, of_revolution):
+    """The bulb and the cylinder (axes along z) are shapes of revolution; the cube and the
+    duck are not."""
+    model = ObjectModel.FromSpec(GetObjectSpec(name), num_points=2000, seed=0)
+    assert (model.revolution is not None) == of_revolution
+    if of_revolution:
+        assert abs(abs(model.revolution[0][2]) - 1.0) < 1e-6
+
+
+def test_a_fit_of_an_object_of_revolution_keeps_its_seeds_turn_about_the_axis():
+    """Seeded 35 degrees about the bulb's axis and 5 mm from the truth, the fit with
+    ``revolution_turn: seed`` lands on the truth's axis and position with the seed's turn;
+    turning the truth by the same 35 degrees is exactly what ``TurnLikeSeed`` undoes."""
+    spec = GetObjectSpec("bulb")
+    model = ObjectModel.FromSpec(spec, num_points=2000, seed=0)
+    a_O, p_OA = model.revolution
+    X_true = RigidTransform(RotationMatrix.MakeXRotation(1.2), [0.01, -0.02, 0.05])
+    observed = ObjectModel.FromSpec(spec, num_points=400, seed=1).points
+    p_W = observed @ X_true.rotation().matrix().T + X_true.translation()
+    X_turn = RigidTransform(RotationMatrix(AngleAxis(np.radians(35.0), a_O)))
+    X_seed = RigidTransform(RotationMatrix(), [0.005, 0.0, 0.0]) @ X_true @ X_turn
+    config = ObjectPoseEstimatorConfig(revolution_turn="seed")
+    X, fitness, _ = FitObjectPose(p_W, model, X_seed, config)
+    assert fitness > 0.95
+    position_mm, axis_deg = _Errors(X, X_true, axisymmetric=True)
+    assert position_mm < 1.0 and axis_deg < 1.0
+    # Its turn is the seed's: relative to the seed, nothing about the axis.
+    assert _Errors(TurnLikeSeed(X, X_seed, model.revolution), X, axisymmetric=False)[1] < 1e-6
+    assert _Errors(TurnLikeSeed(X_true @ X_turn, X_true, model.revolution), X_true,
+                   axisymmetric=False)[1] < 1e-6
+    assert _Errors(X, X_true @ X_turn, axisymmetric=False)[1] < 2.0
+    with pytest.raises(PoseEstimationError, match="revolution_turn"):
+        ObjectPoseEstimatorConfig(revolution_turn="axis").Validate()

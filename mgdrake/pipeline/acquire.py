@@ -95,7 +95,8 @@ class AcquisitionConfig:
             "look_again" (estimate the objects' poses, correct the pre-grasp, then the
             closing leg) or "look_first" (estimate and correct at the reach's approach pose,
             then the rest of the reach onto the corrected pre-grasp).
-        estimator: the pose estimator's settings.
+        estimator: the pose estimator's settings (the look's, and the fit settings of the lift
+            controller's tracker).
         program: the corrected pre-grasp's program: the pipeline's, with a strong pull
             towards the warm start and a small trust region, so that it corrects the grasp
             for the objects' new poses rather than searching for another one (at the
@@ -451,7 +452,7 @@ def AcquireGrasp(approach: LiftEpisode, *, reach, controller: LiftControllerConf
         pregrasp=corrected, hand="arm", controller=controller,
         perturbation=FrictionAndMassOnly(perturbation), station_config=station_config,
         policy=policy, meshcat=meshcat, log_period_s=log_period_s, q_start=q_now,
-        command_log_period_s=command_log_period_s,
+        command_log_period_s=command_log_period_s, tracker_estimator=config.estimator,
         reach=ReachPrefix(planning=reach.planning, timed=closing, settle_s=settle_s,
                           start_s=context.get_time()))
     lift.plant.SetVelocities(lift.plant.GetMyMutableContextFromRoot(lift.context),

@@ -146,7 +146,7 @@ def SimulateReachAndLift(reach: Reach, *, controller: LiftControllerConfig,
         station_config=config, policy=policy, meshcat=meshcat,
         reach=ReachPrefix(planning=reach.planning, timed=reach.timed, settle_s=settle_s),
         pose_estimator=acquisition.estimator if acquisition.looks_again else None,
-        command_log_period_s=period)
+        tracker_estimator=acquisition.estimator, command_log_period_s=period)
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=False)
     start = time.perf_counter()
