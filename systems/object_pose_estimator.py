@@ -61,7 +61,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import open3d as o3d
-import trimesh
 from pydrake.all import (
     AbstractValue,
     AngleAxis,
@@ -82,6 +81,7 @@ from scipy.spatial import cKDTree
 
 from mgdrake.errors import MgdrakeError
 from mgdrake.objects import ObjectSpec, SampleSurfacePointsAndNormals
+from mgdrake.objects.revolution import RevolutionAxis, TurnAboutAxis, TurnAboutAxisAngle
 from mgdrake.scene import TabletopScene
 from systems.cameras import CameraPoseInWorld
 from systems.lifting_station import LiftingStationConfig, LiftingStationPlant
@@ -91,11 +91,6 @@ _RESERVED_LABELS = {int(RenderLabel.kEmpty), int(RenderLabel.kDoNotRender),
                     int(RenderLabel.kDontCare), int(RenderLabel.kUnspecified)}
 # Where an object of revolution's turn about its axis comes from (ObjectPoseEstimatorConfig).
 REVOLUTION_TURNS = ("fit", "seed")
-# An object is of revolution when its surface sample, turned about the candidate axis, lies
-# within this distance of the surface (95th percentile) [m]: the bulb, pear, cylinder and
-# bottle lie within 0.8 mm at any turn, the knob and the strawberry 2-4 mm off, the others
-# more than 7 mm.
-REVOLUTION_TOLERANCE_M = 0.001
 
 
 class PoseEstimationError(MgdrakeError, ValueError):
@@ -258,7 +253,8 @@ class ObjectModel:
         normals: (N, 3) the mesh's face normals there (exact, unlike normals estimated from
             a sparse sample).
         revolution: for a shape of revolution, (a_O, p_OA): its axis's unit direction and a
-            point on it, in the object frame (``RevolutionAxis``); None otherwise.
+            point on it, in the object frame (``mgdrake.objects.revolution.RevolutionAxis``);
+            None otherwise.
     """
 
     points: np.ndarray
@@ -275,7 +271,7 @@ class ObjectModel:
         """Samples ``num_points`` evenly over the object's visual mesh."""
         points, normals = SampleSurfacePointsAndNormals(spec, num_points, seed=seed)
         model = ObjectModel(points=points, normals=normals)
-        model.revolution = RevolutionAxis(spec.LoadMesh(), model)
+        model.revolution = RevolutionAxis(spec)
         return model
 
     def SurfaceDistances(self, p_O: np.ndarray, *, max_distance: float) -> np.ndarray:
@@ -292,29 +288,6 @@ class ObjectModel:
         return plane
 
 
-def RevolutionAxis(mesh: trimesh.Trimesh, model: ObjectModel
-                   ) -> tuple[np.ndarray, np.ndarray] | None:
-    """The axis of a shape of revolution, (a_O, p_OA), or None if the shape is not one.
-
-    The candidate is the mesh's principal axis of inertia whose moment differs from the
-    other two (the two others are equal for a shape of revolution), through its centre of
-    mass; the shape is of revolution when its surface sample, turned about it by 30, 60, 90
-    and 137 degrees, stays within ``REVOLUTION_TOLERANCE_M`` of the surface.
-    """
-    moments = mesh.principal_inertia_components
-    axes = mesh.principal_inertia_vectors
-    # The axis whose two other moments are closest to each other.
-    k = int(np.argmin([abs(moments[(i + 1) % 3] - moments[(i + 2) % 3]) for i in range(3)]))
-    a_O, p_OA = np.asarray(axes[k], float), np.asarray(mesh.center_mass, float)
-    for degrees in (30.0, 60.0, 90.0, 137.0):
-        R = RotationMatrix(AngleAxis(np.radians(degrees), a_O)).matrix()
-        turned = (model.points - p_OA) @ R.T + p_OA
-        distances = model.SurfaceDistances(turned, max_distance=10 * REVOLUTION_TOLERANCE_M)
-        if np.percentile(distances, 95) > REVOLUTION_TOLERANCE_M:
-            return None
-    return a_O, p_OA
-
-
 def TurnLikeSeed(X_WO: RigidTransform, X_WO_seed: RigidTransform,
                  revolution: tuple[np.ndarray, np.ndarray]) -> RigidTransform:
     """``X_WO`` with its turn about the object's axis of revolution replaced by the seed's.
@@ -324,13 +297,9 @@ def TurnLikeSeed(X_WO: RigidTransform, X_WO_seed: RigidTransform,
     not); the twist is undone about the axis through p_OA, which leaves the shape, and so
     the fit to the points, unchanged.
     """
-    a_O, p_OA = revolution
-    R_SO = (X_WO_seed.rotation().inverse() @ X_WO.rotation()).ToQuaternion()
-    # Swing-twist split: the twist's quaternion is the rotation's projected on the axis.
-    twist = 2.0 * np.arctan2(np.dot([R_SO.x(), R_SO.y(), R_SO.z()], a_O), R_SO.w())
-    R_untwist = RotationMatrix(AngleAxis(-twist, a_O))
-    X_untwist = RigidTransform(R_untwist, p_OA - R_untwist.multiply(p_OA))
-    return X_WO @ X_untwist
+    twist = TurnAboutAxisAngle((X_WO_seed.rotation().inverse() @ X_WO.rotation()).matrix(),
+                               revolution[0])
+    return X_WO @ RigidTransform(TurnAboutAxis(-twist, revolution))
 
 
 @contextmanager

@@ -172,6 +172,8 @@ class LiftRequest:
             "estimated" (the cameras' ``ObjectPoseEstimator``, as on a real cell) or
             "privileged" (the simulation's true state; for comparison, and for runs
             without cameras).
+        pose_update_period_s: estimated poses: the cameras' tracking period
+            (``LiftControllerConfig.pose_update_period_s``) [s].
         track_through_lift: estimated poses: the cameras keep tracking the objects through
             the lift (``LiftControllerConfig.track_through_lift``).
         contact_normals: the grasp-force QP's contact normals
@@ -185,6 +187,8 @@ class LiftRequest:
     lift_height_m: float = 0.20
     cameras: bool = True
     object_poses: str = "estimated"
+    pose_update_period_s: float = field(
+        default_factory=lambda: LiftControllerConfig().pose_update_period_s)
     track_through_lift: bool = field(
         default_factory=lambda: LiftControllerConfig().track_through_lift)
     contact_normals: str = field(default_factory=lambda: LiftControllerConfig().contact_normals)
@@ -195,6 +199,7 @@ class LiftRequest:
         controller kind)."""
         return LiftControllerConfig(controller=controller, lift_height_m=self.lift_height_m,
                                     object_poses=self.object_poses,
+                                    pose_update_period_s=self.pose_update_period_s,
                                     track_through_lift=self.track_through_lift,
                                     contact_normals=self.contact_normals,
                                     closing_lead_s=self.closing_lead_s)
