@@ -490,6 +490,11 @@ class ObjectPoseEstimator(LeafSystem):
                 prerequisites | {self.abstract_state_ticket(self._carried_from),
                                  self._body_poses.ticket()}))
 
+    @property
+    def config(self) -> ObjectPoseEstimatorConfig:
+        """The estimator's settings."""
+        return self._config
+
     def object_names(self) -> list[str]:
         """The objects' model-instance names, in output order."""
         return list(self._names)

@@ -172,3 +172,23 @@ def test_the_trackers_poses_rise_with_the_palm_and_tracking_through_the_lift_see
         assert estimate.estimable
         assert np.linalg.norm(estimate.X_WO.translation() - X_true.translation()) < 1.5e-3
         assert np.linalg.norm(X.translation() - X_true.translation()) < 1.5e-3
+
+
+def test_the_scenarios_tracking_period_and_fit_settings_reach_the_controllers_tracker(pregrasp):
+    """``lift.pose_update_period_s`` sets the controller's tracking period, and the
+    ``acquisition.estimator`` settings its tracker's fit."""
+    scenario = LoadPipelineScenario("Default", text=(
+        "{lift: {pose_update_period_s: 0.02}, acquisition: {estimator: "
+        "{revolution_turn: seed, min_points: 40}}}"))
+    controller = scenario.lift.ControllerConfig()
+    assert controller.pose_update_period_s == 0.02
+    episode = BuildLiftEpisode(pregrasp=pregrasp, hand="floating", controller=controller,
+                               tracker_estimator=scenario.acquisition.estimator,
+                               station_config=LoadLiftingStationConfig("WithCameras"))
+    tracker = episode.diagram.GetSubsystemByName("object_pose_tracker").config
+    assert (tracker.update_period_s, tracker.revolution_turn, tracker.min_points) == (
+        0.02, "seed", 40)
+    default = BuildLiftEpisode(pregrasp=pregrasp, hand="floating", controller=dataclasses.replace(
+        controller, pose_update_period_s=0.1), station_config=LoadLiftingStationConfig(
+        "WithCameras")).diagram.GetSubsystemByName("object_pose_tracker").config
+    assert (default.update_period_s, default.revolution_turn) == (0.1, "fit")
