@@ -150,7 +150,7 @@ class ObjectPoseEstimatorConfig:
     stop_time_s: float | None = None
     sample_seed: int = 0
     rotation_prior_fitness: float = 0.0
-    revolution_turn: str = "fit"
+    revolution_turn: str = "seed"
 
     def Validate(self) -> "ObjectPoseEstimatorConfig":
         """Returns self, or raises PoseEstimationError naming the bad field."""

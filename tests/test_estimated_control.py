@@ -175,20 +175,24 @@ def test_the_trackers_poses_rise_with_the_palm_and_tracking_through_the_lift_see
 
 
 def test_the_scenarios_tracking_period_and_fit_settings_reach_the_controllers_tracker(pregrasp):
-    """``lift.pose_update_period_s`` sets the controller's tracking period, and the
-    ``acquisition.estimator`` settings its tracker's fit."""
+    """``lift.pose_update_period_s`` sets the controller's tracking period (by default the
+    pipeline tracks at the control rate through the lift), and the ``acquisition.estimator``
+    settings its tracker's fit."""
+    lift = LoadPipelineScenario("Default").lift.ControllerConfig()
+    assert (lift.pose_update_period_s, lift.track_through_lift) == (1.0 / lift.rate_hz, True)
     scenario = LoadPipelineScenario("Default", text=(
-        "{lift: {pose_update_period_s: 0.02}, acquisition: {estimator: "
-        "{revolution_turn: seed, min_points: 40}}}"))
+        "{lift: {pose_update_period_s: 0.05}, acquisition: {estimator: "
+        "{revolution_turn: fit, min_points: 40}}}"))
     controller = scenario.lift.ControllerConfig()
-    assert controller.pose_update_period_s == 0.02
+    assert controller.pose_update_period_s == 0.05
     episode = BuildLiftEpisode(pregrasp=pregrasp, hand="floating", controller=controller,
                                tracker_estimator=scenario.acquisition.estimator,
                                station_config=LoadLiftingStationConfig("WithCameras"))
     tracker = episode.diagram.GetSubsystemByName("object_pose_tracker").config
     assert (tracker.update_period_s, tracker.revolution_turn, tracker.min_points) == (
-        0.02, "seed", 40)
+        0.05, "fit", 40)
     default = BuildLiftEpisode(pregrasp=pregrasp, hand="floating", controller=dataclasses.replace(
         controller, pose_update_period_s=0.1), station_config=LoadLiftingStationConfig(
         "WithCameras")).diagram.GetSubsystemByName("object_pose_tracker").config
-    assert (default.update_period_s, default.revolution_turn) == (0.1, "fit")
+    assert (default.update_period_s, default.revolution_turn, default.min_points) == (
+        0.1, "seed", ObjectPoseEstimatorConfig().min_points)

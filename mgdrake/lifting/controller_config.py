@@ -85,7 +85,8 @@ class LiftControllerConfig:
             an ``ObjectPoseEstimator`` tracking the objects in the cameras; a real cell has
             only this).
         pose_update_period_s: "estimated": the estimator's tracking period, from the
-            squeeze's start [s].
+            squeeze's start (the pipeline's ``LiftRequest`` tracks at the control rate
+            through the lift, which lifted more, at 30 times the renders) [s].
         track_through_lift: "estimated": the tracker keeps estimating through the lift and
             the hold, each update seeded by the last estimates moved with the palm; False:
             it estimates over the squeeze only, and the held objects are then taken to move

@@ -173,9 +173,14 @@ class LiftRequest:
             "privileged" (the simulation's true state; for comparison, and for runs
             without cameras).
         pose_update_period_s: estimated poses: the cameras' tracking period
-            (``LiftControllerConfig.pose_update_period_s``) [s].
+            (``LiftControllerConfig.pose_update_period_s``): by default every control
+            update (50 Hz), so the controller sees a held object roll when it rolls [s].
         track_through_lift: estimated poses: the cameras keep tracking the objects through
-            the lift (``LiftControllerConfig.track_through_lift``).
+            the lift (``LiftControllerConfig.track_through_lift``). With both, the
+            estimates lifted as the true poses did on the transfer benchmark's tuning
+            scenes (91 and 92 of 120 trials; ``benchmarks/RESULTS.md``), at about 90
+            renders of the cameras per lift instead of 3; the controller's own defaults
+            (10 Hz over the squeeze) stay the cheaper ones.
         contact_normals: the grasp-force QP's contact normals
             (``LiftControllerConfig.contact_normals``).
         closing_lead_s: how fast the fingers the reach left off their contacts close onto
@@ -187,10 +192,8 @@ class LiftRequest:
     lift_height_m: float = 0.20
     cameras: bool = True
     object_poses: str = "estimated"
-    pose_update_period_s: float = field(
-        default_factory=lambda: LiftControllerConfig().pose_update_period_s)
-    track_through_lift: bool = field(
-        default_factory=lambda: LiftControllerConfig().track_through_lift)
+    pose_update_period_s: float = 0.02
+    track_through_lift: bool = True
     contact_normals: str = field(default_factory=lambda: LiftControllerConfig().contact_normals)
     closing_lead_s: float = field(default_factory=lambda: LiftControllerConfig().closing_lead_s)
 
