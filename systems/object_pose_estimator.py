@@ -135,7 +135,9 @@ class ObjectPoseEstimatorConfig:
             a cylinder: ``ObjectModel.revolution``), whose turn about that axis no view
             fixes: "fit" takes the turn ICP leaves, "seed" keeps the seed's (the planned
             pose's, carried with the palm when tracking) and takes only the rest of the
-            fit's rotation (``TurnLikeSeed``).
+            fit's rotation (``TurnLikeSeed``); "seed" by default: with it and tracking at
+            the control rate, the lift on the estimates matched the true poses' on the
+            transfer benchmark (``benchmarks/RESULTS.md``).
     """
 
     min_points: int = 30
