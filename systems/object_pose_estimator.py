@@ -272,9 +272,8 @@ class ObjectModel:
     def FromSpec(spec: ObjectSpec, *, num_points: int, seed: int) -> "ObjectModel":
         """Samples ``num_points`` evenly over the object's visual mesh."""
         points, normals = SampleSurfacePointsAndNormals(spec, num_points, seed=seed)
-        model = ObjectModel(points=points, normals=normals)
-        model.revolution = RevolutionAxis(spec)
-        return model
+        return ObjectModel(points=points, normals=normals,
+                           revolution=RevolutionAxis(spec, sample=(points, normals)))
 
     def SurfaceDistances(self, p_O: np.ndarray, *, max_distance: float) -> np.ndarray:
         """Each point's distance to the surface (points in the object frame [m]).

@@ -21,7 +21,8 @@ _SAMPLE_POINTS = 2000
 _TEST_TURNS_DEG = (30.0, 60.0, 90.0, 137.0)
 
 
-def RevolutionAxis(spec: ObjectSpec) -> tuple[np.ndarray, np.ndarray] | None:
+def RevolutionAxis(spec: ObjectSpec, *, sample: tuple[np.ndarray, np.ndarray] | None = None
+                   ) -> tuple[np.ndarray, np.ndarray] | None:
     """The axis of a shape of revolution, (a_O, p_OA), or None if the shape is not one.
 
     The candidate is the mesh's principal axis of inertia whose moment differs from the
@@ -32,6 +33,8 @@ def RevolutionAxis(spec: ObjectSpec) -> tuple[np.ndarray, np.ndarray] | None:
 
     Args:
         spec: the object.
+        sample: (points, outward normals) on its surface, in the object frame, to test
+            with (a caller that has one already); None: 2000 points sampled here.
 
     Returns:
         (a_O, p_OA): the axis's unit direction and a point on it, in the object frame.
@@ -42,7 +45,8 @@ def RevolutionAxis(spec: ObjectSpec) -> tuple[np.ndarray, np.ndarray] | None:
     k = int(np.argmin([abs(moments[(i + 1) % 3] - moments[(i + 2) % 3]) for i in range(3)]))
     a_O = np.asarray(mesh.principal_inertia_vectors[k], float)
     p_OA = np.asarray(mesh.center_mass, float)
-    points, normals = SampleSurfacePointsAndNormals(spec, _SAMPLE_POINTS, seed=0)
+    points, normals = (sample if sample is not None else
+                       SampleSurfacePointsAndNormals(spec, _SAMPLE_POINTS, seed=0))
     tree = cKDTree(points)
     for degrees in _TEST_TURNS_DEG:
         R = Rotation.from_rotvec(np.radians(degrees) * a_O).as_matrix()
